@@ -1,0 +1,1 @@
+"""Skeleton data: the record type, sources, gap handling, datasets and summaries."""

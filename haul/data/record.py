@@ -1,0 +1,66 @@
+"""The one record type every skeleton source yields."""
+from __future__ import annotations
+
+from dataclasses import dataclass, field, replace
+from typing import Any, Dict
+
+import numpy as np
+
+
+@dataclass
+class SkeletonRecord:
+    """One labelled skeleton sequence (one instance).
+
+    Attributes
+    ----------
+    positions : ndarray, shape (T, J, 3), float32
+        Joint positions in metres, in the canonical right-handed world frame with z up.
+    fps : float
+        Frame rate in Hz.
+    skeleton : str
+        Name of the skeleton model (registry ``skeletons``) whose joint order ``positions`` follows.
+    label : str
+        Action class name (empty for unlabelled data).
+    subject : str
+        Subject id as a string (``"bd"``, ``"3"``, ``"unknown"``).
+    take : str
+        Take / repetition id, unique within (label, subject).
+    path : str
+        Source file the record came from.
+    meta : dict
+        Source-specific extras, e.g. ``missing_frames`` (frames interpolated) and ``segment``.
+    """
+
+    positions: np.ndarray
+    fps: float
+    skeleton: str
+    label: str
+    subject: str
+    take: str
+    path: str
+    meta: Dict[str, Any] = field(default_factory=dict)
+
+    def __post_init__(self) -> None:
+        pos = np.asarray(self.positions, dtype=np.float32)
+        if pos.ndim != 3 or pos.shape[-1] != 3:
+            raise ValueError(f"{self.path}: positions must have shape (T, J, 3), got {pos.shape}")
+        self.positions = pos
+        self.subject = str(self.subject)
+        self.take = str(self.take)
+
+    @property
+    def n_frames(self) -> int:
+        return int(self.positions.shape[0])
+
+    @property
+    def n_joints(self) -> int:
+        return int(self.positions.shape[1])
+
+    @property
+    def key(self) -> str:
+        """A readable unique id: ``label/subject/take``."""
+        return f"{self.label}/{self.subject}/{self.take}"
+
+    def with_positions(self, positions: np.ndarray, skeleton: str | None = None) -> "SkeletonRecord":
+        """A copy holding other positions (and possibly another skeleton model)."""
+        return replace(self, positions=positions, skeleton=skeleton or self.skeleton, meta=dict(self.meta))

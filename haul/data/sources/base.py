@@ -1,0 +1,107 @@
+"""The interface every skeleton source implements, and the shared file-walking logic."""
+from __future__ import annotations
+
+import abc
+import logging
+from pathlib import Path
+from typing import Iterable, List, Optional, Sequence
+
+from tqdm.auto import tqdm
+
+from haul.data.gaps import clean_sequence
+from haul.data.record import SkeletonRecord
+from haul.errors import DatasetRootError
+
+log = logging.getLogger(__name__)
+
+
+class SkeletonSource(abc.ABC):
+    """Reads one dataset format from a root folder into :class:`SkeletonRecord` s.
+
+    Subclasses set :attr:`description` and implement :meth:`list_files` and :meth:`read_file`.
+
+    Parameters
+    ----------
+    root : str or Path, optional
+        Dataset folder (``dataset.root``).  Sources that generate data ignore it.
+    min_frames : int
+        A sequence with fewer usable frames after gap filling is dropped with a warning.
+    max_gap : int
+        Longest run of missing frames that is interpolated.
+    progress : bool
+        Show a tqdm bar while reading files.
+    **options
+        Source-specific settings (``dataset.options``).
+    """
+
+    #: Registry name, set by subclasses.
+    name: str = ""
+    #: What the dataset is, shown when the root is missing.
+    description: str = ""
+    #: Whether the source needs ``dataset.root``.
+    needs_root: bool = True
+
+    def __init__(
+        self,
+        root: Optional[str | Path] = None,
+        *,
+        min_frames: int = 15,
+        max_gap: int = 10,
+        progress: bool = True,
+        **options,
+    ) -> None:
+        self.root = Path(root).expanduser() if root is not None else None
+        self.min_frames = int(min_frames)
+        self.max_gap = int(max_gap)
+        self.progress = progress
+        self.options = options
+
+    # -- to implement ----------------------------------------------------------------------
+    @abc.abstractmethod
+    def list_files(self) -> List[Path]:
+        """The data files under :attr:`root`, sorted."""
+
+    @abc.abstractmethod
+    def read_file(self, path: Path) -> List[SkeletonRecord]:
+        """All instances in one file (gaps filled; too-short ones dropped).
+
+        Raises :class:`haul.errors.DataFormatError` naming file and line for malformed input.
+        """
+
+    # -- shared ----------------------------------------------------------------------------
+    def check_root(self) -> Path:
+        """The root folder, or a clear :class:`DatasetRootError` saying what belongs there."""
+        if self.root is None or not self.root.is_dir():
+            where = "not set" if self.root is None else f"'{self.root}' does not exist or is not a folder"
+            raise DatasetRootError(
+                f"dataset '{self.name}': dataset.root is {where}; expected {self.description}; "
+                f"set it with dataset.root=PATH"
+            )
+        return self.root
+
+    def clean(self, positions, *, path: Path, valid=None):
+        """:func:`haul.data.gaps.clean_sequence` with this source's settings."""
+        return clean_sequence(positions, path=str(path), max_gap=self.max_gap, min_frames=self.min_frames, valid=valid)
+
+    def load(self, files: Optional[Sequence[Path]] = None) -> List[SkeletonRecord]:
+        """Read every file (or the given ones) and return the records in file order."""
+        if files is None:
+            if self.needs_root:
+                self.check_root()
+            files = self.list_files()
+            if self.needs_root and not files:
+                raise DatasetRootError(
+                    f"dataset '{self.name}': no data files found under '{self.root}'; expected {self.description}"
+                )
+        records: List[SkeletonRecord] = []
+        for path in tqdm(files, desc=f"reading {self.name}", unit="file", disable=not self.progress, leave=False):
+            records.extend(self.read_file(Path(path)))
+        return records
+
+
+def sorted_glob(root: Path, patterns: Iterable[str]) -> List[Path]:
+    """Files under ``root`` matching any of the glob ``patterns`` (recursive), sorted, unique."""
+    out = set()
+    for pat in patterns:
+        out.update(p for p in root.rglob(pat) if p.is_file())
+    return sorted(out)

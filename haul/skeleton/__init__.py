@@ -1,0 +1,1 @@
+"""Skeleton models and the shared skeleton."""

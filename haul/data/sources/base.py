@@ -55,6 +55,8 @@ class SkeletonSource(abc.ABC):
         self.max_gap = int(max_gap)
         self.progress = progress
         self.options = options
+        #: Paths (or ids) of sequences dropped as too short, filled by :meth:`clean`.
+        self.dropped: List[str] = []
 
     # -- to implement ----------------------------------------------------------------------
     @abc.abstractmethod
@@ -80,8 +82,11 @@ class SkeletonSource(abc.ABC):
         return self.root
 
     def clean(self, positions, *, path: Path, valid=None):
-        """:func:`haul.data.gaps.clean_sequence` with this source's settings."""
-        return clean_sequence(positions, path=str(path), max_gap=self.max_gap, min_frames=self.min_frames, valid=valid)
+        """:func:`haul.data.gaps.clean_sequence` with this source's settings; records drops."""
+        seg, info = clean_sequence(positions, path=str(path), max_gap=self.max_gap, min_frames=self.min_frames, valid=valid)
+        if seg is None:
+            self.dropped.append(str(path))
+        return seg, info
 
     def load(self, files: Optional[Sequence[Path]] = None) -> List[SkeletonRecord]:
         """Read every file (or the given ones) and return the records in file order."""

@@ -1,0 +1,3 @@
+from haul.app import main
+
+main()

@@ -1,0 +1,110 @@
+"""RBF SVM on representation vectors: one-against-one SVC on standardised inputs."""
+from __future__ import annotations
+
+import logging
+from typing import Optional, Sequence
+
+import numpy as np
+from sklearn.model_selection import GridSearchCV, GroupKFold
+from sklearn.pipeline import make_pipeline
+from sklearn.preprocessing import StandardScaler
+from sklearn.svm import SVC
+
+log = logging.getLogger(__name__)
+
+
+def _gamma(g):
+    """``"scale"``/``"auto"`` stay strings, anything else is a float."""
+    if isinstance(g, str) and g in ("scale", "auto"):
+        return g
+    return float(g)
+
+
+class SVMClassifier:
+    """RBF-kernel SVC (one-against-one) behind a StandardScaler.
+
+    Parameters
+    ----------
+    C : float
+        Regularisation strength.
+    gamma : {"scale", "auto"} or float
+        RBF kernel width.
+    grid_search : bool
+        Choose C and gamma from ``C_grid`` x ``gamma_grid`` by cross-validation grouped by
+        subject (``groups`` in :meth:`fit`), so no subject is in both folds.
+    C_grid, gamma_grid : sequence
+        The grid.
+    random_state : int
+    """
+
+    name = "svm"
+
+    def __init__(
+        self,
+        C: float = 10.0,
+        gamma="scale",
+        *,
+        grid_search: bool = False,
+        C_grid: Sequence[float] = (1.0, 10.0, 100.0),
+        gamma_grid: Sequence = ("scale",),
+        random_state: int = 0,
+        **_ignored,
+    ) -> None:
+        self.C = float(C)
+        self.gamma = _gamma(gamma)
+        self.grid_search = bool(grid_search)
+        self.C_grid = [float(c) for c in C_grid]
+        self.gamma_grid = [_gamma(g) for g in gamma_grid]
+        self.random_state = random_state
+        self.best_params_: dict = {}
+        self.model_ = None
+
+    def _pipeline(self, C: float, gamma) -> object:
+        svc = SVC(C=C, gamma=gamma, kernel="rbf", decision_function_shape="ovo", random_state=self.random_state)
+        return make_pipeline(StandardScaler(), svc)
+
+    def fit(self, X: np.ndarray, y: Sequence[str], groups: Optional[Sequence[str]] = None) -> "SVMClassifier":
+        """Fit on representation vectors.
+
+        Parameters
+        ----------
+        X : ndarray, shape (n_samples, R)
+        y : sequence of str, length n_samples
+        groups : sequence of str, optional
+            Subject of each sample, for the grouped grid search.
+        """
+        X = np.asarray(X, dtype=np.float64)
+        y = np.asarray(y)
+        if self.grid_search:
+            n_groups = len(set(groups)) if groups is not None else 0
+            if n_groups >= 2:
+                cv = GroupKFold(n_splits=min(n_groups, 5))
+                search = GridSearchCV(
+                    self._pipeline(self.C, self.gamma),
+                    {"svc__C": self.C_grid, "svc__gamma": self.gamma_grid},
+                    cv=cv,
+                    n_jobs=1,
+                )
+                search.fit(X, y, groups=np.asarray(groups))
+                self.best_params_ = {"C": search.best_params_["svc__C"], "gamma": search.best_params_["svc__gamma"]}
+                self.model_ = search.best_estimator_
+                log.info("svm grid search: best %s (cv accuracy %.4f)", self.best_params_, search.best_score_)
+                return self
+            log.warning("svm grid search needs samples from at least 2 subjects; using C=%s gamma=%s", self.C, self.gamma)
+        self.model_ = self._pipeline(self.C, self.gamma).fit(X, y)
+        self.best_params_ = {"C": self.C, "gamma": self.gamma}
+        return self
+
+    def predict(self, X: np.ndarray) -> np.ndarray:
+        """Labels, shape (n_samples,)."""
+        if self.model_ is None:
+            raise RuntimeError("SVMClassifier.predict called before fit")
+        return self.model_.predict(np.asarray(X, dtype=np.float64))
+
+    @property
+    def classes_(self) -> np.ndarray:
+        return self.model_.classes_
+
+
+def register(reg) -> None:
+    reg.classifiers.add("svm", SVMClassifier)

@@ -1,0 +1,29 @@
+# haul primary config.  Groups mirror the component registries one to one.
+# With no +dataset=NAME the embedded synthetic dataset is used (the schema's default).
+defaults:
+  - haul_schema
+  - skeleton: shared
+  - features: limb_diff
+  - aligner: dtw
+  - encoder: gmm
+  - classifier: svm
+  - robot: none
+  - playback: none
+  - mode: individual
+  - task: run
+  - _self_
+
+seed: 0
+device: cpu
+threads: 1
+progress: true
+
+hydra:
+  job:
+    name: haul
+    chdir: false
+  run:
+    dir: outputs/${now:%Y-%m-%d}/${now:%H-%M-%S}_${dataset.name}
+  sweep:
+    dir: multirun/${now:%Y-%m-%d}/${now:%H-%M-%S}
+    subdir: ${hydra.job.num}_${hydra.job.override_dirname}

@@ -1,0 +1,13 @@
+# UTKinect-Action3D (Xia et al., CVPR-W 2012): joints_sXX_eYY.txt + actionLabel.txt, Kinect 20 joints.
+# Common protocol: leave-one-subject-out over 10 subjects.
+defaults:
+  - dataset_schema
+  - _self_
+name: utkinect
+source: utkinect
+root: ${oc.env:HAUL_DATA_DIR,data}/utkinect
+classes: null
+train_subjects: [1, 2, 3, 4, 5]
+test_subjects: [6, 7, 8, 9, 10]
+protocol: split
+options: {}

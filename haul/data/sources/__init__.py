@@ -1,0 +1,1 @@
+"""Skeleton sources: one module per file-format family."""

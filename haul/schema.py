@@ -1,0 +1,155 @@
+"""Structured configs (dataclasses) that type-check every config group of the haul app.
+
+Each group option's YAML extends its schema from the ConfigStore (``defaults: [<name>_schema]``),
+so ``encoder.K=abc`` fails at composition with an error naming the key.  Plugins may ship
+plain YAML options, or extend :class:`EncoderBase` etc. the same way.
+"""
+from __future__ import annotations
+
+from dataclasses import dataclass, field
+from typing import Any, Dict, List, Optional
+
+from hydra.core.config_store import ConfigStore
+from omegaconf import MISSING
+
+
+@dataclass
+class DatasetConfig:
+    """``dataset``: which source reads what, and the evaluation split."""
+
+    name: str = "synthetic"
+    source: str = "synthetic"
+    root: Optional[str] = None
+    classes: Optional[List[str]] = None
+    train_subjects: Optional[List[str]] = field(default_factory=lambda: ["1", "2", "3", "4"])
+    test_subjects: Optional[List[str]] = field(default_factory=lambda: ["5", "6"])
+    protocol: str = "split"  # split | loso
+    min_frames: int = 15
+    max_gap: int = 10
+    options: Dict[str, Any] = field(default_factory=dict)
+
+
+@dataclass
+class SkeletonConfig:
+    """``skeleton``: the shared skeleton and its normalisation."""
+
+    name: str = "shared"
+    center: str = "frame"
+    scale: str = "height"
+    body_frame: str = "heading"
+    reference_frames: int = 10
+
+
+@dataclass
+class FeaturesConfig:
+    name: str = "limb_diff"
+    pairs: Optional[List[List[str]]] = None
+    singularity_fix: bool = True
+
+
+@dataclass
+class AlignerConfig:
+    name: str = "dtw"
+    length: int = 200
+    window: Optional[int] = None
+    reference: str = "medoid"
+
+
+@dataclass
+class EncoderBase:
+    """Keys every encoder has."""
+
+    name: str = MISSING
+    K: int = 10
+
+
+@dataclass
+class GMMEncoderConfig(EncoderBase):
+    name: str = "gmm"
+    init: str = "kmeans++"
+    reg_covar: float = 1e-4
+    tol: float = 1e-3
+    max_iter: int = 100
+    representation: List[str] = field(default_factory=lambda: ["means"])
+
+
+@dataclass
+class ClassifierBase:
+    name: str = MISSING
+
+
+@dataclass
+class SVMConfig(ClassifierBase):
+    name: str = "svm"
+    C: float = 10.0
+    gamma: str = "scale"
+    grid_search: bool = False
+    C_grid: List[float] = field(default_factory=lambda: [1.0, 10.0, 100.0])
+    gamma_grid: List[str] = field(default_factory=lambda: ["scale"])
+
+
+@dataclass
+class RobotConfig:
+    name: Optional[str] = None
+
+
+@dataclass
+class PlaybackConfig:
+    name: Optional[str] = None
+
+
+@dataclass
+class ModeConfig:
+    name: str = "individual"  # individual | batch
+    groups_per_subject: int = 2
+
+
+@dataclass
+class TaskConfig:
+    name: str = "run"  # run | list | summary
+
+
+@dataclass
+class HaulConfig:
+    """The primary config.  ``dataset`` defaults to the embedded synthetic dataset;
+    ``+dataset=NAME`` merges a packaged dataset option over it."""
+
+    dataset: DatasetConfig = field(default_factory=DatasetConfig)
+    skeleton: Any = MISSING
+    features: Any = MISSING
+    aligner: Any = MISSING
+    encoder: Any = MISSING
+    classifier: Any = MISSING
+    robot: Any = MISSING
+    playback: Any = MISSING
+    mode: Any = MISSING
+    task: Any = MISSING
+    seed: int = 0
+    device: str = "cpu"
+    threads: int = 1
+    progress: bool = True
+
+
+#: ConfigStore entries: (group, name, node).  Group options extend ``<group>/<name>``.
+SCHEMAS = [
+    (None, "haul_schema", HaulConfig),
+    ("dataset", "dataset_schema", DatasetConfig),
+    ("skeleton", "skeleton_schema", SkeletonConfig),
+    ("features", "features_schema", FeaturesConfig),
+    ("aligner", "aligner_schema", AlignerConfig),
+    ("encoder", "encoder_schema", EncoderBase),
+    ("encoder", "gmm_schema", GMMEncoderConfig),
+    ("classifier", "classifier_schema", ClassifierBase),
+    ("classifier", "svm_schema", SVMConfig),
+    ("robot", "robot_schema", RobotConfig),
+    ("playback", "playback_schema", PlaybackConfig),
+    ("mode", "mode_schema", ModeConfig),
+    ("task", "task_schema", TaskConfig),
+]
+
+
+def register_configs() -> None:
+    """Store the schemas in Hydra's ConfigStore (idempotent)."""
+    cs = ConfigStore.instance()
+    for group, name, node in SCHEMAS:
+        cs.store(group=group, name=name, node=node)

@@ -1,0 +1,1 @@
+"""haul-csv: a haul plugin with a CSV skeleton source."""

@@ -1,0 +1,55 @@
+"""The registry mechanism: add/get, duplicate refusal, unknown names, plugin loading."""
+import pytest
+
+from haul.registry import KINDS, Registries, Registry, RegistryError, build_registries
+
+
+def test_add_get_and_names():
+    r = Registry("encoders")
+    obj = r.add("x", int)
+    assert obj is int and r.get("x") is int and r.names() == ["x"] and "x" in r
+
+
+def test_duplicate_name_refused_with_both_origins():
+    r = Registry("encoders")
+    r.add("gmm", int, origin="haul")
+    with pytest.raises(RegistryError, match=r"encoders: the name 'gmm' is already registered by haul.*plugin 'p'"):
+        r.add("gmm", float, origin="plugin 'p'")
+
+
+def test_unknown_name_lists_known():
+    r = Registry("robots")
+    r.add("nao", object)
+    with pytest.raises(RegistryError, match=r"robots: no component named 'pepper'; known: nao"):
+        r.get("pepper")
+
+
+def test_every_kind_has_a_registry_and_core_components():
+    reg = build_registries(load_plugins=False)
+    assert set(reg.kinds()) == set(KINDS)
+    assert {"synthetic", "msr", "msr_action3d", "utkinect", "hdm05", "cmu"} <= set(reg.sources.names())
+    assert {"kinect20", "msr_action3d20", "mocap31", "shared"} <= set(reg.skeletons.names())
+    assert "limb_diff" in reg.features and "dtw" in reg.aligners
+    assert "gmm" in reg.encoders and "svm" in reg.classifiers
+
+
+def test_fresh_registries_are_independent():
+    a, b = build_registries(load_plugins=False), build_registries(load_plugins=False)
+    a.sources.add("extra", object)
+    assert "extra" not in b.sources
+
+
+def test_a_plugin_clashing_with_core_is_refused(monkeypatch):
+    import importlib.metadata as md
+
+    from haul import registry
+
+    ep = md.EntryPoint(name="clash", value="tests.clash_plugin:register", group=registry.ENTRY_POINT_GROUP)
+    monkeypatch.setattr(registry, "plugin_entry_points", lambda: [ep])
+    with pytest.raises(RegistryError, match=r"sources: the name 'msr' is already registered by haul.*plugin 'clash'"):
+        build_registries()
+
+
+def test_unknown_kind_is_an_attribute_error():
+    with pytest.raises(AttributeError, match="no registry kind"):
+        Registries().widgets

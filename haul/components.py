@@ -1,20 +1,19 @@
 """The core's own components, added explicitly to a :class:`haul.registry.Registries`.
 
-Each module that defines components has a ``register(reg)`` function; this module calls
-them in one place, so importing any module has no side effect.
+Each package or module that defines components has a ``register(reg)`` function; this module
+calls them in one place, so importing any module has no side effect.
 """
 from __future__ import annotations
 
 
 def register(reg) -> None:
     """Add every built-in component to ``reg`` (skeleton sources, models, features, ...)."""
-    from haul.align import dtw
+    from haul import align, features
     from haul.classifiers import svm
     from haul.data import synthetic
     from haul.data.sources import kinect, mocap
     from haul.encoders import gmm
-    from haul.features import limb_diff
     from haul.skeleton import models
 
-    for module in (synthetic, kinect, mocap, models, limb_diff, dtw, gmm, svm):
+    for module in (synthetic, kinect, mocap, models, features, align, gmm, svm):
         module.register(reg)

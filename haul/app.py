@@ -4,6 +4,7 @@ from __future__ import annotations
 import logging
 import sys
 from pathlib import Path
+from typing import List
 
 import hydra
 from hydra.core.hydra_config import HydraConfig
@@ -66,9 +67,34 @@ def _hydra_main(cfg: DictConfig) -> None:
         sys.exit(2)
 
 
+DEFAULT_DATASET = "synthetic"
+
+
+def with_default_dataset(argv: List[str]) -> List[str]:
+    """``argv`` with ``+dataset=synthetic`` added when no dataset is chosen.
+
+    ``+dataset=NAME`` only composes when ``dataset`` is absent from the primary defaults list, so
+    the fallback to the embedded dataset lives here; ``dataset=NAME`` is accepted as ``+dataset=NAME``.
+    """
+    out, chosen, last_override = [], False, -1
+    for a in argv:
+        key = a.split("=", 1)[0] if "=" in a and not a.startswith("-") else ""
+        if key == "dataset":
+            a, key = "+" + a, "+dataset"
+        chosen |= key in ("+dataset", "++dataset")
+        if key:
+            last_override = len(out)
+        out.append(a)
+    if not chosen:  # next to the other overrides: argparse wants positionals in one run
+        at = last_override + 1 if last_override >= 0 else len(out)
+        out.insert(at, f"+dataset={DEFAULT_DATASET}")
+    return out
+
+
 def main() -> None:
-    """Console entry point: store the config schemas, then hand over to Hydra."""
+    """Console entry point: store the config schemas, choose the default dataset, run Hydra."""
     register_configs()
+    sys.argv[1:] = with_default_dataset(sys.argv[1:])
     _hydra_main()
 
 

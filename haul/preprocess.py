@@ -5,7 +5,7 @@ from typing import List, Sequence
 
 import numpy as np
 import torch
-from omegaconf import DictConfig, OmegaConf
+from omegaconf import DictConfig
 
 from haul.data.record import SkeletonRecord
 from haul.errors import ConfigError
@@ -39,19 +39,6 @@ def shared_positions(records: Sequence[SkeletonRecord], registries: Registries, 
             )
         )
     return out
-
-
-def make_features(fcfg: DictConfig, registries: Registries, *, dtype=torch.float32, device="cpu"):
-    """Instantiate the feature extractor named by ``features.name``."""
-    try:
-        cls = registries.features.get(fcfg.name)
-    except RegistryError as exc:
-        raise ConfigError("features.name", str(exc)) from None
-    kwargs = {k: v for k, v in OmegaConf.to_container(fcfg, resolve=True).items() if k != "name"}
-    try:
-        return cls(**kwargs, dtype=dtype, device=device)
-    except (KeyError, ValueError) as exc:
-        raise ConfigError("features.pairs", str(exc).strip("'\"")) from None
 
 
 def features_of(extractor, positions: Sequence[np.ndarray]) -> List[torch.Tensor]:

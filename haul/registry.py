@@ -96,6 +96,40 @@ class Registry:
     def names(self) -> List[str]:
         return sorted(self._entries)
 
+    def create(self, cfg: Any, group: str, **extra: Any) -> Any:
+        """Instantiate the component named by ``cfg.name`` with the group's other keys.
+
+        Parameters
+        ----------
+        cfg : DictConfig or mapping
+            One config group's node, e.g. ``cfg.encoder``.
+        group : str
+            The config group, for error messages (``encoder.name``, ``encoder``).
+        **extra
+            Keywords added by the caller (``random_state``, ``dtype``, ``device``).
+
+        Raises
+        ------
+        haul.errors.ConfigError
+            Naming ``<group>.name`` for an unknown component and ``<group>`` for rejected keys.
+        """
+        from omegaconf import OmegaConf
+
+        from haul.errors import ConfigError
+
+        node = OmegaConf.to_container(cfg, resolve=True) if OmegaConf.is_config(cfg) else dict(cfg)
+        try:
+            cls = self.get(node.get("name"))
+        except RegistryError as exc:
+            raise ConfigError(f"{group}.name", str(exc)) from None
+        kwargs = {k: v for k, v in node.items() if k != "name"}
+        try:
+            return cls(**kwargs, **extra)
+        except (TypeError, ValueError, KeyError) as exc:
+            msg = str(exc.args[0]) if isinstance(exc, KeyError) and exc.args else str(exc)
+            name = str(node.get("name"))
+            raise ConfigError(group, msg if msg.startswith(name) else f"{name}: {msg}") from None
+
     def __contains__(self, name: object) -> bool:
         return name in self._entries
 

@@ -106,7 +106,7 @@ class ModeConfig:
 
 @dataclass
 class TaskConfig:
-    name: str = "run"  # run | list | summary
+    name: str = "run"  # run | list | summary | classify
 
 
 @dataclass
@@ -128,6 +128,8 @@ class HaulConfig:
     device: str = "cpu"
     threads: int = 1
     progress: bool = True
+    model: Optional[str] = None  # task=classify: a model.pt from a run folder
+    input: Optional[str] = None  # task=classify: a file or folder of recordings
 
 
 #: ConfigStore entries: (group, name, node).  Group options extend ``<group>/<name>``.

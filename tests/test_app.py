@@ -45,7 +45,7 @@ def test_default_run_on_synthetic_writes_results(tmp_path):
     assert m["dataset"] == "synthetic" and m["mode"] == "individual"
     assert m["counts"]["train"] > 0 and m["counts"]["test"] > 0
     assert m["counts"]["train"] + m["counts"]["test"] == m["counts"]["total"]
-    assert {"load", "normalise", "features", "total"} <= set(m["timings"])
+    assert {"load", "preprocess", "total"} <= set(m["timings"])
     assert len(m["classes"]) >= 8
     assert m["dataset_summary"]["instances"] == m["counts"]["total"]
     assert (run_dir / "config.yaml").is_file()
@@ -122,3 +122,14 @@ def test_hdm05_summary_on_real_files(shared_data, tmp_path):
          cwd=tmp_path)
     m = json.loads((run_dir / "metrics.json").read_text())["dataset_summary"]
     assert m["instances"] == 188 and len(m["classes"]) == 11 and m["subjects"] == ["bd", "bk", "dg"]
+
+
+def test_default_dataset_is_added_next_to_the_overrides():
+    from haul.app import with_default_dataset as w
+
+    assert w([]) == ["+dataset=synthetic"]
+    assert w(["-m", "a=1", "b=2,3"]) == ["-m", "a=1", "b=2,3", "+dataset=synthetic"]
+    assert w(["task=list", "--info", "searchpath"]) == ["task=list", "+dataset=synthetic", "--info", "searchpath"]
+    assert w(["+dataset=msr", "encoder.K=5"]) == ["+dataset=msr", "encoder.K=5"]
+    assert w(["dataset=msr"]) == ["+dataset=msr"]
+    assert w(["dataset.root=x"]) == ["dataset.root=x", "+dataset=synthetic"]

@@ -6,6 +6,6 @@ from typing import Callable, Dict
 
 def tasks() -> Dict[str, Callable]:
     """Task name -> function(ctx) (imported lazily so ``task=list`` stays fast)."""
-    from haul.tasks import listing, run, summary
+    from haul.tasks import classify, listing, run, summary
 
-    return {"run": run.run, "list": listing.run, "summary": summary.run}
+    return {"run": run.run, "list": listing.run, "summary": summary.run, "classify": classify.run}

@@ -1,36 +1,115 @@
 """``task=run``: the main job, extended by every stage that exists.
 
-Stages so far: load + summary, subject split, shared skeleton + normalisation, features.
+Stages: load + summary, protocol folds, preprocessing (shared skeleton, normalisation,
+features), samples per mode, encoding, classification, evaluation, model file.
 """
 from __future__ import annotations
 
-from haul.data.dataset import split
-from haul.preprocess import features_of, make_features, shared_positions
+import time
+from typing import List, Tuple
+
+import numpy as np
+
+from haul.data.dataset import Dataset, split
+from haul.errors import ConfigError
+from haul.model_io import save_model
+from haul.plots import confusion_png
+from haul.recognition import Recognizer, scores
 from haul.tasks.context import RunContext
 from haul.tasks.summary import load_and_summarise
+
+PROTOCOLS = ("split", "loso")
+
+
+def folds(ds: Dataset, dcfg) -> List[Tuple[str, List[str], List[str]]]:
+    """(name, train subjects, test subjects) per fold of ``dataset.protocol``."""
+    if dcfg.protocol == "split":
+        train, test = split(ds, dcfg)
+        return [("split", train.subjects, test.subjects)]
+    if dcfg.protocol == "loso":
+        listed = set(map(str, (dcfg.train_subjects or []))) | set(map(str, (dcfg.test_subjects or [])))
+        subjects = [s for s in ds.subjects if not listed or s in listed]
+        if len(subjects) < 2:
+            raise ConfigError("dataset.protocol", f"loso needs at least 2 subjects, found {subjects}")
+        return [(s, [x for x in subjects if x != s], [s]) for s in subjects]
+    raise ConfigError("dataset.protocol", f"got {dcfg.protocol!r}; expected one of {', '.join(PROTOCOLS)}")
+
+
+def classify_ms(rec: Recognizer, records, limit: int = 40) -> float:
+    """Median milliseconds from a raw sequence to its label, one sequence at a time."""
+    times = []
+    for r in records[:limit]:
+        t0 = time.perf_counter()
+        rec.predict_records([r])
+        times.append(1000.0 * (time.perf_counter() - t0))
+    return float(np.median(times)) if times else float("nan")
 
 
 def run(ctx: RunContext) -> None:
     cfg = ctx.cfg
     ds = load_and_summarise(ctx)
-    train, test = split(ds, cfg.dataset)
-    ctx.metrics.update(
-        {
-            "dataset": ds.name,
-            "mode": cfg.mode.name,
-            "classes": ds.classes,
-            "counts": {"total": len(ds), "train": len(train), "test": len(test)},
-            "subjects": {"train": train.subjects, "test": test.subjects},
-        }
-    )
-    with ctx.timer("normalise"):
-        pos = shared_positions(ds.records, ctx.registries, cfg.skeleton)
-    with ctx.timer("features"):
-        extractor = make_features(cfg.features, ctx.registries, device=cfg.device)
-        xi = features_of(extractor, pos)
+    fold_list = folds(ds, cfg.dataset)
+    train_subj = sorted({s for _, tr, _ in fold_list for s in tr})
+    test_subj = sorted({s for _, _, te in fold_list for s in te})
+    n_train = sum(r.subject in set(fold_list[0][1]) for r in ds.records)
+    n_test = sum(r.subject in set(fold_list[0][2]) for r in ds.records)
+    ctx.metrics.update({
+        "dataset": ds.name, "mode": cfg.mode.name, "protocol": cfg.dataset.protocol, "classes": ds.classes,
+        "counts": {"total": len(ds), "train": n_train, "test": n_test},
+        "subjects": {"train": fold_list[0][1], "test": fold_list[0][2]} if len(fold_list) == 1
+        else {"folds": [f for f, _, _ in fold_list]},
+    })
+    rec = Recognizer(cfg, ctx.registries)
+    with ctx.timer("preprocess"):
+        xi = rec.preprocess(ds.records)
     ctx.metrics["features"] = {"name": cfg.features.name, "n_features": int(xi[0].shape[1]) if xi else 0,
-                               "names": list(getattr(extractor, "names", []))}
-    ctx.echo(
-        f"{ds.name}: {len(train)} train / {len(test)} test instances, {len(ds.classes)} classes; "
-        f"features {cfg.features.name}: {ctx.metrics['features']['n_features']} x 3 per frame"
-    )
+                               "names": list(getattr(rec.extractor, "names", []))}
+    labels = [r.label for r in ds.records]
+    subjects = [r.subject for r in ds.records]
+    if len(ds.classes) < 2:
+        ctx.echo(f"{ds.name}: {len(ds)} instances of {len(ds.classes)} class(es); action-label learning needs 2 or more")
+        return
+    with ctx.timer("samples"):
+        samples = rec.samples(xi, labels, subjects)
+    with ctx.timer("encode"):
+        reps = rec.represent(samples, keep=True)
+    ctx.metrics["representation"] = {"encoder": cfg.encoder.name, "K": int(cfg.encoder.K), "length": int(reps.shape[1]),
+                                     "samples": len(samples)}
+    ctx.log.info("representation: %d samples x %d values", *reps.shape)
+    s_labels = [s.label for s in samples]
+    s_subj = np.array([s.subject for s in samples])
+    truth, pred, per_fold = [], [], []
+    with ctx.timer("classify"):
+        for name, tr, te in fold_list:
+            itr, ite = np.flatnonzero(np.isin(s_subj, tr)), np.flatnonzero(np.isin(s_subj, te))
+            if len(ite) == 0:
+                continue
+            fold_rec = Recognizer(cfg, ctx.registries).fit(reps[itr], [s_labels[i] for i in itr], s_subj[itr].tolist())
+            p = fold_rec.predict_reps(reps[ite])
+            t = [s_labels[i] for i in ite]
+            truth += t
+            pred += p
+            per_fold.append({"fold": name, "test_subjects": list(te), "n_test": len(ite),
+                             "accuracy": float(np.mean(np.array(p) == np.array(t)))})
+    # the saved model: trained on every training sample of the protocol
+    itrain = np.flatnonzero(np.isin(s_subj, train_subj if cfg.dataset.protocol == "loso" else fold_list[0][1]))
+    with ctx.timer("fit_final"):
+        rec.fit(reps[itrain], [s_labels[i] for i in itrain], s_subj[itrain].tolist())
+    save_model(ctx.outputs.path("model.pt"), rec.payload())
+    if not truth:
+        ctx.echo(f"{ds.name}: no test instance (test subjects {test_subj} absent); trained on {len(itrain)} samples. "
+                 "Use dataset.protocol=loso or set dataset.test_subjects")
+        return
+    result = scores(truth, pred, ds.classes)
+    test_records = [r for r in ds.records if r.subject in set(fold_list[-1][2])]
+    with ctx.timer("classify_timing"):
+        ms = classify_ms(rec if len(fold_list) == 1 else fold_rec, test_records)
+    ctx.metrics.update(result)
+    ctx.metrics.update({"folds": per_fold, "classify_ms_per_activity": ms,
+                        "test_instances": len(truth), "train_samples": int(len(itrain))})
+    confusion_png(np.array(result["confusion"]), ds.classes, ctx.outputs.path("confusion.png"),
+                  title=f"{ds.name} {cfg.mode.name} K={cfg.encoder.K}: accuracy {100 * result['accuracy']:.2f}%")
+    folds_txt = "" if len(per_fold) == 1 else " (" + ", ".join(f"{f['fold']}: {100 * f['accuracy']:.1f}%" for f in per_fold) + ")"
+    ctx.echo(f"{ds.name} [{cfg.dataset.protocol}, {cfg.mode.name}, {cfg.encoder.name} K={cfg.encoder.K}]: "
+             f"accuracy {100 * result['accuracy']:.2f}% on {len(truth)} test samples{folds_txt}; "
+             f"{ms:.1f} ms per activity")

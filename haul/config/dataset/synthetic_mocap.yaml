@@ -12,3 +12,8 @@ options:
   layout: mocap31
   n_subjects: 6
   n_reps: 5
+  fps: 30.0
+  seed: 0           # the data's own seed (the model's is the top-level seed)
+  noise: null       # metres; null = layout default (kinect20 1 cm, mocap31 2 mm)
+  drop_rate: null   # dropped-frame rate; null = layout default (kinect20 0.02, mocap31 0)
+  variability: 1.0  # scales style and per-take variation (harder data above 1)

@@ -1,0 +1,215 @@
+"""Action-label learning (paper Sections III-B/C): samples per mode, GMM representations, SVM.
+
+A *sample* is what one representation vector describes: one instance (``mode=individual``), or a
+group of instances of the same subject and class, DTW-aligned and encoded together
+(``mode=batch``, the paper's batch mode).  Representations of all samples are fitted in one
+batched encoder call; the classifier is trained on the training samples only.
+"""
+from __future__ import annotations
+
+import logging
+from collections import defaultdict
+from dataclasses import dataclass, field
+from typing import Dict, List, Optional, Sequence, Tuple
+
+import numpy as np
+import torch
+from omegaconf import DictConfig, OmegaConf
+
+from haul.align.dtw import pad_sequences
+from haul.errors import ConfigError
+from haul.registry import Registries
+
+log = logging.getLogger(__name__)
+
+MODES = ("individual", "batch")
+
+
+@dataclass
+class Sample:
+    """Points of one representation.
+
+    Attributes
+    ----------
+    xi : Tensor, shape (T, F, 3)
+        Features of the sample's frames (concatenated aligned instances in batch mode).
+    times : Tensor, shape (T,)
+        Normalised time of every frame, in [0, 1].
+    label, subject : str
+    members : list of int
+        Indices of the instances (records) it is built from.
+    """
+
+    xi: torch.Tensor
+    times: torch.Tensor
+    label: str
+    subject: str
+    members: List[int] = field(default_factory=list)
+
+
+def _times(n: int, dtype=torch.float32) -> torch.Tensor:
+    return torch.linspace(0.0, 1.0, n, dtype=dtype) if n > 1 else torch.zeros(1, dtype=dtype)
+
+
+def individual_samples(xi: Sequence[torch.Tensor], labels: Sequence[str], subjects: Sequence[str],
+                       index: Optional[Sequence[int]] = None) -> List[Sample]:
+    """One sample per instance, time normalised over its own length."""
+    index = range(len(xi)) if index is None else index
+    return [Sample(xi[i], _times(xi[i].shape[0], xi[i].dtype), labels[i], subjects[i], [i]) for i in index]
+
+
+def batch_samples(xi: Sequence[torch.Tensor], labels: Sequence[str], subjects: Sequence[str], aligner,
+                  groups_per_subject: int, index: Optional[Sequence[int]] = None) -> List[Sample]:
+    """The paper's batch mode: instances grouped by (subject, class), DTW-aligned, concatenated.
+
+    Each (subject, class) cell is split, in take order, into ``groups_per_subject`` groups (fewer
+    when it has fewer instances); the members of a group are aligned to their medoid and resampled
+    to ``aligner.length`` frames, and their frames pooled with the common time axis.
+    """
+    if groups_per_subject < 1:
+        raise ConfigError("mode.groups_per_subject", f"must be >= 1, got {groups_per_subject}")
+    index = list(range(len(xi))) if index is None else list(index)
+    cells: Dict[Tuple[str, str], List[int]] = defaultdict(list)
+    for i in index:
+        cells[(subjects[i], labels[i])].append(i)
+    out: List[Sample] = []
+    for (subject, label), members in sorted(cells.items()):
+        for group in np.array_split(np.asarray(members), min(groups_per_subject, len(members))):
+            seqs = [xi[i] for i in group]
+            F = seqs[0].shape[1]
+            aligned, times = aligner.align([s.reshape(s.shape[0], F * 3) for s in seqs])
+            n, L = aligned.shape[:2]
+            out.append(Sample(aligned.reshape(n * L, F, 3).to(seqs[0].dtype), times.reshape(n * L).to(seqs[0].dtype),
+                              label, subject, [int(i) for i in group]))
+    return out
+
+
+def make_samples(mode: str, xi, labels, subjects, *, aligner=None, groups_per_subject: int = 2, index=None):
+    """:func:`individual_samples` or :func:`batch_samples` by ``mode.name``."""
+    if mode == "individual":
+        return individual_samples(xi, labels, subjects, index)
+    if mode == "batch":
+        return batch_samples(xi, labels, subjects, aligner, groups_per_subject, index)
+    raise ConfigError("mode", f"got {mode!r}; expected one of {', '.join(MODES)}")
+
+
+def encode(encoder, samples: Sequence[Sample], parts: Optional[Sequence[str]] = None) -> np.ndarray:
+    """Fit the encoder on every sample at once and return the representation vectors.
+
+    Returns
+    -------
+    ndarray, shape (n_samples, R), float64
+    """
+    X, lengths = pad_sequences([s.xi for s in samples])
+    times, _ = pad_sequences([s.times for s in samples])
+    T = X.shape[1]
+    # padding frames get time 1 and are masked by lengths anyway
+    encoder.fit_many(X, lengths, times if T else None)
+    rep = encoder.representation(parts) if parts is not None else encoder.representation()
+    return rep.detach().cpu().double().numpy()
+
+
+def confusion(y_true: Sequence[str], y_pred: Sequence[str], classes: Sequence[str]) -> np.ndarray:
+    """Confusion counts, rows = truth, columns = prediction, in ``classes`` order."""
+    idx = {c: i for i, c in enumerate(classes)}
+    M = np.zeros((len(classes), len(classes)), dtype=np.int64)
+    for t, p in zip(y_true, y_pred):
+        M[idx[t], idx[p]] += 1
+    return M
+
+
+def scores(y_true: Sequence[str], y_pred: Sequence[str], classes: Sequence[str]) -> Dict:
+    """``accuracy``, ``per_class_accuracy``, ``confusion`` (rows = truth) and ``class_names``."""
+    M = confusion(y_true, y_pred, classes)
+    support = M.sum(1)
+    per = {c: (float(M[i, i] / support[i]) if support[i] else None) for i, c in enumerate(classes)}
+    acc = float(np.trace(M) / max(M.sum(), 1))
+    return {"accuracy": acc, "per_class_accuracy": per, "confusion": M.tolist(), "class_names": list(classes)}
+
+
+class Recognizer:
+    """Raw skeleton records to action labels, as configured (skeleton, features, aligner,
+    encoder, classifier, mode).  Used by the main job, by ``task=classify`` and for timing.
+
+    Parameters
+    ----------
+    cfg : DictConfig
+        Holds at least ``skeleton``, ``features``, ``aligner``, ``encoder``, ``classifier``,
+        ``mode``, ``seed`` and ``device``.
+    registries : Registries
+    """
+
+    CONFIG_KEYS = ("skeleton", "features", "aligner", "encoder", "classifier", "mode", "seed", "device")
+
+    def __init__(self, cfg: DictConfig, registries: Registries) -> None:
+        self.cfg = OmegaConf.create({k: OmegaConf.to_container(cfg[k], resolve=True) if OmegaConf.is_config(cfg[k])
+                                     else cfg[k] for k in self.CONFIG_KEYS})
+        self.registries = registries
+        self.mode = str(self.cfg.mode.name)
+        if self.mode not in MODES:
+            raise ConfigError("mode", f"got {self.mode!r}; expected one of {', '.join(MODES)}")
+        self.extractor = registries.features.create(self.cfg.features, "features", device=self.cfg.device)
+        self.aligner = registries.aligners.create(self.cfg.aligner, "aligner", device=self.cfg.device)
+        self.classifier = None
+        self.classes_: List[str] = []
+        self.encoder_ = None
+        self.encoded_samples_: List[Dict] = []
+
+    def new_encoder(self):
+        return self.registries.encoders.create(self.cfg.encoder, "encoder", random_state=int(self.cfg.seed),
+                                               device=self.cfg.device)
+
+    def preprocess(self, records) -> List[torch.Tensor]:
+        """Shared skeleton, normalisation and features of every record: list of (T_i, F, 3)."""
+        from haul.preprocess import features_of, shared_positions
+
+        return features_of(self.extractor, shared_positions(records, self.registries, self.cfg.skeleton))
+
+    def samples(self, xi, labels, subjects, index=None) -> List[Sample]:
+        return make_samples(self.mode, xi, labels, subjects, aligner=self.aligner,
+                            groups_per_subject=int(self.cfg.mode.get("groups_per_subject", 2)), index=index)
+
+    def represent(self, samples: Sequence[Sample], *, keep: bool = False) -> np.ndarray:
+        """Representation vectors, shape (n_samples, R); ``keep`` stores the fitted encoder
+        (one model per sample and feature) and the samples' labels for :meth:`payload`."""
+        enc = self.new_encoder()
+        reps = encode(enc, samples)
+        if keep:
+            self.encoder_ = enc
+            self.encoded_samples_ = [{"label": s.label, "subject": s.subject, "members": s.members} for s in samples]
+        return reps
+
+    def fit(self, reps: np.ndarray, labels: Sequence[str], groups: Optional[Sequence[str]] = None) -> "Recognizer":
+        self.classifier = self.registries.classifiers.create(self.cfg.classifier, "classifier",
+                                                             random_state=int(self.cfg.seed))
+        self.classifier.fit(reps, list(labels), groups=groups)
+        self.classes_ = sorted(set(labels))
+        return self
+
+    def predict_reps(self, reps: np.ndarray) -> List[str]:
+        return [str(p) for p in self.classifier.predict(reps)]
+
+    def predict_records(self, records) -> List[str]:
+        """Label each raw record on its own (in batch mode: a group of one)."""
+        xi = self.preprocess(records)
+        n = len(records)
+        samples = self.samples(xi, ["?"] * n, [f"#{i}" for i in range(n)])
+        return self.predict_reps(self.represent(samples))
+
+    def payload(self) -> Dict:
+        """What :func:`haul.model_io.save_model` stores."""
+        return {"config": OmegaConf.to_container(self.cfg, resolve=True), "classifier": self.classifier,
+                "classes": list(self.classes_), "encoder": str(self.cfg.encoder.name),
+                "encoder_state": self.encoder_.state_dict() if self.encoder_ is not None else None,
+                "encoded_samples": self.encoded_samples_}
+
+    @classmethod
+    def from_payload(cls, payload: Dict, registries: Registries) -> "Recognizer":
+        name = payload.get("encoder")
+        if name not in registries.encoders:
+            known = ", ".join(registries.encoders.names())
+            raise ConfigError("model", f"the model was fitted with encoder {name!r}, which is not installed; known: {known}")
+        rec = cls(OmegaConf.create(payload["config"]), registries)
+        rec.classifier = payload["classifier"]
+        rec.classes_ = list(payload["classes"])
+        return rec

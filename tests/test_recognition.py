@@ -1,0 +1,91 @@
+"""Action-label learning on the synthetic default: accuracy floor, modes, protocols, saved model."""
+import json
+
+import numpy as np
+import pytest
+import torch
+from omegaconf import OmegaConf
+
+from haul.recognition import batch_samples, confusion, individual_samples, scores
+from tests.test_app import haul
+
+
+@pytest.fixture(scope="module")
+def default_run(tmp_path_factory):
+    tmp = tmp_path_factory.mktemp("default")
+    p = haul(f"hydra.run.dir={tmp / 'run'}", cwd=tmp)
+    return tmp / "run", json.loads((tmp / "run" / "metrics.json").read_text()), p
+
+
+def test_synthetic_default_accuracy_floor(default_run):
+    run_dir, m, p = default_run
+    assert m["accuracy"] >= 0.95, m["per_class_accuracy"]
+    assert "accuracy" in p.stdout
+    C = len(m["class_names"])
+    M = np.array(m["confusion"])
+    assert M.shape == (C, C) and M.sum() == m["test_instances"] == m["counts"]["test"]
+    assert set(m["per_class_accuracy"]) == set(m["class_names"])
+    assert m["classify_ms_per_activity"] > 0
+    assert {"load", "preprocess", "samples", "encode", "classify"} <= set(m["timings"])
+    assert m["representation"]["length"] == 4 * 10 * m["features"]["n_features"]
+    assert (run_dir / "confusion.png").stat().st_size > 1000
+
+
+def test_saved_model_classifies_new_recordings(default_run, tmp_path):
+    run_dir, m, _ = default_run
+    # write two synthetic test recordings as CSV files is not needed: the synthetic source is virtual,
+    # so classify through the API on records the model has not seen
+    from haul.data.synthetic import SyntheticSource
+    from haul.model_io import load_model
+    from haul.recognition import Recognizer
+    from haul.registry import get_registries
+
+    rec = Recognizer.from_payload(load_model(run_dir / "model.pt"), get_registries())
+    recs = [r for r in SyntheticSource(progress=False, seed=123).load() if r.subject == "6"][:20]
+    pred = rec.predict_records(recs)
+    assert np.mean([p == r.label for p, r in zip(pred, recs)]) >= 0.8
+
+
+def test_not_a_model_file_says_so(tmp_path):
+    bad = tmp_path / "model.pt"
+    torch.save({"something": 1}, bad)
+    p = haul("task=classify", f"model={bad}", f"input={tmp_path}", cwd=tmp_path, check=False)
+    assert p.returncode == 2 and "not a haul model file" in p.stderr
+
+
+def test_batch_mode_and_loso_run(tmp_path):
+    run_dir = tmp_path / "run"
+    haul(f"hydra.run.dir={run_dir}", "mode=batch", "dataset.protocol=loso", "dataset.options.n_subjects=4",
+         "dataset.options.n_reps=4", "encoder.K=5", cwd=tmp_path)
+    m = json.loads((run_dir / "metrics.json").read_text())
+    assert m["mode"] == "batch" and m["protocol"] == "loso"
+    assert [f["fold"] for f in m["folds"]] == ["1", "2", "3", "4"]
+    # 4 subjects x classes x 2 groups per (subject, class)
+    assert m["test_instances"] == 4 * len(m["class_names"]) * 2
+    assert m["accuracy"] > 0.8
+
+
+def test_batch_samples_group_by_subject_and_class():
+    class Aligner:
+        length = 7
+
+        def align(self, seqs):
+            out = torch.stack([torch.nn.functional.interpolate(s.T[None], size=7, mode="linear")[0].T for s in seqs])
+            return out, torch.linspace(0, 1, 7).expand(len(seqs), 7)
+
+    xi = [torch.randn(10 + i, 2, 3) for i in range(6)]
+    labels = ["a", "a", "a", "b", "b", "a"]
+    subjects = ["1", "1", "1", "1", "2", "2"]
+    s = batch_samples(xi, labels, subjects, Aligner(), groups_per_subject=2)
+    assert [(x.subject, x.label, x.members) for x in s] == [
+        ("1", "a", [0, 1]), ("1", "a", [2]), ("1", "b", [3]), ("2", "a", [5]), ("2", "b", [4])]
+    assert s[0].xi.shape == (14, 2, 3) and float(s[0].times.max()) == 1.0
+    ind = individual_samples(xi, labels, subjects)
+    assert len(ind) == 6 and ind[2].xi.shape[0] == 12 and float(ind[2].times[-1]) == 1.0
+
+
+def test_scores_rows_are_truth():
+    r = scores(["a", "a", "b"], ["a", "b", "b"], ["a", "b"])
+    assert r["confusion"] == [[1, 1], [0, 1]] and r["accuracy"] == pytest.approx(2 / 3)
+    assert r["per_class_accuracy"] == {"a": 0.5, "b": 1.0}
+    assert confusion([], [], ["a"]).shape == (1, 1)

@@ -9,18 +9,22 @@ covariances) with
   ``reg_covar``, k-means initialisation), and
 * a loop over :class:`gmr.GMM` when the ``gmr`` package is importable,
 
-and prints, per ``B``: wall time of each, the speed-up, the mean log-likelihood per point of
-each (scored *the same way* for all: one float64 NumPy scorer applied to every method's fitted
-parameters on the training points, averaged over models), and failed fits (exception or
-non-finite parameters / log-likelihood).
+and prints, per ``B``: wall and process-CPU time of each and the speed-ups, the mean
+log-likelihood per point of each (scored *the same way* for all: one float64 NumPy scorer
+applied to every method's fitted parameters on the training points, averaged over models),
+failed fits (exception or non-finite parameters / log-likelihood), mean EM iterations and the
+fraction of batched models that converged.  CPU time is shown because on a shared machine
+other processes inflate wall time; with one thread it is the honest cost.
 
 Usage::
 
     python benchmarks/bench_gmm.py                      # B = 40, 400, 4000, one thread
     python benchmarks/bench_gmm.py --sizes 40 400 --dtype float64 --threads 2
 
-Floors checked at the largest size: >= 15x faster than the sklearn loop, mean
-log-likelihood >= sklearn's - 0.05, zero failed fits.
+Floors checked at the largest size (exit status 1 if one fails): >= 15x faster than the
+sklearn loop in both wall and CPU time, mean log-likelihood >= sklearn's - 0.05, zero failed
+fits.  Thread pools are limited with threadpoolctl *after* importing sklearn and scipy (a pool
+loaded later would escape the limit and use every core).
 """
 from __future__ import annotations
 
@@ -240,7 +244,8 @@ def main(argv: Optional[List[str]] = None) -> int:
         run_sklearn(Xw[:2], lw[:2], args.K, args.tol, args.max_iter, args.reg_covar)
 
     have_gmr = run_gmr(Xw[:1], lw[:1], args.K, args.tol, 2, args.reg_covar) is not None
-    print(f"# BatchedGMM ({args.dtype}) vs sklearn GaussianMixture loop{' vs gmr loop' if have_gmr else ' (gmr not importable)'}")
+    others = " vs gmr loop" if have_gmr else " (gmr not importable)"
+    print(f"# BatchedGMM ({args.dtype}) vs sklearn GaussianMixture loop{others}")
     print(f"# K={args.K} D=4 full covariances, ~{args.points} points/model, tol={args.tol}, "
           f"max_iter={args.max_iter}, reg_covar={args.reg_covar}, threads={args.threads}, torch {torch.__version__}")
     print(f"# thread pools (api, threads): {pools}, torch threads {torch.get_num_threads()}")

@@ -66,11 +66,14 @@ class EncoderBase:
 @dataclass
 class GMMEncoderConfig(EncoderBase):
     name: str = "gmm"
-    init: str = "kmeans++"
+    covariance_type: str = "full"  # full | diag
+    init: str = "kmeans++"  # kmeans++ | time_bins
+    n_init: int = 1
     reg_covar: float = 1e-4
     tol: float = 1e-3
     max_iter: int = 100
-    representation: List[str] = field(default_factory=lambda: ["means"])
+    batch_size: Optional[int] = None
+    representation: List[str] = field(default_factory=lambda: ["means"])  # means, priors, covariances
 
 
 @dataclass
@@ -107,6 +110,7 @@ class ModeConfig:
 @dataclass
 class TaskConfig:
     name: str = "run"  # run | list | summary | classify
+    bic_ks: Optional[List[int]] = None  # task=run: report the mean BIC of the GMMs for each K
 
 
 @dataclass

@@ -15,6 +15,16 @@ from haul.encoders.gmm import BatchedGMM, register
 sklearn_mixture = pytest.importorskip("sklearn.mixture")
 
 
+@pytest.fixture(autouse=True, scope="module")
+def _one_thread():
+    """These are many tiny tensor programs: thread start-up dominates them on a shared
+    machine, so run the module on one intra-op thread and restore the setting after."""
+    before = torch.get_num_threads()
+    torch.set_num_threads(1)
+    yield
+    torch.set_num_threads(before)
+
+
 def trajectories(B: int, n: int = 120, seed: int = 0, noise: float = 0.01) -> torch.Tensor:
     """``B`` smooth random 3-D curves with noise as points ``(t, ξ)``; shape (B, n, 4), float64."""
     g = np.random.default_rng(seed)
@@ -341,6 +351,11 @@ def test_encoder_determinism_and_options():
     assert torch.equal(a, b)
     with pytest.raises(TypeError):
         GMMEncoder(K=4, bogus=1)
+    with pytest.raises(TypeError):
+        GMMEncoder(K=4, name="hmm")
+    # the whole Hydra ``encoder`` group can be passed as keywords
+    cfg = dict(name="gmm", K=4, init="kmeans++", reg_covar=1e-4, tol=1e-3, max_iter=100, representation=["means"])
+    assert GMMEncoder(**cfg).K == 4
     with pytest.raises(ValueError):
         GMMEncoder(K=4, init="nope")
     enc64 = GMMEncoder(K=4, dtype="float64").fit_many(X, lengths)

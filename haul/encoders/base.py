@@ -137,7 +137,8 @@ class Encoder(abc.ABC):
         ``float32`` or ``float64``.
     device : str or torch.device
     **options
-        Encoder-specific settings; unknown keys are an error.
+        Encoder-specific settings; unknown keys are an error, except ``name`` equal to the
+        class's :attr:`name` (so a whole ``encoder`` config group can be passed as keywords).
 
     Attributes
     ----------
@@ -161,6 +162,8 @@ class Encoder(abc.ABC):
         device: Union[str, torch.device] = "cpu",
         **options: Any,
     ) -> None:
+        if options.get("name", self.name) == self.name:
+            options.pop("name", None)
         if options:
             raise TypeError(f"encoder {self.name!r}: unknown options {sorted(options)}")
         if int(K) < 1:

@@ -27,6 +27,12 @@ Numerical design
   model's overall spread.  Failures are detected per model, never raised.
 * Convergence is per model (``|Δ mean log-likelihood| < tol``, as scikit-learn); a converged
   model's parameters stop changing, and the working set is compacted as models converge.
+  In float32 the mean log-likelihood is resolved to about 1e-5..1e-4, so a ``tol`` below
+  ~1e-4 needs float64.
+* Large batches are split into chunks of ``batch_size`` models of similar length, each cut to
+  its longest valid extent (cache-friendly on CPUs).  All random numbers (k-means++ seeding)
+  are drawn per model up front from a :class:`torch.Generator` seeded by ``random_state``,
+  so a model's fit does not depend on the chunking, nor on trailing padding.
 * Degenerate input does not crash or produce NaN: constant sequences (zero variance; the
   covariance is ``reg_covar``), fewer valid points than components (the extra components are
   duplicates of data points with tiny weights and keep their initial parameters), all-masked
@@ -92,6 +98,7 @@ class _Tri:
         self.sym = pos.flatten()
         self.diag = pos.diagonal().clone()
         self.offdiag = self.i != self.j
+        self.pair_list: List[Tuple[int, int]] = list(zip(self.i.tolist(), self.j.tolist()))
 
         self._mats: Dict[torch.dtype, Tuple[torch.Tensor, ...]] = {}
 
@@ -163,7 +170,7 @@ class _Frame:
         return _Frame(shift, _scale_from_var(var, reg))
 
     @staticmethod
-    def from_params(weights: torch.Tensor, means: torch.Tensor, covs: torch.Tensor, reg: float) -> "_Frame":
+    def from_params(weights: torch.Tensor, means: torch.Tensor, covs: torch.Tensor) -> "_Frame":
         """Frame of a fitted mixture (its overall mean and spread); deterministic in the params."""
         w = weights.double()
         mu = means.double()
@@ -297,15 +304,15 @@ def _coefficients(log_w: torch.Tensor, mu: torch.Tensor, L: torch.Tensor, iu: _T
                 acc = acc + Ls[i, m] * inv[m][j]
             inv[i][j] = -acc * rdiag[i]
     P: Dict[Tuple[int, int], torch.Tensor] = {}
-    for a, b in zip(iu.i.tolist(), iu.j.tolist()):
+    for a, b in iu.pair_list:
         acc = inv[b][a] * inv[b][b]
         for c in range(b + 1, D):
             acc = acc + inv[c][a] * inv[c][b]
         P[(a, b)] = acc
-    quad = [(-0.5 if a == b else -1.0) * P[(a, b)] for a, b in zip(iu.i.tolist(), iu.j.tolist())]
+    quad = [(-0.5 if a == b else -1.0) * P[(a, b)] for a, b in iu.pair_list]
     pmu = []
     for a in range(D):
-        acc = P[(0, a)] * ms[0] if a >= 0 else None
+        acc = P[(0, a)] * ms[0]
         for b in range(1, D):
             acc = acc + P[(min(a, b), max(a, b))] * ms[b]
         pmu.append(acc)
@@ -561,8 +568,7 @@ class BatchedGMM:
         Tensor, shape (B', N)
             ``log p(x_n)`` in data units (non-finite input points give non-finite values).
         """
-        lp, _ = self._log_prob(X, models)  # (B', K, N)
-        return torch.logsumexp(lp, dim=1)
+        return self._rows(X, models, lambda lp: torch.logsumexp(lp, dim=1))
 
     def predict_proba(self, X: TensorLike, models: Optional[TensorLike] = None) -> torch.Tensor:
         """Posterior probability of each component for every point.
@@ -577,13 +583,11 @@ class BatchedGMM:
         -------
         Tensor, shape (B', N, K)
         """
-        lp, _ = self._log_prob(X, models)
-        return torch.softmax(lp, dim=1).transpose(1, 2)
+        return self._rows(X, models, lambda lp: torch.softmax(lp, dim=1).transpose(1, 2))
 
     def predict(self, X: TensorLike, models: Optional[TensorLike] = None) -> torch.Tensor:
         """Most probable component of every point, shape (B', N), int64."""
-        lp, _ = self._log_prob(X, models)
-        return lp.argmax(1)
+        return self._rows(X, models, lambda lp: lp.argmax(1))
 
     def score(
         self, X: TensorLike, mask: Optional[TensorLike] = None, models: Optional[TensorLike] = None
@@ -847,6 +851,7 @@ class BatchedGMM:
         M_buf = torch.empty(idx.numel(), K, Q, dtype=dt, device=dev)
         At = _coefficients(pw["log_w"], pw["mu"], Lw, iu).to(dt)
         lb_prev = torch.full((idx.numel(),), -math.inf, dtype=torch.float64, device=dev)
+        ww64 = ww.transpose(1, 2).double()  # (Bw, N, 1)
         live = torch.ones(idx.numel(), dtype=torch.bool, device=dev)
         all_live = True
 
@@ -862,7 +867,7 @@ class BatchedGMM:
             s = lp.sum(1, keepdim=True)
             lse = torch.log(s).add_(mx)  # (Bw, 1, N) log density of every point
             lp.mul_(s.reciprocal_().mul_(ww))  # responsibilities times point weights
-            lb = torch.bmm(lse, ww.transpose(1, 2)).view(-1).double() / nw
+            lb = torch.bmm(lse.double(), ww64).view(-1) / nw  # accumulated in float64
             # ---- M-step: sufficient statistics R^T φ, then the parameters
             M = torch.bmm(lp, Ftw.transpose(1, 2), out=M_buf[:Bw])  # (Bw, K, Q)
             new = self._mstep(M, nw, rw, iu, pw)
@@ -901,7 +906,7 @@ class BatchedGMM:
                     break
                 keep = torch.nonzero(live).flatten()
                 sel = lambda t: t.index_select(0, keep)  # noqa: E731
-                idx, Ftw, ww, nw, rw = sel(idx), sel(Ftw), sel(ww), sel(nw), sel(rw)
+                idx, Ftw, ww, ww64, nw, rw = sel(idx), sel(Ftw), sel(ww), sel(ww64), sel(nw), sel(rw)
                 pw = {k: sel(v) for k, v in pw.items()}
                 Lw, lb_prev, fb_w, live = sel(Lw), sel(lb_prev), sel(fb_w), sel(live)
                 all_live = True
@@ -941,7 +946,7 @@ class BatchedGMM:
         if not hasattr(self, "means_"):
             raise RuntimeError("BatchedGMM is not fitted yet: call fit() first")
         if self._score_cache is None:
-            frame = _Frame.from_params(self.weights_, self.means_, self.covariances_, self.reg_covar)
+            frame = _Frame.from_params(self.weights_, self.means_, self.covariances_)
             mu = frame.means_in(self.means_)
             cov = frame.covs_in(self.covariances_)
             jitter0 = max(float(torch.finfo(self.dtype).eps) * 100.0, 1e-10)
@@ -951,12 +956,23 @@ class BatchedGMM:
             self._score_cache = (_coefficients(log_w, mu, L, iu).to(self.dtype), frame)
         return self._score_cache
 
-    def _log_prob(self, X: TensorLike, models: Optional[TensorLike]) -> Tuple[torch.Tensor, torch.Tensor]:
-        """``log(w_k N(x_n | k))`` in data units, shape (B', K, N), and the model indices."""
+    def _rows(self, X: TensorLike, models: Optional[TensorLike], reduce) -> torch.Tensor:
+        """Apply ``reduce`` to ``log(w_k N(x_n | k))`` (data units, (b, K, N)) chunk by chunk.
+
+        Parameters
+        ----------
+        X : Tensor, shape (B', N, D)
+        models : Tensor of int64, shape (B',), optional
+            Which fitted model scores each row; default ``arange(B)``.
+        reduce : callable
+            ``(b, K, N) tensor -> (b, ...) tensor``; the results are concatenated.
+        """
         A, frame = self._scoring_params()
-        X = torch.as_tensor(X).to(self.device, self.dtype)
-        if X.dim() != 3 or X.shape[-1] != self.means_.shape[-1]:
-            raise ValueError(f"X must have shape (B, N, {self.means_.shape[-1]}), got {tuple(X.shape)}")
+        X = torch.as_tensor(X)
+        X = X.to(self.device, torch.float64 if X.dtype == torch.float64 else self.dtype)
+        D = self.means_.shape[-1]
+        if X.dim() != 3 or X.shape[-1] != D:
+            raise ValueError(f"X must have shape (B, N, {D}), got {tuple(X.shape)}")
         B = self.means_.shape[0]
         if models is None:
             if X.shape[0] != B:
@@ -966,21 +982,21 @@ class BatchedGMM:
             idx = torch.as_tensor(models, dtype=torch.long, device=self.device).flatten()
             if idx.numel() != X.shape[0]:
                 raise ValueError(f"models has {idx.numel()} entries for {X.shape[0]} rows of X")
-        fr = frame.index(idx)
-        iu = _tri(X.shape[-1], X.device)
-        Ft = _features_t(fr.points(X, self.dtype), iu)
-        lp = torch.bmm(A[idx], Ft)
-        lp = lp - fr.log_det().to(self.dtype)[:, None, None]
-        return lp, idx
+            if idx.numel() and (int(idx.min()) < 0 or int(idx.max()) >= B):
+                raise ValueError(f"models must index the {B} fitted models")
+        iu = _tri(D, X.device)
+        bs = self._batch_size(X.shape[0])
+        out = []
+        for s in range(0, X.shape[0], bs):
+            ix = idx[s:s + bs]
+            fr = frame.index(ix)
+            Ft = _features_t(fr.points(X[s:s + bs], self.dtype), iu)  # (b, Q, N)
+            lp = torch.bmm(A[ix], Ft).sub_(fr.log_det().to(self.dtype)[:, None, None])
+            out.append(reduce(lp))
+        return torch.cat(out, 0)
 
 
 # ------------------------------------------------------------------------------ init helpers
-def _sqdist(X: torch.Tensor, C: torch.Tensor) -> torch.Tensor:
-    """Squared distances, ``X`` (B, N, D), ``C`` (B, M, D) -> (B, M, N), clamped at 0."""
-    d = (C * C).sum(-1)[..., None] - 2.0 * torch.bmm(C, X.transpose(1, 2)) + (X * X).sum(-1)[:, None, :]
-    return d.clamp_min_(0.0)
-
-
 def _nearest(X: torch.Tensor, C: torch.Tensor, out: Optional[torch.Tensor] = None) -> torch.Tensor:
     """Index of the nearest centre for every point.
 
@@ -1033,7 +1049,9 @@ def _sample(weights: torch.Tensor, u: torch.Tensor) -> torch.Tensor:
     return idx.clamp_(max=weights.shape[1] - 1)
 
 
-def _kmeans(X: torch.Tensor, w: torch.Tensor, K: int, n_iter: int, u: torch.Tensor) -> Tuple[torch.Tensor, torch.Tensor]:
+def _kmeans(
+    X: torch.Tensor, w: torch.Tensor, K: int, n_iter: int, u: torch.Tensor
+) -> Tuple[torch.Tensor, torch.Tensor]:
     """Batched weighted k-means: greedy k-means++ seeding, then Lloyd iterations.
 
     Parameters

@@ -45,6 +45,19 @@ def classify_ms(rec: Recognizer, records, limit: int = 40) -> float:
     return float(np.median(times)) if times else float("nan")
 
 
+def bic_per_k(rec: Recognizer, samples, ks) -> dict:
+    """Mean BIC of the per-(sample, feature) GMMs over (t, ξ) for each K (lower is better)."""
+    from haul.align.dtw import pad_sequences
+    from haul.encoders.base import sequence_points
+    from haul.encoders.gmm import select_k_bic
+
+    X, lengths = pad_sequences([s.xi for s in samples])
+    times, _ = pad_sequences([s.times for s in samples])
+    P, mask, _ = sequence_points(X, lengths, times)
+    e = rec.cfg.encoder
+    return select_k_bic(P, mask, ks, reg_covar=float(e.get("reg_covar", 1e-4)), random_state=int(rec.cfg.seed))
+
+
 def run(ctx: RunContext) -> None:
     cfg = ctx.cfg
     ds = load_and_summarise(ctx)
@@ -76,6 +89,10 @@ def run(ctx: RunContext) -> None:
     ctx.metrics["representation"] = {"encoder": cfg.encoder.name, "K": int(cfg.encoder.K), "length": int(reps.shape[1]),
                                      "samples": len(samples)}
     ctx.log.info("representation: %d samples x %d values", *reps.shape)
+    if cfg.task.get("bic_ks"):
+        with ctx.timer("bic"):
+            ctx.metrics["bic"] = bic_per_k(rec, samples, list(cfg.task.bic_ks))
+        ctx.echo("mean BIC per K: " + ", ".join(f"K={k}: {v:.1f}" for k, v in ctx.metrics["bic"].items()))
     s_labels = [s.label for s in samples]
     s_subj = np.array([s.subject for s in samples])
     truth, pred, per_fold = [], [], []

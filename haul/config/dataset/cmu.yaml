@@ -9,4 +9,4 @@ classes: null
 train_subjects: null
 test_subjects: null
 options:
-  downsample: 4
+  downsample: 4     # 120 Hz -> 30 Hz

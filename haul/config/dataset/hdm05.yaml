@@ -9,5 +9,6 @@ root: ${oc.env:HAUL_DATA_DIR,data}/hdm05
 classes: null
 train_subjects: [bd, bk, dg]
 test_subjects: [mm, tr]
+min_frames: 8     # at 30 Hz; the shortest HDM05 take has 56 frames at 120 Hz
 options:
-  downsample: 4
+  downsample: 4     # 120 Hz -> 30 Hz

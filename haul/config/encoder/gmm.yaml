@@ -4,8 +4,11 @@ defaults:
   - _self_
 name: gmm
 K: 10
-init: kmeans++
+covariance_type: full   # full | diag
+init: kmeans++          # kmeans++ | time_bins
+n_init: 1
 reg_covar: 1.0e-4
 tol: 1.0e-3
 max_iter: 100
-representation: [means]
+batch_size: null        # models per EM call (null: automatic chunks)
+representation: [means] # parts of the SVM input: means (Eq. 6), priors, covariances

@@ -89,3 +89,19 @@ def test_scores_rows_are_truth():
     assert r["confusion"] == [[1, 1], [0, 1]] and r["accuracy"] == pytest.approx(2 / 3)
     assert r["per_class_accuracy"] == {"a": 0.5, "b": 1.0}
     assert confusion([], [], ["a"]).shape == (1, 1)
+
+
+def test_joblib_sweep_and_tables(tmp_path):
+    sweep = tmp_path / "sweep"
+    haul("-m", f"hydra.sweep.dir={sweep}", "hydra/launcher=joblib", "hydra.launcher.n_jobs=2",
+         "encoder.K=3,5", "mode=individual,batch", "dataset.options.n_subjects=3", "dataset.options.n_reps=2",
+         "dataset.train_subjects=[1,2]", "dataset.test_subjects=[3]", cwd=tmp_path)
+    runs = sorted(sweep.glob("*/metrics.json"))
+    assert len(runs) == 4
+    ms = [json.loads(p.read_text()) for p in runs]
+    assert {(m["mode"], m["representation"]["K"]) for m in ms} == {
+        ("individual", 3), ("individual", 5), ("batch", 3), ("batch", 5)}
+    from haul.tables import main
+
+    assert main([str(sweep)]) == 0
+    assert "| Individual mode |" in (sweep / "accuracy_table.md").read_text()

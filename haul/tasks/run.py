@@ -64,8 +64,9 @@ def run(ctx: RunContext) -> None:
     fold_list = folds(ds, cfg.dataset)
     train_subj = sorted({s for _, tr, _ in fold_list for s in tr})
     test_subj = sorted({s for _, _, te in fold_list for s in te})
-    n_train = sum(r.subject in set(fold_list[0][1]) for r in ds.records)
-    n_test = sum(r.subject in set(fold_list[0][2]) for r in ds.records)
+    # for loso every subject is both trained on and tested (in different folds)
+    n_train = sum(r.subject in set(train_subj) for r in ds.records)
+    n_test = sum(r.subject in set(test_subj) for r in ds.records)
     ctx.metrics.update({
         "dataset": ds.name, "mode": cfg.mode.name, "protocol": cfg.dataset.protocol, "classes": ds.classes,
         "counts": {"total": len(ds), "train": n_train, "test": n_test},

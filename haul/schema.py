@@ -93,7 +93,23 @@ class SVMConfig(ClassifierBase):
 
 @dataclass
 class RobotConfig:
+    """``robot``: the embodiment (``name: null`` skips the robot stage)."""
+
     name: Optional[str] = None
+
+
+@dataclass
+class NaoConfig(RobotConfig):
+    """``robot=nao``: haul's own NAO H25 V5 (see haul/config/robot/nao.yaml for the values)."""
+
+    name: Optional[str] = "nao"
+    joints: List[str] = field(default_factory=list)
+    limits: Dict[str, List[float]] = field(default_factory=dict)
+    coupling: Dict[str, str] = field(default_factory=dict)
+    keypoints: Dict[str, str] = field(default_factory=dict)
+    keypoint_offsets: Dict[str, List[float]] = field(default_factory=dict)
+    limb_lengths: Dict[str, float] = field(default_factory=dict)
+    ik: Dict[str, Any] = field(default_factory=dict)
 
 
 @dataclass
@@ -114,6 +130,17 @@ class TaskConfig:
 
 
 @dataclass
+class TrajectoryConfig:
+    """``trajectory``: motion-trajectory learning (per-class incremental GMMs, GMR, joints)."""
+
+    enabled: bool = True
+    covariance: str = "paper"  # paper (Eq. 9) | total (law of total covariance)
+    curve_demos: int = 12  # demos per class in the generalisation curves (the paper used 12)
+    plot_features: int = 3  # features drawn in each GMR picture
+    plot_classes: int = 3  # classes drawn (GMR picture and animated GIF); -1: all
+
+
+@dataclass
 class HaulConfig:
     """The primary config.  ``dataset`` defaults to the embedded synthetic dataset;
     ``+dataset=NAME`` merges a packaged dataset option over it."""
@@ -128,12 +155,14 @@ class HaulConfig:
     playback: Any = MISSING
     mode: Any = MISSING
     task: Any = MISSING
+    trajectory: TrajectoryConfig = field(default_factory=TrajectoryConfig)
     seed: int = 0
     device: str = "cpu"
     threads: int = 1
     progress: bool = True
     model: Optional[str] = None  # task=classify: a model.pt from a run folder
     input: Optional[str] = None  # task=classify: a file or folder of recordings
+    action: Optional[str] = None  # task=imitate: only this class
 
 
 #: ConfigStore entries: (group, name, node).  Group options extend ``<group>/<name>``.
@@ -148,6 +177,7 @@ SCHEMAS = [
     ("classifier", "classifier_schema", ClassifierBase),
     ("classifier", "svm_schema", SVMConfig),
     ("robot", "robot_schema", RobotConfig),
+    ("robot", "nao_schema", NaoConfig),
     ("playback", "playback_schema", PlaybackConfig),
     ("mode", "mode_schema", ModeConfig),
     ("task", "task_schema", TaskConfig),

@@ -12,9 +12,12 @@ import numpy as np
 
 from haul.data.dataset import Dataset, split
 from haul.errors import ConfigError
+from haul.features.limb_diff import LimbDifference
 from haul.model_io import save_model
 from haul.plots import confusion_png
+from haul.preprocess import features_of, shared_positions
 from haul.recognition import Recognizer, scores
+from haul.tasks.imitate import learn_and_generate
 from haul.tasks.context import RunContext
 from haul.tasks.summary import load_and_summarise
 
@@ -75,14 +78,28 @@ def run(ctx: RunContext) -> None:
     })
     rec = Recognizer(cfg, ctx.registries)
     with ctx.timer("preprocess"):
-        xi = rec.preprocess(ds.records)
+        pos = shared_positions(ds.records, ctx.registries, cfg.skeleton)
+        xi = features_of(rec.extractor, pos)
     ctx.metrics["features"] = {"name": cfg.features.name, "n_features": int(xi[0].shape[1]) if xi else 0,
                                "names": list(getattr(rec.extractor, "names", []))}
-    labels = [r.label for r in ds.records]
-    subjects = [r.subject for r in ds.records]
     if len(ds.classes) < 2:
         ctx.echo(f"{ds.name}: {len(ds)} instances of {len(ds.classes)} class(es); action-label learning needs 2 or more")
-        return
+    else:
+        learn_labels(ctx, ds, rec, xi, fold_list, train_subj, test_subj)
+    if cfg.trajectory.enabled and ds.records:
+        ext = rec.extractor
+        if not isinstance(ext, LimbDifference):  # trajectories are generated in the paper's ξ space
+            ext = LimbDifference(device=cfg.device)
+            with ctx.timer("preprocess"):
+                xi = features_of(ext, pos)
+        learn_and_generate(ctx, ds, xi, pos, ext.names, [list(p) for p in ext.pairs])
+
+
+def learn_labels(ctx: RunContext, ds, rec: Recognizer, xi, fold_list, train_subj, test_subj) -> None:
+    """Samples per mode, representations, SVM per fold, evaluation, confusion PNG, model.pt."""
+    cfg = ctx.cfg
+    labels = [r.label for r in ds.records]
+    subjects = [r.subject for r in ds.records]
     with ctx.timer("samples"):
         samples = rec.samples(xi, labels, subjects)
     with ctx.timer("encode"):

@@ -145,7 +145,8 @@ class Registries:
 
     def __init__(self) -> None:
         self._by_kind = {kind: Registry(kind) for kind in KINDS}
-        self.plugins: List[Tuple[str, str]] = []  # (distribution or entry point name, value)
+        self.plugins: List[Tuple[str, str]] = []  # (entry point name, value) of loaded plugins
+        self.failed_plugins: List[Tuple[str, str]] = []  # (entry point name, message)
 
     def __getattr__(self, kind: str) -> Registry:
         by_kind = self.__dict__.get("_by_kind", {})
@@ -169,8 +170,11 @@ def plugin_entry_points() -> List[importlib.metadata.EntryPoint]:
 def _load_plugin(reg: Registries, ep: importlib.metadata.EntryPoint) -> None:
     try:
         fn: Callable[[Registries], None] = ep.load()
-    except Exception as exc:  # a broken plugin must say which one it is
-        raise RegistryError(f"plugin {ep.name!r} ({ep.value}) failed to import: {exc}") from exc
+    except Exception as exc:  # a broken install must not take haul down: say which one, go on
+        msg = f"plugin {ep.name!r} ({ep.value}) failed to import and is skipped: {type(exc).__name__}: {exc}"
+        log.warning("%s", msg)
+        reg.failed_plugins.append((ep.name, msg))
+        return
     if not callable(fn):
         raise RegistryError(f"plugin {ep.name!r}: entry point {ep.value} must name a register(registries) function")
     fn(_Scoped(reg, f"plugin {ep.name!r}"))

@@ -114,6 +114,7 @@ def test_forward_kinematics_agrees_with_reference_urdf():
 # --- metadata and config ----------------------------------------------------------------------
 def test_yaml_mirrors_the_module_metadata():
     cfg = yaml.safe_load(YAML.read_text())
+    assert cfg.pop("defaults") == ["nao_schema", "_self_"]  # typed by haul.schema.NaoConfig
     meta = metadata()
     assert cfg["name"] == "nao"
     assert set(cfg) == set(meta)

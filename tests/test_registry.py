@@ -53,3 +53,16 @@ def test_a_plugin_clashing_with_core_is_refused(monkeypatch):
 def test_unknown_kind_is_an_attribute_error():
     with pytest.raises(AttributeError, match="no registry kind"):
         Registries().widgets
+
+
+def test_a_plugin_that_fails_to_import_is_skipped_with_a_warning(monkeypatch, caplog):
+    import importlib.metadata as md
+
+    from haul import registry
+
+    ep = md.EntryPoint(name="broken", value="no_such_module_xyz:register", group=registry.ENTRY_POINT_GROUP)
+    monkeypatch.setattr(registry, "plugin_entry_points", lambda: [ep])
+    reg = build_registries()
+    assert reg.plugins == [] and reg.failed_plugins[0][0] == "broken"
+    assert "plugin 'broken' (no_such_module_xyz:register) failed to import" in caplog.text
+    assert "msr" in reg.sources

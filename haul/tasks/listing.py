@@ -18,6 +18,8 @@ def format_registries(reg) -> str:
         lines.append("plugins: " + ", ".join(f"{n} ({v})" for n, v in reg.plugins))
     else:
         lines.append("plugins: none installed")
+    for _, msg in reg.failed_plugins:
+        lines.append(f"FAILED {msg}")
     return "\n".join(lines)
 
 

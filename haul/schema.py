@@ -118,6 +118,26 @@ class PlaybackConfig:
 
 
 @dataclass
+class DartPlaybackConfig(PlaybackConfig):
+    """``playback=dart``: replay joint trajectories in DART with a fixed torso."""
+
+    name: Optional[str] = "dart"
+    mode: str = "velocity"  # kinematic | velocity
+    time_step: float = 0.005
+    fixed_torso: bool = True
+    actuator: str = "servo"  # servo | velocity
+    gain: Optional[float] = None
+    gravity: bool = True
+    enforce_limits: bool = True
+    limit_tolerance: float = 1e-3
+    coupling: str = "command"  # command | mimic
+    render: bool = False
+    render_size: List[int] = field(default_factory=lambda: [480, 480])
+    max_frames: int = 60
+    viewer_timeout: float = 120.0
+
+
+@dataclass
 class ModeConfig:
     name: str = "individual"  # individual | batch
     groups_per_subject: int = 2
@@ -179,6 +199,7 @@ SCHEMAS = [
     ("robot", "robot_schema", RobotConfig),
     ("robot", "nao_schema", NaoConfig),
     ("playback", "playback_schema", PlaybackConfig),
+    ("playback", "dart_schema", DartPlaybackConfig),
     ("mode", "mode_schema", ModeConfig),
     ("task", "task_schema", TaskConfig),
 ]

@@ -75,3 +75,24 @@ def test_wrong_model_file_says_so(imitate_run, tmp_path):
     assert p.returncode == 2 and "'hmm'" in p.stderr
     p = haul("task=imitate", f"model={imitate_run / 'generalisation.json'}", *SMALL, cwd=tmp_path, check=False)
     assert p.returncode == 2 and "not a haul trajectory file" in p.stderr
+
+
+def test_robot_stage_outputs(imitate_run):
+    """The default robot (nao) and playback (dart) turn every generated class into robot files."""
+    from haul.robots.export import load_naoqi_json
+    from haul.robots.nao import LIMITS
+
+    m = json.loads((imitate_run / "metrics.json").read_text())
+    r = m["robot"]
+    assert r["name"] == "nao" and r["playback"] == "dart" and r["ik_violations_after"] == 0
+    assert r["ik_error_after_mean_m"] <= r["ik_error_before_mean_m"]
+    for c, v in r["classes"].items():
+        assert v["ik"]["violations_after"] == 0
+        assert v["playback"]["frames"] == v["frames"]
+        j = load_naoqi_json(imitate_run / "robot" / f"{c}_naoqi.json")
+        assert len(j["names"]) == 26 and all(len(a) == v["frames"] for a in j["angleLists"])
+        for name, angles in zip(j["names"], j["angleLists"]):
+            lo, hi = LIMITS[name]
+            assert lo - 1e-6 <= min(angles) and max(angles) <= hi + 1e-6
+        assert (imitate_run / "robot" / f"{c}.csv").is_file()
+    assert Image.open(imitate_run / "robot" / "sit_down.gif").n_frames > 10

@@ -169,6 +169,7 @@ def test_registration_and_registry_errors_name_the_key():
     register(reg)
     assert reg.robots.get("nao") is NaoRobot
     cfg = yaml.safe_load(YAML.read_text())
+    cfg.pop("defaults")  # Hydra's defaults list; composition removes it
     r = reg.robots.create(cfg, "robot", dtype=torch.float64, device="cpu")
     assert isinstance(r, NaoRobot) and r.dtype == torch.float64
     cfg["keypoints"]["wrist_r"] = "RWrist"

@@ -7,8 +7,8 @@ defaults:
   - aligner: dtw
   - encoder: gmm
   - classifier: svm
-  - robot: none
-  - playback: none
+  - robot: nao
+  - playback: dart
   - mode: individual
   - task: run
   - _self_

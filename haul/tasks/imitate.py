@@ -20,6 +20,7 @@ from haul.features.limb_diff import LimbDifference
 from haul.imitation import TrajectoryLearner
 from haul.skeleton.models import SHARED
 from haul.tasks.context import RunContext
+from haul.tasks.perform import perform
 from haul.trajectory.generalisation import generalisation_curves
 from haul.trajectory.incremental import align_demos
 
@@ -57,6 +58,7 @@ def learn_and_generate(ctx: RunContext, ds, xi: List[torch.Tensor], positions: L
                                        random_state=int(cfg.seed), device=cfg.device) if xi_by else {}
     fps = float(np.median([r.fps for r in ds.records])) if ds.records else 30.0
     out: Dict[str, Dict] = {}
+    generated: Dict[str, Dict] = {}
     with ctx.timer("trajectory_generate"):
         for i, c in enumerate(classes):
             g = learner.generate(c)
@@ -70,6 +72,8 @@ def learn_and_generate(ctx: RunContext, ds, xi: List[torch.Tensor], positions: L
                     "body frame x forward / y left / z up", "time": "normalised [0, 1]",
                     "duration_s_typical": float(np.median([x.shape[0] for x in xi_by.get(c, [])] or [learner.length]) / fps)}
             ctx.outputs.write_json(f"trajectories/{name}.json", meta)
+            generated[c] = {"joints": g["joints"], "file_stem": name,
+                            "fps": learner.length / max(meta["duration_s_typical"], 1e-3)}
             cls_curve = curves.get("classes", {}).get(c, {})
             ill = cls_curve.get("inverse_log_likelihood")
             ms = learner.update_ms.get(c, [])
@@ -87,7 +91,7 @@ def learn_and_generate(ctx: RunContext, ds, xi: List[torch.Tensor], positions: L
                              aligned.cpu().numpy(), feature_names, max_features=int(tcfg.plot_features),
                              title=f"{ds.name} {c}: GMR mean ± 2σ over {aligned.shape[0]} aligned demos")
             skeleton_gif(ctx.outputs.path(f"trajectories/{name}.gif"), g["joints"],
-                         fps=learner.length / max(meta["duration_s_typical"], 1e-3), title=f"{ds.name}: {c}")
+                         fps=generated[c]["fps"], title=f"{ds.name}: {c}")
     if curves:
         ctx.outputs.write_json("generalisation.json", curves)
         generalisation_png(ctx.outputs.path("generalisation.png"), curves, title=f"{ds.name}: inverse log-likelihood")
@@ -101,6 +105,7 @@ def learn_and_generate(ctx: RunContext, ds, xi: List[torch.Tensor], positions: L
         "reproduction_rmse_mean": float(np.mean(rmses)) if rmses else None,
         "generalisation_average": curves.get("average"),
     }
+    perform(ctx, generated)
     ctx.echo(f"{ds.name}: trajectories of {len(classes)} classes learned incrementally "
              f"({ctx.metrics['trajectory']['update_ms_per_demo_median'] or 0:.1f} ms per added demo, median); "
              f"reproduction RMSE {ctx.metrics['trajectory']['reproduction_rmse_mean'] or float('nan'):.4f} body heights")

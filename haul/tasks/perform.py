@@ -1,0 +1,74 @@
+"""The robot stage: generated joint positions → robot IK → DART playback → files a robot can run.
+
+For every generated class it writes ``robot/<class>_naoqi.json`` (for NAOqi's
+``ALMotion.angleInterpolation(names, angleLists, timeLists, True)``), ``robot/<class>.csv``
+(one column per joint) and ``robot/<class>_q.npy``; for the first ``trajectory.plot_classes``
+classes ``robot/<class>.gif`` (robot next to the human skeleton).  ``metrics.json`` gains
+``robot``: per class the IK report (keypoint error before/after refinement, limit violations)
+and the playback report (tracking error, limit violations, timing).
+"""
+from __future__ import annotations
+
+import io
+import warnings
+from typing import Dict
+
+import numpy as np
+
+from haul.errors import HaulError
+from haul.tasks.context import RunContext
+
+
+def perform(ctx: RunContext, generated: Dict[str, Dict]) -> None:
+    """Run the robot stage on ``{class: {"joints": (L,16,3), "fps": float, ...}}``."""
+    from haul.robots import export
+    from haul.robots.plots import robot_gif
+
+    cfg = ctx.cfg
+    if not cfg.robot.get("name") or not generated:
+        return
+    with ctx.timer("robot_build"):
+        robot = ctx.registries.robots.create(cfg.robot, "robot", device=cfg.device)
+        player = ctx.registries.playback.create(cfg.playback, "playback") if cfg.playback.get("name") else None
+    out: Dict[str, Dict] = {}
+    for i, (label, g) in enumerate(generated.items()):
+        P, fps = np.asarray(g["joints"], dtype=np.float32), float(g["fps"])
+        if not np.isfinite(P).all():
+            raise HaulError(f"robot stage: the generated trajectory of {label!r} holds NaN/inf; nothing to perform")
+        name = g["file_stem"]
+        with ctx.timer("robot_ik"):
+            q, report = robot.ik(P)
+        q = q.detach().cpu().numpy()
+        entry = {"ik": report.to_dict(), "fps": fps, "frames": int(q.shape[0])}
+        buf = io.BytesIO()
+        np.save(buf, q)
+        ctx.outputs.path(f"robot/{name}_q.npy").write_bytes(buf.getvalue())
+        with ctx.timer("robot_export"), warnings.catch_warnings(record=True) as caught:
+            warnings.simplefilter("always")
+            limits = getattr(robot, "limits", None)
+            coupling = getattr(robot, "coupling", None)
+            export.naoqi_json(ctx.outputs.path(f"robot/{name}_naoqi.json"), robot.joint_names, q, fps,
+                              limits=limits, coupling=coupling, metadata={"class": label, "robot": cfg.robot.name})
+            export.csv(ctx.outputs.path(f"robot/{name}.csv"), robot.joint_names, q, fps, limits=limits, coupling=coupling)
+        entry["export_warnings"] = [str(w.message) for w in caught]
+        if player is not None:
+            with ctx.timer("robot_playback"):
+                res = player.play(robot, q, fps)
+            entry["playback"] = res.to_dict()
+        if cfg.trajectory.plot_classes < 0 or i < cfg.trajectory.plot_classes:
+            with ctx.timer("robot_gif"):
+                robot_gif(ctx.outputs.path(f"robot/{name}.gif"), robot, q, robot.scale_human(P).cpu().numpy()
+                          if hasattr(robot, "scale_human") else None, fps=fps, title=f"{cfg.robot.name}: {label}")
+        out[label] = entry
+    ik_after = [v["ik"]["error_after_mean"] for v in out.values()]
+    ik_before = [v["ik"]["error_before_mean"] for v in out.values()]
+    violations = sum(int(v["ik"]["violations_after"]) for v in out.values())
+    ctx.metrics["robot"] = {
+        "name": cfg.robot.name, "playback": cfg.playback.get("name"), "classes": out,
+        "ik_error_before_mean_m": float(np.mean(ik_before)), "ik_error_after_mean_m": float(np.mean(ik_after)),
+        "ik_violations_after": violations,
+    }
+    ctx.echo(f"robot {cfg.robot.name}: {len(out)} joint trajectories, IK keypoint error "
+             f"{1000 * np.mean(ik_before):.1f} -> {1000 * np.mean(ik_after):.1f} mm after refinement, "
+             f"{violations} limit violations" + (f"; played back in {cfg.playback.name}" if player is not None else "")
+             + "; files in robot/")

@@ -48,6 +48,19 @@ class FeaturesConfig:
 
 
 @dataclass
+class CombinedFeaturesConfig(FeaturesConfig):
+    """``features=combined``: ξ plus joint positions, hand-to-hand, arm velocities, bone directions."""
+
+    name: str = "combined"
+    eps: float = 1e-6
+    positions: Any = None  # null = default list, [] = block off, [[a, b], ...] or a list name
+    hands: Any = None
+    velocities: Any = None
+    directions: Any = None
+    velocity_scale: float = 1.0
+
+
+@dataclass
 class AlignerConfig:
     name: str = "dtw"
     length: int = 200
@@ -69,11 +82,11 @@ class GMMEncoderConfig(EncoderBase):
     covariance_type: str = "full"  # full | diag
     init: str = "kmeans++"  # kmeans++ | time_bins
     n_init: int = 1
-    reg_covar: float = 1e-4
+    reg_covar: float = 1e-2
     tol: float = 1e-3
     max_iter: int = 100
     batch_size: Optional[int] = None
-    representation: List[str] = field(default_factory=lambda: ["means"])  # means, priors, covariances
+    representation: List[str] = field(default_factory=lambda: ["means", "priors", "covariances"])
 
 
 @dataclass
@@ -84,8 +97,9 @@ class ClassifierBase:
 @dataclass
 class SVMConfig(ClassifierBase):
     name: str = "svm"
-    C: float = 10.0
-    gamma: str = "scale"
+    C: float = 1000.0
+    gamma: str = "scale"  # scale | auto | a number
+    gamma_factor: float = 0.003
     grid_search: bool = False
     C_grid: List[float] = field(default_factory=lambda: [1.0, 10.0, 100.0])
     gamma_grid: List[str] = field(default_factory=lambda: ["scale"])
@@ -191,6 +205,7 @@ SCHEMAS = [
     ("dataset", "dataset_schema", DatasetConfig),
     ("skeleton", "skeleton_schema", SkeletonConfig),
     ("features", "features_schema", FeaturesConfig),
+    ("features", "combined_schema", CombinedFeaturesConfig),
     ("aligner", "aligner_schema", AlignerConfig),
     ("encoder", "encoder_schema", EncoderBase),
     ("encoder", "gmm_schema", GMMEncoderConfig),

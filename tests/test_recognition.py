@@ -27,7 +27,8 @@ def test_synthetic_default_accuracy_floor(default_run):
     assert set(m["per_class_accuracy"]) == set(m["class_names"])
     assert m["classify_ms_per_activity"] > 0
     assert {"load", "preprocess", "samples", "encode", "classify"} <= set(m["timings"])
-    assert m["representation"]["length"] == 4 * 10 * m["features"]["n_features"]
+    # means (4), prior (1) and covariance terms (10) of K = 10 components per feature
+    assert m["representation"]["length"] == 10 * (4 + 1 + 10) * m["features"]["n_features"]
     assert (run_dir / "confusion.png").stat().st_size > 1000
 
 

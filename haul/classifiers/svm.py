@@ -28,7 +28,11 @@ class SVMClassifier:
     C : float
         Regularisation strength.
     gamma : {"scale", "auto"} or float
-        RBF kernel width.
+        RBF kernel width.  ``scale`` is scikit-learn's ``1 / (R * var)`` of the standardised
+        inputs and ``auto`` is ``1 / R``, both resolved at fit time and multiplied by
+        ``gamma_factor``, so the width follows the representation length ``R``.
+    gamma_factor : float
+        Multiplies a ``scale``/``auto`` gamma (also every such entry of ``gamma_grid``).
     grid_search : bool
         Choose C and gamma from ``C_grid`` x ``gamma_grid`` by cross-validation grouped by
         subject (``groups`` in :meth:`fit`), so no subject is in both folds.
@@ -44,6 +48,7 @@ class SVMClassifier:
         C: float = 10.0,
         gamma="scale",
         *,
+        gamma_factor: float = 1.0,
         grid_search: bool = False,
         C_grid: Sequence[float] = (1.0, 10.0, 100.0),
         gamma_grid: Sequence = ("scale",),
@@ -52,6 +57,7 @@ class SVMClassifier:
     ) -> None:
         self.C = float(C)
         self.gamma = _gamma(gamma)
+        self.gamma_factor = float(gamma_factor)
         self.grid_search = bool(grid_search)
         self.C_grid = [float(c) for c in C_grid]
         self.gamma_grid = [_gamma(g) for g in gamma_grid]
@@ -75,13 +81,14 @@ class SVMClassifier:
         """
         X = np.asarray(X, dtype=np.float64)
         y = np.asarray(y)
+        gamma, grid = self._resolve(self.gamma, X), [self._resolve(g, X) for g in self.gamma_grid]
         if self.grid_search:
             n_groups = len(set(groups)) if groups is not None else 0
             if n_groups >= 2:
                 cv = GroupKFold(n_splits=min(n_groups, 5))
                 search = GridSearchCV(
-                    self._pipeline(self.C, self.gamma),
-                    {"svc__C": self.C_grid, "svc__gamma": self.gamma_grid},
+                    self._pipeline(self.C, gamma),
+                    {"svc__C": self.C_grid, "svc__gamma": grid},
                     cv=cv,
                     n_jobs=1,
                 )
@@ -90,10 +97,21 @@ class SVMClassifier:
                 self.model_ = search.best_estimator_
                 log.info("svm grid search: best %s (cv accuracy %.4f)", self.best_params_, search.best_score_)
                 return self
-            log.warning("svm grid search needs samples from at least 2 subjects; using C=%s gamma=%s", self.C, self.gamma)
-        self.model_ = self._pipeline(self.C, self.gamma).fit(X, y)
-        self.best_params_ = {"C": self.C, "gamma": self.gamma}
+            log.warning("svm grid search needs samples from at least 2 subjects; using C=%s gamma=%s", self.C, gamma)
+        self.model_ = self._pipeline(self.C, gamma).fit(X, y)
+        self.best_params_ = {"C": self.C, "gamma": gamma}
         return self
+
+    def _resolve(self, gamma, X: np.ndarray) -> float:
+        """A float gamma: ``scale``/``auto`` computed on the standardised ``X`` times ``gamma_factor``."""
+        if not isinstance(gamma, str):
+            return float(gamma)
+        R = max(X.shape[1], 1)
+        if gamma == "auto":
+            return self.gamma_factor / R
+        Xs = StandardScaler().fit_transform(X) if len(X) > 1 else X
+        var = float(Xs.var())
+        return self.gamma_factor / (R * var) if var > 0 else self.gamma_factor / R
 
     def predict(self, X: np.ndarray) -> np.ndarray:
         """Labels, shape (n_samples,)."""

@@ -3,7 +3,7 @@
 defaults:
   - haul_schema
   - skeleton: shared
-  - features: limb_diff
+  - features: combined
   - aligner: dtw
   - encoder: gmm
   - classifier: svm

@@ -1,5 +1,9 @@
 # MSR Action3D (Li et al., CVPR-W 2010): aXX_sYY_eZZ_skeleton3D.txt, 20 joints in its own order.
 # Cross-subject protocol: train 1,3,5,7,9, test 2,4,6,8,10.
+# All 20 actions: 55.6 % with the default pipeline; 81.5 % with the configuration chosen by
+# leave-one-subject-out CV on the training subjects (experiments/msr_action3d_cv.py):
+#   features=combined encoder.reg_covar=0.01 'encoder.representation=[means,priors,covariances]'
+#   classifier.C=1000 classifier.gamma=5.882352941176471e-07   (= 0.003 / R, R = 5100)
 defaults:
   - dataset_schema
   - _self_

@@ -7,8 +7,8 @@ K: 10
 covariance_type: full   # full | diag
 init: kmeans++          # kmeans++ | time_bins
 n_init: 1
-reg_covar: 1.0e-4
+reg_covar: 1.0e-2        # chosen by LOSO cross-validation on MSR Action3D's training subjects
 tol: 1.0e-3
 max_iter: 100
 batch_size: null        # models per EM call (null: automatic chunks)
-representation: [means] # parts of the SVM input: means (Eq. 6), priors, covariances
+representation: [means, priors, covariances]  # SVM input: means (Eq. 6) and optionally priors, covariances

@@ -1,0 +1,825 @@
+"""A generic humanoid embodiment read from a URDF (registry name ``urdf_humanoid``).
+
+:class:`UrdfHumanoid` has the interface of haul's :class:`haul.robots.nao.NaoRobot`: it maps
+shared-skeleton joint positions ``(T, 16, 3)`` to joint angles ``(T, n_joints)``
+(:meth:`~UrdfHumanoid.ik`) and back to keypoints (:meth:`~UrdfHumanoid.forward`), for any
+URDF whose links can carry the shared skeleton's joints.
+
+* **Kinematics**: pytorch-kinematics forward kinematics on the URDF; joint limits from the URDF
+  (``limits.<joint>`` overrides; continuous joints get ``[-pi, pi]``).
+* **Keypoints**: each shared-skeleton joint (``root``, ``spine``, ``neck``, ``head``,
+  shoulders, elbows, wrists, hips, knees, ankles) is a point of a URDF link (``keypoints``,
+  with ``keypoint_offsets`` in the link frame); the limb joints are required, the torso joints
+  optional: an unmapped ``root`` is the midpoint of the hips, ``neck`` of the shoulders,
+  ``spine`` of root and neck, and an unmapped ``head`` sits at the neck (and is not matched).
+* **Limb lengths**: bone lengths of the shared skeleton from forward kinematics at the zero
+  pose (zero clamped into the limits).
+* **IK**: the human is scaled to the robot (:meth:`~UrdfHumanoid.scale_human`: the human's
+  torso frame becomes the robot's, torso joints take the robot's positions, every limb bone keeps
+  the human's direction with the robot's length), then all frames are refined at once by
+  haul's generic projected Gauss-Newton (:class:`haul.robots.ik.KeypointRefiner`) within the
+  joint limits, with a smoothness term over frames, starting from the zero pose
+  (``init: zeros``) or frame by frame from the previous frame's solution (``init: previous``).
+"""
+from __future__ import annotations
+
+import time
+import warnings
+from typing import Any, Dict, List, Mapping, Optional, Sequence, Tuple, Union
+
+import numpy as np
+import torch
+
+from haul.robots import ik as _ik
+from haul.skeleton.models import SHARED
+
+from haul_urdf_humanoid.urdf_model import UrdfModel, read_urdf
+
+Tensor = torch.Tensor
+ArrayLike = Union[np.ndarray, Tensor, Sequence]
+
+#: Default keypoint links: the naming convention of this plugin (override any of them).
+DEFAULT_KEYPOINTS: Dict[str, Optional[str]] = {
+    "root": "pelvis", "spine": "torso", "neck": "neck", "head": "head",
+    "shoulder_l": "l_upper_arm", "elbow_l": "l_forearm", "wrist_l": "l_hand",
+    "shoulder_r": "r_upper_arm", "elbow_r": "r_forearm", "wrist_r": "r_hand",
+    "hip_l": "l_thigh", "knee_l": "l_shin", "ankle_l": "l_foot",
+    "hip_r": "r_thigh", "knee_r": "r_shin", "ankle_r": "r_foot",
+}
+#: Shared-skeleton joints that may be left unmapped (``null``), and how they are then placed.
+OPTIONAL_KEYPOINTS: Dict[str, Tuple[str, ...]] = {
+    "root": ("hip_l", "hip_r"),  # midpoint
+    "neck": ("shoulder_l", "shoulder_r"),
+    "spine": ("root", "neck"),
+    "head": ("neck",),  # at the neck: a zero-length bone, not matched by IK
+}
+REQUIRED_KEYPOINTS: Tuple[str, ...] = tuple(j for j in SHARED.joints if j not in OPTIONAL_KEYPOINTS)
+INIT_MODES = ("zeros", "previous")
+#: Defaults of the IK options (the constructor's keywords of the same names).
+IK_DEFAULTS: Dict[str, Any] = {
+    "iterations": 50,
+    "smooth_weight": 1e-4,
+    "prior_weight": 0.0,
+    "damping": 1e-4,
+    "init": "zeros",
+    "restarts": 4,
+    "tol": 1e-5,
+}
+
+
+def _known(kind: str, names: Sequence[str], limit: int = 40) -> str:
+    names = list(names)
+    more = f", ... ({len(names) - limit} more)" if len(names) > limit else ""
+    return f"known {kind}: {', '.join(names[:limit])}{more}"
+
+
+def _dtype(dtype: Union[torch.dtype, str]) -> torch.dtype:
+    if isinstance(dtype, str):
+        dt = getattr(torch, dtype.replace("torch.", ""), None)
+        if not isinstance(dt, torch.dtype):
+            raise ValueError(f"dtype: not a torch dtype: {dtype!r}")
+        return dt
+    return dtype
+
+
+class UrdfHumanoid:
+    """A humanoid robot from a URDF: forward kinematics, human-to-robot scaling and IK.
+
+    Parameters
+    ----------
+    urdf : str or Path
+        Path to the ``.urdf`` file (relative to the working directory), or URDF text.
+    base_link : str, optional
+        The link whose frame the keypoints and IK targets are expressed in (default: the
+        URDF's root link).  Joints between the root and the base link are held at zero.
+    keypoints : mapping, optional
+        ``shared joint -> link name`` overriding :data:`DEFAULT_KEYPOINTS`; ``null`` leaves
+        an optional joint (root, spine, neck, head) unmapped.
+    keypoint_offsets : mapping, optional
+        ``shared joint -> [x, y, z]``: the keypoint in its link's frame (default the origin).
+    joints : sequence of str, optional
+        Joints of the joint-angle vectors, in order (default: every revolute, continuous and
+        prismatic joint in URDF order).  Joints left out are held at zero (clamped into limits).
+    limits : mapping, optional
+        ``joint -> [lower, upper]`` overriding (or supplying) the URDF's limits.
+    iterations : int
+        Gauss-Newton iterations of the refinement.
+    smooth_weight : float
+        Smoothness over frames, per rad^2 of joint change between neighbouring frames (m^2/rad^2).
+    prior_weight : float
+        Pull towards the warm start (m^2/rad^2).
+    damping : float
+        Levenberg-Marquardt damping.
+    init : {"zeros", "previous"}
+        Warm start: the zero pose for all frames (one batched refinement), or frame by frame
+        from the previous frame's solution (the first from zeros), followed by one batched
+        smoothing pass.
+    restarts : int
+        Further warm starts (fixed pseudo-random poses within the limits) refined besides the
+        zero pose or ``q0``; each frame keeps its best solution (with ``init="previous"`` only
+        the first frame uses them).  0 turns them off.
+    tol : float
+        Stop when the largest step is below this many radians.
+    ik_keypoints : sequence of str, optional
+        Keypoints the refinement matches (default: every mapped keypoint that a joint moves).
+    keypoint_weights : mapping, optional
+        ``keypoint -> weight`` (default 1).
+    name : str, optional
+        Must be ``"urdf_humanoid"`` when given.
+    dtype : torch.dtype or str
+    device : str or torch.device
+
+    Raises
+    ------
+    ValueError
+        Naming the config key: ``urdf: ...`` (missing, unreadable or invalid URDF, a joint
+        without limits), ``keypoints.<joint>: unknown link ...``, ``limits.<joint>: ...``,
+        ``base_link: ...``, ``joints: ...``, and the IK options.
+    """
+
+    def __init__(
+        self,
+        urdf: Optional[str] = None,
+        base_link: Optional[str] = None,
+        keypoints: Optional[Mapping[str, Optional[str]]] = None,
+        keypoint_offsets: Optional[Mapping[str, Sequence[float]]] = None,
+        joints: Optional[Sequence[str]] = None,
+        limits: Optional[Mapping[str, Sequence[float]]] = None,
+        iterations: int = IK_DEFAULTS["iterations"],
+        smooth_weight: float = IK_DEFAULTS["smooth_weight"],
+        prior_weight: float = IK_DEFAULTS["prior_weight"],
+        damping: float = IK_DEFAULTS["damping"],
+        init: str = IK_DEFAULTS["init"],
+        restarts: int = IK_DEFAULTS["restarts"],
+        tol: float = IK_DEFAULTS["tol"],
+        ik_keypoints: Optional[Sequence[str]] = None,
+        keypoint_weights: Optional[Mapping[str, float]] = None,
+        *,
+        name: Optional[str] = None,
+        dtype: Union[torch.dtype, str] = torch.float32,
+        device: Union[str, torch.device] = "cpu",
+    ) -> None:
+        import pytorch_kinematics as pk
+
+        if name is not None and name != "urdf_humanoid":
+            raise ValueError(f"name: UrdfHumanoid is the 'urdf_humanoid' robot, got {name!r}")
+        self.dtype, self.device = _dtype(dtype), torch.device(device)
+
+        # --- the URDF ---------------------------------------------------------------------------
+        model: UrdfModel = read_urdf(urdf)
+        self.model = model
+        self.urdf: str = model.text
+        self.urdf_path: Optional[str] = None if model.source == "<text>" else model.source
+        links = model.links
+        self.base_link: str = model.root if base_link is None else str(base_link)
+        if self.base_link not in links:
+            raise ValueError(f"base_link: unknown link {self.base_link!r}; {_known('links', links)}")
+
+        # --- joints and limits --------------------------------------------------------------
+        movable = model.movable
+        self.joint_names: List[str] = list(movable if joints is None else [str(j) for j in joints])
+        for j in self.joint_names:
+            if j not in model.joints:
+                raise ValueError(f"joints: unknown joint {j!r}; {_known('movable joints', movable)}")
+            if j not in movable:
+                raise ValueError(f"joints: {j!r} is a fixed joint; {_known('movable joints', movable)}")
+        if len(set(self.joint_names)) != len(self.joint_names):
+            raise ValueError("joints: a joint is listed twice")
+        overrides: Dict[str, Tuple[float, float]] = {}
+        for j, v in dict(limits or {}).items():
+            if j not in movable:
+                raise ValueError(f"limits.{j}: unknown or fixed joint {j!r}; {_known('movable joints', movable)}")
+            try:
+                lo, hi = (float(x) for x in v)
+            except (TypeError, ValueError):
+                raise ValueError(f"limits.{j}: expected [lower, upper], got {v!r}") from None
+            if not lo <= hi:
+                raise ValueError(f"limits.{j}: lower {lo} is above upper {hi}")
+            overrides[j] = (lo, hi)
+        lim: Dict[str, Tuple[float, float]] = {}
+        for j in movable:
+            v = overrides.get(j) or model.urdf_limits(j)
+            if v is None:
+                t = model.joints[j].type
+                raise ValueError(
+                    f"urdf: {t} joint {j!r} has no limits (<limit lower=... upper=...>) in {model.source}; "
+                    f"add them to the URDF or set limits.{j}=[lower,upper]"
+                )
+            if not v[0] <= v[1]:
+                raise ValueError(f"urdf: joint {j!r} has lower limit {v[0]} above upper {v[1]} in {model.source}")
+            lim[j] = (float(v[0]), float(v[1]))
+        self.limits: Dict[str, Tuple[float, float]] = lim
+        # mimic joints: equal values only (the refiner's coupling)
+        self.coupling: Dict[str, str] = {}
+        for j in movable:
+            info = model.joints[j]
+            if info.mimic is None:
+                continue
+            if info.multiplier != 1.0 or info.offset != 0.0:
+                raise ValueError(
+                    f"urdf: joint {j!r} mimics {info.mimic!r} with multiplier {info.multiplier} and offset "
+                    f"{info.offset}; only equal mimic joints (multiplier 1, offset 0) are supported"
+                )
+            if info.mimic not in movable or model.joints[info.mimic].mimic is not None:
+                raise ValueError(f"urdf: joint {j!r} mimics {info.mimic!r}, which is fixed or itself a mimic joint")
+            if (j in self.joint_names) != (info.mimic in self.joint_names):
+                raise ValueError(f"joints: the mimic joint {j!r} and its leader {info.mimic!r} must both be listed or both left out")
+            self.coupling[j] = info.mimic
+
+        # --- keypoints ----------------------------------------------------------------------
+        kps: Dict[str, Optional[str]] = dict(DEFAULT_KEYPOINTS)
+        for j, link in dict(keypoints or {}).items():
+            if j not in SHARED.joints:
+                raise ValueError(f"keypoints.{j}: unknown shared-skeleton joint; {_known('joints', SHARED.joints)}")
+            kps[j] = None if link is None else str(link)
+        for j, link in kps.items():
+            if link is None:
+                if j not in OPTIONAL_KEYPOINTS:
+                    raise ValueError(f"keypoints.{j}: required (a link of the URDF); only "
+                                     f"{', '.join(OPTIONAL_KEYPOINTS)} may be null")
+                continue
+            if link not in links:
+                raise ValueError(f"keypoints.{j}: unknown link {link!r} in {model.source}; {_known('links', links)}")
+        offs: Dict[str, Tuple[float, float, float]] = {}
+        for j, v in dict(keypoint_offsets or {}).items():
+            if j not in SHARED.joints:
+                raise ValueError(f"keypoint_offsets.{j}: unknown shared-skeleton joint; {_known('joints', SHARED.joints)}")
+            if kps.get(j) is None:
+                raise ValueError(f"keypoint_offsets.{j}: the keypoint is not mapped to a link (keypoints.{j} is null)")
+            try:
+                xyz = tuple(float(x) for x in v)
+            except (TypeError, ValueError):
+                xyz = ()
+            if len(xyz) != 3:
+                raise ValueError(f"keypoint_offsets.{j}: expected [x, y, z] in metres, got {v!r}")
+            offs[j] = xyz  # type: ignore[assignment]
+        self.keypoint_names: List[str] = list(SHARED.joints)
+        self.keypoint_links: Dict[str, Optional[str]] = kps
+        self.keypoint_offsets: Dict[str, Tuple[float, float, float]] = offs
+        self.mapped_keypoints: List[str] = [j for j in SHARED.joints if kps[j] is not None]
+
+        # --- IK options ---------------------------------------------------------------------
+        try:
+            self.iterations = int(iterations)
+        except (TypeError, ValueError):
+            raise ValueError(f"iterations: expected an integer, got {iterations!r}") from None
+        if self.iterations < 0:
+            raise ValueError(f"iterations: must be >= 0, got {iterations!r}")
+        for key, v in (("smooth_weight", smooth_weight), ("prior_weight", prior_weight),
+                       ("damping", damping), ("tol", tol)):
+            try:
+                fv = float(v)
+            except (TypeError, ValueError):
+                raise ValueError(f"{key}: expected a number, got {v!r}") from None
+            if not fv >= 0:
+                raise ValueError(f"{key}: must be >= 0, got {v!r}")
+            setattr(self, key, fv)
+        if init not in INIT_MODES:
+            raise ValueError(f"init: expected one of {', '.join(INIT_MODES)}, got {init!r}")
+        self.init: str = str(init)
+        try:
+            self.restarts = int(restarts)
+        except (TypeError, ValueError):
+            raise ValueError(f"restarts: expected an integer, got {restarts!r}") from None
+        if self.restarts < 0:
+            raise ValueError(f"restarts: must be >= 0, got {restarts!r}")
+
+        # --- kinematic chain (pytorch-kinematics) ---------------------------------------------
+        try:
+            with warnings.catch_warnings():
+                warnings.simplefilter("ignore")
+                chain = pk.build_chain_from_urdf(self.urdf)
+        except Exception as exc:  # pytorch-kinematics' own parser
+            raise ValueError(f"urdf: pytorch-kinematics cannot read {model.source}: {exc}") from None
+        self.chain = chain.to(dtype=self.dtype, device=self.device)
+        self.param_names: List[str] = list(self.chain.get_joint_parameter_names())
+        if set(self.param_names) != set(movable):  # a mismatch means the two readers disagree
+            raise ValueError(f"urdf: pytorch-kinematics reads joints {self.param_names} from {model.source}, "
+                             f"expected {movable}")
+        pidx = {n: i for i, n in enumerate(self.param_names)}
+        self._pidx = pidx
+        self._out_param = torch.tensor([pidx[j] for j in self.joint_names], dtype=torch.long, device=self.device)
+        lo = torch.tensor([lim[n][0] for n in self.param_names], dtype=self.dtype, device=self.device)
+        hi = torch.tensor([lim[n][1] for n in self.param_names], dtype=self.dtype, device=self.device)
+        for f, lead in self.coupling.items():  # the follower's limits bind the leader too
+            a, b = pidx[f], pidx[lead]
+            lo[b] = lo[a] = torch.maximum(lo[a], lo[b])
+            hi[b] = hi[a] = torch.minimum(hi[a], hi[b])
+            if bool(lo[a] > hi[a]):
+                raise ValueError(f"urdf: the mimic joint {f!r} and its leader {lead!r} have disjoint limits")
+        self._lo, self._hi = lo, hi
+        self.lower: Tensor = lo[self._out_param]
+        self.upper: Tensor = hi[self._out_param]
+        self._default = torch.zeros(len(self.param_names), dtype=self.dtype, device=self.device).clamp(lo, hi)
+        self._follow = torch.tensor([pidx[f] for f in self.coupling], dtype=torch.long, device=self.device)
+        self._lead = torch.tensor([pidx[l] for l in self.coupling.values()], dtype=torch.long, device=self.device)
+
+        # keypoints: the mapped ones are link points; the 16 shared joints are a fixed linear
+        # combination of them (identity rows for mapped joints, midpoints for derived ones)
+        f2i = self.chain.frame_to_idx
+        self._kp_frames = [kps[j] for j in self.mapped_keypoints]
+        self._kp_frame_idx = torch.tensor([f2i[f] for f in self._kp_frames], dtype=torch.long, device=self.device)
+        self._kp_offsets = torch.tensor([offs.get(j, (0.0, 0.0, 0.0)) for j in self.mapped_keypoints],
+                                        dtype=self.dtype, device=self.device)
+        rows: Dict[str, Tensor] = {}
+        M = len(self.mapped_keypoints)
+        for k, j in enumerate(self.mapped_keypoints):
+            rows[j] = torch.zeros(M, dtype=self.dtype, device=self.device)
+            rows[j][k] = 1.0
+        for j, srcs in OPTIONAL_KEYPOINTS.items():
+            if j not in rows:
+                rows[j] = sum(rows[s] for s in srcs) / len(srcs)
+        self._combine = torch.stack([rows[j] for j in SHARED.joints])  # (16, M)
+        self._base_idx = f2i[self.base_link]
+        self._base_joints = model.ancestor_joints(self.base_link)
+
+        zero = self._default[None]
+        T0 = self._fk(zero)
+        self._T_base0 = T0[self._base_idx, 0]  # base pose in the root frame at the zero pose
+        self._zero_kp = self._keypoints_from(T0)[0]  # (16, 3), base frame
+        self._build_refiner(ik_keypoints, keypoint_weights)
+
+    # =========================================================================================
+    # joint vectors
+    # =========================================================================================
+    @property
+    def n_joints(self) -> int:
+        """Length of a joint-angle vector (``len(joint_names)``)."""
+        return len(self.joint_names)
+
+    @property
+    def joints(self) -> List[str]:
+        """The joints of a joint-angle vector, in order (same as :attr:`joint_names`)."""
+        return list(self.joint_names)
+
+    def _as_tensor(self, x: ArrayLike) -> Tensor:
+        if isinstance(x, Tensor):
+            return x.to(dtype=self.dtype, device=self.device)
+        return torch.as_tensor(np.asarray(x), dtype=self.dtype, device=self.device)
+
+    def _couple(self, params: Tensor) -> Tensor:
+        if len(self._follow):
+            params = params.clone()
+            params[:, self._follow] = params[:, self._lead]
+        return params
+
+    def to_params(self, q: ArrayLike) -> Tensor:
+        """Joint vectors ``(T, n_joints)`` -> the chain's parameter vectors ``(T, n_params)``.
+
+        Joints not in :attr:`joint_names` take zero (clamped into their limits); mimic joints
+        copy their leaders.
+        """
+        q = self._as_tensor(q)
+        if q.ndim != 2 or q.shape[1] != self.n_joints:
+            raise ValueError(f"joint angles must have shape (T, {self.n_joints}), got {tuple(q.shape)}")
+        params = self._default.expand(q.shape[0], -1).clone()
+        params[:, self._out_param] = q
+        return self._couple(params)
+
+    def from_params(self, params: Tensor) -> Tensor:
+        """The chain's parameter vectors ``(T, n_params)`` -> joint vectors ``(T, n_joints)``."""
+        return params[:, self._out_param]
+
+    def clamp(self, q: ArrayLike) -> Tensor:
+        """``q`` (T, n_joints) clamped into the joint limits (mimic joints applied)."""
+        q = self.from_params(self.to_params(q))
+        return torch.minimum(torch.maximum(q, self.lower), self.upper)
+
+    def limit_violations(self, q: ArrayLike, tol: float = 1e-6) -> int:
+        """Number of joint values of ``q`` (T, n_joints) outside the limits by more than ``tol``."""
+        q = self._as_tensor(q)
+        return int(((q < self.lower - tol) | (q > self.upper + tol)).sum())
+
+    # =========================================================================================
+    # forward kinematics
+    # =========================================================================================
+    def _fk(self, params: Tensor) -> Tensor:
+        return self.chain.forward_kinematics_tensor(params)
+
+    def _to_base(self, T_all: Tensor) -> Tensor:
+        """Transforms (F, B, 4, 4) in the root frame -> in the base link's frame."""
+        if self._base_idx == 0:
+            return T_all
+        return torch.linalg.inv(T_all[self._base_idx])[None] @ T_all
+
+    def _mapped_from(self, T_all: Tensor) -> Tensor:
+        """Mapped keypoints (B, M, 3) in the frame of ``T_all``."""
+        Tk = T_all[self._kp_frame_idx]  # (M, B, 4, 4)
+        p = (Tk[..., :3, :3] @ self._kp_offsets[:, None, :, None]).squeeze(-1) + Tk[..., :3, 3]
+        return p.transpose(0, 1)
+
+    def _keypoints_from(self, T_all: Tensor) -> Tensor:
+        """All 16 shared-skeleton keypoints (B, 16, 3) in the base frame."""
+        p = self._mapped_from(self._to_base(T_all))
+        return torch.einsum("jm,bmd->bjd", self._combine, p)
+
+    def forward(self, q: ArrayLike) -> Tensor:
+        """Robot keypoints for joint angles.
+
+        Parameters
+        ----------
+        q : array-like, shape (T, n_joints) or (n_joints,)
+            Joint angles in :attr:`joint_names` order (mimic joints follow their leaders).
+
+        Returns
+        -------
+        Tensor, shape (T, 16, 3) or (16, 3)
+            The shared-skeleton keypoints (:attr:`keypoint_names`) in the base link's frame (metres).
+        """
+        q = self._as_tensor(q)
+        single = q.ndim == 1
+        if single:
+            q = q[None]
+        p = self._keypoints_from(self._fk(self.to_params(q)))
+        return p[0] if single else p
+
+    def transforms(self, q: ArrayLike) -> Dict[str, Tensor]:
+        """Pose of every link in the base link's frame: link name -> Tensor (T, 4, 4)."""
+        T_all = self._to_base(self._fk(self.to_params(q)))
+        return {name: T_all[i] for name, i in self.chain.frame_to_idx.items()}
+
+    # =========================================================================================
+    # human -> robot
+    # =========================================================================================
+    def _positions(self, positions: ArrayLike) -> Tensor:
+        P = self._as_tensor(positions)
+        if P.ndim != 3 or P.shape[1:] != (SHARED.n_joints, 3):
+            raise ValueError(
+                f"positions must be shared-skeleton joint positions of shape (T, {SHARED.n_joints}, 3), "
+                f"got {tuple(P.shape)}"
+            )
+        if not torch.isfinite(P).all():
+            raise ValueError("positions contain NaN or infinite values")
+        return P
+
+    @staticmethod
+    def _torso_frame(P: Tensor) -> Tensor:
+        i = SHARED.index
+        return _ik.torso_frame(P, root=i("root"), neck=i("neck"),
+                               shoulders=(i("shoulder_l"), i("shoulder_r")), hips=(i("hip_l"), i("hip_r")))
+
+    def torso_frame(self, positions: ArrayLike) -> Tensor:
+        """The robot base's orientation in the input coordinates, per frame, shape (T, 3, 3).
+
+        The human's torso frame (columns forward, left, up; :func:`haul.robots.ik.torso_frame`)
+        composed with the robot's own torso frame at the zero pose, so that ``R @ p`` takes a
+        point ``p`` of the base frame to the input's axes (for a floating-base display).
+        """
+        P = self._positions(positions)
+        return self._torso_frame(P) @ self._robot_torso.T
+
+    def scale_human(self, positions: ArrayLike, *, return_frame: bool = False):
+        """Human joint positions scaled to the robot's limb lengths, in the robot's base frame.
+
+        The human's torso frame is aligned with the robot's torso frame at the zero pose; the
+        joints rigid on the base (torso joints) take the robot's positions and every other bone
+        keeps the human's direction with the robot's length (:attr:`limb_lengths`).
+
+        Parameters
+        ----------
+        positions : array-like, shape (T, 16, 3)
+            Shared-skeleton positions (any scale; e.g. haul's normalised body frame).
+        return_frame : bool
+            Also return :meth:`torso_frame`.
+
+        Returns
+        -------
+        scaled : Tensor, shape (T, 16, 3)
+            Metres, base frame (the frame of :meth:`forward`).
+        R : Tensor, shape (T, 3, 3)
+            Only with ``return_frame``.
+        """
+        P = self._positions(positions)
+        Rh = self._torso_frame(P)
+        r = SHARED.index("root")
+        local = (P - P[:, r:r + 1]) @ Rh  # human torso-frame coordinates (forward, left, up)
+        in_base = local @ self._robot_torso.T + self._zero_kp[r]  # the robot's base frame
+        S = _ik.scale_to_lengths(in_base, SHARED.parents, self._lengths, self._zero_kp, self._fixed_mask,
+                                 self._rest_dirs)
+        return (S, Rh @ self._robot_torso.T) if return_frame else S
+
+    # =========================================================================================
+    # inverse kinematics
+    # =========================================================================================
+    def _build_refiner(self, ik_keypoints: Optional[Sequence[str]], keypoint_weights: Optional[Mapping[str, float]]) -> None:
+        n_params = len(self.param_names)
+        base = set(self._base_joints)
+        candidates = [n for n in self.param_names if n in self.joint_names and n not in self.coupling
+                      and n not in base and self.model.joints[n].type != "prismatic"]
+        # which joints move which mapped keypoint: numerically, at random poses within limits
+        g = torch.Generator(device="cpu").manual_seed(0)
+        B = 16
+        lo, hi = self._lo.cpu(), self._hi.cpu()
+        qr = (lo + (hi - lo) * torch.rand(B, n_params, generator=g, dtype=self.dtype)).to(self.device)
+        qr[:, [self._pidx[n] for n in base]] = self._default[[self._pidx[n] for n in base]]
+        qr = self._couple(qr)
+        ancestors = [self.model.ancestor_joints(f) for f in self._kp_frames]
+        M = len(self.mapped_keypoints)
+        if candidates:
+            cidx = [self._pidx[n] for n in candidates]
+            probe = _ik.KeypointRefiner(self.chain, self._kp_frames, self._kp_offsets, ancestors,
+                                        free=candidates, coupled=self.coupling,
+                                        lower=self._lo[cidx], upper=self._hi[cidx])
+            T_all = self._fk(qr)
+            J = probe.jacobian(T_all, probe.keypoints(T_all))  # (B, M*3, n_cand)
+            moves = J.abs().reshape(B, M, 3, -1).amax(dim=(0, 2)) > 1e-7  # (M, n_cand)
+        else:
+            moves = torch.zeros(M, 0, dtype=torch.bool, device=self.device)
+        moving = moves.any(dim=1)  # (M,)
+        # the 16 shared joints rigid on the base (every source keypoint fixed)
+        used = self._combine.abs() > 0  # (16, M)
+        self._fixed_mask = ~(used & moving[None]).any(dim=1)
+        # bone lengths and rest directions at the zero pose
+        lengths = torch.zeros(SHARED.n_joints, dtype=self.dtype, device=self.device)
+        rest = torch.zeros(SHARED.n_joints, 3, dtype=self.dtype, device=self.device)
+        for j in range(SHARED.n_joints):
+            p = SHARED.parents[j]
+            if p >= 0:
+                v = self._zero_kp[j] - self._zero_kp[p]
+                lengths[j] = v.norm()
+                rest[j] = v / v.norm().clamp_min(1e-9)
+        self._lengths, self._rest_dirs = lengths, rest
+        self.limb_lengths: Dict[str, float] = {
+            SHARED.joints[j]: round(float(lengths[j]), 6) for j in range(SHARED.n_joints) if SHARED.parents[j] >= 0
+        }
+        # the robot's own torso frame at the zero pose (human torso axes -> base axes)
+        self._robot_torso = self._torso_frame(self._zero_kp[None])[0]  # columns fwd, left, up in base coords
+
+        # the refinement: IK keypoints and the joints that move them
+        default_ik = [j for k, j in enumerate(self.mapped_keypoints) if bool(moving[k])]
+        kp_names = list(default_ik if ik_keypoints is None else [str(k) for k in ik_keypoints])
+        for k in kp_names:
+            if k not in self.mapped_keypoints:
+                raise ValueError(f"ik_keypoints: {k!r} is not a mapped keypoint; "
+                                 f"{_known('keypoints', self.mapped_keypoints)}")
+        if len(set(kp_names)) != len(kp_names):
+            raise ValueError("ik_keypoints: a keypoint is listed twice")
+        w = dict(keypoint_weights or {})
+        for k, v in w.items():
+            if k not in kp_names:
+                raise ValueError(f"keypoint_weights.{k}: not one of the IK keypoints ({', '.join(kp_names)})")
+            try:
+                fv = float(v)
+            except (TypeError, ValueError):
+                raise ValueError(f"keypoint_weights.{k}: expected a number, got {v!r}") from None
+            if not fv >= 0:
+                raise ValueError(f"keypoint_weights.{k}: must be >= 0, got {v!r}")
+        mk = [self.mapped_keypoints.index(k) for k in kp_names]
+        self.ik_keypoints: List[str] = kp_names
+        self._ik_kidx = torch.tensor([SHARED.index(k) for k in kp_names], dtype=torch.long, device=self.device)
+        self._ik_weights = torch.tensor([float(w.get(k, 1.0)) for k in kp_names], dtype=self.dtype, device=self.device)
+        free = [candidates[c] for c in range(len(candidates)) if mk and bool(moves[mk, c].any())]
+        self.refine_joints: List[str] = free
+        # independent parts: connected components of the keypoint-joint graph (joint moves keypoint)
+        A = moves[mk][:, [candidates.index(n) for n in free]] if (mk and free) else torch.zeros(len(mk), 0, dtype=torch.bool)
+        group = list(range(len(mk)))
+
+        def find(a: int) -> int:
+            while group[a] != a:
+                group[a] = group[group[a]]
+                a = group[a]
+            return a
+
+        for c in range(A.shape[1]):
+            ks = [k for k in range(len(mk)) if bool(A[k, c])]
+            for k in ks[1:]:
+                group[find(k)] = find(ks[0])
+        roots = sorted({find(k) for k in range(len(mk))})
+        self.ik_groups: List[Dict[str, List[str]]] = []
+        Gk = torch.zeros(len(roots), len(mk), dtype=self.dtype, device=self.device)
+        Gp = torch.zeros(len(roots), n_params, dtype=self.dtype, device=self.device)
+        for ci, rt in enumerate(roots):
+            ks = [k for k in range(len(mk)) if find(k) == rt]
+            js = [free[c] for c in range(len(free)) if bool(A[ks, c].any())]
+            js += [f for f, lead in self.coupling.items() if lead in js]
+            Gk[ci, ks] = 1.0
+            Gp[ci, [self._pidx[n] for n in js]] = 1.0
+            self.ik_groups.append({"keypoints": [kp_names[k] for k in ks], "joints": js})
+        self._group_of_kp, self._group_of_param = Gk, Gp
+        if free and kp_names:
+            fidx = [self._pidx[n] for n in free]
+            self._refiner = _ik.KeypointRefiner(
+                self.chain, [self._kp_frames[k] for k in mk], self._kp_offsets[mk], [ancestors[k] for k in mk],
+                free=free, coupled=self.coupling, lower=self._lo[fidx], upper=self._hi[fidx],
+            )
+        else:
+            self._refiner = None
+
+    def _targets_root(self, targets: Tensor) -> Tensor:
+        """IK targets (T, K, 3) in the base frame -> the chain's root frame (base joints held)."""
+        if self._base_idx == 0:
+            return targets
+        R, t = self._T_base0[:3, :3], self._T_base0[:3, 3]
+        return targets @ R.T + t
+
+    def _errors(self, T_all: Tensor, targets: Tensor) -> Tensor:
+        p = self._keypoints_from(T_all)[:, self._ik_kidx]
+        return (p - targets).norm(dim=-1)  # (T, K)
+
+    def _warm_start(self, q0: Optional[ArrayLike], T: int) -> Tensor:
+        if q0 is None:
+            return self._default.expand(T, -1).clone()
+        q0 = self._as_tensor(q0)
+        if q0.ndim == 1:
+            q0 = q0[None]
+        if q0.ndim != 2 or q0.shape[1] != self.n_joints or q0.shape[0] not in (1, T):
+            raise ValueError(f"q0 must have shape ({T}, {self.n_joints}), (1, {self.n_joints}) or "
+                             f"({self.n_joints},), got {tuple(q0.shape)}")
+        params = self.to_params(q0.expand(T, -1))
+        # the joints between the root and the base link are held at their defaults
+        if self._base_joints:
+            bi = [self._pidx[n] for n in self._base_joints]
+            params[:, bi] = self._default[bi]
+        return params
+
+    def _multi_start(self, params0: Tensor, targets: Tensor, restarts: int, *, smooth_weight: float,
+                     prior_weight: float, **kw) -> Tuple[Tensor, int]:
+        """Refine from ``params0`` and from ``restarts`` fixed pseudo-random poses within the limits.
+
+        Each frame keeps, for each independent part of the body (:attr:`ik_groups`: keypoints
+        and the joints that move them, e.g. one limb each), the start whose solution matches that
+        part's keypoints best; with smoothing and several starts, a short batched pass then
+        couples the chosen frames.
+        """
+        B = params0.shape[0]
+        best, its = self._refiner.run(params0, targets, smooth_weight=smooth_weight, prior_weight=prior_weight, **kw)
+        if restarts <= 0:
+            return best, its
+        w = self._ik_weights
+        G = self._group_of_kp  # (C, K) one-hot
+
+        def cost(params: Tensor) -> Tensor:  # (B, C)
+            p = self._refiner.keypoints(self._fk(params))
+            return (((p - targets) ** 2).sum(-1) * w) @ G.T
+
+        best_cost = cost(best)
+        g = torch.Generator(device="cpu").manual_seed(12345)
+        lo, hi = self._refiner.lower.cpu(), self._refiner.upper.cpu()
+        for _ in range(restarts):
+            x = (lo + (hi - lo) * torch.rand(1, len(lo), generator=g, dtype=self.dtype)).to(self.device)
+            start = self._refiner.set_free(params0, x.expand(B, -1))
+            cand, n = self._refiner.run(start, targets, smooth_weight=smooth_weight, prior_weight=0.0, **kw)
+            c = cost(cand)
+            better = c < best_cost - 1e-12  # (B, C)
+            take = better.to(self.dtype) @ self._group_of_param  # (B, n_params): 1 where the part improved
+            best = torch.where(take > 0.5, cand, best)
+            best_cost = torch.where(better, c, best_cost)
+            its = max(its, n)
+        best = self._couple(best)
+        if smooth_weight > 0 and B > 1:
+            best, _ = self._refiner.run(best, targets, smooth_weight=smooth_weight, prior_weight=prior_weight,
+                                        **{**kw, "iterations": max(1, min(int(kw["iterations"]), 5))})
+        return best, its
+
+    def refine(
+        self,
+        q0: Optional[ArrayLike],
+        positions: ArrayLike,
+        *,
+        init: Optional[str] = None,
+        restarts: Optional[int] = None,
+        iterations: Optional[int] = None,
+        smooth_weight: Optional[float] = None,
+        prior_weight: Optional[float] = None,
+        damping: Optional[float] = None,
+    ) -> Tuple[Tensor, _ik.IKReport]:
+        """Joint angles whose keypoints match the scaled human's, for all frames.
+
+        Minimises ``sum_t sum_k w_k |p_k(q_t) - target_tk|^2 + smooth_weight sum_t |q_{t+1} -
+        q_t|^2 + prior_weight sum_t |q_t - q0_t|^2`` within the joint limits
+        (:class:`haul.robots.ik.KeypointRefiner`), the targets being :meth:`scale_human` of
+        ``positions`` at :attr:`ik_keypoints`.
+
+        The argument order is :meth:`haul.robots.nao.NaoRobot.refine`'s.
+
+        Parameters
+        ----------
+        q0 : array-like, shape (T, n_joints), (1, n_joints) or (n_joints,), or None
+            Warm start; one vector (e.g. the last frame of the previous chunk) is used for every
+            frame with ``init="zeros"`` and for the first frame with ``init="previous"``.
+            None: the zero pose.
+        positions : array-like, shape (T, 16, 3)
+        init : {"zeros", "previous"}, optional
+            Overrides :attr:`init`.
+        restarts : int, optional
+            Overrides :attr:`restarts`.
+        iterations, smooth_weight, prior_weight, damping : optional
+            Override the options of the same names.
+
+        Returns
+        -------
+        q : Tensor, shape (T, n_joints)
+            Within limits.
+        report : haul.robots.ik.IKReport
+            Keypoint errors (metres) of the warm start and of the result, limit violations,
+            iterations, seconds.
+        """
+        t0 = time.perf_counter()
+        init = self.init if init is None else init
+        if init not in INIT_MODES:
+            raise ValueError(f"init: expected one of {', '.join(INIT_MODES)}, got {init!r}")
+        its_max = self.iterations if iterations is None else int(iterations)
+        sw = self.smooth_weight if smooth_weight is None else float(smooth_weight)
+        pw = self.prior_weight if prior_weight is None else float(prior_weight)
+        dmp = self.damping if damping is None else float(damping)
+        S = self.scale_human(positions)
+        T = S.shape[0]
+        targets = S[:, self._ik_kidx]
+        params0 = self._warm_start(q0, T)
+        violations_before = self.limit_violations(self.from_params(params0))
+        params0 = torch.minimum(torch.maximum(params0, self._lo), self._hi)
+        err0 = self._errors(self._fk(params0), targets)
+        its = 0
+        params = params0
+        if self._refiner is not None and T > 0 and its_max > 0:
+            tr = self._targets_root(targets)
+            kw = dict(weights=self._ik_weights, iterations=its_max, damping=dmp, tol=self.tol)
+            n_starts = self.restarts if restarts is None else int(restarts)
+            if init == "previous":
+                # frame by frame, each from the previous frame's solution (the smoothness weight
+                # pulls towards it; the first frame also tries the restarts), then one batched
+                # pass couples the frames
+                rows = []
+                prev, its = self._multi_start(params0[:1], tr[:1], n_starts, smooth_weight=0.0,
+                                              prior_weight=pw, **kw)
+                rows.append(prev)
+                for t in range(1, T):
+                    qt, n = self._refiner.run(prev, tr[t:t + 1], smooth_weight=0.0, prior_weight=sw, **kw)
+                    rows.append(qt)
+                    prev = qt
+                    its = max(its, n)
+                params = torch.cat(rows, dim=0)
+                if T > 1 and sw > 0:
+                    params, _ = self._refiner.run(params, tr, smooth_weight=sw, prior_weight=pw,
+                                                  **{**kw, "iterations": max(1, min(its_max, 5))})
+            else:
+                params, its = self._multi_start(params0, tr, n_starts, smooth_weight=sw, prior_weight=pw, **kw)
+        params = self._couple(torch.minimum(torch.maximum(params, self._lo), self._hi))
+        q = self.from_params(params)
+        err1 = self._errors(self._fk(params), targets)
+        report = _ik.IKReport(
+            error_before_mean=float(err0.mean()) if err0.numel() else 0.0,
+            error_before_max=float(err0.max()) if err0.numel() else 0.0,
+            error_after_mean=float(err1.mean()) if err1.numel() else 0.0,
+            error_after_max=float(err1.max()) if err1.numel() else 0.0,
+            violations_before=violations_before, violations_after=self.limit_violations(q),
+            iterations=its, seconds=time.perf_counter() - t0,
+            per_keypoint_after={n: float(err1[:, k].mean()) for k, n in enumerate(self.ik_keypoints)} if T else {},
+            keypoints=list(self.ik_keypoints), frames=int(T),
+        )
+        return q, report
+
+    def ik(self, positions: ArrayLike, q0: Optional[ArrayLike] = None, **kwargs) -> Tuple[Tensor, _ik.IKReport]:
+        """Joint angles for shared-skeleton positions: :meth:`scale_human`, then :meth:`refine`.
+
+        Parameters
+        ----------
+        positions : array-like, shape (T, 16, 3)
+        q0 : array-like, optional
+            Warm start (see :meth:`refine`).
+        **kwargs
+            ``init``, ``restarts``, ``iterations``, ``smooth_weight``, ``prior_weight``, ``damping``.
+
+        Returns
+        -------
+        q : Tensor, shape (T, n_joints)
+        report : haul.robots.ik.IKReport
+        """
+        return self.refine(q0, positions, **kwargs)
+
+    def keypoint_error(self, q: ArrayLike, positions: ArrayLike) -> Tensor:
+        """Distance (metres) between the robot's IK keypoints and the scaled human's, shape (T, K)."""
+        S = self.scale_human(positions)
+        return self._errors(self._fk(self.to_params(q)), S[:, self._ik_kidx])
+
+    @property
+    def ik_options(self) -> Dict[str, Any]:
+        """The IK options (as :attr:`haul.robots.nao.NaoRobot.ik_options`): ``iterations``,
+        ``smooth_weight``, ``prior_weight``, ``damping``, ``init``, ``restarts``, ``tol``,
+        ``keypoints`` (:attr:`ik_keypoints`) and ``keypoint_weights``."""
+        return {"iterations": self.iterations, "smooth_weight": self.smooth_weight,
+                "prior_weight": self.prior_weight, "damping": self.damping, "init": self.init,
+                "restarts": self.restarts, "tol": self.tol, "keypoints": list(self.ik_keypoints),
+                "keypoint_weights": {k: float(w) for k, w in zip(self.ik_keypoints, self._ik_weights.tolist())}}
+
+    def describe(self) -> Dict[str, Any]:
+        """Plain-Python summary: URDF, base link, joints, limits, keypoints, limb lengths, IK options."""
+        return {
+            "name": "urdf_humanoid",
+            "urdf": self.urdf_path or "<text>",
+            "robot": self.model.name,
+            "base_link": self.base_link,
+            "joints": list(self.joint_names),
+            "limits": {k: [v[0], v[1]] for k, v in self.limits.items()},
+            "coupling": dict(self.coupling),
+            "keypoints": dict(self.keypoint_links),
+            "keypoint_offsets": {k: list(v) for k, v in self.keypoint_offsets.items()},
+            "limb_lengths": dict(self.limb_lengths),
+            "ik_keypoints": list(self.ik_keypoints),
+            "refine_joints": list(self.refine_joints),
+            "ik": self.ik_options,
+        }
+
+    def __repr__(self) -> str:
+        return (f"UrdfHumanoid({self.model.name!r}, n_joints={self.n_joints}, base_link={self.base_link!r}, "
+                f"dtype={self.dtype}, device={self.device})")

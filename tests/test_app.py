@@ -48,6 +48,10 @@ def test_default_run_on_synthetic_writes_results(tmp_path):
     assert {"load", "preprocess", "total"} <= set(m["timings"])
     assert len(m["classes"]) >= 8
     assert m["dataset_summary"]["instances"] == m["counts"]["total"]
+    assert m["accuracy"] >= 0.95 and set(m["trajectory"]["classes"]) == set(m["classes"])
+    assert m["robot"]["name"] == "nao" and set(m["robot"]["classes"]) == set(m["classes"])
+    for f in ("model.pt", "confusion.png", "trajectories.pt", "generalisation.png", "robot/squat_naoqi.json"):
+        assert (run_dir / f).is_file(), f
     assert (run_dir / "config.yaml").is_file()
     assert (run_dir / "haul.log").is_file(), "hydra.job.name should name the log haul.log"
     assert not list(run_dir.glob(".staging-*"))
@@ -89,7 +93,7 @@ def test_unknown_class_names_the_key(tmp_path):
 def test_class_subset_and_split_override(tmp_path):
     run_dir = tmp_path / "run"
     haul(f"hydra.run.dir={run_dir}", "dataset.classes=[sit_down,stand_up]", "dataset.train_subjects=[1,2]",
-         "dataset.test_subjects=[3]", cwd=tmp_path)
+         "dataset.test_subjects=[3]", "trajectory.enabled=false", cwd=tmp_path)
     m = json.loads((run_dir / "metrics.json").read_text())
     assert m["classes"] == ["sit_down", "stand_up"]
     assert m["subjects"] == {"train": ["1", "2"], "test": ["3"]}

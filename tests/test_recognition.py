@@ -13,7 +13,7 @@ from tests.test_app import haul
 @pytest.fixture(scope="module")
 def default_run(tmp_path_factory):
     tmp = tmp_path_factory.mktemp("default")
-    p = haul(f"hydra.run.dir={tmp / 'run'}", cwd=tmp)
+    p = haul(f"hydra.run.dir={tmp / 'run'}", "trajectory.enabled=false", cwd=tmp)  # labels only
     return tmp / "run", json.loads((tmp / "run" / "metrics.json").read_text()), p
 
 
@@ -57,7 +57,7 @@ def test_not_a_model_file_says_so(tmp_path):
 def test_batch_mode_and_loso_run(tmp_path):
     run_dir = tmp_path / "run"
     haul(f"hydra.run.dir={run_dir}", "mode=batch", "dataset.protocol=loso", "dataset.options.n_subjects=4",
-         "dataset.options.n_reps=4", "encoder.K=5", cwd=tmp_path)
+         "dataset.options.n_reps=4", "encoder.K=5", "trajectory.enabled=false", cwd=tmp_path)
     m = json.loads((run_dir / "metrics.json").read_text())
     assert m["mode"] == "batch" and m["protocol"] == "loso"
     assert [f["fold"] for f in m["folds"]] == ["1", "2", "3", "4"]
@@ -96,7 +96,7 @@ def test_joblib_sweep_and_tables(tmp_path):
     sweep = tmp_path / "sweep"
     haul("-m", f"hydra.sweep.dir={sweep}", "hydra/launcher=joblib", "hydra.launcher.n_jobs=2",
          "encoder.K=3,5", "mode=individual,batch", "dataset.options.n_subjects=3", "dataset.options.n_reps=2",
-         "dataset.train_subjects=[1,2]", "dataset.test_subjects=[3]", cwd=tmp_path)
+         "dataset.train_subjects=[1,2]", "dataset.test_subjects=[3]", "trajectory.enabled=false", cwd=tmp_path)
     runs = sorted(sweep.glob("*/metrics.json"))
     assert len(runs) == 4
     ms = [json.loads(p.read_text()) for p in runs]

@@ -106,3 +106,20 @@ def test_joblib_sweep_and_tables(tmp_path):
 
     assert main([str(sweep)]) == 0
     assert "| Individual mode |" in (sweep / "accuracy_table.md").read_text()
+
+
+def test_default_sweep_launcher_is_joblib_with_two_jobs(tmp_path):
+    p = haul("encoder.K=3", "--cfg", "hydra", cwd=tmp_path)
+    assert "_target_: hydra_plugins.hydra_joblib_launcher.joblib_launcher.JoblibLauncher" in p.stdout
+    assert "n_jobs: 2" in p.stdout
+
+
+def test_cluster_launcher_runs_locally_through_submitit(tmp_path):
+    pytest.importorskip("hydra_plugins.hydra_submitit_launcher", reason="hydra-submitit-launcher not installed")
+    p = haul("hydra/launcher=slurm", "--cfg", "hydra", cwd=tmp_path)
+    assert "SlurmLauncher" in p.stdout and "cpus_per_task: 1" in p.stdout
+    sweep = tmp_path / "sweep"
+    haul("-m", f"hydra.sweep.dir={sweep}", "hydra/launcher=submitit_local_haul", "encoder.K=3,5",
+         "dataset.options.n_subjects=3", "dataset.options.n_reps=2", "dataset.train_subjects=[1,2]",
+         "dataset.test_subjects=[3]", "trajectory.enabled=false", cwd=tmp_path)
+    assert len(list(sweep.glob("*/metrics.json"))) == 2

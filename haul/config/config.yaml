@@ -11,6 +11,7 @@ defaults:
   - playback: dart
   - mode: individual
   - task: run
+  - override hydra/launcher: local_joblib
   - _self_
 
 seed: 0

@@ -168,6 +168,11 @@ class TrajectoryConfig:
     """``trajectory``: motion-trajectory learning (per-class incremental GMMs, GMR, joints)."""
 
     enabled: bool = True
+    K: int = 10  # components of each per-class feature model (independent of the classification encoder)
+    reg_covar: float = 1e-4
+    tol: float = 1e-3
+    max_iter: int = 100
+    init: str = "kmeans++"
     covariance: str = "paper"  # paper (Eq. 9) | total (law of total covariance)
     curve_demos: int = 12  # demos per class in the generalisation curves (the paper used 12)
     plot_features: int = 3  # features drawn in each GMR picture

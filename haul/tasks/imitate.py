@@ -43,11 +43,10 @@ def learn_and_generate(ctx: RunContext, ds, xi: List[torch.Tensor], positions: L
         with ctx.timer("trajectory_load"):
             learner = TrajectoryLearner.load(Path(cfg.model))
     else:
-        e = cfg.encoder
-        learner = TrajectoryLearner(int(e.K), length=int(cfg.aligner.length), pairs=pairs, covariance=tcfg.covariance,
-                                    reg_covar=float(e.get("reg_covar", 1e-4)), tol=float(e.get("tol", 1e-3)),
-                                    max_iter=int(e.get("max_iter", 100)), init=str(e.get("init", "kmeans++")),
-                                    random_state=int(cfg.seed), device=cfg.device)
+        learner = TrajectoryLearner(int(tcfg.K), length=int(cfg.aligner.length), pairs=pairs,
+                                    covariance=tcfg.covariance, reg_covar=float(tcfg.reg_covar), tol=float(tcfg.tol),
+                                    max_iter=int(tcfg.max_iter), init=str(tcfg.init), random_state=int(cfg.seed),
+                                    device=cfg.device)
         with ctx.timer("trajectory_learn"):
             learner.learn(xi_by, pos_by)
         learner.save(ctx.outputs.path("trajectories.pt"))
@@ -55,7 +54,8 @@ def learn_and_generate(ctx: RunContext, ds, xi: List[torch.Tensor], positions: L
     with ctx.timer("trajectory_curves"):
         curves = generalisation_curves({c: xi_by[c] for c in classes if c in xi_by}, K=learner.K,
                                        max_demos=int(tcfg.curve_demos), length=learner.length,
-                                       random_state=int(cfg.seed), device=cfg.device) if xi_by else {}
+                                       reg_covar=float(tcfg.reg_covar), tol=float(tcfg.tol), max_iter=int(tcfg.max_iter),
+                                       init=str(tcfg.init), random_state=int(cfg.seed), device=cfg.device) if xi_by else {}
     fps = float(np.median([r.fps for r in ds.records])) if ds.records else 30.0
     out: Dict[str, Dict] = {}
     generated: Dict[str, Dict] = {}
@@ -77,8 +77,9 @@ def learn_and_generate(ctx: RunContext, ds, xi: List[torch.Tensor], positions: L
             cls_curve = curves.get("classes", {}).get(c, {})
             ill = cls_curve.get("inverse_log_likelihood")
             ms = learner.update_ms.get(c, [])
+            rmse = (cls_curve.get("reproduction") or {}).get("rmse")  # one value per aligned demo
             out[c] = {"final_inverse_log_likelihood": float(np.mean(ill[-1])) if ill else None,
-                      "reproduction_rmse": (cls_curve.get("reproduction") or {}).get("rmse"),
+                      "reproduction_rmse": float(np.mean(rmse)) if rmse is not None else None,
                       "update_ms_median": float(np.median(ms)) if ms else None, "n_demos": learner.n_demos.get(c)}
             if not (tcfg.plot_classes < 0 or i < tcfg.plot_classes):
                 continue

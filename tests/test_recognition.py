@@ -123,3 +123,12 @@ def test_cluster_launcher_runs_locally_through_submitit(tmp_path):
          "dataset.options.n_subjects=3", "dataset.options.n_reps=2", "dataset.train_subjects=[1,2]",
          "dataset.test_subjects=[3]", "trajectory.enabled=false", cwd=tmp_path)
     assert len(list(sweep.glob("*/metrics.json"))) == 2
+
+
+@pytest.mark.skipif(not torch.cuda.is_available(), reason="no CUDA device: the CUDA path runs only where a GPU is present")
+def test_main_job_on_cuda(tmp_path):
+    run_dir = tmp_path / "run"
+    haul(f"hydra.run.dir={run_dir}", "device=cuda", "dataset.options.n_subjects=3", "dataset.options.n_reps=2",
+         "dataset.train_subjects=[1,2]", "dataset.test_subjects=[3]", cwd=tmp_path)
+    m = json.loads((run_dir / "metrics.json").read_text())
+    assert m["device"] == "cuda" and m["accuracy"] > 0.8 and "robot" in m

@@ -132,3 +132,12 @@ def test_main_job_on_cuda(tmp_path):
          "dataset.train_subjects=[1,2]", "dataset.test_subjects=[3]", cwd=tmp_path)
     m = json.loads((run_dir / "metrics.json").read_text())
     assert m["device"] == "cuda" and m["accuracy"] > 0.8 and "robot" in m
+
+
+def test_ray_launcher_sweep(tmp_path):
+    pytest.importorskip("hydra_plugins.hydra_ray_launcher", reason="hydra-ray-launcher not installed (pip install -e '.[ray]')")
+    sweep = tmp_path / "sweep"
+    haul("-m", f"hydra.sweep.dir={sweep}", "hydra/launcher=ray_local", "encoder.K=3,5",
+         "dataset.options.n_subjects=3", "dataset.options.n_reps=2", "dataset.train_subjects=[1,2]",
+         "dataset.test_subjects=[3]", "trajectory.enabled=false", cwd=tmp_path)
+    assert len(list(sweep.glob("*/metrics.json"))) == 2

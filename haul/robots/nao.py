@@ -28,6 +28,7 @@ from typing import Any, Dict, List, Mapping, Optional, Sequence, Tuple, Union
 import numpy as np
 import torch
 
+from haul.robots.chain import ChainJoints
 from haul.robots import ik as _ik
 from haul.robots import nao_description as desc
 from haul.skeleton.models import SHARED
@@ -111,7 +112,7 @@ def _known(kind: str, names: Sequence[str]) -> str:
     return f"known {kind}: {', '.join(names)}"
 
 
-class NaoRobot:
+class NaoRobot(ChainJoints):
     """NAO H25 V5: forward kinematics, human-to-robot scaling and inverse kinematics.
 
     Parameters
@@ -310,49 +311,9 @@ class NaoRobot:
         """Length of a joint-angle vector (``len(joint_names)``)."""
         return len(self.joint_names)
 
-    def _as_tensor(self, x: ArrayLike) -> Tensor:
-        if isinstance(x, Tensor):
-            return x.to(dtype=self.dtype, device=self.device)
-        return torch.as_tensor(np.asarray(x), dtype=self.dtype, device=self.device)
-
-    def _couple(self, params: Tensor) -> Tensor:
-        if len(self._follow):
-            params = params.clone()
-            params[:, self._follow] = params[:, self._lead]
-        return params
-
-    def to_params(self, q: ArrayLike) -> Tensor:
-        """Joint vectors ``(T, n_joints)`` -> the chain's full parameter vectors ``(T, 26)``.
-
-        Joints not in :attr:`joint_names` take their defaults; followers copy their leaders.
-        """
-        q = self._as_tensor(q)
-        if q.ndim != 2 or q.shape[1] != self.n_joints:
-            raise ValueError(f"joint angles must have shape (T, {self.n_joints}), got {tuple(q.shape)}")
-        params = self._default.expand(q.shape[0], -1).clone()
-        params[:, self._out_param] = q
-        return self._couple(params)
-
-    def from_params(self, params: Tensor) -> Tensor:
-        """The chain's parameter vectors ``(T, 26)`` -> joint vectors ``(T, n_joints)``."""
-        return params[:, self._out_param]
-
-    def clamp(self, q: ArrayLike) -> Tensor:
-        """``q`` (T, n_joints) clamped into the joint limits (coupling applied)."""
-        q = self.from_params(self.to_params(q))
-        return torch.minimum(torch.maximum(q, self.lower), self.upper)
-
-    def limit_violations(self, q: ArrayLike, tol: float = 1e-6) -> int:
-        """Number of joint values of ``q`` (T, n_joints) outside the limits by more than ``tol``."""
-        q = self._as_tensor(q)
-        return int(((q < self.lower - tol) | (q > self.upper + tol)).sum())
-
     # =========================================================================================
     # forward kinematics
     # =========================================================================================
-    def _fk(self, params: Tensor) -> Tensor:
-        return self.chain.forward_kinematics_tensor(params)
-
     def _keypoints_from(self, T_all: Tensor) -> Tensor:
         Tk = T_all[self._kp_frame_idx]  # (K, B, 4, 4)
         p = (Tk[..., :3, :3] @ self._kp_offsets[:, None, :, None]).squeeze(-1) + Tk[..., :3, 3]

@@ -30,6 +30,7 @@ from typing import Any, Dict, List, Mapping, Optional, Sequence, Tuple, Union
 import numpy as np
 import torch
 
+from haul.robots.chain import ChainJoints
 from haul.robots import ik as _ik
 from haul.skeleton.models import SHARED
 
@@ -82,7 +83,7 @@ def _dtype(dtype: Union[torch.dtype, str]) -> torch.dtype:
     return dtype
 
 
-class UrdfHumanoid:
+class UrdfHumanoid(ChainJoints):
     """A humanoid robot from a URDF: forward kinematics, human-to-robot scaling and IK.
 
     Parameters
@@ -352,50 +353,9 @@ class UrdfHumanoid:
         """The joints of a joint-angle vector, in order (same as :attr:`joint_names`)."""
         return list(self.joint_names)
 
-    def _as_tensor(self, x: ArrayLike) -> Tensor:
-        if isinstance(x, Tensor):
-            return x.to(dtype=self.dtype, device=self.device)
-        return torch.as_tensor(np.asarray(x), dtype=self.dtype, device=self.device)
-
-    def _couple(self, params: Tensor) -> Tensor:
-        if len(self._follow):
-            params = params.clone()
-            params[:, self._follow] = params[:, self._lead]
-        return params
-
-    def to_params(self, q: ArrayLike) -> Tensor:
-        """Joint vectors ``(T, n_joints)`` -> the chain's parameter vectors ``(T, n_params)``.
-
-        Joints not in :attr:`joint_names` take zero (clamped into their limits); mimic joints
-        copy their leaders.
-        """
-        q = self._as_tensor(q)
-        if q.ndim != 2 or q.shape[1] != self.n_joints:
-            raise ValueError(f"joint angles must have shape (T, {self.n_joints}), got {tuple(q.shape)}")
-        params = self._default.expand(q.shape[0], -1).clone()
-        params[:, self._out_param] = q
-        return self._couple(params)
-
-    def from_params(self, params: Tensor) -> Tensor:
-        """The chain's parameter vectors ``(T, n_params)`` -> joint vectors ``(T, n_joints)``."""
-        return params[:, self._out_param]
-
-    def clamp(self, q: ArrayLike) -> Tensor:
-        """``q`` (T, n_joints) clamped into the joint limits (mimic joints applied)."""
-        q = self.from_params(self.to_params(q))
-        return torch.minimum(torch.maximum(q, self.lower), self.upper)
-
-    def limit_violations(self, q: ArrayLike, tol: float = 1e-6) -> int:
-        """Number of joint values of ``q`` (T, n_joints) outside the limits by more than ``tol``."""
-        q = self._as_tensor(q)
-        return int(((q < self.lower - tol) | (q > self.upper + tol)).sum())
-
     # =========================================================================================
     # forward kinematics
     # =========================================================================================
-    def _fk(self, params: Tensor) -> Tensor:
-        return self.chain.forward_kinematics_tensor(params)
-
     def _to_base(self, T_all: Tensor) -> Tensor:
         """Transforms (F, B, 4, 4) in the root frame -> in the base link's frame."""
         if self._base_idx == 0:

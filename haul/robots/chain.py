@@ -1,0 +1,65 @@
+"""Joint-vector bookkeeping shared by robots built on a pytorch-kinematics chain.
+
+A robot exposes joint vectors ``q`` of shape ``(T, n_joints)`` in its own joint order, while the
+chain takes full parameter vectors ``(T, n_params)``; joints the robot does not expose keep a
+default, and coupled (mimic) joints copy their leaders.
+"""
+from __future__ import annotations
+
+from typing import Union
+
+import numpy as np
+import torch
+from torch import Tensor
+
+ArrayLike = Union[Tensor, np.ndarray]
+
+
+class ChainJoints:
+    """Mixin for robots on a pytorch-kinematics ``chain``.
+
+    A subclass sets ``chain``, ``dtype``, ``device``, ``n_joints``, ``lower`` and ``upper``
+    (Tensors, shape (n_joints,)), ``_default`` (Tensor, shape (n_params,)), ``_out_param``
+    (index of each exposed joint in the parameter vector) and ``_follow`` / ``_lead`` (indices of
+    coupled joints and of their leaders).
+    """
+
+    def _as_tensor(self, x: ArrayLike) -> Tensor:
+        if isinstance(x, Tensor):
+            return x.to(dtype=self.dtype, device=self.device)
+        return torch.as_tensor(np.asarray(x), dtype=self.dtype, device=self.device)
+
+    def _couple(self, params: Tensor) -> Tensor:
+        if len(self._follow):
+            params = params.clone()
+            params[:, self._follow] = params[:, self._lead]
+        return params
+
+    def to_params(self, q: ArrayLike) -> Tensor:
+        """Joint vectors ``(T, n_joints)`` -> the chain's parameter vectors ``(T, n_params)``.
+
+        Joints not in :attr:`joint_names` take their defaults; coupled joints copy their leaders.
+        """
+        q = self._as_tensor(q)
+        if q.ndim != 2 or q.shape[1] != self.n_joints:
+            raise ValueError(f"joint angles must have shape (T, {self.n_joints}), got {tuple(q.shape)}")
+        params = self._default.expand(q.shape[0], -1).clone()
+        params[:, self._out_param] = q
+        return self._couple(params)
+
+    def from_params(self, params: Tensor) -> Tensor:
+        """The chain's parameter vectors ``(T, n_params)`` -> joint vectors ``(T, n_joints)``."""
+        return params[:, self._out_param]
+
+    def clamp(self, q: ArrayLike) -> Tensor:
+        """``q`` (T, n_joints) clamped into the joint limits (coupling applied)."""
+        q = self.from_params(self.to_params(q))
+        return torch.minimum(torch.maximum(q, self.lower), self.upper)
+
+    def limit_violations(self, q: ArrayLike, tol: float = 1e-6) -> int:
+        """Number of joint values of ``q`` (T, n_joints) outside the limits by more than ``tol``."""
+        q = self._as_tensor(q)
+        return int(((q < self.lower - tol) | (q > self.upper + tol)).sum())
+
+    def _fk(self, params: Tensor) -> Tensor:
+        return self.chain.forward_kinematics_tensor(params)

@@ -38,7 +38,7 @@ from typing import Any, Dict, Optional, Sequence, Tuple, Union
 import numpy as np
 import torch
 
-__all__ = ["Encoder", "STATE_FORMAT_VERSION", "default_times", "sequence_points"]
+__all__ = ["Encoder", "STATE_FORMAT_VERSION", "check_batch", "default_times", "sequence_points"]
 
 #: Version of the :meth:`Encoder.state_dict` layout; bumped on incompatible changes.
 STATE_FORMAT_VERSION = 1
@@ -76,6 +76,40 @@ def default_times(lengths: TensorLike, T: int, *, dtype=torch.float32, device="c
     return t.clamp_(0.0, 1.0).to(dtype)
 
 
+def check_batch(
+    X: TensorLike,
+    lengths: TensorLike,
+    *,
+    dtype: Optional[torch.dtype] = None,
+    device: Union[str, torch.device, None] = None,
+) -> Tuple[torch.Tensor, torch.Tensor]:
+    """Validate a padded feature batch and its lengths.
+
+    Parameters
+    ----------
+    X : Tensor, shape (B, T, F, 3)
+    lengths : Tensor of int, shape (B,)
+    dtype, device : optional
+        Convert ``X`` (and ``lengths``) to these; default: keep them.
+
+    Returns
+    -------
+    X : Tensor, shape (B, T, F, 3)
+    lengths : LongTensor, shape (B,)
+    """
+    X = torch.as_tensor(X)
+    X = X.to(device=device if device is not None else X.device, dtype=dtype if dtype is not None else X.dtype)
+    if X.dim() != 4 or X.shape[-1] != 3:
+        raise ValueError(f"X must have shape (B, T, F, 3), got {tuple(X.shape)}")
+    B, T = X.shape[:2]
+    lengths = torch.as_tensor(lengths, device=X.device).to(torch.long).flatten()
+    if lengths.numel() != B:
+        raise ValueError(f"lengths has {lengths.numel()} entries for {B} samples")
+    if bool((lengths < 0).any()) or bool((lengths > T).any()):
+        raise ValueError(f"lengths must lie in [0, {T}]")
+    return X, lengths
+
+
 def sequence_points(
     X: TensorLike,
     lengths: TensorLike,
@@ -101,15 +135,8 @@ def sequence_points(
         Valid frames.
     (B, F) : tuple of int
     """
-    X = torch.as_tensor(X).to(device, dtype)
-    if X.dim() != 4 or X.shape[-1] != 3:
-        raise ValueError(f"X must have shape (B, T, F, 3), got {tuple(X.shape)}")
+    X, lengths = check_batch(X, lengths, dtype=dtype, device=device)
     B, T, F, _ = X.shape
-    lengths = torch.as_tensor(lengths, device=device).to(torch.long).flatten()
-    if lengths.numel() != B:
-        raise ValueError(f"lengths has {lengths.numel()} entries for {B} samples")
-    if bool((lengths < 0).any()) or bool((lengths > T).any()):
-        raise ValueError(f"lengths must lie in [0, {T}]")
     if times is None:
         t = default_times(lengths, T, dtype=dtype, device=device)
     else:

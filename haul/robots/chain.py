@@ -12,6 +12,8 @@ import numpy as np
 import torch
 from torch import Tensor
 
+from haul.skeleton.models import SHARED
+
 ArrayLike = Union[Tensor, np.ndarray]
 
 
@@ -21,7 +23,8 @@ class ChainJoints:
     A subclass sets ``chain``, ``dtype``, ``device``, ``n_joints``, ``lower`` and ``upper``
     (Tensors, shape (n_joints,)), ``_default`` (Tensor, shape (n_params,)), ``_out_param``
     (index of each exposed joint in the parameter vector) and ``_follow`` / ``_lead`` (indices of
-    coupled joints and of their leaders).
+    coupled joints and of their leaders), and implements ``_keypoints_from(T_all) -> (T, 16, 3)``
+    (keypoints from the chain's link transforms) with ``_ik_kidx`` (keypoints used by the IK).
     """
 
     def _as_tensor(self, x: ArrayLike) -> Tensor:
@@ -63,3 +66,40 @@ class ChainJoints:
 
     def _fk(self, params: Tensor) -> Tensor:
         return self.chain.forward_kinematics_tensor(params)
+
+    def forward(self, q: ArrayLike) -> Tensor:
+        """Robot keypoints for joint angles.
+
+        Parameters
+        ----------
+        q : array-like, shape (T, n_joints) or (n_joints,)
+            Joint angles in :attr:`joint_names` order (coupled joints follow their leaders).
+            Differentiable (pytorch-kinematics' analytical backward).
+
+        Returns
+        -------
+        Tensor, shape (T, 16, 3) or (16, 3)
+            The shared-skeleton keypoints in the robot's frame (metres).
+        """
+        q = self._as_tensor(q)
+        single = q.ndim == 1
+        if single:
+            q = q[None]
+        p = self._keypoints_from(self._fk(self.to_params(q)))
+        return p[0] if single else p
+
+    def _errors(self, T_all: Tensor, targets: Tensor) -> Tensor:
+        p = self._keypoints_from(T_all)[:, self._ik_kidx]
+        return (p - targets).norm(dim=-1)  # (T, K)
+
+    def _positions(self, positions: ArrayLike) -> Tensor:
+        """Shared-skeleton positions (T, 16, 3) as a checked, finite tensor."""
+        P = self._as_tensor(positions)
+        if P.ndim != 3 or P.shape[1:] != (SHARED.n_joints, 3):
+            raise ValueError(
+                f"positions must be shared-skeleton joint positions of shape (T, {SHARED.n_joints}, 3), "
+                f"got {tuple(P.shape)}"
+            )
+        if not torch.isfinite(P).all():
+            raise ValueError("positions contain NaN or infinite values")
+        return P

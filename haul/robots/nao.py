@@ -319,27 +319,6 @@ class NaoRobot(ChainJoints):
         p = (Tk[..., :3, :3] @ self._kp_offsets[:, None, :, None]).squeeze(-1) + Tk[..., :3, 3]
         return p.transpose(0, 1)
 
-    def forward(self, q: ArrayLike) -> Tensor:
-        """Robot keypoints for joint angles.
-
-        Parameters
-        ----------
-        q : array-like, shape (T, n_joints) or (n_joints,)
-            Joint angles in :attr:`joint_names` order (RHipYawPitch is replaced by
-            LHipYawPitch).  Differentiable (pytorch-kinematics' analytical backward).
-
-        Returns
-        -------
-        Tensor, shape (T, 16, 3) or (16, 3)
-            The shared-skeleton keypoints (:attr:`keypoint_names`) in the torso frame (metres).
-        """
-        q = self._as_tensor(q)
-        single = q.ndim == 1
-        if single:
-            q = q[None]
-        p = self._keypoints_from(self._fk(self.to_params(q)))
-        return p[0] if single else p
-
     def transforms(self, q: ArrayLike) -> Dict[str, Tensor]:
         """Pose of every link in the torso frame.
 
@@ -358,17 +337,6 @@ class NaoRobot(ChainJoints):
     # =========================================================================================
     # human -> robot
     # =========================================================================================
-    def _positions(self, positions: ArrayLike) -> Tensor:
-        P = self._as_tensor(positions)
-        if P.ndim != 3 or P.shape[1:] != (SHARED.n_joints, 3):
-            raise ValueError(
-                f"positions must be shared-skeleton joint positions of shape (T, {SHARED.n_joints}, 3), "
-                f"got {tuple(P.shape)}"
-            )
-        if not torch.isfinite(P).all():
-            raise ValueError("positions contain NaN or infinite values")
-        return P
-
     def torso_frame(self, positions: ArrayLike) -> Tensor:
         """The human's torso frame (Fig. 6) per frame.
 
@@ -546,10 +514,6 @@ class NaoRobot(ChainJoints):
             free=free, coupled=self.coupling,
             lower=self._lo[[self._pidx[n] for n in free]], upper=self._hi[[self._pidx[n] for n in free]],
         )
-
-    def _errors(self, T_all: Tensor, targets: Tensor) -> Tensor:
-        p = self._keypoints_from(T_all)[:, self._ik_kidx]
-        return (p - targets).norm(dim=-1)  # (T, K)
 
     def refine(
         self,

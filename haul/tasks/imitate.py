@@ -52,7 +52,10 @@ def learn_and_generate(ctx: RunContext, ds, xi: List[torch.Tensor], positions: L
         learner.save(ctx.outputs.path("trajectories.pt"))
     classes = learner.check_action(cfg.get("action"))
     with ctx.timer("trajectory_curves"):
-        curves = generalisation_curves({c: xi_by[c] for c in classes if c in xi_by}, K=learner.K,
+        # the demos learned in this run are DTW-aligned already; loaded models need an alignment
+        aligned = all(c in learner.aligned for c in classes if c in xi_by)
+        demos = {c: (list(learner.aligned[c]) if aligned else xi_by[c]) for c in classes if c in xi_by}
+        curves = generalisation_curves(demos, K=learner.K, align=not aligned,
                                        max_demos=int(tcfg.curve_demos), length=learner.length,
                                        reg_covar=float(tcfg.reg_covar), tol=float(tcfg.tol), max_iter=int(tcfg.max_iter),
                                        init=str(tcfg.init), random_state=int(cfg.seed), device=cfg.device) if xi_by else {}

@@ -119,17 +119,19 @@ def learn_labels(ctx: RunContext, ds, rec: Recognizer, xi, fold_list, train_subj
             itr, ite = np.flatnonzero(np.isin(s_subj, tr)), np.flatnonzero(np.isin(s_subj, te))
             if len(ite) == 0:
                 continue
-            fold_rec = Recognizer(cfg, ctx.registries).fit(reps[itr], [s_labels[i] for i in itr], s_subj[itr].tolist())
-            p = fold_rec.predict_reps(reps[ite])
+            rec.fit(reps[itr], [s_labels[i] for i in itr], s_subj[itr].tolist())
+            p = rec.predict_reps(reps[ite])
             t = [s_labels[i] for i in ite]
             truth += t
             pred += p
             per_fold.append({"fold": name, "test_subjects": list(te), "n_test": len(ite),
                              "accuracy": float(np.mean(np.array(p) == np.array(t)))})
-    # the saved model: trained on every training sample of the protocol
+    # the saved model is trained on every training sample of the protocol: for split that is the
+    # one fold's classifier; for loso (or a split without test data) it is fitted here
     itrain = np.flatnonzero(np.isin(s_subj, train_subj if cfg.dataset.protocol == "loso" else fold_list[0][1]))
-    with ctx.timer("fit_final"):
-        rec.fit(reps[itrain], [s_labels[i] for i in itrain], s_subj[itrain].tolist())
+    if cfg.dataset.protocol == "loso" or not per_fold:
+        with ctx.timer("fit_final"):
+            rec.fit(reps[itrain], [s_labels[i] for i in itrain], s_subj[itrain].tolist())
     save_model(ctx.outputs.path("model.pt"), rec.payload())
     if not truth:
         ctx.echo(f"{ds.name}: no test instance (test subjects {test_subj} absent); trained on {len(itrain)} samples. "
@@ -138,7 +140,7 @@ def learn_labels(ctx: RunContext, ds, rec: Recognizer, xi, fold_list, train_subj
     result = scores(truth, pred, ds.classes)
     test_records = [r for r in ds.records if r.subject in set(fold_list[-1][2])]
     with ctx.timer("classify_timing"):
-        ms = classify_ms(rec if len(fold_list) == 1 else fold_rec, test_records)
+        ms = classify_ms(rec, test_records)
     ctx.metrics.update(result)
     ctx.metrics.update({"folds": per_fold, "classify_ms_per_activity": ms,
                         "test_instances": len(truth), "train_samples": int(len(itrain))})

@@ -51,7 +51,7 @@ from typing import Any, Dict, List, Optional, Sequence, Tuple, Union
 import numpy as np
 import torch
 
-from haul.encoders.base import Encoder, default_times
+from haul.encoders.base import Encoder, check_batch, default_times
 
 __all__ = [
     "DMPEncoder",
@@ -332,15 +332,8 @@ def resample_demos(X: TensorLike, lengths: TensorLike, times: Optional[TensorLik
         ``(t - t_first) / (t_last - t_first)`` of each frame's segment (0 for a one-frame
         segment or padding).
     """
-    X = torch.as_tensor(X).to(device, dtype)
-    if X.dim() != 4 or X.shape[-1] != 3:
-        raise ValueError(f"X must have shape (B, T, F, 3), got {tuple(X.shape)}")
+    X, lengths = check_batch(X, lengths, dtype=dtype, device=device)
     B, T, F, _ = X.shape
-    lengths = torch.as_tensor(lengths, device=device).to(torch.long).flatten()
-    if lengths.numel() != B:
-        raise ValueError(f"lengths has {lengths.numel()} entries for {B} samples")
-    if bool((lengths < 0).any()) or bool((lengths > T).any()):
-        raise ValueError(f"lengths must lie in [0, {T}]")
     if times is None:
         t = default_times(lengths, T, dtype=torch.float64, device=device)
     else:
@@ -530,11 +523,8 @@ class DMPEncoder(Encoder):
         -------
         self
         """
-        X = torch.as_tensor(X)
-        if X.dim() != 4 or X.shape[-1] != 3:
-            raise ValueError(f"X must have shape (B, T, F, 3), got {tuple(X.shape)}")
+        X, lengths = check_batch(X, lengths)
         B, T, F, _ = X.shape
-        lengths = torch.as_tensor(lengths).to(torch.long).flatten()
         tms = None if times is None else torch.as_tensor(times)
         step = self.batch_size or max(B, 1)
         ws, ss, gs, vs = [], [], [], []
@@ -659,9 +649,7 @@ class DMPEncoder(Encoder):
         self._require_fit()
         if endpoints not in ("model", "data"):
             raise ValueError(f"endpoints must be 'model' or 'data', got {endpoints!r}")
-        X = torch.as_tensor(X).to(self.device, self.dtype)
-        if X.dim() != 4 or X.shape[-1] != 3:
-            raise ValueError(f"X must have shape (B, T, F, 3), got {tuple(X.shape)}")
+        X, lengths = check_batch(X, lengths, dtype=self.dtype, device=self.device)
         B2, T, F, _ = X.shape
         if F != self.n_features_:
             raise ValueError(f"X has {F} features, the encoder was fitted on {self.n_features_}")
@@ -670,7 +658,6 @@ class DMPEncoder(Encoder):
         m = self._models(models) if models is not None else torch.arange(B2, device=self.device)
         if m.numel() != B2:
             raise ValueError(f"models has {m.numel()} entries for {B2} samples")
-        lengths = torch.as_tensor(lengths, device=self.device).to(torch.long).flatten()
         Yd, u = resample_demos(X, lengths, times, self.n_points, dtype=self.dtype, device=self.device,
                                return_phase=True)
         if endpoints == "data":

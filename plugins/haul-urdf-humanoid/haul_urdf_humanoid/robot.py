@@ -373,26 +373,6 @@ class UrdfHumanoid(ChainJoints):
         p = self._mapped_from(self._to_base(T_all))
         return torch.einsum("jm,bmd->bjd", self._combine, p)
 
-    def forward(self, q: ArrayLike) -> Tensor:
-        """Robot keypoints for joint angles.
-
-        Parameters
-        ----------
-        q : array-like, shape (T, n_joints) or (n_joints,)
-            Joint angles in :attr:`joint_names` order (mimic joints follow their leaders).
-
-        Returns
-        -------
-        Tensor, shape (T, 16, 3) or (16, 3)
-            The shared-skeleton keypoints (:attr:`keypoint_names`) in the base link's frame (metres).
-        """
-        q = self._as_tensor(q)
-        single = q.ndim == 1
-        if single:
-            q = q[None]
-        p = self._keypoints_from(self._fk(self.to_params(q)))
-        return p[0] if single else p
-
     def transforms(self, q: ArrayLike) -> Dict[str, Tensor]:
         """Pose of every link in the base link's frame: link name -> Tensor (T, 4, 4)."""
         T_all = self._to_base(self._fk(self.to_params(q)))
@@ -401,17 +381,6 @@ class UrdfHumanoid(ChainJoints):
     # =========================================================================================
     # human -> robot
     # =========================================================================================
-    def _positions(self, positions: ArrayLike) -> Tensor:
-        P = self._as_tensor(positions)
-        if P.ndim != 3 or P.shape[1:] != (SHARED.n_joints, 3):
-            raise ValueError(
-                f"positions must be shared-skeleton joint positions of shape (T, {SHARED.n_joints}, 3), "
-                f"got {tuple(P.shape)}"
-            )
-        if not torch.isfinite(P).all():
-            raise ValueError("positions contain NaN or infinite values")
-        return P
-
     @staticmethod
     def _torso_frame(P: Tensor) -> Tensor:
         i = SHARED.index
@@ -571,10 +540,6 @@ class UrdfHumanoid(ChainJoints):
             return targets
         R, t = self._T_base0[:3, :3], self._T_base0[:3, 3]
         return targets @ R.T + t
-
-    def _errors(self, T_all: Tensor, targets: Tensor) -> Tensor:
-        p = self._keypoints_from(T_all)[:, self._ik_kidx]
-        return (p - targets).norm(dim=-1)  # (T, K)
 
     def _warm_start(self, q0: Optional[ArrayLike], T: int) -> Tensor:
         if q0 is None:

@@ -27,12 +27,18 @@ class DataFormatError(HaulError):
     line : int, optional
         1-based line number at fault, if known.
     message : str
-        What was found and what was expected.
+        What was found and what was expected; cut to :attr:`MAX_MESSAGE` characters.
     """
+
+    #: Longest message kept (the file name and line come on top).
+    MAX_MESSAGE = 240
 
     def __init__(self, path: Union[str, Path], line: Optional[int], message: str) -> None:
         self.path = str(path)
         self.line = line
+        message = " ".join(str(message).split())
+        if len(message) > self.MAX_MESSAGE:
+            message = message[: self.MAX_MESSAGE - 3] + "..."
         where = f"{self.path}:{line}" if line is not None else self.path
         super().__init__(f"{where}: {message}")
 

@@ -26,6 +26,7 @@ class DatasetConfig:
     protocol: str = "split"  # split | loso
     min_frames: int = 15
     max_gap: int = 10
+    max_coord: float = 10.0  # metres: a file with a larger |coordinate| is a data format error
     options: Dict[str, Any] = field(default_factory=dict)
 
 

@@ -340,8 +340,10 @@ def test_utkinect(tmp_path, caplog):
     assert np.isclose(walk.positions[0, 0, 0], x0 + ids1.index(10) / 1000, atol=1e-5)
     assert np.isclose(walk.positions[6, 0, 0], x0 + 11 / 1000, atol=1e-5)  # id 16: first occurrence (row 11)
     assert np.isclose(walk.positions[7, 0, 0], x0 + 13 / 1000, atol=1e-5)  # id 17 is row 13
-    assert pick.n_frames == 6 and throw.n_frames == 10  # ids 100..110 and 112..130 by steps of 2
-    assert pick.meta["segment"] == (100, 110)
+    # ids 100..110 and 112..130 by steps of 2: 6 and 10 tracked frames, resampled to one per frame id
+    assert pick.meta["skeleton_frames"] == 6 and throw.meta["skeleton_frames"] == 10
+    assert pick.n_frames == 11 and throw.n_frames == 19 and pick.uniform
+    assert pick.meta["segment"] == (100, 110) and pick.meta["frame_ids"] == list(range(100, 111, 2))
     for r in recs:
         assert r.fps == 30 and r.skeleton == "kinect20" and r.positions.shape[1:] == (20, 3)
         assert np.allclose(np.median(r.positions[:, 0, 1]), -2.5 if r.subject == "1" else -3.0, atol=1e-3)

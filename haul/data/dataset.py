@@ -62,6 +62,7 @@ def make_source(dcfg: DictConfig, registries: Registries, *, progress: bool = Tr
             root=dcfg.root,
             min_frames=dcfg.min_frames,
             max_gap=dcfg.max_gap,
+            max_coord=dcfg.get("max_coord", 10.0),
             progress=progress,
             **options,
         )

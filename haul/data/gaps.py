@@ -19,9 +19,12 @@ def frame_validity(positions: np.ndarray) -> np.ndarray:
     Returns
     -------
     valid : ndarray of bool, shape (T,)
-        False for frames with any NaN/inf or whose joints are all (near) zero.
+        False for frames with any NaN/inf, any value that float32 cannot hold (it would become
+        inf in the float32 records), or whose joints are all (near) zero.
     """
-    finite = np.isfinite(positions).all(axis=(1, 2))
+    positions = np.asarray(positions)
+    with np.errstate(invalid="ignore"):
+        finite = (np.abs(positions) <= np.finfo(np.float32).max).all(axis=(1, 2))  # NaN compares False
     nonzero = np.abs(np.nan_to_num(positions)).sum(axis=(1, 2)) > 1e-9
     return finite & nonzero
 
@@ -46,8 +49,8 @@ def fill_gaps(positions: np.ndarray, valid: np.ndarray, max_gap: int) -> Tuple[n
     n_filled : int
         Number of frames that were interpolated.
     """
-    positions = np.asarray(positions, dtype=np.float32)
-    valid = np.asarray(valid, dtype=bool)
+    valid = np.asarray(valid, dtype=bool) & frame_validity(positions)  # never cast an invalid value
+    positions = np.where(valid[:, None, None], positions, 0.0).astype(np.float32)
     T = positions.shape[0]
     if T == 0 or not valid.any():
         return positions[:0], 0

@@ -2,9 +2,11 @@
 from __future__ import annotations
 
 from dataclasses import dataclass, field, replace
-from typing import Any, Dict
+from typing import Any, Dict, Optional
 
 import numpy as np
+
+from haul.data.sanity import check_times
 
 
 @dataclass
@@ -29,6 +31,10 @@ class SkeletonRecord:
         Source file the record came from.
     meta : dict
         Source-specific extras, e.g. ``missing_frames`` (frames interpolated) and ``segment``.
+    times : ndarray, shape (T,), float64, optional
+        Time of every frame in seconds from the first, strictly increasing, for sources whose
+        frames are unevenly spaced (UTKinect with ``resample_fps: null``).  None means evenly
+        spaced at ``fps``; :attr:`frame_times` gives the times in both cases.
     """
 
     positions: np.ndarray
@@ -39,12 +45,15 @@ class SkeletonRecord:
     take: str
     path: str
     meta: Dict[str, Any] = field(default_factory=dict)
+    times: Optional[np.ndarray] = None
 
     def __post_init__(self) -> None:
         pos = np.asarray(self.positions, dtype=np.float32)
         if pos.ndim != 3 or pos.shape[-1] != 3:
             raise ValueError(f"{self.path}: positions must have shape (T, J, 3), got {pos.shape}")
         self.positions = pos
+        if self.times is not None:
+            self.times = check_times(self.times, path=self.path, n_frames=pos.shape[0])
         self.subject = str(self.subject)
         self.take = str(self.take)
 
@@ -57,10 +66,26 @@ class SkeletonRecord:
         return int(self.positions.shape[1])
 
     @property
+    def uniform(self) -> bool:
+        """Whether frames are evenly spaced at :attr:`fps` (no explicit :attr:`times`)."""
+        return self.times is None
+
+    @property
+    def frame_times(self) -> np.ndarray:
+        """Time of every frame in seconds from the first, shape (T,), float64."""
+        if self.times is not None:
+            return self.times
+        return np.arange(self.n_frames, dtype=np.float64) / float(self.fps)
+
+    @property
     def key(self) -> str:
         """A readable unique id: ``label/subject/take``."""
         return f"{self.label}/{self.subject}/{self.take}"
 
     def with_positions(self, positions: np.ndarray, skeleton: str | None = None) -> "SkeletonRecord":
-        """A copy holding other positions (and possibly another skeleton model)."""
-        return replace(self, positions=positions, skeleton=skeleton or self.skeleton, meta=dict(self.meta))
+        """A copy holding other positions (and possibly another skeleton model).
+
+        Explicit :attr:`times` are kept when the frame count is unchanged, dropped otherwise.
+        """
+        times = self.times if self.times is not None and len(positions) == self.n_frames else None
+        return replace(self, positions=positions, skeleton=skeleton or self.skeleton, meta=dict(self.meta), times=times)

@@ -10,4 +10,6 @@ classes: null
 train_subjects: [1, 2, 3, 4, 5]
 test_subjects: [6, 7, 8, 9, 10]
 protocol: split
+# segments hold as few as 3-5 tracked skeleton frames; they are resampled to 30 Hz by frame id
+min_frames: 3
 options: {}

@@ -6,11 +6,13 @@ import logging
 from pathlib import Path
 from typing import Iterable, List, Optional, Sequence
 
+import numpy as np
 from tqdm.auto import tqdm
 
 from haul.data.gaps import clean_sequence
 from haul.data.record import SkeletonRecord
-from haul.errors import DatasetRootError
+from haul.data.sanity import MAX_COORD, check_bound
+from haul.errors import ConfigError, DataFormatError, DatasetRootError
 
 log = logging.getLogger(__name__)
 
@@ -30,6 +32,9 @@ class SkeletonSource(abc.ABC):
         Longest run of missing frames that is interpolated.
     progress : bool
         Show a tqdm bar while reading files.
+    max_coord : float
+        Largest plausible absolute coordinate in metres (after unit conversion); a file with a
+        larger finite value is a :class:`~haul.errors.DataFormatError` (``dataset.max_coord``).
     **options
         Source-specific settings (``dataset.options``).
     """
@@ -48,12 +53,16 @@ class SkeletonSource(abc.ABC):
         min_frames: int = 15,
         max_gap: int = 10,
         progress: bool = True,
+        max_coord: float = MAX_COORD,
         **options,
     ) -> None:
         self.root = Path(root).expanduser() if root is not None else None
         self.min_frames = int(min_frames)
         self.max_gap = int(max_gap)
         self.progress = progress
+        self.max_coord = float(max_coord)
+        if not (np.isfinite(self.max_coord) and self.max_coord > 0):
+            raise ConfigError("dataset.max_coord", f"{max_coord!r}; expected a positive number of metres")
         self.options = options
         #: Paths (or ids) of sequences dropped as too short, filled by :meth:`clean`.
         self.dropped: List[str] = []
@@ -81,8 +90,28 @@ class SkeletonSource(abc.ABC):
             )
         return self.root
 
-    def clean(self, positions, *, path: Path, valid=None):
-        """:func:`haul.data.gaps.clean_sequence` with this source's settings; records drops."""
+    def clean(self, positions, *, path: Path, valid=None, line_of=None, file=None):
+        """Bound check, then :func:`haul.data.gaps.clean_sequence` with this source's settings.
+
+        Parameters
+        ----------
+        positions : ndarray, shape (T, J, 3)
+            Metres, canonical frame, before any float32 cast.
+        path : str or Path
+            Name of the sequence in warnings (may carry a segment suffix).
+        valid : ndarray of bool, shape (T,), optional
+        line_of : callable, optional
+            ``line_of(frame, joint)`` -> line of that value, for the bound error.
+        file : str or Path, optional
+            The file named in the bound error (default ``path``).
+
+        Returns
+        -------
+        positions : ndarray, shape (T', J, 3), float32, or None when dropped (recorded in
+            :attr:`dropped`)
+        info : dict
+        """
+        check_bound(positions, path=file if file is not None else path, max_coord=self.max_coord, line_of=line_of)
         seg, info = clean_sequence(positions, path=str(path), max_gap=self.max_gap, min_frames=self.min_frames, valid=valid)
         if seg is None:
             self.dropped.append(str(path))
@@ -99,8 +128,21 @@ class SkeletonSource(abc.ABC):
                     f"dataset '{self.name}': no data files found under '{self.root}'; expected {self.description}"
                 )
         records: List[SkeletonRecord] = []
+        empty: List[str] = []
         for path in tqdm(files, desc=f"reading {self.name}", unit="file", disable=not self.progress, leave=False):
-            records.extend(self.read_file(Path(path)))
+            recs = self.read_file(Path(path))
+            if not recs:
+                empty.append(str(path))
+            records.extend(recs)
+        if files and not records:
+            raise DataFormatError(
+                empty[0], None, f"no usable sequence in this file nor in the other {len(files) - 1} file(s) of "
+                f"dataset '{self.name}' (too short, all frames missing, or unlabelled; see the warnings)"
+            )
+        if empty:
+            log.warning(
+                "dataset '%s': %d of %d file(s) gave no usable sequence (first: %s)", self.name, len(empty), len(files), empty[0]
+            )
         return records
 
 

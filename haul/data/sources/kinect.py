@@ -24,9 +24,11 @@ from typing import Dict, List, Optional, Sequence, Tuple
 import numpy as np
 
 from haul.data.gaps import frame_validity
+from haul.data.sanity import check_bound
 from haul.data.record import SkeletonRecord
 from haul.data.sources.base import SkeletonSource, sorted_glob
-from haul.errors import DataFormatError, DatasetRootError
+from haul.data.textio import numeric_rows, parse_uint, quote, read_lines
+from haul.errors import ConfigError, DataFormatError, DatasetRootError
 
 log = logging.getLogger(__name__)
 
@@ -91,60 +93,17 @@ def kinect_to_canonical(positions: np.ndarray) -> np.ndarray:
 
 
 def _read_lines(path: Path) -> List[str]:
-    """The file's lines (``\\n``-separated, so line numbers match any editor's)."""
-    try:
-        data = path.read_bytes()
-    except OSError as exc:
-        raise DataFormatError(path, None, f"cannot be read ({exc.strerror or exc}); expected a readable text file") from exc
-    lines = data.decode("utf-8", errors="replace").split("\n")
-    if lines and lines[-1] == "":
-        lines.pop()
-    return lines
+    """The file's lines for any line ending (see :func:`haul.data.textio.read_lines`)."""
+    return read_lines(path, what="a readable text file")
 
 
 def _numeric_rows(lines: Sequence[str], line_numbers: Sequence[int], ncols: int, path: Path, what: str) -> np.ndarray:
-    """Parse lines of whitespace-separated numbers into an array, or say which line is wrong.
-
-    Parameters
-    ----------
-    lines : sequence of str, length N
-        The (non-blank) lines to parse.
-    line_numbers : sequence of int, length N
-        Their 1-based line numbers in ``path``, for error messages.
-    ncols : int
-        Values expected per line.
-    what : str
-        What a line holds, e.g. ``"x y z c"``, for error messages.
-
-    Returns
-    -------
-    ndarray, shape (N, ncols), float64
-    """
-    if not lines:
-        return np.zeros((0, ncols))
-    try:  # fast path
-        arr = np.loadtxt(lines, dtype=np.float64, comments=None, ndmin=2)
-        if arr.shape == (len(lines), ncols):
-            return arr
-    except ValueError:
-        pass
-    for line, num in zip(lines, line_numbers):  # slow path: find the culprit
-        toks = line.split()
-        if len(toks) != ncols:
-            raise DataFormatError(path, num, f"found {len(toks)} values, expected {ncols} ({what})")
-        for tok in toks:
-            try:
-                float(tok)
-            except ValueError:
-                raise DataFormatError(path, num, f"non-numeric value {tok!r}; expected {ncols} numbers ({what})") from None
-    raise DataFormatError(path, None, f"could not be parsed; expected lines of {ncols} numbers ({what})")
+    """:func:`haul.data.textio.numeric_rows`: shape (N, ncols), float64, or an error naming the line."""
+    return numeric_rows(lines, line_numbers, ncols, path, what)
 
 
 def _int_field(tok: str, path: Path, line: int, what: str) -> int:
-    try:
-        return int(tok)
-    except ValueError:
-        raise DataFormatError(path, line, f"found {tok!r}, expected an integer ({what})") from None
+    return parse_uint(tok, path, line, what)
 
 
 # ------------------------------------------------------------------------------------------------
@@ -290,23 +249,33 @@ class MsrDailySource(SkeletonSource):
         """
         path = Path(path)
         label, subject, take = self.parse_name(path)
-        world = self.parse(path)
+        world, first_lines = self.parse(path, with_lines=True)
         pos, valid, n_multi = _pick_skeletons(world)
         pos = kinect_to_canonical(pos)
-        seg, info = self.clean(pos, path=path, valid=valid & frame_validity(pos))
+        seg, info = self.clean(
+            pos, path=path, valid=valid & frame_validity(pos), line_of=lambda t, j: first_lines[t] + 2 * j
+        )
         if seg is None:
             return []
         info.update(multi_skeleton_frames=n_multi, empty_frames=int(sum(len(w) == 0 for w in world)))
         return [SkeletonRecord(seg, self.fps, self.skeleton, label, subject, take, str(path), info)]
 
     @staticmethod
-    def parse(path: Path) -> List[np.ndarray]:
+    def parse(path: Path, *, with_lines: bool = False):
         """The real-world rows of every skeleton in every frame.
+
+        Parameters
+        ----------
+        path : Path
+        with_lines : bool
+            Also return the 1-based line of every frame's first data row.
 
         Returns
         -------
         list of ndarray, length nFrames, each shape (K_t, 20, 4), float64
             ``x y z c`` per joint of the K_t skeletons of frame t, camera frame.
+        first_lines : list of int, length nFrames
+            Only with ``with_lines``.
         """
         path = Path(path)
         lines = _read_lines(path)
@@ -318,7 +287,7 @@ class MsrDailySource(SkeletonSource):
             raise DataFormatError(path, 1, "empty file; expected a header '<nFrames> <nJoints>'")
         hdr = lines[i].split()
         if len(hdr) != 2:
-            raise DataFormatError(path, i + 1, f"header {lines[i].strip()!r}; expected '<nFrames> <nJoints>'")
+            raise DataFormatError(path, i + 1, f"header {quote(lines[i].strip())}; expected '<nFrames> <nJoints>'")
         n_frames = _int_field(hdr[0], path, i + 1, "header '<nFrames> <nJoints>'")
         n_joints = _int_field(hdr[1], path, i + 1, "header '<nFrames> <nJoints>'")
         if n_joints != N_JOINTS:
@@ -365,6 +334,8 @@ class MsrDailySource(SkeletonSource):
             blk = arr[at : at + rows].reshape(rows // per_skel, N_JOINTS, 2, 4)
             out.append(blk[:, :, 0, :])
             at += rows
+        if with_lines:
+            return out, [lo + 1 for lo, _ in blocks]
         return out
 
 
@@ -434,6 +405,8 @@ class MsrAction3DSource(SkeletonSource):
         path = Path(path)
         lines = _read_lines(path)
         idx = [k for k, line in enumerate(lines) if line.strip()]
+        if not idx:
+            raise DataFormatError(path, 1, f"empty file; expected {N_JOINTS} rows 'x y z c' per frame")
         if len(idx) % N_JOINTS:
             start = idx[(len(idx) // N_JOINTS) * N_JOINTS]
             raise DataFormatError(
@@ -443,13 +416,18 @@ class MsrAction3DSource(SkeletonSource):
         arr = _numeric_rows([lines[k] for k in idx], [k + 1 for k in idx], 4, path, "x y z c")
         return arr.reshape(-1, N_JOINTS, 4)
 
+    @staticmethod
+    def row_lines(path: Path) -> List[int]:
+        """1-based line numbers of the joint rows of ``path`` (non-blank lines), for error messages."""
+        return [k + 1 for k, line in enumerate(_read_lines(Path(path))) if line.strip()]
+
     def read_file(self, path: Path) -> List[SkeletonRecord]:
         """One record per file (none if too short after gap filling)."""
         path = Path(path)
         label, subject, take = self.parse_name(path)
         raw = self.parse(path)
         pos = kinect_to_canonical(raw[..., :3])
-        seg, info = self.clean(pos, path=path)
+        seg, info = self.clean(pos, path=path, line_of=lambda t, j: self.row_lines(path)[t * N_JOINTS + j])
         if seg is None:
             return []
         info["action"] = MSR_ACTION3D_ACTIONS.index(label) + 1
@@ -462,9 +440,38 @@ class MsrAction3DSource(SkeletonSource):
 _UT_JOINTS_NAME = re.compile(r"^joints_s(\d+)_e(\d+)$", re.IGNORECASE)
 _UT_SEQ_LINE = re.compile(r"^s(\d+)_e(\d+)$", re.IGNORECASE)
 _UT_ACTION_LINE = re.compile(r"^([A-Za-z_]\w*)\s*:\s*(\S+)\s+(\S+)$")
+#: Largest frame id accepted (about 92 hours of video at 30 fps).
+UT_MAX_FRAME_ID = 10_000_000
 
 #: One labelled segment: (action, start frame id or None for NaN, end frame id or None, line number).
 Segment = Tuple[str, Optional[int], Optional[int], int]
+
+
+def _ut_bound(tok: str, action: str, path: Path, num: int) -> Optional[int]:
+    """A segment bound: a frame id 0..UT_MAX_FRAME_ID, or None for ``NaN``."""
+    if tok.lower() == "nan":
+        return None
+    if not re.fullmatch(r"\+?[0-9]{1,8}", tok) or int(tok) > UT_MAX_FRAME_ID:
+        raise DataFormatError(
+            path, num, f"bound {quote(tok)} of {quote(action)}; expected an integer frame id 0..{UT_MAX_FRAME_ID} or NaN"
+        )
+    return int(tok)
+
+
+def _ut_action_line(line: str, path: Path, num: int) -> Tuple[str, Optional[int], Optional[int]]:
+    """``(action, start, end)`` of a line ``action: start end``."""
+    m = _UT_ACTION_LINE.match(line)
+    if not m:
+        raise DataFormatError(
+            path, num, f"bad label line {quote(line)}; expected 'sXX_eYY' or 'action: startFrameId endFrameId'"
+        )
+    action, lo_s, hi_s = m.groups()
+    lo, hi = _ut_bound(lo_s, action, path, num), _ut_bound(hi_s, action, path, num)
+    if lo is not None and hi is not None and lo > hi:
+        raise DataFormatError(
+            path, num, f"segment {quote(action)} starts at frame {lo} after its end {hi}; expected start <= end"
+        )
+    return action, lo, hi
 
 
 def parse_utkinect_labels(path: Path) -> Dict[Tuple[int, int], List[Segment]]:
@@ -482,75 +489,94 @@ def parse_utkinect_labels(path: Path) -> Dict[Tuple[int, int], List[Segment]]:
     Raises
     ------
     DataFormatError
-        A line that is neither form, a non-integer bound, ``start > end``, an action line
-        before the first ``sXX_eYY`` line, or a repeated sequence or action.
+        An empty file, a line that is neither form, a bound that is not an integer frame id,
+        ``start > end``, an action line before the first ``sXX_eYY`` line, or a repeated
+        sequence or action.
     """
     path = Path(path)
     lines = _read_lines(path)
     out: Dict[Tuple[int, int], List[Segment]] = {}
     cur: Optional[Tuple[int, int]] = None
-    for k, raw in enumerate(lines):
-        num = k + 1
+    for num, raw in enumerate(lines, 1):
         line = raw.strip()
         if not line:
             continue
         m = _UT_SEQ_LINE.match(line)
-        if m:
+        if m and len(line) <= 16:
             cur = (int(m.group(1)), int(m.group(2)))
             if cur in out:
-                raise DataFormatError(path, num, f"sequence {line!r} appears twice; expected one block per sequence")
+                raise DataFormatError(path, num, f"sequence {quote(line)} appears twice; expected one block per sequence")
             out[cur] = []
             continue
-        m = _UT_ACTION_LINE.match(line)
-        if not m:
-            raise DataFormatError(
-                path, num, f"bad label line {line!r}; expected 'sXX_eYY' or 'action: startFrameId endFrameId'"
-            )
+        action, lo, hi = _ut_action_line(line, path, num)
         if cur is None:
-            raise DataFormatError(path, num, f"label line {line!r} before any sequence line; expected 'sXX_eYY' first")
-        action, lo_s, hi_s = m.groups()
-        bounds: List[Optional[int]] = []
-        for tok in (lo_s, hi_s):
-            if tok.lower() == "nan":
-                bounds.append(None)
-                continue
-            try:
-                bounds.append(int(tok))
-            except ValueError:
-                raise DataFormatError(
-                    path, num, f"bound {tok!r} of '{action}'; expected an integer frame id or NaN"
-                ) from None
-        lo, hi = bounds
-        if lo is not None and hi is not None and lo > hi:
-            raise DataFormatError(
-                path, num, f"segment '{action}' starts at frame {lo} after its end {hi}; expected start <= end"
-            )
+            raise DataFormatError(path, num, f"label line {quote(line)} before any sequence line; expected 'sXX_eYY' first")
         if any(seg[0] == action for seg in out[cur]):
             raise DataFormatError(
-                path, num, f"action '{action}' appears twice in s{cur[0]:02d}_e{cur[1]:02d}; expected once"
+                path, num, f"action {quote(action)} appears twice in s{cur[0]:02d}_e{cur[1]:02d}; expected once"
             )
         out[cur].append((action, lo, hi, num))
+    if not any(out.values()):
+        raise DataFormatError(
+            path, max(len(lines), 1), "no labelled segment in the file; expected blocks of 'sXX_eYY' then 'action: start end' lines"
+        )
     return out
 
 
-class UTKinectSource(SkeletonSource):
-    """UTKinect-Action3D skeletons (Xia, Chen & Aggarwal, CVPR-W 2012), 20 Kinect SDK joints, 30 fps.
+def _resample(ids: np.ndarray, positions: np.ndarray, step: float) -> np.ndarray:
+    """Linear interpolation of positions sampled at frame ids onto ``ids[0], ids[0] + step, ...``.
 
-    Files ``joints_sXX_eYY.txt``: one line per frame ``frameId x1 y1 z1 ... x20 y20 z20``
-    (61 columns, metres, Kinect camera frame); a repeated frame id keeps its first line.
-    ``actionLabel.txt`` in the root labels inclusive frame-id ranges per sequence (see
+    Parameters
+    ----------
+    ids : ndarray, shape (T,), increasing
+    positions : ndarray, shape (T, J, 3)
+    step : float
+        Grid spacing in frame ids.
+
+    Returns
+    -------
+    ndarray, shape (T', J, 3), T' = floor((ids[-1] - ids[0]) / step) + 1
+    """
+    grid = ids[0] + step * np.arange(int(np.floor((ids[-1] - ids[0]) / step + 1e-9)) + 1)
+    flat = positions.reshape(len(ids), -1)
+    out = np.empty((len(grid), flat.shape[1]))
+    for c in range(flat.shape[1]):
+        out[:, c] = np.interp(grid, ids, flat[:, c])
+    return out.reshape((len(grid),) + positions.shape[1:])
+
+
+class UTKinectSource(SkeletonSource):
+    """UTKinect-Action3D skeletons (Xia, Chen & Aggarwal, CVPR-W 2012), 20 Kinect SDK joints.
+
+    Files ``joints_sXX_eYY.txt``: one line per tracked frame ``frameId x1 y1 z1 ... x20 y20 z20``
+    (61 columns, metres, Kinect camera frame); frame ids count video frames (30 per second) and
+    skip the frames in which the skeleton was not tracked; a repeated frame id keeps its first
+    line.  ``actionLabel.txt`` in the root labels inclusive frame-id ranges per sequence (see
     :func:`parse_utkinect_labels`); each labelled segment is one record, a segment with a NaN
     bound is skipped with a warning.
 
+    The frame ids are the time axis.  A segment is kept when it holds at least ``min_frames``
+    usable skeleton frames (default 3, ``dataset.min_frames``); by default it is then resampled
+    by linear interpolation onto an even grid at ``resample_fps`` (30 Hz: one frame per video
+    frame id), so uneven tracking is accounted for and every record is evenly spaced.  With
+    ``resample_fps: null`` the tracked frames are kept as they are and the record carries their
+    times (``times``, seconds from the first, from the ids).  Gaps between tracked frames are
+    interpolated whatever their length (``max_gap`` is not used).
+
     Records: ``positions`` (T, 20, 3) canonical frame, skeleton ``kinect20``, label as in the
     label file (``"sitDown"``), subject ``str(int(XX))``, take ``str(int(YY))``; ``meta`` holds
-    the gap info, ``segment`` = (start, end) frame ids, ``sequence`` (``"s01_e01"``) and
+    ``segment`` = (start, end) frame ids, ``sequence`` (``"s01_e01"``), ``frame_ids`` (the
+    tracked ids used), ``skeleton_frames``, ``missing_frames`` (unusable tracked frames) and
     ``duplicate_frame_ids`` (lines dropped from the whole file).
 
     Parameters
     ----------
     labels : str or Path, optional (``dataset.options.labels``)
         Label file; by default ``actionLabel.txt`` in the root (or beside the joint files).
+    id_fps : float (``dataset.options.id_fps``)
+        Frame ids per second (30).
+    resample_fps : float or None (``dataset.options.resample_fps``)
+        Rate of the even grid records are resampled to; None keeps the tracked frames.
     """
 
     name = "utkinect"
@@ -562,8 +588,16 @@ class UTKinectSource(SkeletonSource):
     skeleton = "kinect20"
     label_file = "actionLabel.txt"
 
-    def __init__(self, root=None, **kwargs) -> None:
-        super().__init__(root, **kwargs)
+    def __init__(self, root=None, *, min_frames: int = 3, id_fps: float = 30.0, resample_fps: Optional[float] = 30.0,
+                 labels=None, **kwargs) -> None:
+        super().__init__(root, min_frames=min_frames, labels=labels, **kwargs)
+        for key, val in (("id_fps", id_fps), ("resample_fps", resample_fps)):
+            if val is None and key == "resample_fps":
+                continue
+            if isinstance(val, bool) or not isinstance(val, (int, float)) or not (np.isfinite(val) and val > 0):
+                raise ConfigError(f"dataset.options.{key}", f"{val!r}; expected a positive number of frames per second")
+        self.id_fps = float(id_fps)
+        self.resample_fps = None if resample_fps is None else float(resample_fps)
         self._labels: Dict[Path, Dict[Tuple[int, int], List[Segment]]] = {}
 
     def list_files(self) -> List[Path]:
@@ -598,35 +632,51 @@ class UTKinectSource(SkeletonSource):
         return self._labels[lp]
 
     @staticmethod
-    def parse(path: Path) -> Tuple[np.ndarray, np.ndarray, int]:
+    def parse(path: Path, *, with_lines: bool = False):
         """Frame ids and positions of a joint file, first occurrence of each frame id, by id.
 
         Returns
         -------
         frame_ids : ndarray of int64, shape (T,)
-            Increasing, unique.
+            Increasing, unique, within 0..UT_MAX_FRAME_ID.
         positions : ndarray, shape (T, 20, 3), float64
             Camera frame, Kinect SDK joint order.
         n_duplicates : int
             Lines dropped because their frame id had appeared before.
+        line_numbers : ndarray of int, shape (T,)
+            1-based line of every kept frame; only with ``with_lines``.
+
+        Raises
+        ------
+        DataFormatError
+            An empty file, a wrong column count, a non-numeric value, or a frame id that is not
+            an integer in 0..UT_MAX_FRAME_ID.
         """
         path = Path(path)
         lines = _read_lines(path)
         idx = [k for k, line in enumerate(lines) if line.strip()]
+        if not idx:
+            raise DataFormatError(path, 1, "empty file; expected lines 'frameId x1 y1 z1 ... x20 y20 z20'")
         arr = _numeric_rows(
             [lines[k] for k in idx], [k + 1 for k in idx], 1 + 3 * N_JOINTS, path, "frameId x1 y1 z1 ... x20 y20 z20"
         )
         ids = arr[:, 0]
-        bad = np.flatnonzero(~np.isfinite(ids) | (ids != np.round(ids)))
+        with np.errstate(invalid="ignore"):
+            bad = np.flatnonzero(~((ids >= 0) & (ids <= UT_MAX_FRAME_ID) & (ids == np.round(ids))))
         if len(bad):
             k = idx[int(bad[0])]
-            raise DataFormatError(path, k + 1, f"frame id {lines[k].split()[0]!r}; expected an integer")
+            raise DataFormatError(
+                path, k + 1, f"frame id {quote(lines[k].split()[0])}; expected an integer 0..{UT_MAX_FRAME_ID}"
+            )
         ids = ids.astype(np.int64)
         _, first = np.unique(ids, return_index=True)  # sorted by id, first occurrence of each
-        return ids[first], arr[first, 1:].reshape(-1, N_JOINTS, 3), int(len(ids) - len(first))
+        out = (ids[first], arr[first, 1:].reshape(-1, N_JOINTS, 3), int(len(ids) - len(first)))
+        if with_lines:
+            return out + (np.asarray(idx)[first] + 1,)
+        return out
 
     def read_file(self, path: Path) -> List[SkeletonRecord]:
-        """One record per labelled segment of the sequence (NaN or too-short segments skipped)."""
+        """One record per labelled segment of the sequence (NaN-bounded or too-short segments skipped)."""
         path = Path(path)
         m = _UT_JOINTS_NAME.match(path.stem)
         if not m:
@@ -637,8 +687,9 @@ class UTKinectSource(SkeletonSource):
         if key not in labels:
             log.warning("%s: no block '%s' in %s; sequence skipped", path, seq, self.labels_path(path))
             return []
-        ids, pos, n_dup = self.parse(path)
+        ids, pos, n_dup, line_nos = self.parse(path, with_lines=True)
         pos = kinect_to_canonical(pos)
+        check_bound(pos, path=path, max_coord=self.max_coord, line_of=lambda t, j: int(line_nos[t]))
         out: List[SkeletonRecord] = []
         for action, lo, hi, line in labels[key]:
             if lo is None or hi is None:
@@ -646,13 +697,40 @@ class UTKinectSource(SkeletonSource):
                     "%s:%d: segment '%s' of %s has a NaN bound; skipped", self.labels_path(path), line, action, seq
                 )
                 continue
-            mask = (ids >= lo) & (ids <= hi)
-            seg, info = self.clean(pos[mask], path=f"{path} [{action} {lo}-{hi}]")
-            if seg is None:
-                continue
-            info.update(segment=(lo, hi), sequence=seq, duplicate_frame_ids=n_dup)
-            out.append(SkeletonRecord(seg, self.fps, self.skeleton, action, str(key[0]), str(key[1]), str(path), info))
+            rec = self._segment(path, ids, pos, (action, lo, hi), key)
+            if rec is not None:
+                rec.meta["duplicate_frame_ids"] = n_dup
+                out.append(rec)
         return out
+
+    def _segment(self, path: Path, ids: np.ndarray, pos: np.ndarray, seg: Tuple[str, int, int],
+                 key: Tuple[int, int]) -> Optional[SkeletonRecord]:
+        """The record of one labelled segment, or None (with a warning) when too few frames are usable."""
+        action, lo, hi = seg
+        name = f"{path} [{action} {lo}-{hi}]"
+        mask = (ids >= lo) & (ids <= hi)
+        seg_ids, seg_pos = ids[mask], pos[mask]
+        valid = frame_validity(seg_pos)
+        n_ok = int(valid.sum())
+        if n_ok < max(self.min_frames, 1):
+            log.warning(
+                "%s: dropped, %d usable skeleton frames of %d tracked in the segment; at least %d needed",
+                name, n_ok, len(seg_ids), self.min_frames,
+            )
+            self.dropped.append(name)
+            return None
+        seg_ids, seg_pos = seg_ids[valid], seg_pos[valid]
+        meta = {
+            "segment": (lo, hi), "sequence": f"s{key[0]:02d}_e{key[1]:02d}", "frame_ids": seg_ids.tolist(),
+            "skeleton_frames": n_ok, "missing_frames": int(len(valid) - n_ok),
+        }
+        common = dict(skeleton=self.skeleton, label=action, subject=str(key[0]), take=str(key[1]), path=str(path))
+        if self.resample_fps is None:
+            times = (seg_ids - seg_ids[0]) / self.id_fps
+            return SkeletonRecord(seg_pos.astype(np.float32), self.id_fps, meta=meta, times=times, **common)
+        res = _resample(seg_ids.astype(np.float64), seg_pos, self.id_fps / self.resample_fps)
+        meta["filled_frames"] = int(len(res) - n_ok) if len(res) > n_ok else 0
+        return SkeletonRecord(res.astype(np.float32), self.resample_fps, meta=meta, **common)
 
 
 def register(reg) -> None:

@@ -60,13 +60,39 @@ def read_lines(path: Path, *, encoding: str = "utf-8", what: str = "a text file"
         data = path.read_bytes()
     except OSError as exc:
         raise DataFormatError(path, None, f"cannot be read ({exc.strerror or exc}); expected {what}") from None
-    if encoding.lower().replace("-", "") == "utf8" and data.startswith(b"\xef\xbb\xbf"):
-        data = data[3:]
-    text = data.decode(encoding, errors="replace")
+    text = decode(data, encoding)
     lines = _EOL.split(text) if ("\r" in text or "\n" in text) else [text]
     if lines and lines[-1] == "":
         lines.pop()
     return lines
+
+
+def utf16_kind(data: bytes) -> Optional[str]:
+    """``"utf-16"`` (with a byte order mark), ``"utf-16-le"`` / ``"utf-16-be"`` (NUL every other
+    byte, as Windows tools write text), or None for an 8-bit text."""
+    if data[:2] in (b"\xff\xfe", b"\xfe\xff"):
+        return "utf-16"
+    head = data[:4096]
+    half = len(head) // 2
+    if half >= 2:
+        if head[1::2].count(0) > 0.8 * half and head[0::2].count(0) < 0.1 * half:
+            return "utf-16-le"
+        if head[0::2].count(0) > 0.8 * half and head[1::2].count(0) < 0.1 * half:
+            return "utf-16-be"
+    return None
+
+
+def decode(data: bytes, encoding: str = "utf-8") -> str:
+    """Text of a file's bytes: UTF-16 when it is UTF-16, else ``encoding`` with U+FFFD for bad bytes.
+
+    A leading UTF-8 byte order mark is dropped.
+    """
+    kind = utf16_kind(data)
+    if kind is not None:
+        return data.decode(kind, errors="replace").lstrip("\ufeff")
+    if data.startswith(b"\xef\xbb\xbf"):
+        data = data[3:]
+    return data.decode(encoding, errors="replace")
 
 
 def is_number(tok: str) -> bool:

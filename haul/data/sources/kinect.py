@@ -88,7 +88,12 @@ def kinect_to_canonical(positions: np.ndarray) -> np.ndarray:
         Canonical frame: camera at the origin looking along -y, z up.  A proper rotation, so
         left and right stay what they were.
     """
-    p = np.asarray(positions, dtype=np.float32)
+    return _to_canonical(positions).astype(np.float32)
+
+
+def _to_canonical(positions: np.ndarray) -> np.ndarray:
+    """:func:`kinect_to_canonical` in float64, so huge values are bounded-checked before any cast."""
+    p = np.asarray(positions, dtype=np.float64)
     return np.stack([p[..., 0], -p[..., 2], p[..., 1]], axis=-1)
 
 
@@ -251,7 +256,7 @@ class MsrDailySource(SkeletonSource):
         label, subject, take = self.parse_name(path)
         world, first_lines = self.parse(path, with_lines=True)
         pos, valid, n_multi = _pick_skeletons(world)
-        pos = kinect_to_canonical(pos)
+        pos = _to_canonical(pos)
         seg, info = self.clean(
             pos, path=path, valid=valid & frame_validity(pos), line_of=lambda t, j: first_lines[t] + 2 * j
         )
@@ -426,7 +431,7 @@ class MsrAction3DSource(SkeletonSource):
         path = Path(path)
         label, subject, take = self.parse_name(path)
         raw = self.parse(path)
-        pos = kinect_to_canonical(raw[..., :3])
+        pos = _to_canonical(raw[..., :3])
         seg, info = self.clean(pos, path=path, line_of=lambda t, j: self.row_lines(path)[t * N_JOINTS + j])
         if seg is None:
             return []
@@ -442,6 +447,8 @@ _UT_SEQ_LINE = re.compile(r"^s(\d+)_e(\d+)$", re.IGNORECASE)
 _UT_ACTION_LINE = re.compile(r"^([A-Za-z_]\w*)\s*:\s*(\S+)\s+(\S+)$")
 #: Largest frame id accepted (about 92 hours of video at 30 fps).
 UT_MAX_FRAME_ID = 10_000_000
+#: Longest segment after resampling, frames (an hour at 30 Hz).
+UT_MAX_SEGMENT = 108_000
 
 #: One labelled segment: (action, start frame id or None for NaN, end frame id or None, line number).
 Segment = Tuple[str, Optional[int], Optional[int], int]
@@ -688,7 +695,7 @@ class UTKinectSource(SkeletonSource):
             log.warning("%s: no block '%s' in %s; sequence skipped", path, seq, self.labels_path(path))
             return []
         ids, pos, n_dup, line_nos = self.parse(path, with_lines=True)
-        pos = kinect_to_canonical(pos)
+        pos = _to_canonical(pos)
         check_bound(pos, path=path, max_coord=self.max_coord, line_of=lambda t, j: int(line_nos[t]))
         out: List[SkeletonRecord] = []
         for action, lo, hi, line in labels[key]:
@@ -697,16 +704,16 @@ class UTKinectSource(SkeletonSource):
                     "%s:%d: segment '%s' of %s has a NaN bound; skipped", self.labels_path(path), line, action, seq
                 )
                 continue
-            rec = self._segment(path, ids, pos, (action, lo, hi), key)
+            rec = self._segment(path, ids, pos, (action, lo, hi, line), key)
             if rec is not None:
                 rec.meta["duplicate_frame_ids"] = n_dup
                 out.append(rec)
         return out
 
-    def _segment(self, path: Path, ids: np.ndarray, pos: np.ndarray, seg: Tuple[str, int, int],
+    def _segment(self, path: Path, ids: np.ndarray, pos: np.ndarray, seg: Tuple[str, int, int, int],
                  key: Tuple[int, int]) -> Optional[SkeletonRecord]:
         """The record of one labelled segment, or None (with a warning) when too few frames are usable."""
-        action, lo, hi = seg
+        action, lo, hi, line = seg
         name = f"{path} [{action} {lo}-{hi}]"
         mask = (ids >= lo) & (ids <= hi)
         seg_ids, seg_pos = ids[mask], pos[mask]
@@ -728,7 +735,13 @@ class UTKinectSource(SkeletonSource):
         if self.resample_fps is None:
             times = (seg_ids - seg_ids[0]) / self.id_fps
             return SkeletonRecord(seg_pos.astype(np.float32), self.id_fps, meta=meta, times=times, **common)
-        res = _resample(seg_ids.astype(np.float64), seg_pos, self.id_fps / self.resample_fps)
+        step = self.id_fps / self.resample_fps
+        if (seg_ids[-1] - seg_ids[0]) / step > UT_MAX_SEGMENT:
+            raise DataFormatError(
+                self.labels_path(path), line, f"segment {quote(action)} of {meta['sequence']} spans frame ids "
+                f"{seg_ids[0]}..{seg_ids[-1]} of {path.name}; expected at most {UT_MAX_SEGMENT} resampled frames"
+            )
+        res = _resample(seg_ids.astype(np.float64), seg_pos, step)
         meta["filled_frames"] = int(len(res) - n_ok) if len(res) > n_ok else 0
         return SkeletonRecord(res.astype(np.float32), self.resample_fps, meta=meta, **common)
 

@@ -77,7 +77,7 @@ class AmcMotion:
 # ------------------------------------------------------------------------------------------------
 #: Largest frame number accepted.
 MAX_FRAME_NUMBER = 10**9
-_FRAME_NUMBER = re.compile(r"[0-9]{1,10}\Z")
+_FRAME_NUMBER = re.compile(r"[0-9]+\Z")
 
 
 def parse_amc(path: PathLike, asf: AsfSkeleton) -> AmcMotion:
@@ -160,6 +160,11 @@ def _amc_header(path: Path, lines: List[str], degrees: bool) -> Tuple[bool, bool
 
 def _frame_numbers(path: Path, heads: List[str], linenos: np.ndarray) -> np.ndarray:
     """Frame numbers, checked in 0..MAX_FRAME_NUMBER and strictly increasing."""
+    big = [k for k, h in enumerate(heads) if len(h) > 10]
+    if big:
+        raise DataFormatError(
+            path, int(linenos[big[0]]), f"frame number {quote(heads[big[0]])}; expected an integer 0..{MAX_FRAME_NUMBER}"
+        )
     frames = np.array([int(h) for h in heads], dtype=np.int64)
     big = np.flatnonzero(frames > MAX_FRAME_NUMBER)
     if len(big):

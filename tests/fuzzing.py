@@ -352,7 +352,7 @@ def sane_problem(records, max_coord: float) -> Optional[str]:
             return "non-finite positions"
         if np.abs(p).max() > max_coord:
             return f"|coordinate| {np.abs(p).max():.3g} > {max_coord}"
-        t = r.frame_times
+        t = r.frame_times if hasattr(r, "frame_times") else np.arange(p.shape[0]) / r.fps
         if t.shape != (p.shape[0],) or not np.isfinite(t).all() or (len(t) > 1 and not (np.diff(t) > 0).all()):
             return "frame times not strictly increasing"
         if not (np.isfinite(r.fps) and r.fps > 0):
@@ -388,7 +388,7 @@ def judge(source: str, root: Path, files: Sequence[Path], timeout: float = 10.0)
         return Outcome("crash", f"{type(exc).__name__}: {exc}"[:400])
     finally:
         logging.disable(logging.NOTSET)
-    why = sane_problem(recs, src.max_coord)
+    why = sane_problem(recs, getattr(src, "max_coord", 10.0))
     return Outcome("wrong", why) if why else Outcome("sane", f"{len(recs)} record(s)")
 
 

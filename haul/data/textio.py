@@ -19,9 +19,9 @@ from haul.errors import DataFormatError
 #: One line ending: CR* LF, or a lone CR (old Mac files).
 _EOL = re.compile(r"\r*\n|\r")
 #: An ASCII decimal number, or nan / inf.
-_NUMBER = re.compile(r"[+-]?(?:(?:\d+\.?\d*|\.\d+)(?:[eE][+-]?\d+)?|nan|inf|infinity)\Z", re.IGNORECASE)
+_NUMBER = re.compile(r"[+-]?(?:(?:\d+\.?\d*|\.\d+)(?:[eE][+-]?\d+)?|nan|inf|infinity)\Z", re.IGNORECASE | re.ASCII)
 #: An ASCII non-negative integer.
-_UINT = re.compile(r"\+?\d+\Z")
+_UINT = re.compile(r"\+?\d+\Z", re.ASCII)
 #: Longest token or line quoted in an error message.
 QUOTE_CHARS = 40
 

@@ -443,7 +443,7 @@ class MsrAction3DSource(SkeletonSource):
 # UTKinect-Action3D
 # ------------------------------------------------------------------------------------------------
 _UT_JOINTS_NAME = re.compile(r"^joints_s(\d+)_e(\d+)$", re.IGNORECASE)
-_UT_SEQ_LINE = re.compile(r"^s(\d+)_e(\d+)$", re.IGNORECASE)
+_UT_SEQ_LINE = re.compile(r"^s(\d+)_e(\d+)$", re.IGNORECASE | re.ASCII)
 _UT_ACTION_LINE = re.compile(r"^([A-Za-z_]\w*)\s*:\s*(\S+)\s+(\S+)$")
 #: Largest frame id accepted (about 92 hours of video at 30 fps).
 UT_MAX_FRAME_ID = 10_000_000

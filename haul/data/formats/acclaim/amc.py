@@ -191,6 +191,10 @@ def _bone_indices(path, asf, expected, bone_rows, heads, rests, linenos):
         k = index.get(heads[r], -1)
         if k < 0:
             name = heads[r]
+            if not rests[r].strip() and (name[0] in "+-." or name[0].isdigit() or name[0].isnumeric()):
+                raise DataFormatError(
+                    path, int(linenos[r]), f"frame number {quote(name)}; expected an ASCII integer 0..{MAX_FRAME_NUMBER}"
+                )
             if name not in static:
                 raise DataFormatError(
                     path, int(linenos[r]), f"unknown bone {quote(name)}; expected a frame number or a bone of the ASF "

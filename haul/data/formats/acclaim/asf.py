@@ -417,9 +417,10 @@ def _parse_bone(path: Path, begin_line: int, block, ang: float, m_per_unit: floa
             raise DataFormatError(path, begin_line, f"bone {quote(name)} has no '{req}' line; expected one")
     ln, tok = entries["direction"]
     direction = np.array(_floats(path, ln, tok, f"bone {name} direction", 3))
-    norm = np.linalg.norm(direction)
-    if norm > 0:
-        direction = direction / norm
+    peak = np.abs(direction).max()
+    if peak > 0:  # scaled first, so that huge components cannot overflow the norm
+        direction = direction / peak
+        direction = direction / np.linalg.norm(direction)
     ln, tok = entries["length"]
     length = _floats(path, ln, tok, f"bone {name} length", 1)[0]
     if not 0 <= length * m_per_unit <= MAX_BONE_M:

@@ -82,22 +82,7 @@ def forward_kinematics(
         bone = asf.bones[name]
         parent = asf.parents[name]
         Lp = glob[parent]
-        length = None
-        local_t = None
-        if bone.dof:
-            if name not in motion:
-                raise DataFormatError(motion.path, None, f"no values for bone {name!r}; expected a line per frame")
-            vals = motion[name]
-            M = _motion_rotation(vals, bone.dof, deg)
-            for c, d in enumerate(bone.dof):
-                if d == "l":
-                    length = bone.length + vals[:, c]
-                elif d in _TRANS_DOFS:
-                    if local_t is None:
-                        local_t = np.zeros((T, 3))
-                    local_t[:, _TRANS_DOFS[d]] = vals[:, c]
-        else:
-            M = None
+        M, length, local_t = _bone_motion(bone, motion, T, deg)
         Cb = bone.C
         L = Lp if M is None else Lp @ (Cb @ M @ Cb.T)
         glob[name] = L
@@ -114,3 +99,25 @@ def forward_kinematics(
     if z_up:
         out = out @ Y_UP_TO_Z_UP.T
     return out
+
+
+def _bone_motion(bone, motion: AmcMotion, T: int, deg: float):
+    """``(rotation (T, 3, 3) or None, per-frame length (T,) or None, translation (T, 3) or None)``
+    of one bone's dofs in ``motion``."""
+    name = bone.name
+    length = None
+    local_t = None
+    if not bone.dof:
+        return None, None, None
+    if name not in motion:
+        raise DataFormatError(motion.path, None, f"no values for bone {name!r}; expected a line per frame")
+    vals = motion[name]
+    M = _motion_rotation(vals, bone.dof, deg)
+    for c, d in enumerate(bone.dof):
+        if d == "l":
+            length = bone.length + vals[:, c]
+        elif d in _TRANS_DOFS:
+            if local_t is None:
+                local_t = np.zeros((T, 3))
+            local_t[:, _TRANS_DOFS[d]] = vals[:, c]
+    return M, length, local_t

@@ -28,6 +28,8 @@ mutation_lists = st.lists(
 
 @pytest.mark.parametrize("source", SOURCES)
 def test_corrupted_real_files_load_sane_or_fail_cleanly(source, shared_data, tmp_path_factory):
+    if source == "csv":
+        pytest.importorskip("haul_csv.source", reason="the haul-csv plugin is not installed")
     base = tmp_path_factory.mktemp(f"fz_{source}")
 
     @settings(max_examples=50, deadline=None, derandomize=True, database=None,
@@ -43,6 +45,7 @@ def test_corrupted_real_files_load_sane_or_fail_cleanly(source, shared_data, tmp
 
 def test_every_mutation_is_exercised_on_every_source(shared_data, tmp_path):
     """Each mutation once per source, with a fixed seed: none crashes or loads garbage."""
+    pytest.importorskip("haul_csv.source", reason="the haul-csv plugin is not installed")
     bad = []
     for k, (source, name) in enumerate(itertools.product(SOURCES, sorted(MUTATIONS))):
         out, desc = run_case(source, shared_data, tmp_path / str(k), [(name, k)], k, timeout=30.0)

@@ -18,8 +18,9 @@ from haul.data.gaps import clean_sequence
 from haul.data.sources.kinect import MsrAction3DSource, MsrDailySource, UTKinectSource
 from haul.data.sources.mocap import CmuSource, Hdm05Source
 from haul.errors import DataFormatError, HaulError
-from haul_csv.source import CsvSource
 from tests.fuzzing import write_csv, write_utkinect
+
+CsvSource = pytest.importorskip("haul_csv.source", reason="the haul-csv plugin is not installed").CsvSource
 
 REPO = Path(__file__).resolve().parents[1]
 AMC = "HDM_bk_hopBothLegs1hops_020_120.amc"

@@ -140,7 +140,8 @@ def numeric_rows(
         return np.zeros((0, ncols))
     if sep is None and all(line.isascii() for line in lines):
         try:  # fast path
-            arr = np.loadtxt(lines, dtype=np.float64, comments=None, ndmin=2)
+            with np.errstate(all="ignore"):
+                arr = np.loadtxt(lines, dtype=np.float64, comments=None, ndmin=2)
             if arr.shape == (len(lines), ncols):
                 return arr
         except ValueError:
@@ -149,6 +150,6 @@ def numeric_rows(
     for r, (line, num) in enumerate(zip(lines, line_numbers)):
         toks = line.split(sep)
         if len(toks) != ncols:
-            raise DataFormatError(path, num, f"found {len(toks)} values, expected {ncols} ({what})")
+            raise DataFormatError(path, num, f"found {len(toks)} values; expected {ncols} ({what})")
         out[r] = [parse_number(t.strip(), path, num, what) for t in toks]
     return out

@@ -32,3 +32,38 @@ def test_bad_row_names_file_and_line(tmp_path):
     write_csv(tmp_path / "wave__1__1.csv", bad_row="1,2,3")
     with pytest.raises(DataFormatError, match=r"wave__1__1\.csv:5: 3 columns"):
         CsvSource(tmp_path, progress=False).load()
+
+
+def test_foreign_bytes_and_encodings(tmp_path):
+    f = tmp_path / "wave__1__1.csv"
+    write_csv(f)
+    text = f.read_text()
+    want = CsvSource(tmp_path, progress=False).load()[0].positions
+    f.write_bytes(text.encode("utf-16"))  # UTF-16 (with a byte order mark) is read as text
+    assert np.array_equal(CsvSource(tmp_path, progress=False).load()[0].positions, want)
+    f.write_bytes(text.replace("\n", "\r").encode())  # old-Mac line endings
+    assert np.array_equal(CsvSource(tmp_path, progress=False).load()[0].positions, want)
+    lines = text.splitlines()
+    lines[6] = lines[6] + "\xb2"
+    f.write_bytes("\n".join(lines).encode("latin-1"))
+    with pytest.raises(DataFormatError, match=r"wave__1__1\.csv:7: byte 0xb2 is not UTF-8"):
+        CsvSource(tmp_path, progress=False).load()
+    lines = text.splitlines()
+    lines[2] = lines[2].replace("0", "\u0660", 1)  # an Arabic-Indic digit
+    f.write_text("\n".join(lines))
+    with pytest.raises(DataFormatError, match=r"wave__1__1\.csv:3: non-numeric"):
+        CsvSource(tmp_path, progress=False).load()
+
+
+def test_empty_header_only_and_implausible(tmp_path):
+    f = tmp_path / "wave__1__1.csv"
+    f.write_text("")
+    with pytest.raises(DataFormatError, match=r"wave__1__1\.csv:1: empty file"):
+        CsvSource(tmp_path, progress=False).load()
+    write_csv(f)
+    f.write_text(f.read_text().splitlines()[0] + "\n")
+    with pytest.raises(DataFormatError, match=r"wave__1__1\.csv:2: header only"):
+        CsvSource(tmp_path, progress=False).load()
+    write_csv(f, bad_row=",".join(["1e30"] * SHARED.n_joints * 3))
+    with pytest.raises(DataFormatError, match=r"wave__1__1\.csv:5: coordinate .* implausible"):
+        CsvSource(tmp_path, progress=False).load()

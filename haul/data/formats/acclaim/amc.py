@@ -10,7 +10,7 @@ from typing import Dict, Iterator, List, Optional, Tuple
 import numpy as np
 
 from haul.data.formats.acclaim.asf import AsfSkeleton, PathLike, _read_lines, _strip_comment
-from haul.data.textio import parse_number, quote
+from haul.data.textio import numeric_rows, quote
 from haul.errors import DataFormatError
 
 log = logging.getLogger(__name__)
@@ -235,19 +235,5 @@ def _check_frames(path, expected, frames, frame_of, bone_idx, frame_lines) -> No
 
 
 def _bone_values(path: Path, name: str, nd: int, texts: List[str], linenos: np.ndarray) -> np.ndarray:
-    """Parse one bone's value lines into shape (T, nd); exact errors on the slow path."""
-    if all(t.isascii() for t in texts):
-        try:
-            with np.errstate(all="ignore"):
-                arr = np.loadtxt(texts, dtype=np.float64, ndmin=2, comments=None)
-            if arr.shape == (len(texts), nd):
-                return arr
-        except ValueError:
-            pass
-    out = np.empty((len(texts), nd))
-    for r, (text, ln) in enumerate(zip(texts, linenos)):
-        tok = text.split()
-        if len(tok) != nd:
-            raise DataFormatError(path, int(ln), f"bone {quote(name)} has {len(tok)} values; expected {nd} (one per dof)")
-        out[r] = [parse_number(t, path, int(ln), f"bone {name}") for t in tok]
-    return out
+    """Parse one bone's value lines into shape (T, nd); errors name the line."""
+    return numeric_rows(texts, [int(n) for n in linenos], nd, path, f"bone {name}: one value per dof")

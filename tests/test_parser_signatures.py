@@ -70,8 +70,8 @@ def test_amc_frame_number_not_an_ascii_integer(hdm, token):
     def put(lines):
         lines[_frame_lines(lines)[3]] = token
     _edit_amc(hdm, put)
-    k = _frame_lines((hdm / AMC).read_bytes().split(b"\n"))
-    fails_at(lambda: _load(Hdm05Source, hdm), AMC, None, "frame number", "expected")
+    line = _frame_lines((hdm / AMC).read_bytes().split(b"\n"))[2] + 1 + 30  # the 4th frame number line
+    fails_at(lambda: _load(Hdm05Source, hdm), AMC, line, "frame number", "expected")
 
 
 @pytest.mark.parametrize("how, word", [("repeat", "repeats frame"), ("back", "goes back")])

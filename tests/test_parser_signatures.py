@@ -306,3 +306,14 @@ def test_record_times_are_checked():
 
 def test_errors_are_haul_errors():
     assert issubclass(DataFormatError, HaulError)
+
+
+@pytest.mark.parametrize("ending", [b"\n", b"\r\n", b"\r", b"\r\r\n"])
+def test_read_lines_any_ending(tmp_path, ending):
+    from haul.data.textio import read_lines
+
+    p = tmp_path / "f.txt"
+    p.write_bytes(ending.join([b"a 1", b"b", b"", b"c"]) + ending)
+    assert read_lines(p) == ["a 1", "b", "", "c"]
+    p.write_bytes("x y\n".encode("utf-16"))
+    assert read_lines(p) == ["x y"]

@@ -61,7 +61,9 @@ def read_lines(path: Path, *, encoding: str = "utf-8", what: str = "a text file"
     except OSError as exc:
         raise DataFormatError(path, None, f"cannot be read ({exc.strerror or exc}); expected {what}") from None
     text = decode(data, encoding)
-    lines = _EOL.split(text) if ("\r" in text or "\n" in text) else [text]
+    if "\r" in text:
+        text = text.replace("\r\n", "\n")  # the common case, fast; CR-only and CR CR LF remain
+    lines = _EOL.split(text) if "\r" in text else text.split("\n")
     if lines and lines[-1] == "":
         lines.pop()
     return lines
@@ -138,7 +140,7 @@ def numeric_rows(
     """
     if not lines:
         return np.zeros((0, ncols))
-    if sep is None and all(line.isascii() for line in lines):
+    if sep is None and all(map(str.isascii, lines)):
         try:  # fast path
             with np.errstate(all="ignore"):
                 arr = np.loadtxt(lines, dtype=np.float64, comments=None, ndmin=2)

@@ -12,4 +12,6 @@ test_subjects: [6, 7, 8, 9, 10]
 protocol: split
 # segments hold as few as 3-5 tracked skeleton frames; they are resampled to 30 Hz by frame id
 min_frames: 3
+# options (defaults in UTKinectSource): resample_fps: 30.0 (one frame per video frame id; null keeps the
+# tracked frames and gives each record its 'times'), id_fps: 30.0, labels: actionLabel.txt
 options: {}

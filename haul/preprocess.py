@@ -31,7 +31,7 @@ def shared_positions(records: Sequence[SkeletonRecord], registries: Registries, 
             raise ConfigError("dataset.source", f"{r.path}: {exc}") from None
         out.append(
             normalise(
-                to_shared(r.positions, model),
+                to_shared(r.uniform_positions(), model),  # evenly spaced, also for records with times
                 center=scfg.center,
                 scale=scfg.scale,
                 body_frame=scfg.body_frame,

@@ -317,3 +317,14 @@ def test_read_lines_any_ending(tmp_path, ending):
     assert read_lines(p) == ["a 1", "b", "", "c"]
     p.write_bytes("x y\n".encode("utf-16"))
     assert read_lines(p) == ["x y"]
+
+
+def test_uneven_records_are_made_even_for_the_pipeline():
+    from haul.data.record import SkeletonRecord
+
+    t = np.array([0.0, 0.1, 0.4])
+    pos = np.zeros((3, 2, 3)); pos[:, 0, 0] = t  # x equals the time
+    r = SkeletonRecord(pos, 10.0, "x", "a", "1", "1", "p", times=t)
+    even = r.uniform_positions()
+    assert even.shape == (5, 2, 3) and np.allclose(even[:, 0, 0], [0.0, 0.1, 0.2, 0.3, 0.4])
+    assert SkeletonRecord(pos, 10.0, "x", "a", "1", "1", "p").uniform_positions() is not None

@@ -6,6 +6,7 @@ from typing import Any, Dict, Optional
 
 import numpy as np
 
+from haul.data.resample import resample_even
 from haul.data.sanity import check_times
 
 
@@ -76,6 +77,16 @@ class SkeletonRecord:
         if self.times is not None:
             return self.times
         return np.arange(self.n_frames, dtype=np.float64) / float(self.fps)
+
+    def uniform_positions(self) -> np.ndarray:
+        """Positions evenly spaced at :attr:`fps`, shape (T', J, 3), float32.
+
+        :attr:`positions` itself when the record is :attr:`uniform`; otherwise the frames are
+        linearly interpolated over :attr:`times` onto ``0, 1/fps, 2/fps, ...``.
+        """
+        if self.times is None:
+            return self.positions
+        return resample_even(self.times, self.positions, 1.0 / float(self.fps)).astype(np.float32)
 
     @property
     def key(self) -> str:

@@ -26,6 +26,7 @@ import numpy as np
 from haul.data.gaps import frame_validity
 from haul.data.sanity import check_bound
 from haul.data.record import SkeletonRecord
+from haul.data.resample import resample_even
 from haul.data.sources.base import SkeletonSource, sorted_glob
 from haul.data.textio import numeric_rows, parse_uint, quote, read_lines
 from haul.errors import ConfigError, DataFormatError, DatasetRootError
@@ -530,28 +531,6 @@ def parse_utkinect_labels(path: Path) -> Dict[Tuple[int, int], List[Segment]]:
     return out
 
 
-def _resample(ids: np.ndarray, positions: np.ndarray, step: float) -> np.ndarray:
-    """Linear interpolation of positions sampled at frame ids onto ``ids[0], ids[0] + step, ...``.
-
-    Parameters
-    ----------
-    ids : ndarray, shape (T,), increasing
-    positions : ndarray, shape (T, J, 3)
-    step : float
-        Grid spacing in frame ids.
-
-    Returns
-    -------
-    ndarray, shape (T', J, 3), T' = floor((ids[-1] - ids[0]) / step) + 1
-    """
-    grid = ids[0] + step * np.arange(int(np.floor((ids[-1] - ids[0]) / step + 1e-9)) + 1)
-    flat = positions.reshape(len(ids), -1)
-    out = np.empty((len(grid), flat.shape[1]))
-    for c in range(flat.shape[1]):
-        out[:, c] = np.interp(grid, ids, flat[:, c])
-    return out.reshape((len(grid),) + positions.shape[1:])
-
-
 class UTKinectSource(SkeletonSource):
     """UTKinect-Action3D skeletons (Xia, Chen & Aggarwal, CVPR-W 2012), 20 Kinect SDK joints.
 
@@ -741,7 +720,7 @@ class UTKinectSource(SkeletonSource):
                 self.labels_path(path), line, f"segment {quote(action)} of {meta['sequence']} spans frame ids "
                 f"{seg_ids[0]}..{seg_ids[-1]} of {path.name}; expected at most {UT_MAX_SEGMENT} resampled frames"
             )
-        res = _resample(seg_ids.astype(np.float64), seg_pos, step)
+        res = resample_even(seg_ids.astype(np.float64), seg_pos, step)
         meta["filled_frames"] = int(len(res) - n_ok) if len(res) > n_ok else 0
         return SkeletonRecord(res.astype(np.float32), self.resample_fps, meta=meta, **common)
 

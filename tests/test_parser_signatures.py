@@ -328,3 +328,43 @@ def test_uneven_records_are_made_even_for_the_pipeline():
     even = r.uniform_positions()
     assert even.shape == (5, 2, 3) and np.allclose(even[:, 0, 0], [0.0, 0.1, 0.2, 0.3, 0.4])
     assert SkeletonRecord(pos, 10.0, "x", "a", "1", "1", "p").uniform_positions() is not None
+
+
+# ------------------------------------------------------------------------------------------------
+# text helpers, property-based
+# ------------------------------------------------------------------------------------------------
+from hypothesis import given, settings  # noqa: E402
+from hypothesis import strategies as st  # noqa: E402
+
+
+@settings(max_examples=200, deadline=None, derandomize=True, database=None)
+@given(st.floats(allow_nan=False, allow_infinity=False), st.sampled_from(["{!r}", "{:.6f}", "{:e}", "{:g}"]))
+def test_parse_number_reads_every_ascii_float(x, fmt):
+    from haul.data.textio import parse_number
+
+    tok = fmt.format(x)
+    assert parse_number(tok, Path("f"), 1, "x") == float(tok)
+
+
+@settings(max_examples=200, deadline=None, derandomize=True, database=None)
+@given(st.characters(whitelist_categories=("Nd", "No", "Zs")).filter(lambda c: not c.isascii()),
+       st.sampled_from(["{}", "1{}", "{}.5", "-{}", "2{}e3"]))
+def test_parse_number_rejects_non_ascii_digits(ch, fmt):
+    from haul.data.textio import parse_number
+
+    tok = fmt.format(ch)
+    with pytest.raises(DataFormatError, match=r"f:3: non-numeric"):
+        parse_number(tok, Path("f"), 3, "x")
+
+
+@settings(max_examples=100, deadline=None, derandomize=True, database=None)
+@given(st.lists(st.text(alphabet=st.characters(blacklist_characters="\r\n", blacklist_categories=("Cs",))), max_size=8),
+       st.sampled_from(["\n", "\r\n", "\r", "\r\r\n"]))
+def test_read_lines_round_trip(tmp_path_factory, lines, ending):
+    from haul.data.textio import read_lines
+
+    if lines and lines[0].startswith("\ufeff"):
+        lines[0] = lines[0].lstrip("\ufeff")
+    p = tmp_path_factory.mktemp("rl") / "f.txt"
+    p.write_bytes((ending.join(lines) + (ending if lines else "")).encode("utf-8"))
+    assert read_lines(p) == lines

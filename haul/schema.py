@@ -133,18 +133,24 @@ class PlaybackConfig:
 
 @dataclass
 class DartPlaybackConfig(PlaybackConfig):
-    """``playback=dart``: replay joint trajectories in DART with a fixed torso."""
+    """``playback=dart``: replay joint trajectories in DART (default: a free-standing robot)."""
 
     name: Optional[str] = "dart"
-    mode: str = "velocity"  # kinematic | velocity
+    mode: str = "standing"  # standing | fixed | kinematic
     time_step: float = 0.005
-    fixed_torso: bool = True
     actuator: str = "servo"  # servo | velocity
     gain: Optional[float] = None
     gravity: bool = True
     enforce_limits: bool = True
     limit_tolerance: float = 1e-3
     coupling: str = "command"  # command | mimic
+    friction: float = 0.8
+    settle: float = 0.25
+    lead_in: float = 1.0
+    fall_tilt_deg: float = 45.0
+    fall_height_ratio: float = 0.5
+    contact_height: float = 0.003
+    stop_on_fall: bool = True
     render: bool = False
     render_size: List[int] = field(default_factory=lambda: [480, 480])
     max_frames: int = 60

@@ -48,7 +48,7 @@ def test_kinematic_replay_is_exact(robot):
 
 def test_velocity_mode_tracks_within_tolerance(robot):
     q = smooth(robot)
-    res = DartPlayback(mode="velocity", time_step=0.005).play(robot, q, FPS)
+    res = DartPlayback(mode="fixed", time_step=0.005).play(robot, q, FPS)
     m = res.metrics
     # servo actuators, gravity on, effort limits from the URDF: a smooth in-limit motion from rest
     # is tracked to well under a milliradian (measured ~3e-11 rad with dartpy 6.20.0)
@@ -65,7 +65,7 @@ def test_velocity_mode_tracks_within_tolerance(robot):
 
 def test_velocity_limits_show_as_tracking_error(robot):
     q = smooth(robot, freq=3.0)  # far above NAO's joint speeds
-    res = DartPlayback(mode="velocity").play(robot, q, FPS)
+    res = DartPlayback(mode="fixed").play(robot, q, FPS)
     m = res.metrics
     assert m["velocity_limits"]["count"] > 0 and m["saturated_commands"] > 0
     assert m["tracking_error"]["max_rad"] > 0.01
@@ -74,15 +74,15 @@ def test_velocity_limits_show_as_tracking_error(robot):
 
 def test_ideal_velocity_actuator_and_mimic_coupling(robot):
     q = smooth(robot)
-    m = DartPlayback(actuator="velocity", gravity=False).play(robot, q, FPS).metrics
+    m = DartPlayback(mode="fixed", actuator="velocity", gravity=False).play(robot, q, FPS).metrics
     assert m["tracking_error"]["max_rad"] < 1e-9
-    m = DartPlayback(coupling="mimic").play(robot, q, FPS).metrics
+    m = DartPlayback(mode="fixed", coupling="mimic").play(robot, q, FPS).metrics
     lag = m["coupling"]["RHipYawPitch"]["max_diff_rad"]
     assert m["coupling"]["RHipYawPitch"]["dart_mimic"] and 0 < lag < 0.05
     assert m["tracking_error"]["worst_joint"] == "RHipYawPitch"
 
 
-@pytest.mark.parametrize("kw", [dict(mode="kinematic"), dict(mode="velocity"), dict(actuator="velocity")])
+@pytest.mark.parametrize("kw", [dict(mode="kinematic"), dict(mode="fixed"), dict(mode="fixed", actuator="velocity")])
 def test_limits_are_enforced(robot, kw):
     lo, hi = robot.lower.double().numpy(), robot.upper.double().numpy()
     q = smooth(robot, span=(-0.1, 1.1))  # 10 % of the range beyond both limits

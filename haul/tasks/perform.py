@@ -53,7 +53,8 @@ def perform(ctx: RunContext, generated: Dict[str, Dict]) -> None:
         entry["export_warnings"] = [str(w.message) for w in caught]
         if player is not None:
             with ctx.timer("robot_playback"):
-                res = player.play(robot, q, fps)
+                gif = ctx.outputs.path(f"robot/{name}_dart.gif") if getattr(player, "render", False) else None
+                res = player.play(robot, q, fps, gif_path=gif, title=f"{cfg.robot.name}: {label} (DART)")
             entry["playback"] = res.to_dict()
         if cfg.trajectory.plot_classes < 0 or i < cfg.trajectory.plot_classes:
             with ctx.timer("robot_gif"):
@@ -68,6 +69,9 @@ def perform(ctx: RunContext, generated: Dict[str, Dict]) -> None:
         "ik_error_before_mean_m": float(np.mean(ik_before)), "ik_error_after_mean_m": float(np.mean(ik_after)),
         "ik_violations_after": violations,
     }
+    falls = [c for c, v in out.items() if v.get("playback", {}).get("fell")]
+    if player is not None and any("fell" in v.get("playback", {}) for v in out.values()):
+        ctx.metrics["robot"]["falls"] = falls
     ctx.echo(f"robot {cfg.robot.name}: {len(out)} joint trajectories, IK keypoint error "
              f"{1000 * np.mean(ik_before):.1f} -> {1000 * np.mean(ik_after):.1f} mm after refinement, "
              f"{violations} limit violations" + (f"; played back in {cfg.playback.name}" if player is not None else "")

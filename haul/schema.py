@@ -165,7 +165,7 @@ class ModeConfig:
 
 @dataclass
 class TaskConfig:
-    name: str = "run"  # run | list | summary | classify
+    name: str = "run"  # run | list | summary | classify | imitate | perform
     bic_ks: Optional[List[int]] = None  # task=run: report the mean BIC of the GMMs for each K
 
 
@@ -186,6 +186,18 @@ class TrajectoryConfig:
 
 
 @dataclass
+class PerformConfig:
+    """``perform``: task=perform plays exported motions on a NAO (haul.naoqi.client)."""
+
+    address: Optional[str] = None  # tcp://IP:9559 (a bare IP gets NAOqi's port 9559)
+    dry_run: bool = False  # check the files only; connect to nothing
+    min_stiffness: float = 0.9  # every joint at least this stiff after wakeUp, else nothing moves
+    max_acceleration: Optional[float] = None  # rad/s^2 for every joint when haul.robots has no ACCELERATION_LIMITS
+    rest: bool = True  # ALMotion.rest() at the end (also after an error)
+    timeout: float = 10.0  # s to connect
+
+
+@dataclass
 class HaulConfig:
     """The primary config.  ``dataset`` defaults to the embedded synthetic dataset;
     ``+dataset=NAME`` merges a packaged dataset option over it."""
@@ -201,12 +213,13 @@ class HaulConfig:
     mode: Any = MISSING
     task: Any = MISSING
     trajectory: TrajectoryConfig = field(default_factory=TrajectoryConfig)
+    perform: PerformConfig = field(default_factory=PerformConfig)
     seed: int = 0
     device: str = "cpu"
     threads: int = 1
     progress: bool = True
     model: Optional[str] = None  # task=classify: a model.pt from a run folder
-    input: Optional[str] = None  # task=classify: a file or folder of recordings
+    input: Optional[str] = None  # task=classify: a file or folder of recordings; task=perform: a run folder or *_naoqi.json
     action: Optional[str] = None  # task=imitate: only this class
 
 

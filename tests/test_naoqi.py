@@ -116,10 +116,16 @@ def test_app_task_perform_against_the_simulated_nao(files, tmp_path):
         assert [r["call"] for r in srv.motion.log] == ["wakeUp", "angleInterpolation", "rest"]
         m = json.loads((tmp_path / "out" / "metrics.json").read_text())
         assert m["task"] == "perform" and m["perform"]["files"][0]["played"]
-        p = subprocess.run(cmd[:4] + [f"input={files['bad']}", f"hydra.run.dir={tmp_path / 'out2'}"],
-                           capture_output=True, text=True, timeout=120)
+
+
+@pytest.mark.slow
+def test_app_task_perform_refuses_a_bad_file(files, tmp_path):
+    with SimServer(physics=False) as srv:
+        cmd = [sys.executable, "-m", "haul", "task=perform", f"input={files['bad']}",
+               f"perform.address={srv.endpoint}", f"hydra.run.dir={tmp_path / 'out'}"]
+        p = subprocess.run(cmd, capture_output=True, text=True, timeout=120)
         assert p.returncode == 2 and "haul: error:" in p.stderr and "outside its limits" in p.stderr
-        assert len(srv.motion.log) == 3  # nothing more reached the robot
+        assert srv.motion.log == []  # nothing reached the robot
 
 
 def test_sim_server_cli_prints_its_endpoint():

@@ -41,7 +41,7 @@ def test_neutral_stance_stands_still(robot):
     assert m["mode"] == "standing" and not m["fixed_torso"]
     assert m["fell"] is False and b["fall_reason"] is None
     assert m["max_torso_tilt_deg"] < 1.0
-    assert m["foot_slip_m"] < 1e-3
+    assert m["foot_slip_m"] < 1e-3 and m["balance"]["foot_drift_m"] < 1e-3
     assert b["pelvis_height_min_m"] > 0.98 * b["pelvis_height_start_m"] > 0.2
     assert m["tracking_error"]["max_rad"] < 1e-3
     assert b["simulated_frames"] == q.shape[0]
@@ -78,3 +78,11 @@ def test_options_are_checked():
                     (dict(fall_height_ratio=2), "fall_height_ratio"), (dict(lead_in="x"), "lead_in")):
         with pytest.raises(ValueError, match=key):
             DartPlayback(**kw)
+
+
+def test_render_of_a_standing_playback(robot, tmp_path, monkeypatch):
+    monkeypatch.delenv("DISPLAY", raising=False)
+    res = DartPlayback(render=True, max_frames=4, lead_in=0.2, settle=0.0).play(
+        robot, hold(robot, 0.4), FPS, gif_path=tmp_path / "stand.gif")
+    assert res.metrics["render"]["renderer"] == "matplotlib" and res.gif.is_file()
+    assert res.metrics["timing"]["render_s"] > 0

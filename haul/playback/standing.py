@@ -11,7 +11,9 @@
   knee and ankle pitch summing to 0 so that the torso is upright with flat feet; arms down).
 
 Foot slip is the horizontal distance a foot travels between consecutive frames while it lies flat
-on the ground (all four sole corners within ``contact_height`` of it), summed over the playback.
+on the ground (all four sole corners within ``contact_height`` of it), summed over the playback (a
+path length: back-and-forth jitter adds up); foot drift is the distance between where a foot
+first and last lay flat.
 """
 from __future__ import annotations
 
@@ -152,6 +154,8 @@ class BalanceMonitor:
         self.min_height = self.h0
         self.slip = [0.0 for _ in self.feet]
         self._last: List[Optional[np.ndarray]] = [None for _ in self.feet]
+        self._first_flat: List[Optional[np.ndarray]] = [None for _ in self.feet]
+        self._last_flat: List[Optional[np.ndarray]] = [None for _ in self.feet]
         self.fell_at: Optional[int] = None
         self.reason: Optional[str] = None
         self.frames = 0
@@ -176,6 +180,10 @@ class BalanceMonitor:
             if flat and self._last[k] is not None:
                 self.slip[k] += float(np.linalg.norm(xy - self._last[k]))
             self._last[k] = xy if flat else None
+            if flat:
+                self._last_flat[k] = xy
+                if self._first_flat[k] is None:
+                    self._first_flat[k] = xy
         if self.fell_at is None:
             if tilt > self.fall_tilt:
                 self.fell_at, self.reason = frame, f"torso tilt {math.degrees(tilt):.1f} deg > {math.degrees(self.fall_tilt):g}"
@@ -197,4 +205,6 @@ class BalanceMonitor:
             "pelvis_height_min_m": self.min_height,
             "foot_slip_m": max(self.slip),
             "foot_slip_per_foot_m": {l: s for l, s in zip(FOOT_LINKS, self.slip)},
+            "foot_drift_m": max((float(np.linalg.norm(b - a)) for a, b in zip(self._first_flat, self._last_flat)
+                                 if a is not None), default=0.0),
         }

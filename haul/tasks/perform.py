@@ -75,4 +75,4 @@ def perform(ctx: RunContext, generated: Dict[str, Dict]) -> None:
     ctx.echo(f"robot {cfg.robot.name}: {len(out)} joint trajectories, IK keypoint error "
              f"{1000 * np.mean(ik_before):.1f} -> {1000 * np.mean(ik_after):.1f} mm after refinement, "
              f"{violations} limit violations" + (f"; played back in {cfg.playback.name}" if player is not None else "")
-             + "; files in robot/")
+             + (f" ({len(falls)} fell standing: {', '.join(falls)})" if falls else "") + "; files in robot/")

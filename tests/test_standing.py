@@ -86,3 +86,18 @@ def test_render_of_a_standing_playback(robot, tmp_path, monkeypatch):
         robot, hold(robot, 0.4), FPS, gif_path=tmp_path / "stand.gif")
     assert res.metrics["render"]["renderer"] == "matplotlib" and res.gif.is_file()
     assert res.metrics["timing"]["render_s"] > 0
+
+
+@pytest.mark.slow
+def test_app_renders_the_standing_playback(tmp_path, monkeypatch):
+    """playback.render=true makes the robot stage write robot/<class>_dart.gif."""
+    from tests.test_app import haul
+
+    monkeypatch.delenv("DISPLAY", raising=False)
+    haul("task=imitate", "action=squat", "playback.render=true", "playback.max_frames=5", "trajectory.plot_classes=0",
+         "dataset.options.n_subjects=3", "dataset.options.n_reps=2", "dataset.classes=[squat,wave_right]",
+         f"hydra.run.dir={tmp_path / 'run'}", cwd=tmp_path)
+    m = json.loads((tmp_path / "run" / "metrics.json").read_text())
+    pb = m["robot"]["classes"]["squat"]["playback"]
+    assert pb["render"]["renderer"] == "matplotlib" and (tmp_path / "run" / "robot" / "squat_dart.gif").is_file()
+    assert "fell" in pb and isinstance(m["robot"]["falls"], list)

@@ -148,9 +148,9 @@ def perform(files: Sequence[Path], *, address: Optional[str], dry_run: bool = Fa
     items = check_motions(files, limits)
     for it in items:
         c = it["check"]
-        echo(f"{it['path']}: " + (f"REFUSED: {it['refused']}" if it["refused"] else
-                                 f"ok, {c['joints']} joints, {c['keyframes']} keyframes, {c['duration_s']:.2f} s, "
-                                 f"speed up to {100 * c['worst_velocity_ratio']:.0f}% of the limit ({c['worst_velocity_joint']})"))
+        echo(f"REFUSED {it['refused']}" if it["refused"] else
+             f"{it['path']}: ok, {c['joints']} joints, {c['keyframes']} keyframes, {c['duration_s']:.2f} s, "
+                                 f"speed up to {100 * c['worst_velocity_ratio']:.0f}% of the limit ({c['worst_velocity_joint']})")
     report: Dict[str, Any] = {"address": address, "dry_run": bool(dry_run), "acceleration_checked": bool(limits.acceleration),
                               "files": [{"path": str(i["path"]), "check": i["check"], "refused": i["refused"],
                                          "played": False} for i in items]}

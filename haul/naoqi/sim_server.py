@@ -15,7 +15,8 @@ robot must be awake (stiff).  An accepted call is resampled onto a uniform grid 
 linearly between its keyframes, the others held) and played by
 :class:`haul.playback.dart.DartPlayback` in ``standing`` mode from the current posture; the log
 records whether the robot fell, its largest tilt, foot slip and tracking error.  Each call starts
-a fresh standing simulation from the posture the previous call ended in.
+a fresh standing simulation from the posture the previous call ended in; after a fall the robot
+is (as if picked up) standing in the neutral stance again, and ``fallen`` stays true.
 
 :class:`SimServer` listens on loopback only (``tcp://127.0.0.1:0``: a free port) unless told
 otherwise.
@@ -71,7 +72,9 @@ class SimulatedMotion:
         self.physics, self.rate = bool(physics), float(rate)
         self.limits = nao_limits() if limits is None else limits
         self.body = list(_chains()["Body"])
-        self.angles: Dict[str, float] = {n: float(NEUTRAL_STANCE.get(n, 0.0)) for n in self.body}
+        self._neutral: Dict[str, float] = {n: float(NEUTRAL_STANCE.get(n, 0.0)) for n in self.body}
+        self.angles: Dict[str, float] = dict(self._neutral)
+        self._before: Dict[str, float] = dict(self._neutral)
         self.stiffness: Dict[str, float] = {n: 0.0 for n in self.body}
         self.log: List[Dict[str, Any]] = []
         self.fallen = False
@@ -136,12 +139,16 @@ class SimulatedMotion:
                 rec.update(accepted=False, reason=str(exc))
                 self.log.append(rec)
                 raise
+            self._before = dict(self.angles)
             rec.update(accepted=True, names=names, keyframes=max(len(a) for a in A),
                        duration_s=max(t[-1] for t in T))
-            if self.physics:
-                rec.update(self._simulate(names, A, T))
-                self.fallen = self.fallen or bool(rec.get("fell"))
             self.angles.update({n: a[-1] for n, a in zip(names, A)})
+            if self.physics:
+                start = dict(self._before)
+                rec.update(self._simulate(names, A, T, start))
+                if rec.get("fell"):  # picked up and stood in the neutral stance again
+                    self.fallen = True
+                    self.angles = dict(self._neutral)
             self.log.append(rec)
 
     # --- internals ------------------------------------------------------------------------------
@@ -155,24 +162,24 @@ class SimulatedMotion:
         check_call(names, A, T, limits=self.limits, start=self.angles, where="angleInterpolation")
         return names, A, T
 
-    def _resample(self, names, A, T) -> np.ndarray:
-        """The call on a uniform grid from t = 0 (current posture), shape (F, 26), NAOqi body order."""
+    def _resample(self, names, A, T, start: Dict[str, float]) -> np.ndarray:
+        """The call on a uniform grid from t = 0 (posture ``start``), shape (F, 26), NAOqi body order."""
         end = max(t[-1] for t in T)
         grid = np.arange(int(np.ceil(end * self.rate - 1e-9)) + 1) / self.rate
-        q = np.array([[self.angles[n] for n in self.body]] * len(grid))
+        q = np.array([[start[n] for n in self.body]] * len(grid))
         col = {n: k for k, n in enumerate(self.body)}
         for n, a, t in zip(names, A, T):
-            q[:, col[n]] = np.interp(grid, [0.0] + list(t), [self.angles[n]] + list(a))
+            q[:, col[n]] = np.interp(grid, [0.0] + list(t), [start[n]] + list(a))
         return q
 
-    def _simulate(self, names, A, T) -> Dict[str, Any]:
+    def _simulate(self, names, A, T, start: Dict[str, float]) -> Dict[str, Any]:
         from haul.playback.dart import DartPlayback
         from haul.robots.nao import NaoRobot
 
         if self._robot is None:
             self._robot, self._player = NaoRobot(joints=self.body), DartPlayback(**self._opts)
         t0 = time.perf_counter()
-        m = self._player.play(self._robot, self._resample(names, A, T), self.rate, start_pose=dict(self.angles),
+        m = self._player.play(self._robot, self._resample(names, A, T, start), self.rate, start_pose=start,
                               lead_in=0.0).metrics
         return {"fell": bool(m["fell"]), "fall_reason": m["balance"]["fall_reason"],
                 "max_torso_tilt_deg": m["max_torso_tilt_deg"], "foot_slip_m": m["foot_slip_m"],

@@ -91,6 +91,7 @@ def test_client_plays_on_the_simulated_nao_over_qi(files):
         assert wave["accepted"] and wave["keyframes"] == 45 and wave["fell"] is False
         assert wave["max_torso_tilt_deg"] < 5 and wave["tracking_error_max_rad"] < 0.05
         assert topple["fell"] is True and "tilt" in topple["fall_reason"]
+        assert srv.motion.fallen and srv.motion.angles["LAnklePitch"] == NEUTRAL_STANCE["LAnklePitch"]
         assert not srv.motion.robotIsWakeUp()
         # the server checks every call itself: asleep, then out of limits
         s = qi.Session()

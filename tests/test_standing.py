@@ -101,3 +101,11 @@ def test_app_renders_the_standing_playback(tmp_path, monkeypatch):
     pb = m["robot"]["classes"]["squat"]["playback"]
     assert pb["render"]["renderer"] == "matplotlib" and (tmp_path / "run" / "robot" / "squat_dart.gif").is_file()
     assert "fell" in pb and isinstance(m["robot"]["falls"], list)
+
+
+def test_legs_turning_against_planted_feet_make_them_slip(robot):
+    # HipYawPitch turns both legs outwards: two flat feet cannot follow without sliding
+    q = hold(robot, 1.5, {"LHipYawPitch": -0.6, "RHipYawPitch": -0.6}, ramp_s=0.3)
+    m = DartPlayback().play(robot, q, FPS).metrics
+    assert m["fell"] is False
+    assert m["foot_slip_m"] > 0.01 and m["balance"]["foot_drift_m"] > 0.01

@@ -42,7 +42,7 @@ import numpy as np
 
 from haul.playback import metrics as _m
 from haul.playback.servo import Servo
-from haul.playback.skeleton import (URDFError, Targets, as_float64, dart, dof_names, first_nonfinite,
+from haul.playback.skeleton import (URDFError, Targets, as_float64, dart, first_nonfinite,
                                     load_skeleton, prepare)
 from haul.playback.standing import BalanceMonitor, build_world, place_on_ground, stance_vector
 

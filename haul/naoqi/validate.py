@@ -16,7 +16,8 @@ limit) when
 
 Position and velocity limits are haul's NAO H25 V5 description
 (:func:`haul.robots.nao_description.joint_specs`, the ``<limit>`` values of its URDF).  Acceleration
-limits come from ``haul.robots`` when it defines ``ACCELERATION_LIMITS`` (joint -> rad/s^2), else
+limits come from ``haul.robots`` when it defines ``ACCELERATION_LIMITS`` (joint -> rad/s^2, in
+``haul.robots.limits`` or ``haul.robots.nao_description``), else
 from the ``acceleration`` argument (one number for every joint); with neither, acceleration is not
 checked and the report says so (``acceleration_checked: false``).
 """
@@ -51,10 +52,14 @@ class JointLimits:
 
 
 def _robot_acceleration_limits() -> Optional[Dict[str, float]]:
-    """``ACCELERATION_LIMITS`` from haul.robots (nao, nao_description or limits), when defined."""
+    """``ACCELERATION_LIMITS`` from haul.robots (limits or nao_description; nao when already imported)."""
     import importlib
+    import sys
 
-    for mod in ("haul.robots.limits", "haul.robots.nao", "haul.robots.nao_description"):
+    mods = ["haul.robots.limits", "haul.robots.nao_description"]
+    if "haul.robots.nao" in sys.modules:  # it imports torch: only look when it is loaded anyway
+        mods.append("haul.robots.nao")
+    for mod in mods:
         try:
             table = getattr(importlib.import_module(mod), "ACCELERATION_LIMITS", None)
         except ImportError:

@@ -2,7 +2,7 @@
 
 * :func:`build_world` -- a floating-base skeleton plus a ground plane (a welded box whose top is
   ``z = 0``), box feet with collision and friction, DART's own collision detector, gravity.
-* :func:`place_on_ground` -- set the floating base so that the left foot is level and the lowest
+* :func:`place_on_ground` -- set the floating base so that the stance foot is level and the lowest
   foot corner touches the ground.
 * :class:`BalanceMonitor` -- per frame: torso tilt from the vertical, pelvis height, foot slip;
   the fall test (tilt beyond ``fall_tilt_deg`` or the pelvis below ``fall_height_ratio`` of its
@@ -99,7 +99,9 @@ def _corners(body) -> np.ndarray:
 
 
 def place_on_ground(skel, q: np.ndarray, clearance: float = 1e-4) -> np.ndarray:
-    """Set ``q``'s floating-base dofs (the first 6) so that the left foot is level on the ground.
+    """Set ``q``'s floating-base dofs (the first 6) so that the stance foot is level on the ground.
+
+    The stance foot is the lower one in the torso frame (the left one when both are level).
 
     Parameters
     ----------
@@ -114,7 +116,10 @@ def place_on_ground(skel, q: np.ndarray, clearance: float = 1e-4) -> np.ndarray:
     q = np.array(q, dtype=np.float64)
     q[:6] = 0.0
     skel.setPositions(q)
-    foot = np.asarray(skel.getBodyNode(FOOT_LINKS[0]).getWorldTransform().rotation())
+    # the stance foot: the lower one in the torso frame (the left one when level)
+    low_z = [_corners(skel.getBodyNode(l))[:, 2].min() for l in FOOT_LINKS]
+    stance = FOOT_LINKS[1] if low_z[1] < low_z[0] - 1e-3 else FOOT_LINKS[0]
+    foot = np.asarray(skel.getBodyNode(stance).getWorldTransform().rotation())
     tf = dp.math.Isometry3()
     tf.set_rotation(foot.T)  # torso orientation that makes the foot level
     q[:6] = dp.dynamics.FreeJoint.convertToPositions(tf)

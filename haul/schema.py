@@ -134,18 +134,24 @@ class PlaybackConfig:
 
 @dataclass
 class DartPlaybackConfig(PlaybackConfig):
-    """``playback=dart``: replay joint trajectories in DART with a fixed torso."""
+    """``playback=dart``: replay joint trajectories in DART (default: a free-standing robot)."""
 
     name: Optional[str] = "dart"
-    mode: str = "velocity"  # kinematic | velocity
+    mode: str = "standing"  # standing | fixed | kinematic
     time_step: float = 0.005
-    fixed_torso: bool = True
     actuator: str = "servo"  # servo | velocity
     gain: Optional[float] = None
     gravity: bool = True
     enforce_limits: bool = True
     limit_tolerance: float = 1e-3
     coupling: str = "command"  # command | mimic
+    friction: float = 0.8
+    settle: float = 0.25
+    lead_in: float = 1.0
+    fall_tilt_deg: float = 45.0
+    fall_height_ratio: float = 0.5
+    contact_height: float = 0.003
+    stop_on_fall: bool = True
     render: bool = False
     render_size: List[int] = field(default_factory=lambda: [480, 480])
     max_frames: int = 60
@@ -160,7 +166,7 @@ class ModeConfig:
 
 @dataclass
 class TaskConfig:
-    name: str = "run"  # run | list | summary | classify
+    name: str = "run"  # run | list | summary | classify | imitate | perform
     bic_ks: Optional[List[int]] = None  # task=run: report the mean BIC of the GMMs for each K
 
 
@@ -181,6 +187,18 @@ class TrajectoryConfig:
 
 
 @dataclass
+class PerformConfig:
+    """``perform``: task=perform plays exported motions on a NAO (haul.naoqi.client)."""
+
+    address: Optional[str] = None  # tcp://IP:9559 (a bare IP gets NAOqi's port 9559)
+    dry_run: bool = False  # check the files only; connect to nothing
+    min_stiffness: float = 0.9  # every joint at least this stiff after wakeUp, else nothing moves
+    max_acceleration: Optional[float] = None  # rad/s^2 for every joint when haul.robots has no ACCELERATION_LIMITS
+    rest: bool = True  # ALMotion.rest() at the end (also after an error)
+    timeout: float = 10.0  # s to connect
+
+
+@dataclass
 class HaulConfig:
     """The primary config.  ``dataset`` defaults to the embedded synthetic dataset;
     ``+dataset=NAME`` merges a packaged dataset option over it."""
@@ -196,12 +214,13 @@ class HaulConfig:
     mode: Any = MISSING
     task: Any = MISSING
     trajectory: TrajectoryConfig = field(default_factory=TrajectoryConfig)
+    perform: PerformConfig = field(default_factory=PerformConfig)
     seed: int = 0
     device: str = "cpu"
     threads: int = 1
     progress: bool = True
     model: Optional[str] = None  # task=classify: a model.pt from a run folder
-    input: Optional[str] = None  # task=classify: a file or folder of recordings
+    input: Optional[str] = None  # task=classify: a file or folder of recordings; task=perform: a run folder or *_naoqi.json
     action: Optional[str] = None  # task=imitate: only this class
 
 

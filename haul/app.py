@@ -11,6 +11,7 @@ from hydra.core.hydra_config import HydraConfig
 from hydra.types import RunMode
 from omegaconf import DictConfig, OmegaConf
 
+from haul import progress as console
 from haul.errors import HaulError
 from haul.io import RunOutputs
 from haul.registry import RegistryError, get_registries
@@ -42,6 +43,7 @@ def _run(cfg: DictConfig) -> None:
     outputs = RunOutputs(run_dir)
     ctx = RunContext(cfg=cfg, registries=get_registries(), run_dir=run_dir, outputs=outputs,
                      progress=bool(cfg.progress) and not multirun and sys.stderr.isatty())
+    console.attach(ctx)  # under multirun: one "[job N] stage: S s" line per stage
     with outputs.transaction():
         with ctx.timer("total"):
             all_tasks[cfg.task.name](ctx)
@@ -55,6 +57,7 @@ def _run(cfg: DictConfig) -> None:
             outputs.write_json("metrics.json", ctx.metrics)
     if cfg.task.name != "list":
         log.info("results in %s", run_dir)
+        console.finish(ctx, run_dir)  # the last console line names the run folder
 
 
 @hydra.main(version_base=None, config_path="config", config_name="config")

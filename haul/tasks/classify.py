@@ -5,6 +5,7 @@ from pathlib import Path
 
 from omegaconf import OmegaConf
 
+from haul.progress import busy
 from haul.data.dataset import make_source
 from haul.errors import ConfigError
 from haul.model_io import load_model
@@ -29,7 +30,7 @@ def run(ctx: RunContext) -> None:
         records = source.load() if inp.is_dir() else source.read_file(inp)
     if not records:
         raise ConfigError("input", f"no usable recording in {inp} for source '{cfg.dataset.source}'")
-    with ctx.timer("classify"):
+    with ctx.timer("classify"), busy(ctx, "classify"):
         labels = rec.predict_records(records)
     rows = [{"path": r.path, "subject": r.subject, "take": r.take, "file_label": r.label, "predicted": p}
             for r, p in zip(records, labels)]

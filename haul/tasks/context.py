@@ -9,6 +9,7 @@ from typing import Any, Dict, Optional
 from omegaconf import DictConfig
 
 from haul.io import RunOutputs
+from haul.progress import with_job
 from haul.registry import Registries
 from haul.timing import StageTimer
 
@@ -26,6 +27,6 @@ class RunContext:
 
     def echo(self, text: str) -> None:
         """Print to stdout and the run log."""
-        print(text, flush=True)
+        print(with_job(text), flush=True)  # "[job N] " prefix under multirun
         for line in text.splitlines():
             self.log.info(line)

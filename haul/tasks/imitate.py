@@ -16,6 +16,7 @@ from typing import Dict, List, Optional
 import numpy as np
 import torch
 
+from haul.progress import busy, progress
 from haul.features.limb_diff import LimbDifference
 from haul.imitation import TrajectoryLearner
 from haul.skeleton.models import SHARED
@@ -47,11 +48,11 @@ def learn_and_generate(ctx: RunContext, ds, xi: List[torch.Tensor], positions: L
                                     covariance=tcfg.covariance, reg_covar=float(tcfg.reg_covar), tol=float(tcfg.tol),
                                     max_iter=int(tcfg.max_iter), init=str(tcfg.init), random_state=int(cfg.seed),
                                     device=cfg.device)
-        with ctx.timer("trajectory_learn"):
+        with ctx.timer("trajectory_learn"), busy(ctx, "trajectories: learn"):
             learner.learn(xi_by, pos_by)
         learner.save(ctx.outputs.path("trajectories.pt"))
     classes = learner.check_action(cfg.get("action"))
-    with ctx.timer("trajectory_curves"):
+    with ctx.timer("trajectory_curves"), busy(ctx, "trajectories: generalisation curves"):
         # the demos learned in this run are DTW-aligned already; loaded models need an alignment
         aligned = all(c in learner.aligned for c in classes if c in xi_by)
         demos = {c: (list(learner.aligned[c]) if aligned else xi_by[c]) for c in classes if c in xi_by}
@@ -63,7 +64,7 @@ def learn_and_generate(ctx: RunContext, ds, xi: List[torch.Tensor], positions: L
     out: Dict[str, Dict] = {}
     generated: Dict[str, Dict] = {}
     with ctx.timer("trajectory_generate"):
-        for i, c in enumerate(classes):
+        for i, c in enumerate(progress(classes, "trajectories: generate", ctx, unit="class")):
             g = learner.generate(c)
             name = _safe(c)
             buf = io.BytesIO()

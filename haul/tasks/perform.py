@@ -15,6 +15,7 @@ from typing import Dict
 
 import numpy as np
 
+from haul.progress import progress
 from haul.errors import HaulError
 from haul.tasks.context import RunContext
 
@@ -31,7 +32,7 @@ def perform(ctx: RunContext, generated: Dict[str, Dict]) -> None:
         robot = ctx.registries.robots.create(cfg.robot, "robot", device=cfg.device)
         player = ctx.registries.playback.create(cfg.playback, "playback") if cfg.playback.get("name") else None
     out: Dict[str, Dict] = {}
-    for i, (label, g) in enumerate(generated.items()):
+    for i, (label, g) in enumerate(progress(list(generated.items()), "robot: IK, playback, GIFs", ctx, unit="class")):
         P, fps = np.asarray(g["joints"], dtype=np.float32), float(g["fps"])
         if not np.isfinite(P).all():
             raise HaulError(f"robot stage: the generated trajectory of {label!r} holds NaN/inf; nothing to perform")

@@ -10,6 +10,7 @@ from typing import List, Tuple
 
 import numpy as np
 
+from haul.progress import busy, progress
 from haul.data.dataset import Dataset, split
 from haul.errors import ConfigError
 from haul.features.limb_diff import LimbDifference
@@ -77,7 +78,7 @@ def run(ctx: RunContext) -> None:
         else {"folds": [f for f, _, _ in fold_list]},
     })
     rec = Recognizer(cfg, ctx.registries)
-    with ctx.timer("preprocess"):
+    with ctx.timer("preprocess"), busy(ctx, "preprocess"):
         pos = shared_positions(ds.records, ctx.registries, cfg.skeleton)
         xi = features_of(rec.extractor, pos)
     ctx.metrics["features"] = {"name": cfg.features.name, "n_features": int(xi[0].shape[1]) if xi else 0,
@@ -102,20 +103,20 @@ def learn_labels(ctx: RunContext, ds, rec: Recognizer, xi, fold_list, train_subj
     subjects = [r.subject for r in ds.records]
     with ctx.timer("samples"):
         samples = rec.samples(xi, labels, subjects)
-    with ctx.timer("encode"):
+    with ctx.timer("encode"), busy(ctx, "encode (EM)"):
         reps = rec.represent(samples, keep=True)
     ctx.metrics["representation"] = {"encoder": cfg.encoder.name, "K": int(cfg.encoder.K), "length": int(reps.shape[1]),
                                      "samples": len(samples)}
     ctx.log.info("representation: %d samples x %d values", *reps.shape)
     if cfg.task.get("bic_ks"):
-        with ctx.timer("bic"):
+        with ctx.timer("bic"), busy(ctx, "BIC per K"):
             ctx.metrics["bic"] = bic_per_k(rec, samples, list(cfg.task.bic_ks))
         ctx.echo("mean BIC per K: " + ", ".join(f"K={k}: {v:.1f}" for k, v in ctx.metrics["bic"].items()))
     s_labels = [s.label for s in samples]
     s_subj = np.array([s.subject for s in samples])
     truth, pred, per_fold = [], [], []
     with ctx.timer("classify"):
-        for name, tr, te in fold_list:
+        for name, tr, te in progress(fold_list, "folds", ctx, unit="fold"):
             itr, ite = np.flatnonzero(np.isin(s_subj, tr)), np.flatnonzero(np.isin(s_subj, te))
             if len(ite) == 0:
                 continue
@@ -130,7 +131,7 @@ def learn_labels(ctx: RunContext, ds, rec: Recognizer, xi, fold_list, train_subj
     # one fold's classifier; for loso (or a split without test data) it is fitted here
     itrain = np.flatnonzero(np.isin(s_subj, train_subj if cfg.dataset.protocol == "loso" else fold_list[0][1]))
     if cfg.dataset.protocol == "loso" or not per_fold:
-        with ctx.timer("fit_final"):
+        with ctx.timer("fit_final"), busy(ctx, "final fit"):
             rec.fit(reps[itrain], [s_labels[i] for i in itrain], s_subj[itrain].tolist())
     save_model(ctx.outputs.path("model.pt"), rec.payload())
     if not truth:
@@ -139,7 +140,7 @@ def learn_labels(ctx: RunContext, ds, rec: Recognizer, xi, fold_list, train_subj
         return
     result = scores(truth, pred, ds.classes)
     test_records = [r for r in ds.records if r.subject in set(fold_list[-1][2])]
-    with ctx.timer("classify_timing"):
+    with ctx.timer("classify_timing"), busy(ctx, "timing single-sequence classification"):
         ms = classify_ms(rec, test_records)
     ctx.metrics.update(result)
     ctx.metrics.update({"folds": per_fold, "classify_ms_per_activity": ms,

@@ -11,6 +11,7 @@ from hydra.core.hydra_config import HydraConfig
 from hydra.types import RunMode
 from omegaconf import DictConfig, OmegaConf
 
+from haul import help as haul_help
 from haul import progress as console
 from haul.errors import HaulError
 from haul.io import RunOutputs
@@ -97,6 +98,10 @@ def with_default_dataset(argv: List[str]) -> List[str]:
 def main() -> None:
     """Console entry point: store the config schemas, choose the default dataset, run Hydra."""
     register_configs()
+    haul_help.register_resolver()  # ${haul_help:...} in the --help template
+    rc = haul_help.group_help(sys.argv[1:])  # --help GROUP
+    if rc is not None:
+        sys.exit(rc)
     sys.argv[1:] = with_default_dataset(sys.argv[1:])
     _hydra_main()
 

@@ -12,6 +12,7 @@ defaults:
   - mode: individual
   - task: run
   - override hydra/launcher: local_joblib
+  - override hydra/help: haul
   - _self_
 
 seed: 0

@@ -1,4 +1,4 @@
-# The main job: load, normalise, summarise and every later stage that exists.
+# The main job: load, preprocess, learn action labels and trajectories, the robot stage, the report page.
 defaults:
   - task_schema
   - _self_

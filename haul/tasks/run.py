@@ -18,6 +18,7 @@ from haul.model_io import save_model
 from haul.plots import confusion_png
 from haul.preprocess import features_of, shared_positions
 from haul.recognition import Recognizer, scores
+from haul.report.run_page import write_run_page
 from haul.tasks.imitate import learn_and_generate
 from haul.tasks.context import RunContext
 from haul.tasks.summary import load_and_summarise
@@ -94,6 +95,7 @@ def run(ctx: RunContext) -> None:
             with ctx.timer("preprocess"):
                 xi = features_of(ext, pos)
         learn_and_generate(ctx, ds, xi, pos, ext.names, [list(p) for p in ext.pairs])
+    write_run_page(ctx)  # the last stage: report.html beside the results
 
 
 def learn_labels(ctx: RunContext, ds, rec: Recognizer, xi, fold_list, train_subj, test_subj) -> None:

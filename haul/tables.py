@@ -37,29 +37,39 @@ def collect(root: Path) -> List[Dict]:
     return rows
 
 
-def tables(rows: List[Dict]) -> Tuple[str, str]:
-    """Markdown (one table per dataset/protocol/encoder) and CSV (one line per run)."""
+def grids(rows: List[Dict]) -> List[Dict]:
+    """One Tables I/II grid per (dataset, protocol, encoder): ``title``, ``ks`` (columns),
+    ``modes`` (rows) and ``cells`` ``{(mode, K): row}`` (the row that gave the cell)."""
     groups: Dict[tuple, list] = defaultdict(list)
     for r in rows:
-        groups[(r["dataset"], r["protocol"], r["encoder"])].append(r)
-    md = []
+        groups[(str(r["dataset"]), str(r["protocol"]), str(r["encoder"]))].append(r)
+    out = []
     for (ds, proto, enc), rs in sorted(groups.items()):
-        ks = sorted({r["K"] for r in rs})
-        modes = sorted({r["mode"] for r in rs}, key=lambda m: MODE_ORDER.get(m, 9))
-        cell = {(r["mode"], r["K"]): r["accuracy"] for r in rs}
-        md.append(f"### {ds} ({proto}, {enc}): test accuracy")
+        out.append({"title": f"{ds} ({proto}, {enc}): test accuracy",
+                    "ks": sorted({r["K"] for r in rs}, key=lambda k: (k is None, k or 0)),
+                    "modes": sorted({r["mode"] for r in rs}, key=lambda m: (MODE_ORDER.get(m, 9), str(m))),
+                    "cells": {(r["mode"], r["K"]): r for r in rs}})
+    return out
+
+
+def tables(rows: List[Dict]) -> Tuple[str, str]:
+    """Markdown (one table per dataset/protocol/encoder) and CSV (one line per run)."""
+    md = []
+    for g in grids(rows):
+        ks, cell = g["ks"], g["cells"]
+        md.append(f"### {g['title']}")
         md.append("")
         md.append("| # of Gaussian components | " + " | ".join(str(k) for k in ks) + " |")
         md.append("|---|" + "---|" * len(ks))
-        for m in modes:
-            vals = [f"{100 * cell[(m, k)]:.2f}%" if (m, k) in cell else "—" for k in ks]
-            md.append(f"| {m.capitalize()} mode | " + " | ".join(vals) + " |")
+        for m in g["modes"]:
+            vals = [f"{100 * cell[(m, k)]['accuracy']:.2f}%" if (m, k) in cell else "—" for k in ks]
+            md.append(f"| {str(m).capitalize()} mode | " + " | ".join(vals) + " |")
         md.append("")
     buf = io.StringIO()
     fields = ["dataset", "protocol", "encoder", "mode", "K", "accuracy", "test_instances", "classify_ms_per_activity", "run"]
     w = csv.DictWriter(buf, fieldnames=fields)
     w.writeheader()
-    for r in sorted(rows, key=lambda r: (r["dataset"], r["protocol"], MODE_ORDER.get(r["mode"], 9), r["K"])):
+    for r in sorted(rows, key=lambda r: (str(r["dataset"]), str(r["protocol"]), MODE_ORDER.get(r["mode"], 9), r["K"] or 0)):
         w.writerow(r)
     return "\n".join(md), buf.getvalue()
 

@@ -24,6 +24,11 @@ hydra:
   job:
     name: haul
     chdir: false
+  callbacks:
+    # at the end of a sweep: report.html, accuracy.png and accuracy_table.{md,csv} at its root,
+    # and the summary table on the console (haul.report.sweep_page)
+    sweep_report:
+      _target_: haul.report.sweep_page.SweepReport
   run:
     dir: outputs/${now:%Y-%m-%d}/${now:%H-%M-%S}_${dataset.name}
   sweep:

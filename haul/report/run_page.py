@@ -15,6 +15,8 @@ from haul.report.html import esc, figure, fmt, is_number, page, table
 # sub-dicts with more scalar entries than this (per joint, per keypoint) stay in metrics.json
 MAX_SUBKEYS = 8
 BAD_IF_POSITIVE = ("violation", "saturated", "fall", "collision", "slip")
+# written by the app and Hydra after the task returns, so not yet in the staging folder
+PUBLISHED_LATER = ("metrics.json", "config.yaml", "haul.log")
 GOOD_IF_TRUE = ("feasible", "stable", "ok", "within", "standing")
 
 
@@ -205,13 +207,14 @@ def _robot(m: Dict) -> str:
     return "".join(out)
 
 
-def _file_list(root: Path) -> str:
+def _file_list(root: Path, pending: Sequence[str] = ()) -> str:
     files = sorted(p for p in root.rglob("*") if p.is_file() and not p.name.startswith(".")
                    and ".hydra" not in p.parts and p.name != "report.html")
+    files += [root / n for n in pending if not (root / n).is_file()]
     if not files:
         return ""
     rows = [[f'<a href="{esc(p.relative_to(root))}">{esc(p.relative_to(root))}</a>',
-             esc(f"{p.stat().st_size / 1024:.1f} kB")] for p in files]
+             esc(f"{p.stat().st_size / 1024:.1f} kB" if p.is_file() else "—")] for p in sorted(files)]
     folders: Dict[str, int] = {}
     for p in files:
         folders[p.relative_to(root).parts[0] if len(p.relative_to(root).parts) > 1 else "."] = \
@@ -223,7 +226,7 @@ def _file_list(root: Path) -> str:
 
 
 def render(root: Path, metrics: Dict, cfg: Optional[Dict] = None, overrides: Sequence[str] = (),
-           config_yaml: str = "", run_name: str = "") -> str:
+           config_yaml: str = "", run_name: str = "", pending: Sequence[str] = ()) -> str:
     """The page's HTML for the results under ``root`` (images referenced relative to it)."""
     root, cfg = Path(root), cfg or {}
     m = metrics
@@ -240,13 +243,18 @@ def render(root: Path, metrics: Dict, cfg: Optional[Dict] = None, overrides: Seq
         ("animations", "Skeleton and robot", _animations(m, root)),
         ("robot", "Robot feasibility", _robot(m)),
         ("timings", "Timings", _timings(m)),
-        ("files", "Files", _file_list(root)),
+        ("files", "Files", _file_list(root, pending)),
     ]
     return page(title, sub, sections)
 
 
 def write_run_page(ctx) -> Path:
     """Write ``report.html`` into the run's staged outputs (the main job's last stage)."""
+    with ctx.timer("report"):
+        return _write(ctx)
+
+
+def _write(ctx) -> Path:
     from omegaconf import OmegaConf
 
     from haul import __version__
@@ -257,7 +265,7 @@ def write_run_page(ctx) -> Path:
     m["timings"] = ctx.timer.as_dict()
     cfg = OmegaConf.to_container(ctx.cfg, resolve=True)
     text = render(ctx.outputs.staging, m, cfg, _overrides(), OmegaConf.to_yaml(ctx.cfg, resolve=True),
-                  run_name=Path(ctx.run_dir).name)
+                  run_name=Path(ctx.run_dir).name, pending=PUBLISHED_LATER)
     return ctx.outputs.write_text("report.html", text)
 
 

@@ -54,12 +54,13 @@ def _summary(m: Dict, cfg: Dict, overrides: Sequence[str]) -> str:
             ("features", g("features", "name")), ("aligner", f"{g('aligner', 'name')}, length {g('aligner', 'length')}"),
             ("encoder", f"{g('encoder', 'name')}, K={g('encoder', 'K')}"), ("classifier", g("classifier", "name")),
             ("trajectory", f"K={g('trajectory', 'K')}, covariance {g('trajectory', 'covariance')}"
-             if g("trajectory", "enabled") else "off"),
+             if g("trajectory", "enabled") else ("off" if g("trajectory") else None)),
             ("robot", g("robot", "name")), ("playback", g("playback", "name")),
             ("seed / device", f"{m.get('seed', g('seed'))} / {m.get('device', g('device'))}"),
             ("haul version", m.get("haul_version")),
             ("overrides", " ".join(overrides) if overrides else "none")]
-    dl = "".join(f"<dt>{esc(k)}</dt><dd>{esc(fmt(v))}</dd>" for k, v in rows if v not in (None, "None"))
+    dl = "".join(f"<dt>{esc(k)}</dt><dd>{esc(fmt(v))}</dd>" for k, v in rows
+                 if v is not None and "None" not in str(v))
     return f'<div class="kpis">{kp}</div><h3>Configuration</h3><dl class="cfg">{dl}</dl>'
 
 
@@ -157,9 +158,9 @@ def _flatten(entry: Dict) -> Dict[str, Dict[str, Any]]:
                 else:
                     sec[k] = v
         elif isinstance(val, list):
-            sections.setdefault("general", {})[f"{key} (n)"] = len(val)
+            sections.setdefault("per class", {})[f"{key} (n)"] = len(val)
         else:
-            sections.setdefault("general", {})[key] = val
+            sections.setdefault("per class", {})[key] = val
     return sections
 
 

@@ -1,0 +1,142 @@
+"""report.html per run and per sweep, checked in headless Chromium (skips when it is absent)."""
+import json
+import os
+import subprocess
+import sys
+from pathlib import Path
+
+import numpy as np
+import pytest
+from PIL import Image
+
+from haul.report.run_page import render, render_folder
+from haul.report.sweep_page import console_table, jobs, swept, write_sweep_report
+from tests.browser import assert_page_ok, load
+
+CLASSES = ["squat", "wave left"]
+
+
+def _png(path: Path, w=320, h=200, colour=(40, 110, 220)):
+    path.parent.mkdir(parents=True, exist_ok=True)
+    Image.new("RGB", (w, h), colour).save(path)
+
+
+def _gif(path: Path, w=200, h=160):
+    path.parent.mkdir(parents=True, exist_ok=True)
+    frames = [Image.new("RGB", (w, h), (20 * i, 80, 160)) for i in range(3)]
+    frames[0].save(path, save_all=True, append_images=frames[1:], duration=100, loop=0)
+
+
+def robot_entry(k: int) -> dict:
+    return {"ik": {"error_before_mean": 0.005 + k, "error_after_mean": 0.001, "violations_after": k,
+                   "per_keypoint_after": {f"kp{i}": 0.001 for i in range(12)}, "keypoints": ["head", "wrist"]},
+            "fps": 30.0, "frames": 200, "export_warnings": [],
+            "playback": {"engine": "dart", "tracking_error": {"mean_rad": 1e-4 * (k + 1), "max_rad": 0.01}},
+            "feasibility": {"feasible": k == 0, "margin_m": 0.02 - 0.03 * k}}
+
+
+def fake_run(root: Path, accuracy=0.875) -> dict:
+    _png(root / "confusion.png", 300, 300)
+    _png(root / "generalisation.png")
+    _png(root / "generalisation_average.png")
+    for c in CLASSES:
+        stem = c.replace(" ", "_")
+        _png(root / f"trajectories/{stem}_gmr.png")
+        _gif(root / f"trajectories/{stem}.gif")
+        _gif(root / f"robot/{stem}.gif", 300, 150)
+    return {"task": "run", "dataset": "synthetic", "mode": "individual", "protocol": "split", "classes": CLASSES,
+            "counts": {"total": 24, "train": 16, "test": 8}, "accuracy": accuracy,
+            "per_class_accuracy": {"squat": 1.0, "wave left": 0.75}, "confusion": [[4, 0], [1, 3]],
+            "class_names": CLASSES, "test_instances": 8, "classify_ms_per_activity": 12.5,
+            "folds": [{"fold": "split", "test_subjects": ["5"], "n_test": 8, "accuracy": accuracy}],
+            "timings": {"load": 1.5, "encode": 3.25, "total": 6.0},
+            "trajectory": {"classes": {c: {"reproduction_rmse": 0.02, "n_demos": 12} for c in CLASSES}},
+            "robot": {"name": "nao", "playback": "dart", "ik_error_after_mean_m": 0.001,
+                      "classes": {c: robot_entry(i) for i, c in enumerate(CLASSES)}}}
+
+
+def test_run_page_holds_every_section(tmp_path):
+    m = fake_run(tmp_path)
+    text = render(tmp_path, m, {"task": {"name": "run"}, "encoder": {"name": "gmm", "K": 10}}, ["encoder.K=10"])
+    for s in ("87.50%", "Per-class accuracy", "confusion.png", "GMR mean", "generalisation_average.png",
+              "trajectories/wave_left.gif", "robot/wave_left.gif", "Timings", "encoder.K=10", "gmm, K=10"):
+        assert s in text, s
+    # the robot tables are built from whatever keys exist: a new section appears as it is added
+    assert "<h3>feasibility</h3>" in text and "margin_m" in text and "tracking_error.mean_rad" in text
+    assert "per_keypoint_after" not in text  # 12 keypoints: too many columns, left to metrics.json
+    assert "same for every class: " in text and "engine dart" in text
+    assert '<td class="n bad">1</td>' in text  # a limit violation is flagged
+
+
+def test_run_page_in_a_browser(tmp_path):
+    m = fake_run(tmp_path)
+    (tmp_path / "metrics.json").write_text(json.dumps(m))
+    page = render_folder(tmp_path)
+    res = assert_page_ok(page, ["87.50%", "Robot feasibility", "feasibility"], "report_run_unit.png")
+    assert len(res["images"]) == 3 + 3 * len(CLASSES)
+
+
+def test_browser_check_sees_a_broken_image(tmp_path):
+    m = fake_run(tmp_path)
+    (tmp_path / "metrics.json").write_text(json.dumps(m))
+    page = render_folder(tmp_path)
+    (tmp_path / "robot" / "squat.gif").write_bytes(b"not a gif")
+    res = load(page)
+    broken = [i["src"] for i in res["images"] if not (i["complete"] and i["naturalWidth"] > 0)]
+    assert broken == ["robot/squat.gif"]
+
+
+def fake_sweep(root: Path):
+    n = 0
+    for K in (5, 10):
+        for mode in ("individual", "batch"):
+            d = root / f"{n}_encoder.K={K},mode={mode}"
+            (d / ".hydra").mkdir(parents=True)
+            (d / ".hydra" / "overrides.yaml").write_text(f"- +dataset=synthetic\n- encoder.K={K}\n- mode={mode}\n")
+            m = fake_run(d, accuracy=0.8 + 0.01 * K + (0.05 if mode == "individual" else 0))
+            m.update({"mode": mode, "representation": {"encoder": "gmm", "K": K}})
+            (d / "metrics.json").write_text(json.dumps(m))
+            render_folder(d)
+            n += 1
+
+
+def test_sweep_page_table_plot_and_links(tmp_path):
+    fake_sweep(tmp_path)
+    js = jobs(tmp_path)
+    assert [j["num"] for j in js] == [0, 1, 2, 3] and swept(js) == ["encoder.K", "mode"]
+    summary = write_sweep_report(tmp_path)
+    assert summary.splitlines()[-1] == f"sweep report: {tmp_path / 'report.html'}"
+    assert "| Individual mode | 90.00% | 95.00% |" in summary
+    table = console_table(js, swept(js)).splitlines()
+    assert table[0].split() == ["job", "encoder.K", "mode", "accuracy", "seconds"] and len(table) == 6
+    for f in ("report.html", "accuracy.png", "accuracy_table.md", "accuracy_table.csv"):
+        assert (tmp_path / f).is_file(), f
+    html = (tmp_path / "report.html").read_text()
+    assert 'href="0_encoder.K=5,mode=individual/report.html"' in html
+    res = assert_page_ok(tmp_path / "report.html", ["95.00%", "encoder.K", "Jobs"], "report_sweep_unit.png")
+    assert [i["src"] for i in res["images"]] == ["accuracy.png"]
+
+
+@pytest.mark.slow
+def test_sweep_end_to_end_pages_and_console(tmp_path):
+    """A real two-job sweep: [job N] lines, the summary table last, both kinds of page in a browser."""
+    sweep = tmp_path / "sweep"
+    env = dict(os.environ)
+    env.pop("HAUL_CONFIG_DIR", None)
+    p = subprocess.run([sys.executable, "-m", "haul", "-m", "dataset.options.n_reps=2",
+                        "dataset.classes=[squat,wave_left,punch]", "trajectory.plot_classes=1", "playback=none",
+                        "encoder.K=3,5", f"hydra.sweep.dir={sweep}"], cwd=tmp_path, env=env,
+                       capture_output=True, text=True, timeout=900)
+    assert p.returncode == 0, p.stderr[-3000:]
+    lines = p.stdout.splitlines()
+    assert lines[-1] == f"sweep report: {sweep / 'report.html'}"
+    assert any(ln.startswith("[job 0] encode: ") and ln.endswith(" s") for ln in lines)
+    assert any(ln.startswith("[job 1] results in ") for ln in lines)
+    job_lines = [ln for ln in lines[:lines.index(next(ln for ln in lines if ln.startswith("sweep summary")))]]
+    assert all(ln.startswith("[job ") for ln in job_lines), [ln for ln in job_lines if not ln.startswith("[job ")]
+    m = json.loads(next(sweep.glob("0_*/metrics.json")).read_text())
+    assert_page_ok(sweep / "report.html", [f"{100 * m['accuracy']:.2f}%"], "report_sweep.png")
+    job_page = next(sweep.glob("0_*/report.html"))
+    res = assert_page_ok(job_page, [f"{100 * m['accuracy']:.2f}%", "Robot feasibility"], "report_run.png")
+    srcs = {i["src"] for i in res["images"]}
+    assert {"confusion.png", "generalisation.png"} <= srcs and any(s.startswith("robot/") for s in srcs)

@@ -118,7 +118,7 @@ def tasks_listing(loader=None) -> str:
     return "\n".join(f"  task={t:<10} {short(d)}" for t, d in describe("task", loader).items())
 
 
-def group_page(group: str, loader=None) -> str:
+def group_page(group: str, loader=None, header: bool = True) -> str:
     """``--help GROUP``: the group's options with their one-line descriptions."""
     loader = loader or _loader()
     desc = describe(group, loader, limit=300)
@@ -127,8 +127,9 @@ def group_page(group: str, loader=None) -> str:
         return f"haul: error: no config group {group!r}; groups: {known}"
     sel = f"+{group}" if group == "dataset" else group
     pkg = group.replace("/", ".")
-    head = [f"{group}: choose one option with {sel}=OPTION; set its keys with {pkg}.KEY=VALUE",
-            f"(python -m haul {sel}=OPTION --cfg job -p {pkg} prints them)", ""]
+    head = ([f"{group}: choose one option with {sel}=OPTION; set its keys with {pkg}.KEY=VALUE",
+             f"(python -m haul {sel}=OPTION --cfg job -p {pkg} prints them)", ""] if header
+            else [f"{group} ({sel}=OPTION):"])
     import textwrap
 
     w = max(len(o) for o in desc)
@@ -136,6 +137,12 @@ def group_page(group: str, loader=None) -> str:
         head += textwrap.wrap(d or NO_DESCRIPTION, width=100, initial_indent=f"  {o:<{w}}  ",
                               subsequent_indent=" " * (w + 4), break_on_hyphens=False)
     return "\n".join(head)
+
+
+def options_listing(loader=None) -> str:
+    """Every group's options with descriptions (``task=list`` prints it after the registries)."""
+    loader = loader or _loader()
+    return "\n".join(group_page(g, loader, header=False) for g in groups(loader))
 
 
 def _resolve(what: str) -> str:

@@ -47,3 +47,17 @@ def test_first_sentence_of_the_opening_comment():
     assert first_sentence("name: x\n") == ""
     assert short("Label new recordings with a saved model: task=classify model=RUN_DIR/model.pt input=FILE_OR_DIR",
                  limit=60) == "Label new recordings with a saved model"
+
+
+def test_task_list_listing_has_every_group_with_descriptions():
+    from hydra import initialize_config_module
+
+    from haul.help import options_listing
+    from haul.schema import register_configs
+
+    register_configs()
+    with initialize_config_module(config_module="haul.config", version_base=None):
+        text = options_listing()
+    assert "encoder (encoder=OPTION):" in text and "dataset (+dataset=OPTION):" in text
+    assert "  gmm  One GMM per feature over (time, xi), fitted by batched EM" in text
+    assert "_schema" not in text

@@ -132,7 +132,8 @@ def test_sweep_end_to_end_pages_and_console(tmp_path):
     assert lines[-1] == f"sweep report: {sweep / 'report.html'}"
     assert any(ln.startswith("[job 0] encode: ") and ln.endswith(" s") for ln in lines)
     assert any(ln.startswith("[job 1] results in ") for ln in lines)
-    job_lines = [ln for ln in lines[:lines.index(next(ln for ln in lines if ln.startswith("sweep summary")))]]
+    job_lines = [ln for ln in lines[:lines.index(next(ln for ln in lines if ln.startswith("sweep summary")))]
+                 if "][HYDRA]" not in ln]  # the launcher's own lines
     assert all(ln.startswith("[job ") for ln in job_lines), [ln for ln in job_lines if not ln.startswith("[job ")]
     m = json.loads(next(sweep.glob("0_*/metrics.json")).read_text())
     assert_page_ok(sweep / "report.html", [f"{100 * m['accuracy']:.2f}%"], "report_sweep.png")

@@ -1,6 +1,7 @@
 """``task=list``: every registered component per registry, plugins included."""
 from __future__ import annotations
 
+from haul.help import options_listing
 from haul.registry import KINDS
 from haul.tasks.context import RunContext
 
@@ -25,3 +26,4 @@ def format_registries(reg) -> str:
 
 def run(ctx: RunContext) -> None:
     ctx.echo(format_registries(ctx.registries))
+    ctx.echo("\nconfig groups and their options:\n" + options_listing())

@@ -141,3 +141,38 @@ def test_sweep_end_to_end_pages_and_console(tmp_path):
     res = assert_page_ok(job_page, [f"{100 * m['accuracy']:.2f}%", "Robot feasibility"], "report_run.png")
     srcs = {i["src"] for i in res["images"]}
     assert {"confusion.png", "generalisation.png"} <= srcs and any(s.startswith("robot/") for s in srcs)
+
+
+@pytest.mark.slow
+def test_run_on_a_terminal_shows_bars_and_ends_with_its_folder(tmp_path):
+    """stderr on a pseudo-terminal: tqdm bars for the long stages; stdout's last line names the folder."""
+    import pty
+    import threading
+
+    run_dir = tmp_path / "run"
+    master, slave = pty.openpty()
+    chunks = []
+    reader = threading.Thread(target=lambda: _drain(master, chunks), daemon=True)
+    reader.start()
+    p = subprocess.run([sys.executable, "-m", "haul", "dataset.options.n_reps=2", "dataset.classes=[squat,punch]",
+                        "trajectory.plot_classes=1", "playback=none", f"hydra.run.dir={run_dir}"],
+                       cwd=tmp_path, stdout=subprocess.PIPE, stderr=slave, text=True, timeout=900)
+    os.close(slave)
+    reader.join(timeout=10)
+    err = b"".join(chunks).decode(errors="replace")
+    assert p.returncode == 0, err[-3000:]
+    assert p.stdout.splitlines()[-1] == f"results in {run_dir}"
+    for stage in ("encode (EM)", "trajectories: generate", "robot: IK, playback, GIFs"):
+        assert stage in err, f"no progress bar for {stage!r}"
+    assert (run_dir / "report.html").is_file()
+
+
+def _drain(fd, chunks):
+    while True:
+        try:
+            data = os.read(fd, 65536)
+        except OSError:
+            return
+        if not data:
+            return
+        chunks.append(data)

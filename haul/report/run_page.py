@@ -110,11 +110,11 @@ def _timings(m: Dict) -> str:
 
 def _trajectories(m: Dict, root: Path) -> str:
     out = []
-    figs = [(f, "generalisation (paper Fig. 9): inverse log-likelihood of demo j under the model after m demos")
-            for f in _files(root, "generalisation.png")]
-    figs += [(f, "average generalisation curve (paper Fig. 10)") for f in _files(root, "generalisation_average.png")]
-    if figs:
-        out.append('<div class="grid">' + "".join(figure(f, c) for f, c in figs) + "</div>")
+    out += [figure(f, "generalisation (paper Fig. 9): inverse log-likelihood of demo j under the model "
+                      "trained on demos 1..m, per class") for f in _files(root, "generalisation.png")]
+    avg = [figure(f, "average generalisation curve (paper Fig. 10)") for f in _files(root, "generalisation_average.png")]
+    if avg:
+        out.append('<div class="grid" style="margin-top:12px">' + "".join(avg) + "</div>")
     bands = _files(root, "trajectories/*_gmr.png")
     if bands:
         out.append("<h3>GMR mean ± 2σ over the aligned demos</h3>")
@@ -233,8 +233,7 @@ def render(root: Path, metrics: Dict, cfg: Optional[Dict] = None, overrides: Seq
     m = metrics
     acc = f" — accuracy {100 * m['accuracy']:.2f}%" if "accuracy" in m else ""
     title = f"haul: {m.get('dataset', _get(cfg, 'dataset', 'name')) or 'run'}{acc}"
-    sub = " · ".join(x for x in (run_name, f"task={m.get('task', _get(cfg, 'task', 'name'))}",
-                                 " ".join(overrides)) if x)
+    sub = " · ".join(x for x in (run_name, f"task={m.get('task', _get(cfg, 'task', 'name'))}") if x)
     cfg_block = (f"<details><summary>Full config (config.yaml)</summary><pre>{esc(config_yaml)}</pre></details>"
                  if config_yaml else "")
     sections: List[Tuple[str, str, str]] = [

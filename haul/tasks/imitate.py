@@ -19,6 +19,7 @@ import torch
 from haul.progress import busy, progress
 from haul.features.limb_diff import LimbDifference
 from haul.imitation import TrajectoryLearner
+from haul.report.run_page import write_run_page
 from haul.skeleton.models import SHARED
 from haul.tasks.context import RunContext
 from haul.tasks.perform import perform
@@ -130,3 +131,4 @@ def run(ctx: RunContext) -> None:
         xi = features_of(ext, pos)
     ctx.metrics.update({"dataset": ds.name, "classes": ds.classes})
     learn_and_generate(ctx, ds, xi, pos, ext.names, [list(p) for p in ext.pairs])
+    write_run_page(ctx)  # report.html: trajectories, animations, robot checks

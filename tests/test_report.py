@@ -150,7 +150,12 @@ def test_run_on_a_terminal_shows_bars_and_ends_with_its_folder(tmp_path):
     import threading
 
     run_dir = tmp_path / "run"
+    import fcntl
+    import struct
+    import termios
+
     master, slave = pty.openpty()
+    fcntl.ioctl(slave, termios.TIOCSWINSZ, struct.pack("HHHH", 40, 120, 0, 0))  # a 120-column terminal
     chunks = []
     reader = threading.Thread(target=lambda: _drain(master, chunks), daemon=True)
     reader.start()

@@ -181,3 +181,15 @@ def _drain(fd, chunks):
         if not data:
             return
         chunks.append(data)
+
+
+def test_pages_cope_with_missing_stages_and_the_cli(tmp_path, capsys):
+    from haul.report.__main__ import main
+
+    text = render(tmp_path, {"task": "imitate", "dataset": "synthetic"}, {})
+    assert "<html" in text and "Robot feasibility" not in text and "Action labels" not in text
+    (tmp_path / "run").mkdir()
+    (tmp_path / "run" / "metrics.json").write_text(json.dumps(fake_run(tmp_path / "run")))
+    assert main([str(tmp_path / "run")]) == 0 and (tmp_path / "run" / "report.html").is_file()
+    assert main([str(tmp_path)]) == 0 and (tmp_path / "report.html").is_file()  # a folder of runs
+    assert main([str(tmp_path / "nothing")]) == 2 and main([]) == 2

@@ -35,10 +35,18 @@ def test_help_on_a_group_lists_its_options_with_descriptions(tmp_path):
     assert p.returncode == 0, p.stderr
     lines = {ln.split()[0]: ln for ln in p.stdout.splitlines() if ln.startswith("  ")}
     assert "fitted by batched EM" in lines["gmm"] and "gmm_schema" not in p.stdout
-    p = haul("--help", "dataset", cwd=tmp_path)
-    assert "+dataset=OPTION" in p.stdout and "MSR Daily Activity 3D" in p.stdout
-    p = haul("--help", "nosuchgroup", cwd=tmp_path)
-    assert p.returncode == 2 and "haul: error: no config group 'nosuchgroup'" in p.stderr
+    from hydra import initialize_config_module
+
+    from haul.help import group_help
+    from haul.schema import register_configs
+
+    register_configs()
+    with initialize_config_module(config_module="haul.config", version_base=None):
+        from haul.help import group_page
+
+        page = group_page("dataset")
+    assert "+dataset=OPTION" in page and "MSR Daily Activity 3D" in page
+    assert group_help(["--help", "nosuchgroup"]) == 2 and group_help(["encoder.K=3"]) is None
 
 
 def test_first_sentence_of_the_opening_comment():

@@ -16,8 +16,10 @@ from typing import Dict, List, Optional
 import numpy as np
 import torch
 
+from haul.progress import busy, progress
 from haul.features.limb_diff import LimbDifference
 from haul.imitation import TrajectoryLearner
+from haul.report.run_page import write_run_page
 from haul.skeleton.models import SHARED
 from haul.tasks.context import RunContext
 from haul.tasks.perform import perform
@@ -47,11 +49,11 @@ def learn_and_generate(ctx: RunContext, ds, xi: List[torch.Tensor], positions: L
                                     covariance=tcfg.covariance, reg_covar=float(tcfg.reg_covar), tol=float(tcfg.tol),
                                     max_iter=int(tcfg.max_iter), init=str(tcfg.init), random_state=int(cfg.seed),
                                     device=cfg.device)
-        with ctx.timer("trajectory_learn"):
+        with ctx.timer("trajectory_learn"), busy(ctx, "trajectories: learn"):
             learner.learn(xi_by, pos_by)
         learner.save(ctx.outputs.path("trajectories.pt"))
     classes = learner.check_action(cfg.get("action"))
-    with ctx.timer("trajectory_curves"):
+    with ctx.timer("trajectory_curves"), busy(ctx, "trajectories: generalisation curves"):
         # the demos learned in this run are DTW-aligned already; loaded models need an alignment
         aligned = all(c in learner.aligned for c in classes if c in xi_by)
         demos = {c: (list(learner.aligned[c]) if aligned else xi_by[c]) for c in classes if c in xi_by}
@@ -63,7 +65,7 @@ def learn_and_generate(ctx: RunContext, ds, xi: List[torch.Tensor], positions: L
     out: Dict[str, Dict] = {}
     generated: Dict[str, Dict] = {}
     with ctx.timer("trajectory_generate"):
-        for i, c in enumerate(classes):
+        for i, c in enumerate(progress(classes, "trajectories: generate", ctx, unit="class")):
             g = learner.generate(c)
             name = _safe(c)
             buf = io.BytesIO()
@@ -129,3 +131,4 @@ def run(ctx: RunContext) -> None:
         xi = features_of(ext, pos)
     ctx.metrics.update({"dataset": ds.name, "classes": ds.classes})
     learn_and_generate(ctx, ds, xi, pos, ext.names, [list(p) for p in ext.pairs])
+    write_run_page(ctx)  # report.html: trajectories, animations, robot checks

@@ -1,7 +1,11 @@
 """The Hydra app: ``haul`` and ``python -m haul``."""
 from __future__ import annotations
 
+import errno
 import logging
+import os
+import shutil
+import signal
 import sys
 from pathlib import Path
 from typing import List
@@ -9,14 +13,41 @@ from typing import List
 import hydra
 from hydra.core.hydra_config import HydraConfig
 from hydra.types import RunMode
-from omegaconf import DictConfig, OmegaConf
+from hydra.experimental.callback import Callback
+from omegaconf import DictConfig, OmegaConf, open_dict
 
-from haul.errors import HaulError
-from haul.io import RunOutputs
+from haul.errors import HaulError, hydra_error_line
+from haul.io import RunFolder, RunOutputs, prepared, prepare_run_folder, stage_sweep_job, write_error
 from haul.registry import RegistryError, get_registries
 from haul.schema import register_configs
 
 log = logging.getLogger("haul")
+
+WRITE_ERRNOS = {errno.ENOSPC, errno.EFBIG, errno.EDQUOT, errno.EROFS, errno.EACCES, errno.EPERM}
+#: Set by :func:`main` when no dataset was chosen on the command line (``+dataset=synthetic`` added).
+DATASET_DEFAULTED_ENV = "HAUL_DATASET_DEFAULTED"
+
+
+def register_resolvers() -> None:
+    """``${haul_stage:SWEEP_DIR,SUBDIR}``: a sweep job's staging folder (see :mod:`haul.io`)."""
+    OmegaConf.register_new_resolver("haul_stage", stage_sweep_job, replace=True)
+
+
+class RunFolderCallback(Callback):
+    """Points Hydra's output folder at a staging folder of the locked run folder (single runs).
+
+    Hydra then writes ``.hydra/`` and ``haul.log`` next to the results, and a failed or killed
+    run never touches the run folder that holds the earlier run.
+    """
+
+    def on_run_start(self, config: DictConfig, **kwargs) -> None:
+        target = str(OmegaConf.select(config, "hydra.run.dir"))
+        staging = prepare_run_folder(target)
+        with open_dict(config.hydra.run):
+            config.hydra.run.dir = staging
+
+
+register_resolvers()  # job processes of a sweep import this module to run the task
 
 
 def _run(cfg: DictConfig) -> None:
@@ -25,45 +56,71 @@ def _run(cfg: DictConfig) -> None:
     from haul import __version__
     from haul.tasks import tasks
     from haul.tasks.context import RunContext
+    from haul.validate import validate_config
 
     hc = HydraConfig.get()
-    run_dir = Path(hc.runtime.output_dir)
+    out_dir = Path(hc.runtime.output_dir)
     multirun = hc.mode == RunMode.MULTIRUN
-    torch.set_num_threads(max(1, int(cfg.threads)))
-    torch.manual_seed(int(cfg.seed))
-    if cfg.device not in ("cpu", "cuda") and not str(cfg.device).startswith("cuda:"):
-        raise HaulError(f"config key 'device': got {cfg.device!r}; expected cpu or cuda")
-    if str(cfg.device).startswith("cuda") and not torch.cuda.is_available():
-        raise HaulError("config key 'device': cuda requested but no CUDA device is available; use device=cpu")
-    all_tasks = tasks()
-    if cfg.task.name not in all_tasks:
-        raise HaulError(f"config key 'task': unknown task {cfg.task.name!r}; known: {', '.join(sorted(all_tasks))}")
-
-    outputs = RunOutputs(run_dir)
-    ctx = RunContext(cfg=cfg, registries=get_registries(), run_dir=run_dir, outputs=outputs,
-                     progress=bool(cfg.progress) and not multirun and sys.stderr.isatty())
-    with outputs.transaction():
+    folder = prepared(out_dir)  # raises when the run folder is held by another run or unwritable
+    if folder is None:  # Hydra wrote into the run folder itself (hydra.sweep.subdir overridden): stage beside it
+        folder = RunFolder(out_dir).acquire()
+        staging = folder.new_staging()
+        if (out_dir / ".hydra").is_dir():
+            shutil.copytree(out_dir / ".hydra", staging / ".hydra")
+    else:
+        staging = out_dir
+    outputs = RunOutputs(folder.path, staging=staging, folder=folder)
+    published = False
+    try:
+        registries = get_registries()
+        all_tasks = tasks()
+        validate_config(cfg, registries, task_names=sorted(all_tasks))
+        torch.set_num_threads(int(cfg.threads))
+        torch.manual_seed(int(cfg.seed))
+        ctx = RunContext(cfg=cfg, registries=registries, run_dir=folder.path, outputs=outputs,
+                         progress=bool(cfg.progress) and not multirun and sys.stderr.isatty())
         with ctx.timer("total"):
             all_tasks[cfg.task.name](ctx)
+        if cfg.task.name == "list":  # prints only: no run folder
+            return
         ctx.metrics.setdefault("task", cfg.task.name)
         ctx.metrics["haul_version"] = __version__
         ctx.metrics["seed"] = int(cfg.seed)
         ctx.metrics["device"] = str(cfg.device)
         ctx.metrics["timings"] = ctx.timer.as_dict()
         outputs.write_text("config.yaml", OmegaConf.to_yaml(cfg, resolve=True))
-        if cfg.task.name != "list":
-            outputs.write_json("metrics.json", ctx.metrics)
-    if cfg.task.name != "list":
-        log.info("results in %s", run_dir)
+        outputs.write_json("metrics.json", ctx.metrics)
+        log.info("results in %s", folder.path)
+        for h in logging.getLogger().handlers:
+            h.flush()
+        if staging != out_dir and (out_dir / "haul.log").is_file():
+            shutil.copy2(out_dir / "haul.log", staging / "haul.log")
+        outputs.commit()
+        published = True
+    finally:
+        if not published:
+            outputs.abort()
+
+
+def _terminate(signum, frame):  # SIGTERM: unwind, so the staged results are removed
+    raise SystemExit(128 + signum)
 
 
 @hydra.main(version_base=None, config_path="config", config_name="config")
 def _hydra_main(cfg: DictConfig) -> None:
     try:
+        signal.signal(signal.SIGTERM, _terminate)
+    except ValueError:  # not the main thread (a threaded launcher)
+        pass
+    try:
         _run(cfg)
     except (HaulError, RegistryError) as exc:
-        log.error("%s", exc)
         print(f"haul: error: {exc}", file=sys.stderr, flush=True)
+        sys.exit(2)
+    except OSError as exc:
+        if exc.errno not in WRITE_ERRNOS:
+            raise
+        print(f"haul: error: {write_error(exc, 'results')}", file=sys.stderr, flush=True)
         sys.exit(2)
 
 
@@ -92,10 +149,28 @@ def with_default_dataset(argv: List[str]) -> List[str]:
 
 
 def main() -> None:
-    """Console entry point: store the config schemas, choose the default dataset, run Hydra."""
+    """Console entry point: store the config schemas, choose the default dataset, run Hydra.
+
+    Hydra's own errors (composition, overrides) become one line ``haul: error: ...``, exit 2.
+    """
     register_configs()
-    sys.argv[1:] = with_default_dataset(sys.argv[1:])
-    _hydra_main()
+    register_resolvers()
+    argv = sys.argv[1:]
+    sys.argv[1:] = with_default_dataset(argv)
+    if len(sys.argv) - 1 > len(argv):
+        os.environ[DATASET_DEFAULTED_ENV] = "1"
+    else:
+        os.environ.pop(DATASET_DEFAULTED_ENV, None)
+    full = os.environ.get("HYDRA_FULL_ERROR") == "1"
+    os.environ["HYDRA_FULL_ERROR"] = "1"  # Hydra re-raises, so that its errors are reported here
+    try:
+        _hydra_main()
+    except Exception as exc:
+        line = None if full else hydra_error_line(exc)
+        if line is None:
+            raise
+        print(f"haul: error: {line}", file=sys.stderr, flush=True)
+        sys.exit(2)
 
 
 if __name__ == "__main__":  # pragma: no cover

@@ -7,7 +7,6 @@ turns it into shared-skeleton joint positions with the mean human's bone lengths
 """
 from __future__ import annotations
 
-import io
 import time
 from pathlib import Path
 from typing import Dict, List, Optional, Sequence
@@ -16,12 +15,11 @@ import numpy as np
 import torch
 
 from haul.errors import ConfigError, HaulError
-from haul.io import atomic_write_bytes
 from haul.trajectory.incremental import IncrementalGMM, align_demos
 from haul.trajectory.reconstruct import mean_anchor_trajectory, mean_bone_lengths, reconstruct
 
 TRAJECTORY_FORMAT = "haul-trajectories"
-TRAJECTORY_VERSION = 1
+TRAJECTORY_VERSION = 2  # 1 held numpy arrays (a pickle); 2 tensors and plain data only
 
 
 class TrajectoryLearner:
@@ -117,27 +115,29 @@ class TrajectoryLearner:
                 "anchors": self.anchors, "bone_lengths": self.bone_lengths, "n_demos": self.n_demos}
 
     def save(self, path: Path) -> Path:
-        buf = io.BytesIO()
-        torch.save(self.state(), buf)
-        return atomic_write_bytes(path, buf.getvalue())
+        """Write :meth:`state` as tensors and plain data (see :mod:`haul.model_io`)."""
+        from haul.model_io import save_tensors
+
+        return save_tensors(path, self.state())
 
     @classmethod
     def load(cls, path: Path) -> "TrajectoryLearner":
+        """Read :meth:`save`'s file with ``torch.load(weights_only=True)``: nothing in it can run."""
+        from haul.model_io import load_tensors
+
         path = Path(path)
         if not path.is_file():
             raise ConfigError("model", f"{path} does not exist; expected trajectories.pt from a haul run folder")
-        try:
-            s = torch.load(path, map_location="cpu", weights_only=False)
-        except Exception as exc:
-            raise HaulError(f"{path}: not a haul trajectory file ({type(exc).__name__}: {exc})") from None
-        if not isinstance(s, dict) or s.get("format") != TRAJECTORY_FORMAT:
-            raise HaulError(f"{path}: not a haul trajectory file (no '{TRAJECTORY_FORMAT}' format tag)")
-        if s.get("version") != TRAJECTORY_VERSION:
-            raise HaulError(f"{path}: trajectory format version {s.get('version')}, this haul reads {TRAJECTORY_VERSION}")
+        s = load_tensors(path, what="haul trajectory file", fmt=TRAJECTORY_FORMAT, version=TRAJECTORY_VERSION,
+                         required=("encoder", "config", "models", "anchors", "bone_lengths", "n_demos"))
         if s.get("encoder") != "gmm":
             raise HaulError(f"{path}: trajectories of encoder {s.get('encoder')!r}; this loader reads 'gmm' models")
-        cfg = dict(s["config"])
-        self = cls(**cfg)
-        self.models = {c: IncrementalGMM.from_state_dict(st) for c, st in s["models"].items()}
-        self.anchors, self.bone_lengths, self.n_demos = s["anchors"], s["bone_lengths"], s["n_demos"]
+        try:
+            self = cls(**dict(s["config"]))
+            self.models = {c: IncrementalGMM.from_state_dict(st) for c, st in s["models"].items()}
+        except (KeyError, TypeError, ValueError, AttributeError) as exc:
+            raise HaulError(f"{path}: damaged haul trajectory file ({type(exc).__name__}: {exc})") from None
+        self.anchors = {c: np.asarray(a) for c, a in s["anchors"].items()}
+        self.bone_lengths = np.asarray(s["bone_lengths"])
+        self.n_demos = {c: int(n) for c, n in s["n_demos"].items()}
         return self

@@ -1,17 +1,69 @@
-"""Atomic output writing: a run's results appear all at once, or not at all."""
+"""All-or-nothing run folders: a run's results appear all at once, or not at all.
+
+The mechanism
+-------------
+A run folder ``P`` (``hydra.run.dir``, or one job folder of a sweep) is a **symbolic link** to a
+complete version folder kept beside it in ``.<name>.haul/`` (``P.parent / f".{P.name}.haul"``)::
+
+    outputs/2026-12-15/19-30-00_synthetic -> .19-30-00_synthetic.haul/run-20261215T193000-4242-ab12cd
+    outputs/2026-12-15/.19-30-00_synthetic.haul/lock
+    outputs/2026-12-15/.19-30-00_synthetic.haul/run-20261215T193000-4242-ab12cd/{metrics.json, model.pt, .hydra/, haul.log, ...}
+
+1. **Lock.**  A run first takes an exclusive ``fcntl.flock`` on ``.<name>.haul/lock``; a second
+   live run into the same folder is refused at once with an error naming the holder's pid.
+   The kernel drops the lock when a process dies, SIGKILL included.
+2. **Clean up.**  Holding the lock, it removes every version folder that ``P`` does not point
+   to: the leftovers of killed or failed runs.
+3. **Stage.**  Everything the run writes -- Hydra's ``.hydra/`` and ``haul.log`` included (the
+   app points Hydra's output folder at the staging folder, see :mod:`haul.app`) -- goes into a
+   new version folder ``.<name>.haul/run-*``.  ``P`` is not touched.
+4. **Switch.**  On success every staged file is fsynced, a new link to the staging folder is made
+   beside ``P`` and renamed over ``P`` with ``os.replace`` -- one atomic ``rename(2)``: at every
+   instant ``P`` names the old complete version or the new complete one, never a mix.  Then the
+   old version is deleted (a kill during that deletion leaves a folder that step 2 removes).
+5. **Fail.**  A failed run deletes its staging folder; the earlier run's results, config,
+   ``.hydra/`` and log are never opened for writing.  Read-only folders and full disks end in
+   one error line and leave nothing partial.
+
+A folder that is a real directory (written by an older haul) is converted once: it is renamed
+into the store and the link put in its place; if a kill falls between those two renames, the
+next run renames it back before doing anything else.  When nothing is published (``task=list``,
+errors caught before any work) the store and the parent folders the run created are removed.
+"""
 from __future__ import annotations
 
+import errno
 import json
 import os
 import shutil
+import signal
 import tempfile
+import time
 from contextlib import contextmanager
 from pathlib import Path
-from typing import Any, Iterator, Union
+from typing import Any, Dict, Iterator, List, Optional, Union
 
 import numpy as np
 
+from haul.errors import HaulError
+
 PathLike = Union[str, Path]
+
+
+def _umask() -> int:
+    old = os.umask(0o022)
+    os.umask(old)
+    return old
+
+
+#: Modes for result files and folders (mkstemp/mkdtemp make them private otherwise).
+_FILE_MODE, _DIR_MODE = 0o666 & ~_umask(), 0o777 & ~_umask()
+
+#: Set to a step name to SIGKILL the process there (tests of the all-or-nothing promise).
+KILL_AT_ENV = "HAUL_TEST_KILL_AT"
+#: Seconds to sleep at every publishing step (tests that kill at random delays).
+PAUSE_ENV = "HAUL_TEST_PUBLISH_PAUSE"
+STORE_SUFFIX = ".haul"
 
 
 def _json_default(obj: Any) -> Any:
@@ -39,6 +91,7 @@ def atomic_write_bytes(path: PathLike, data: bytes) -> Path:
     path.parent.mkdir(parents=True, exist_ok=True)
     fd, tmp = tempfile.mkstemp(prefix=f".{path.name}.", suffix=".tmp", dir=path.parent)
     try:
+        os.fchmod(fd, _FILE_MODE)
         with os.fdopen(fd, "wb") as fh:
             fh.write(data)
             fh.flush()
@@ -58,23 +111,200 @@ def atomic_write_json(path: PathLike, obj: Any) -> Path:
     return atomic_write_text(path, json.dumps(obj, indent=2, default=_json_default, sort_keys=False) + "\n")
 
 
+def _step(name: str) -> None:
+    """A named point of publishing, where tests pause or SIGKILL the process."""
+    pause = os.environ.get(PAUSE_ENV)
+    if pause:
+        time.sleep(float(pause))
+    if os.environ.get(KILL_AT_ENV) == name:
+        os.kill(os.getpid(), signal.SIGKILL)
+
+
+def _fsync_dir(path: Path) -> None:
+    try:
+        fd = os.open(path, os.O_RDONLY)
+    except OSError:  # pragma: no cover - platforms without directory fds
+        return
+    try:
+        os.fsync(fd)
+    except OSError:  # pragma: no cover
+        pass
+    finally:
+        os.close(fd)
+
+
+def write_error(exc: OSError, what: str) -> HaulError:
+    """One line for an OSError while writing results (read-only folder, full disk, quota)."""
+    name = errno.errorcode.get(exc.errno or 0, "")
+    hint = {"ENOSPC": "the disk is full", "EFBIG": "a file size limit (ulimit -f) was reached",
+            "EDQUOT": "the disk quota is exceeded", "EROFS": "the file system is read-only",
+            "EACCES": "no permission to write there", "EPERM": "no permission to write there"}.get(name, "")
+    where = exc.filename or ""
+    return HaulError(f"{what}: cannot write {where}: {exc.strerror or exc}" + (f" ({hint})" if hint else "")
+                     + "; nothing was published")
+
+
+class RunFolder:
+    """The run folder ``path``, its version store, lock and atomic switch (see the module docs).
+
+    Parameters
+    ----------
+    path : str or Path
+        What the user calls the run folder (``hydra.run.dir``).
+    """
+
+    def __init__(self, path: PathLike) -> None:
+        p = Path(os.path.abspath(os.path.expanduser(str(path))))
+        self.path = p
+        self.store = p.parent / f".{p.name}{STORE_SUFFIX}"
+        self._lock_fd: Optional[int] = None
+        self._created: List[Path] = []  # folders this run created (removed again when nothing is published)
+
+    # -- lock -------------------------------------------------------------------------------
+    def acquire(self) -> "RunFolder":
+        """Create the store, take the lock, remove killed runs' leftovers."""
+        import fcntl
+
+        missing = []
+        d = self.store
+        while not d.exists():
+            missing.append(d)
+            d = d.parent
+        try:
+            self.store.mkdir(parents=True, exist_ok=True)
+        except OSError as exc:
+            raise write_error(exc, f"run folder {self.path}") from None
+        self._created = missing
+        lock = self.store / "lock"
+        while True:
+            try:
+                fd = os.open(lock, os.O_RDWR | os.O_CREAT, 0o644)
+            except OSError as exc:
+                self._remove_created()
+                raise write_error(exc, f"run folder {self.path}") from None
+            try:
+                fcntl.flock(fd, fcntl.LOCK_EX | fcntl.LOCK_NB)
+            except OSError:
+                holder = os.pread(fd, 64, 0).decode("ascii", "replace").strip() or "?"
+                os.close(fd)
+                raise HaulError(f"run folder {self.path} is in use by another haul run (pid {holder}); "
+                                "wait for it to finish or choose another hydra.run.dir")
+            try:  # the lock file may have been removed by a run that just finished: retry on a fresh one
+                same = os.stat(lock).st_ino == os.fstat(fd).st_ino
+            except FileNotFoundError:
+                same = False
+            if same:
+                break
+            os.close(fd)
+        os.ftruncate(fd, 0)
+        os.pwrite(fd, str(os.getpid()).encode(), 0)
+        self._lock_fd = fd
+        self.recover()
+        return self
+
+    def release(self, published: bool) -> None:
+        """Drop the lock; when nothing was ever published here, remove the store and new parents."""
+        if self._lock_fd is None:
+            return
+        if not published and not os.path.lexists(self.path):
+            self._remove_created()
+        os.close(self._lock_fd)
+        self._lock_fd = None
+
+    def _remove_created(self) -> None:
+        if self.store in self._created or not any(self.store.glob("run-*")):
+            shutil.rmtree(self.store, ignore_errors=True)
+        for d in self._created:
+            if d != self.store:
+                try:
+                    d.rmdir()  # only if empty
+                except OSError:
+                    break
+
+    # -- versions ---------------------------------------------------------------------------
+    def current(self) -> Optional[Path]:
+        """The version folder ``path`` points to, or None."""
+        if self.path.is_symlink():
+            return (self.path.parent / os.readlink(self.path)).resolve()
+        return None
+
+    def recover(self) -> None:
+        """Undo a conversion cut short by a kill; remove every version ``path`` does not name."""
+        legacy = sorted(self.store.glob("legacy-*"))
+        if legacy and not os.path.lexists(self.path):
+            os.rename(legacy[-1], self.path)
+        keep = self.current()
+        for entry in self.store.iterdir():
+            if entry.name == "lock" or (keep is not None and entry.resolve() == keep):
+                continue
+            if entry.is_dir() and not entry.is_symlink():
+                shutil.rmtree(entry, ignore_errors=True)
+            else:
+                entry.unlink(missing_ok=True)
+
+    def new_staging(self) -> Path:
+        """A fresh, empty version folder in the store."""
+        stamp = time.strftime("%Y%m%dT%H%M%S")
+        d = Path(tempfile.mkdtemp(prefix=f"run-{stamp}-{os.getpid()}-", dir=self.store))
+        os.chmod(d, _DIR_MODE)
+        return d
+
+    def publish(self, staging: Path) -> Path:
+        """Make ``path`` name the complete ``staging`` folder in one atomic rename."""
+        staging = Path(staging)
+        _step("fsync")
+        for root, dirs, files in os.walk(staging):
+            for f in files:
+                fd = os.open(os.path.join(root, f), os.O_RDONLY)
+                try:
+                    os.fsync(fd)
+                finally:
+                    os.close(fd)
+            _fsync_dir(Path(root))
+        _step("link")
+        old = self.current()
+        link = self.store / f"link-{staging.name}"
+        link.unlink(missing_ok=True)
+        os.symlink(os.path.relpath(staging, self.path.parent), link)
+        _step("switch")
+        if os.path.lexists(self.path) and not self.path.is_symlink():
+            if not self.path.is_dir():
+                raise HaulError(f"run folder {self.path} is a file, not a folder; remove it or choose another hydra.run.dir")
+            try:
+                self.path.rmdir()  # empty: nothing to keep
+            except OSError:
+                os.rename(self.path, self.store / f"legacy-{staging.name}")
+                _step("converted")
+        os.replace(link, self.path)
+        _fsync_dir(self.path.parent)
+        _step("switched")
+        for entry in self.store.iterdir():
+            if entry.name != "lock" and entry.resolve() != staging.resolve():
+                shutil.rmtree(entry, ignore_errors=True) if entry.is_dir() and not entry.is_symlink() else entry.unlink()
+        _step("done")
+        return self.path
+
+
 class RunOutputs:
     """Stage a run's result files and publish them into the run folder only on success.
 
-    Files are written under a hidden staging folder inside ``run_dir``; :meth:`commit` moves
-    each into place with ``os.replace`` (atomic per file), :meth:`abort` deletes the staging
-    folder, so a failed run leaves an earlier run's results in the same folder untouched.
+    Files are written into a staging version folder (see the module docs); :meth:`commit`
+    switches the run folder to it atomically, :meth:`abort` deletes it.
 
     Parameters
     ----------
     run_dir : str or Path
-        The Hydra run directory.
+        The run folder the user sees.
+    staging : Path, optional
+        An existing staging folder of ``folder`` (the app passes Hydra's output folder).
+    folder : RunFolder, optional
+        The locked run folder (acquired here when not given).
     """
 
-    def __init__(self, run_dir: PathLike) -> None:
-        self.run_dir = Path(run_dir)
-        self.run_dir.mkdir(parents=True, exist_ok=True)
-        self.staging = Path(tempfile.mkdtemp(prefix=".staging-", dir=self.run_dir))
+    def __init__(self, run_dir: PathLike, *, staging: Optional[Path] = None, folder: Optional[RunFolder] = None) -> None:
+        self.folder = folder if folder is not None else RunFolder(run_dir).acquire()
+        self.run_dir = self.folder.path
+        self.staging = Path(staging) if staging is not None else self.folder.new_staging()
         self._committed = False
 
     def path(self, name: str) -> Path:
@@ -89,20 +319,21 @@ class RunOutputs:
     def write_text(self, name: str, text: str) -> Path:
         return atomic_write_text(self.path(name), text)
 
-    def commit(self) -> list:
-        """Move every staged file into the run folder; returns their final paths."""
-        out = []
-        for src in sorted(p for p in self.staging.rglob("*") if p.is_file()):
-            dst = self.run_dir / src.relative_to(self.staging)
-            dst.parent.mkdir(parents=True, exist_ok=True)
-            os.replace(src, dst)
-            out.append(dst)
-        shutil.rmtree(self.staging, ignore_errors=True)
+    def commit(self) -> List[Path]:
+        """Switch the run folder to the staged results; returns their final paths."""
+        names = sorted(p.relative_to(self.staging) for p in self.staging.rglob("*") if p.is_file())
+        try:
+            self.folder.publish(self.staging)
+        except OSError as exc:
+            raise write_error(exc, f"run folder {self.run_dir}") from None
         self._committed = True
-        return out
+        self.folder.release(published=True)
+        return [self.run_dir / n for n in names]
 
     def abort(self) -> None:
+        """Delete the staged results; the run folder keeps what it held."""
         shutil.rmtree(self.staging, ignore_errors=True)
+        self.folder.release(published=False)
 
     @contextmanager
     def transaction(self) -> Iterator["RunOutputs"]:
@@ -113,3 +344,56 @@ class RunOutputs:
             raise
         else:
             self.commit()
+
+
+# -- the app's side: Hydra writes into the staging folder -------------------------------------
+#: staging folder (str) -> RunFolder, or HaulError when the folder could not be prepared.
+_PREPARED: Dict[str, Union[RunFolder, HaulError]] = {}
+
+
+def prepare_run_folder(path: PathLike) -> str:
+    """Lock ``path``'s run folder and return a new staging folder for Hydra to write into.
+
+    When the folder is held by another run, or cannot be written, the error is kept for
+    :func:`prepared` to raise and a private temporary folder is returned, so that Hydra writes
+    nothing next to the earlier run.
+    """
+    folder = RunFolder(path)
+    try:
+        folder.acquire()
+        staging = str(folder.new_staging())
+        _PREPARED[staging] = folder
+    except HaulError as exc:
+        staging = tempfile.mkdtemp(prefix="haul-refused-")
+        _PREPARED[staging] = exc
+    return staging
+
+
+def prepared(staging: PathLike) -> Optional[RunFolder]:
+    """The locked :class:`RunFolder` whose staging folder is ``staging`` (raises its error), or None."""
+    got = _PREPARED.get(str(staging))
+    if isinstance(got, HaulError):
+        shutil.rmtree(staging, ignore_errors=True)
+        raise got
+    return got
+
+
+_SWEEP_CACHE: Dict[str, str] = {}
+
+
+def stage_sweep_job(sweep_dir: str, subdir: str) -> str:
+    """OmegaConf resolver ``haul_stage`` for ``hydra.sweep.subdir``: the job's staging folder."""
+    target = os.path.join(str(sweep_dir), str(subdir))
+    if target not in _SWEEP_CACHE:
+        _SWEEP_CACHE[target] = prepare_run_folder(target)
+    return _SWEEP_CACHE[target]
+
+
+def published_files(root: PathLike, name: str) -> List[Path]:
+    """Every ``name`` under ``root`` through the run folders' links, skipping version stores."""
+    out = []
+    for dirpath, dirs, files in os.walk(root, followlinks=True):
+        dirs[:] = [d for d in dirs if not (d.startswith(".") and d.endswith(STORE_SUFFIX))]
+        if name in files:
+            out.append(Path(dirpath) / name)
+    return sorted(out)

@@ -27,7 +27,11 @@ hydra:
     dir: outputs/${now:%Y-%m-%d}/${now:%H-%M-%S}_${dataset.name}
   sweep:
     dir: multirun/${now:%Y-%m-%d}/${now:%H-%M-%S}
-    subdir: ${hydra.job.num}_${hydra.job.override_dirname}
+    # haul_stage locks the job folder and returns its staging folder (all-or-nothing, see haul/io.py)
+    subdir: ${haul_stage:${hydra.sweep.dir},${hydra.job.num}_${hydra.job.override_dirname}}
+  callbacks:
+    run_folder:  # single runs: Hydra writes .hydra/ and haul.log into a staging folder (haul/io.py)
+      _target_: haul.app.RunFolderCallback
   job_logging:
     version: 1
     formatters:

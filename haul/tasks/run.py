@@ -20,6 +20,7 @@ from haul.recognition import Recognizer, scores
 from haul.tasks.imitate import learn_and_generate
 from haul.tasks.context import RunContext
 from haul.tasks.summary import load_and_summarise
+from haul.validate import check_encoder_fits, check_training_classes
 
 PROTOCOLS = ("split", "loso")
 
@@ -102,6 +103,7 @@ def learn_labels(ctx: RunContext, ds, rec: Recognizer, xi, fold_list, train_subj
     subjects = [r.subject for r in ds.records]
     with ctx.timer("samples"):
         samples = rec.samples(xi, labels, subjects)
+    check_encoder_fits(cfg, samples)
     with ctx.timer("encode"):
         reps = rec.represent(samples, keep=True)
     ctx.metrics["representation"] = {"encoder": cfg.encoder.name, "K": int(cfg.encoder.K), "length": int(reps.shape[1]),
@@ -119,6 +121,7 @@ def learn_labels(ctx: RunContext, ds, rec: Recognizer, xi, fold_list, train_subj
             itr, ite = np.flatnonzero(np.isin(s_subj, tr)), np.flatnonzero(np.isin(s_subj, te))
             if len(ite) == 0:
                 continue
+            check_training_classes([s_labels[i] for i in itr], name, tr)
             rec.fit(reps[itr], [s_labels[i] for i in itr], s_subj[itr].tolist())
             p = rec.predict_reps(reps[ite])
             t = [s_labels[i] for i in ite]
@@ -130,9 +133,11 @@ def learn_labels(ctx: RunContext, ds, rec: Recognizer, xi, fold_list, train_subj
     # one fold's classifier; for loso (or a split without test data) it is fitted here
     itrain = np.flatnonzero(np.isin(s_subj, train_subj if cfg.dataset.protocol == "loso" else fold_list[0][1]))
     if cfg.dataset.protocol == "loso" or not per_fold:
+        check_training_classes([s_labels[i] for i in itrain], "final", train_subj)
         with ctx.timer("fit_final"):
             rec.fit(reps[itrain], [s_labels[i] for i in itrain], s_subj[itrain].tolist())
-    save_model(ctx.outputs.path("model.pt"), rec.payload())
+    save_model(ctx.outputs.path("model.pt"), rec.payload(), dataset=cfg.dataset,
+               skeleton=ds.records[0].skeleton if ds.records else None)
     if not truth:
         ctx.echo(f"{ds.name}: no test instance (test subjects {test_subj} absent); trained on {len(itrain)} samples. "
                  "Use dataset.protocol=loso or set dataset.test_subjects")

@@ -17,7 +17,7 @@ from hydra.experimental.callback import Callback
 from omegaconf import DictConfig, OmegaConf, open_dict
 
 from haul.errors import HaulError, hydra_error_line
-from haul.io import RunFolder, RunOutputs, prepared, prepare_run_folder, stage_sweep_job, write_error
+from haul.io import RunFolder, RunOutputs, abandon_prepared, prepared, prepare_run_folder, stage_sweep_job, write_error
 from haul.registry import RegistryError, get_registries
 from haul.schema import register_configs
 
@@ -166,7 +166,11 @@ def main() -> None:
     try:
         _hydra_main()
     except Exception as exc:
-        line = None if full else hydra_error_line(exc)
+        abandon_prepared()  # Hydra failed before haul's task ran: drop the staging folders it was given
+        if isinstance(exc, OSError) and exc.errno in WRITE_ERRNOS:
+            line = str(write_error(exc, "run folder"))
+        else:
+            line = None if full else hydra_error_line(exc)
         if line is None:
             raise
         print(f"haul: error: {line}", file=sys.stderr, flush=True)

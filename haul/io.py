@@ -378,6 +378,15 @@ def prepared(staging: PathLike) -> Optional[RunFolder]:
     return got
 
 
+def abandon_prepared() -> None:
+    """Remove every staging folder :func:`prepare_run_folder` handed out and release the locks."""
+    for staging, folder in list(_PREPARED.items()):
+        shutil.rmtree(staging, ignore_errors=True)
+        if isinstance(folder, RunFolder):
+            folder.release(published=False)
+        _PREPARED.pop(staging, None)
+
+
 _SWEEP_CACHE: Dict[str, str] = {}
 
 

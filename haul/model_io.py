@@ -22,6 +22,7 @@ from __future__ import annotations
 
 import io
 import pickle
+import warnings
 from pathlib import Path
 from typing import Any, Dict, Iterable, Mapping, Optional
 
@@ -127,11 +128,15 @@ def load_tensors(path: Path, *, what: str, fmt: str, version: int, required: Ite
     """
     path = Path(path)
     try:
-        raw = torch.load(path, map_location="cpu", weights_only=True)
+        with warnings.catch_warnings():  # torch warns about foreign pickle protocols before refusing them
+            warnings.simplefilter("ignore")
+            raw = torch.load(path, map_location="cpu", weights_only=True)
     except pickle.UnpicklingError as exc:
-        first = (str(exc).strip().splitlines() or [""])[0][:200]
+        lines = [ln.strip() for ln in str(exc).splitlines() if "Unsupported" in ln or "WeightsUnpickler error" in ln]
+        why = (lines[0].replace("WeightsUnpickler error: ", "") if lines else "not tensors and plain data")
+        why = why.split(" by default")[0][:200]
         raise HaulError(f"{path}: refused: not a {what}, or one that would run code when loaded "
-                        f"(only tensors and plain data are read; {first})") from None
+                        f"(only tensors and plain data are read; {why})") from None
     except Exception as exc:  # truncated, not a zip/torch file, ...
         first = (str(exc).strip().splitlines() or [""])[0][:200]
         raise HaulError(f"{path}: not a {what} ({type(exc).__name__}: {first})") from None

@@ -16,7 +16,7 @@ from collections import defaultdict
 from pathlib import Path
 from typing import Dict, List, Tuple
 
-from haul.io import atomic_write_text
+from haul.io import atomic_write_text, published_files
 
 MODE_ORDER = {"individual": 0, "batch": 1}
 
@@ -24,7 +24,7 @@ MODE_ORDER = {"individual": 0, "batch": 1}
 def collect(root: Path) -> List[Dict]:
     """Every metrics.json under ``root`` that has an accuracy, as flat rows."""
     rows = []
-    for p in sorted(root.rglob("metrics.json")):
+    for p in published_files(root, "metrics.json"):  # through run-folder links, not version stores
         m = json.loads(p.read_text())
         if "accuracy" not in m:
             continue

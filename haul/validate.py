@@ -186,6 +186,25 @@ def validate_config(cfg: DictConfig, registries, *, task_names: Optional[Sequenc
             check_component(group, node, reg.get(name))
     _check_stages(cfg, task)
     _check_dataset(cfg, registries, task)
+    _check_model_file(cfg, task)
+
+
+def _check_model_file(cfg: DictConfig, task: str) -> None:
+    """``model=`` of task=classify / task=imitate: read safely now, so a bad file fails before any work."""
+    from pathlib import Path
+
+    model = cfg.get("model")
+    if task == "classify":
+        _expect(bool(model), "model", "task=classify needs model=PATH (a model.pt from a run folder)")
+        _expect(bool(cfg.get("input")), "input", "task=classify needs input=FILE_OR_DIR (recordings to label)")
+        _expect(Path(str(cfg.input)).exists(), "input", f"{cfg.input} does not exist")
+        from haul.model_io import load_model
+
+        load_model(Path(str(model)))
+    elif task == "imitate" and model:
+        from haul.imitation import TrajectoryLearner
+
+        TrajectoryLearner.load(Path(str(model))).check_action(cfg.get("action"))
 
 
 def _check_stages(cfg: DictConfig, task: str) -> None:

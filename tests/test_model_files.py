@@ -1,0 +1,147 @@
+"""Model files hold tensors and plain data only: loading never runs code (issue 9, part 1)."""
+import pickle
+import subprocess
+import sys
+
+import numpy as np
+import pytest
+import torch
+
+from haul.errors import HaulError
+from haul.imitation import TrajectoryLearner
+from haul.model_io import (MODEL_FORMAT, MODEL_VERSION, classifier_from_state, classifier_state, from_plain,
+                           load_model, save_model, to_plain)
+from tests.test_app import haul
+
+
+class Payload:
+    """Unpickling this writes a marker file: what a hostile model.pt would do."""
+
+    def __init__(self, marker):
+        self.marker = str(marker)
+
+    def __reduce__(self):
+        return (exec, (f"open({self.marker!r}, 'w').write('ran')",))
+
+
+def _fitted_svm(grid=False, seed=0):
+    from haul.classifiers.svm import SVMClassifier
+
+    rng = np.random.default_rng(seed)
+    X = np.concatenate([rng.normal(m, 1.0, (20, 6)) for m in (0.0, 1.5, 3.0)])
+    y = np.repeat(["drink", "squat", "wave"], 20)
+    clf = SVMClassifier(C=10.0, gamma="scale", gamma_factor=0.5, grid_search=grid, C_grid=[1.0, 10.0])
+    clf.fit(X, y, groups=np.tile(["1", "2", "3", "4"], 15) if grid else None)
+    return clf, rng.normal(1.5, 2.0, (50, 6))
+
+
+def _roundtrip(state, tmp_path):
+    f = tmp_path / "s.pt"
+    torch.save(to_plain(state), f)
+    return from_plain(torch.load(f, weights_only=True))
+
+
+@pytest.mark.parametrize("grid", [False, True])
+def test_rebuilt_svc_predicts_identically(tmp_path, grid):
+    clf, Xt = _fitted_svm(grid)
+    back = classifier_from_state(_roundtrip(classifier_state(clf), tmp_path), "svm")
+    assert list(back.predict(Xt)) == list(clf.predict(Xt))
+    np.testing.assert_array_equal(back.model_.decision_function(Xt), clf.model_.decision_function(Xt))
+    assert back.best_params_ == clf.best_params_ and list(back.classes_) == list(clf.classes_)
+
+
+def _payload(clf):
+    return {"config": {"classifier": {"name": "svm"}, "encoder": {"name": "gmm", "K": 3}}, "classifier": clf,
+            "classes": ["drink", "squat", "wave"], "encoder": "gmm", "encoder_state": {"t": torch.zeros(2, 3)},
+            "encoded_samples": [{"label": "drink", "subject": "1", "members": [0]}]}
+
+
+def test_model_file_roundtrip_records_dataset(tmp_path):
+    clf, Xt = _fitted_svm()
+    f = save_model(tmp_path / "model.pt", _payload(clf), dataset={"name": "msr", "source": "msr", "root": "/private",
+                                                                  "options": {}}, skeleton="kinect20")
+    raw = torch.load(f, weights_only=True)  # a plain safe load reads every haul model file
+    assert raw["format"] == MODEL_FORMAT and raw["version"] == MODEL_VERSION
+    m = load_model(f)
+    assert list(m["classifier"].predict(Xt)) == list(clf.predict(Xt))
+    assert m["dataset"] == {"name": "msr", "source": "msr", "options": {}} and m["skeleton"] == "kinect20"
+
+
+def _one_line(exc_info, *words):
+    msg = str(exc_info.value)
+    assert "\n" not in msg and len(msg) < 700, msg
+    for w in words:
+        assert w in msg, msg
+
+
+def test_bad_model_files_are_one_line_errors(tmp_path):
+    clf, _ = _fitted_svm()
+    good = save_model(tmp_path / "good.pt", _payload(clf))
+    cases = {
+        "missing.pt": (None, "does not exist"),
+        "text.pt": (b"hello, not a model", "not a haul model file"),
+        "truncated.pt": (good.read_bytes()[:300], "not a haul model file"),
+        "list.pt": ([1, 2, 3], "no 'haul-model' format tag"),
+        "other.pt": ({"format": "something-else", "version": 2}, "no 'haul-model' format tag"),
+        "v1.pt": ({"format": MODEL_FORMAT, "version": 1, "classifier": pickle.dumps([1])}, "older haul"),
+        "v9.pt": ({"format": MODEL_FORMAT, "version": 9}, "version 9"),
+        "keys.pt": ({"format": MODEL_FORMAT, "version": MODEL_VERSION, "config": {}}, "lacks 'classifier'"),
+        "svc.pt": ({"format": MODEL_FORMAT, "version": MODEL_VERSION, "config": {"classifier": {"name": "svm"}},
+                    "classifier": {"kind": "svm", "params": {}, "scaler": {}, "svc": {"params": {}, "fitted": {}}},
+                    "classes": [], "encoder": "gmm"}, "damaged"),
+    }
+    for name, (content, words) in cases.items():
+        f = tmp_path / name
+        if isinstance(content, bytes):
+            f.write_bytes(content)
+        elif content is not None:
+            torch.save(content, f)
+        with pytest.raises(HaulError) as e:
+            load_model(f)
+        _one_line(e, str(f) if content is not None else "does not exist", words)
+
+
+def _hostile_files(tmp_path, marker):
+    evil = Payload(marker)
+    files = {}
+    files["model_zip.pt"] = {"format": MODEL_FORMAT, "version": MODEL_VERSION, "classifier": evil}
+    files["traj_zip.pt"] = {"format": "haul-trajectories", "version": 2, "models": evil}
+    for name, obj in files.items():
+        torch.save(obj, tmp_path / name)
+    (tmp_path / "model_raw.pt").write_bytes(pickle.dumps({"format": MODEL_FORMAT, "x": evil}))  # legacy, not a zip
+    (tmp_path / "traj_raw.pt").write_bytes(pickle.dumps(evil))
+    return [tmp_path / n for n in ("model_zip.pt", "model_raw.pt")], [tmp_path / n for n in ("traj_zip.pt", "traj_raw.pt")]
+
+
+def test_hostile_files_never_run_through_the_api(tmp_path):
+    marker = tmp_path / "marker"
+    # the payload is real: an unsafe load runs it
+    pickle.loads(pickle.dumps(Payload(marker)))
+    assert marker.read_text() == "ran"
+    marker.unlink()
+    models, trajs = _hostile_files(tmp_path, marker)
+    for f in models:
+        with pytest.raises(HaulError) as e:
+            load_model(f)
+        _one_line(e, str(f), "refused")
+    for f in trajs:
+        with pytest.raises(HaulError) as e:
+            TrajectoryLearner.load(f)
+        _one_line(e, str(f), "refused")
+    assert not marker.exists()
+
+
+def test_hostile_files_never_run_through_a_command(tmp_path):
+    marker = tmp_path / "marker"
+    models, trajs = _hostile_files(tmp_path, marker)
+    for f in models[:1]:
+        p = haul("task=classify", f"model={f}", f"input={tmp_path}", cwd=tmp_path, check=False)
+        err = p.stderr.strip().splitlines()
+        assert p.returncode == 2 and len(err) == 1 and err[0].startswith("haul: error:") and "refused" in err[0], p.stderr
+    for f in trajs[:1]:  # the raw-pickle variants go through the same loader (API test above)
+        p = haul("task=imitate", f"model={f}", "dataset.options.n_subjects=2", "dataset.options.n_reps=1",
+                 "dataset.classes=[squat,wave_right]", "robot=none", "playback=none", cwd=tmp_path, check=False)
+        err = p.stderr.strip().splitlines()
+        assert p.returncode == 2 and len(err) == 1 and "refused" in err[0], p.stderr
+    assert not marker.exists()
+    assert not (tmp_path / "outputs").exists(), "an error before any work creates no run folder"

@@ -176,8 +176,22 @@ def _load_plugin(reg: Registries, ep: importlib.metadata.EntryPoint) -> None:
         reg.failed_plugins.append((ep.name, msg))
         return
     if not callable(fn):
-        raise RegistryError(f"plugin {ep.name!r}: entry point {ep.value} must name a register(registries) function")
-    fn(_Scoped(reg, f"plugin {ep.name!r}"))
+        msg = f"plugin {ep.name!r} ({ep.value}) is skipped: its entry point must name a register(registries) function"
+        log.warning("%s", msg)
+        reg.failed_plugins.append((ep.name, msg))
+        return
+    origin = f"plugin {ep.name!r}"
+    try:
+        fn(_Scoped(reg, origin))
+    except Exception as exc:  # a failing register must not take haul down either: undo its additions, go on
+        for kind in reg.kinds():
+            r = reg[kind]
+            for name in [e.name for e in r if e.origin == origin]:
+                del r._entries[name]
+        msg = f"plugin {ep.name!r} ({ep.value}) failed to register and is skipped: {type(exc).__name__}: {exc}"
+        log.warning("%s", msg)
+        reg.failed_plugins.append((ep.name, msg))
+        return
     reg.plugins.append((ep.name, ep.value))
 
 

@@ -1,4 +1,6 @@
 """The registry mechanism: add/get, duplicate refusal, unknown names, plugin loading."""
+import re
+
 import pytest
 
 from haul.registry import KINDS, Registries, Registry, RegistryError, build_registries
@@ -46,8 +48,25 @@ def test_a_plugin_clashing_with_core_is_refused(monkeypatch):
 
     ep = md.EntryPoint(name="clash", value="tests.clash_plugin:register", group=registry.ENTRY_POINT_GROUP)
     monkeypatch.setattr(registry, "plugin_entry_points", lambda: [ep])
-    with pytest.raises(RegistryError, match=r"sources: the name 'msr' is already registered by haul.*plugin 'clash'"):
-        build_registries()
+    reg = build_registries()  # refused with a warning; haul goes on with its own msr
+    assert reg.plugins == [] and reg.failed_plugins[0][0] == "clash"
+    assert re.search(r"sources: the name 'msr' is already registered by haul.*plugin 'clash'", reg.failed_plugins[0][1])
+    assert reg.sources.entry("msr").origin == "haul"
+
+
+def test_a_plugin_whose_register_fails_is_skipped_and_undone(monkeypatch, tmp_path):
+    import importlib.metadata as md
+
+    from haul import registry
+
+    mod = tmp_path / "half_plugin_xyz.py"
+    mod.write_text("def register(reg):\n    reg.encoders.add('half', object)\n    raise RuntimeError('boom')\n")
+    monkeypatch.syspath_prepend(str(tmp_path))
+    ep = md.EntryPoint(name="half", value="half_plugin_xyz:register", group=registry.ENTRY_POINT_GROUP)
+    monkeypatch.setattr(registry, "plugin_entry_points", lambda: [ep])
+    reg = build_registries()
+    assert "half" not in reg.encoders and "gmm" in reg.encoders
+    assert "failed to register" in reg.failed_plugins[0][1] and "boom" in reg.failed_plugins[0][1]
 
 
 def test_unknown_kind_is_an_attribute_error():

@@ -26,6 +26,8 @@ COMPONENT_GROUPS = {"encoder": "encoders", "classifier": "classifiers", "feature
                     "aligner": "aligners", "skeleton": "skeletons"}
 #: Keyword arguments the app itself passes to components (not config keys).
 _PASSED = {"self", "random_state", "dtype", "device", "progress", "root", "min_frames", "max_gap"}
+#: Base classes whose ``**options`` only collect (sources) or reject (encoders) what subclasses pass on.
+_SINKS = {"haul.data.sources.base.SkeletonSource", "haul.encoders.base.Encoder"}
 #: Largest seed scikit-learn and numpy accept.
 MAX_SEED = 2 ** 32 - 1
 #: Tasks that read the dataset from ``dataset.root``.
@@ -117,7 +119,7 @@ def accepted_parameters(cls: Any) -> tuple:
                 var_kw = True
             elif p.kind is not p.VAR_POSITIONAL and p.name not in params:
                 params[p.name] = p
-        if not var_kw:
+        if not var_kw or f"{klass.__module__}.{klass.__qualname__}" in _SINKS:
             open_ended = False
             break
         if getattr(klass, "accepts_any_options", False):
@@ -280,7 +282,7 @@ def _check_dataset(cfg: DictConfig, registries, task: str) -> None:
     if action is not None and task in ("run", "imitate") and not cfg.get("model"):
         known = _known_classes(cfg, cls)
         if known is not None:
-            _expect(str(action) in known, "action", f"no class {action!r} in dataset '{d.name}'; known: {', '.join(known)}")
+            _expect(str(action) in known, "action", f"no class {action!r} in dataset '{d.name}'; known: {', '.join(sorted(known))}")
 
 
 def _known_classes(cfg: DictConfig, cls: Any) -> Optional[List[str]]:

@@ -70,7 +70,8 @@ def test_wrong_model_file_says_so(imitate_run, tmp_path):
     p = haul("task=imitate", f"model={bad}", *SMALL, cwd=tmp_path, check=False)
     assert p.returncode == 2 and "version 99" in p.stderr
     other = tmp_path / "other.pt"
-    torch.save({"format": "haul-trajectories", "version": 1, "encoder": "hmm"}, other)
+    torch.save({"format": "haul-trajectories", "version": 2, "encoder": "hmm", "config": {}, "models": {},
+                "anchors": {}, "bone_lengths": [], "n_demos": {}}, other)
     p = haul("task=imitate", f"model={other}", *SMALL, cwd=tmp_path, check=False)
     assert p.returncode == 2 and "'hmm'" in p.stderr
     p = haul("task=imitate", f"model={imitate_run / 'generalisation.json'}", *SMALL, cwd=tmp_path, check=False)

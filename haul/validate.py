@@ -367,3 +367,6 @@ def check_encoder_fits(cfg: DictConfig, samples) -> None:
     bs = cfg.encoder.get("batch_size") or (1024 if str(cfg.device) == "cpu" else 32768)
     check_memory(encoder_bytes(K, len(samples), F, max(lengths), bs), f"encoder.K={K} over {len(samples)} samples "
                  f"x {F} features x {max(lengths)} frames", "encoder.K")
+    L = int(cfg.aligner.length)  # aligned copies (batch mode, trajectories): samples x L x F x 3, a few times
+    check_memory(4.0 * len(samples) * L * F * 3 * 4, f"aligner.length={L} over {len(samples)} samples x {F} features",
+                 "aligner.length")

@@ -145,3 +145,19 @@ def test_hostile_files_never_run_through_a_command(tmp_path):
         assert p.returncode == 2 and len(err) == 1 and "refused" in err[0], p.stderr
     assert not marker.exists()
     assert not (tmp_path / "outputs").exists(), "an error before any work creates no run folder"
+
+
+@pytest.mark.slow
+def test_classify_reads_with_the_models_own_source(shared_data, tmp_path):
+    """model.pt records its dataset source: task=classify needs no +dataset, and a foreign file is one line."""
+    root = shared_data / "msr-action3d"
+    run = tmp_path / "run"
+    haul("+dataset=msr_action3d", f"dataset.root={root}", "dataset.classes=[high_arm_wave,hand_clap]",
+         "trajectory.enabled=false", "encoder.K=3", f"hydra.run.dir={run}", cwd=tmp_path)
+    f = root / "a10_s02_e01_skeleton3D.txt"  # hand clap, a test subject
+    p = haul("task=classify", f"model={run / 'model.pt'}", f"input={f}", f"hydra.run.dir={tmp_path / 'c'}", cwd=tmp_path)
+    assert p.stdout.strip().endswith(": hand_clap"), p.stdout
+    amc = next((shared_data / "hdm05").glob("*.amc"))
+    p = haul("task=classify", f"model={run / 'model.pt'}", f"input={amc}", cwd=tmp_path, check=False)
+    err = [line for line in p.stderr.strip().splitlines() if not line.startswith("WARNING ")]
+    assert p.returncode == 2 and len(err) == 1 and err[0].startswith("haul: error:") and str(amc) in err[0], p.stderr

@@ -16,7 +16,7 @@ from hydra.types import RunMode
 from hydra.experimental.callback import Callback
 from omegaconf import DictConfig, OmegaConf, open_dict
 
-from haul.errors import HaulError, hydra_error_line
+from haul.errors import HaulError, hydra_error_line, one_line
 from haul.io import RunFolder, RunOutputs, abandon_prepared, prepared, prepare_run_folder, stage_sweep_job, write_error
 from haul.registry import RegistryError, get_registries
 from haul.schema import register_configs
@@ -121,6 +121,11 @@ def _hydra_main(cfg: DictConfig) -> None:
         if exc.errno not in WRITE_ERRNOS:
             raise
         print(f"haul: error: {write_error(exc, 'results')}", file=sys.stderr, flush=True)
+        sys.exit(2)
+    except ValueError as exc:  # last resort: a parameter scikit-learn refuses that validation missed
+        if type(exc).__name__ != "InvalidParameterError":
+            raise
+        print(f"haul: error: {one_line(f'scikit-learn rejected a parameter: {exc}')}", file=sys.stderr, flush=True)
         sys.exit(2)
 
 

@@ -165,6 +165,7 @@ class RunFolder:
         """Create the store, take the lock, remove killed runs' leftovers."""
         import fcntl
 
+        self._refuse_foreign()
         missing = []
         d = self.store
         while not d.exists():
@@ -201,6 +202,18 @@ class RunFolder:
         self._lock_fd = fd
         self.recover()
         return self
+
+    def _refuse_foreign(self) -> None:
+        """A run folder must not be (or contain) the current folder, nor a folder of other files."""
+        here = Path.cwd().resolve()
+        p = self.path.resolve() if os.path.lexists(self.path) else self.path
+        if p == here or p in here.parents:
+            raise HaulError(f"run folder {self.path} is the current folder or holds it; choose another hydra.run.dir")
+        if self.path.is_dir() and not self.path.is_symlink():
+            names = {e.name for e in self.path.iterdir()}
+            if names and not names & {".hydra", "metrics.json", "haul.log", "config.yaml"}:
+                raise HaulError(f"run folder {self.path} exists and holds other files, not a haul run; "
+                                "choose another hydra.run.dir")
 
     def release(self, published: bool) -> None:
         """Drop the lock; when nothing was ever published here, remove the store and new parents."""

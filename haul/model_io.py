@@ -105,6 +105,21 @@ def save_tensors(path: Path, data: Mapping[str, Any]) -> Path:
     return atomic_write_bytes(path, buf.getvalue())
 
 
+def _mentions(path: Path, tag: str) -> bool:
+    """Whether the file's pickle names ``tag`` (read as bytes, never unpickled)."""
+    import zipfile
+
+    try:
+        with zipfile.ZipFile(path) as z:
+            data = b"".join(z.read(n) for n in z.namelist() if n.endswith("data.pkl"))
+    except (zipfile.BadZipFile, OSError, KeyError):
+        try:
+            data = Path(path).read_bytes()[:1 << 20]
+        except OSError:
+            return False
+    return tag.encode() in data
+
+
 def load_tensors(path: Path, *, what: str, fmt: str, version: int, required: Iterable[str] = (),
                  older: Optional[Dict[int, str]] = None) -> Dict[str, Any]:
     """Read a file written by :func:`save_tensors` with ``torch.load(weights_only=True)``.
@@ -135,6 +150,9 @@ def load_tensors(path: Path, *, what: str, fmt: str, version: int, required: Ite
         lines = [ln.strip() for ln in str(exc).splitlines() if "Unsupported" in ln or "WeightsUnpickler error" in ln]
         why = (lines[0].replace("WeightsUnpickler error: ", "") if lines else "not tensors and plain data")
         why = why.split(" by default")[0][:200]
+        if _mentions(path, fmt):
+            raise HaulError(f"{path}: refused: a {what} that holds Python objects ({why}); older haul versions wrote "
+                            "such files and they cannot be loaded without running code: train again with this haul") from None
         raise HaulError(f"{path}: refused: not a {what}, or one that would run code when loaded "
                         f"(only tensors and plain data are read; {why})") from None
     except Exception as exc:  # truncated, not a zip/torch file, ...

@@ -161,3 +161,11 @@ def test_classify_reads_with_the_models_own_source(shared_data, tmp_path):
     p = haul("task=classify", f"model={run / 'model.pt'}", f"input={amc}", cwd=tmp_path, check=False)
     err = [line for line in p.stderr.strip().splitlines() if not line.startswith("WARNING ")]
     assert p.returncode == 2 and len(err) == 1 and err[0].startswith("haul: error:") and str(amc) in err[0], p.stderr
+
+
+def test_an_older_trajectory_file_is_refused_with_a_reason(tmp_path):
+    old = tmp_path / "trajectories.pt"
+    torch.save({"format": "haul-trajectories", "version": 1, "anchors": {"squat": np.zeros((4, 3))}}, old)
+    with pytest.raises(HaulError) as e:
+        TrajectoryLearner.load(old)
+    _one_line(e, str(old), "refused", "older haul", "train again")

@@ -177,3 +177,15 @@ def test_read_only_folder_is_a_clean_error(tmp_path):
     err = p.stderr.strip().splitlines()
     assert p.returncode == 2 and len(err) == 1 and "cannot write" in err[0] and str(ro) in err[0], p.stderr
     assert list(ro.iterdir()) == []
+
+
+def test_a_folder_of_other_files_or_the_current_folder_is_refused(tmp_path, monkeypatch):
+    mine = tmp_path / "mine"
+    mine.mkdir()
+    (mine / "thesis.tex").write_text("precious")
+    with pytest.raises(HaulError, match="holds other files"):
+        RunOutputs(mine)
+    monkeypatch.chdir(mine)
+    with pytest.raises(HaulError, match="current folder"):
+        RunOutputs(".")
+    assert (mine / "thesis.tex").read_text() == "precious" and sorted(p.name for p in tmp_path.iterdir()) == ["mine"]

@@ -115,7 +115,7 @@ def _hydra_main(cfg: DictConfig) -> None:
     try:
         _run(cfg)
     except (HaulError, RegistryError) as exc:
-        print(f"haul: error: {exc}", file=sys.stderr, flush=True)
+        print(f"haul: error: {one_line(str(exc))}", file=sys.stderr, flush=True)
         sys.exit(2)
     except OSError as exc:
         if exc.errno not in WRITE_ERRNOS:

@@ -289,11 +289,18 @@ class RunFolder:
                 os.rename(self.path, self.store / f"legacy-{staging.name}")
                 _step("converted")
         os.replace(link, self.path)
+        # published: from here on nothing may fail the run (what is left is removed by the next run)
         _fsync_dir(self.path.parent)
         _step("switched")
-        for entry in self.store.iterdir():
-            if entry.name != "lock" and entry.resolve() != staging.resolve():
-                shutil.rmtree(entry, ignore_errors=True) if entry.is_dir() and not entry.is_symlink() else entry.unlink()
+        try:
+            for entry in self.store.iterdir():
+                if entry.name != "lock" and entry.resolve() != staging.resolve():
+                    if entry.is_dir() and not entry.is_symlink():
+                        shutil.rmtree(entry, ignore_errors=True)
+                    else:
+                        entry.unlink(missing_ok=True)
+        except OSError:
+            pass
         _step("done")
         return self.path
 

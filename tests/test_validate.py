@@ -19,6 +19,7 @@ def run_app(args, tmp_path, monkeypatch, capsys):
     monkeypatch.chdir(tmp_path)
     monkeypatch.setattr(sys, "argv", ["haul", *args])
     monkeypatch.delenv("HYDRA_FULL_ERROR", raising=False)
+    monkeypatch.setenv("HAUL_DATASET_DEFAULTED", "0")  # main() sets it; monkeypatch restores it afterwards
     GlobalHydra.instance().clear()
     try:
         app.main()

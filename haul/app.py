@@ -169,9 +169,15 @@ def main() -> None:
     full = os.environ.get("HYDRA_FULL_ERROR") == "1"
     os.environ["HYDRA_FULL_ERROR"] = "1"  # Hydra re-raises, so that its errors are reported here
     try:
+        signal.signal(signal.SIGTERM, _terminate)
+    except ValueError:  # not the main thread
+        pass
+    try:
         _hydra_main()
-    except Exception as exc:
-        abandon_prepared()  # Hydra failed before haul's task ran: drop the staging folders it was given
+    except BaseException as exc:
+        abandon_prepared()  # a failure or signal outside haul's task: drop the unpublished staging folders
+        if not isinstance(exc, Exception):
+            raise
         if isinstance(exc, OSError) and exc.errno in WRITE_ERRNOS:
             line = str(write_error(exc, "run folder"))
         else:

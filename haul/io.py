@@ -61,6 +61,8 @@ _FILE_MODE, _DIR_MODE = 0o666 & ~_umask(), 0o777 & ~_umask()
 
 #: Set to a step name to SIGKILL the process there (tests of the all-or-nothing promise).
 KILL_AT_ENV = "HAUL_TEST_KILL_AT"
+#: The signal it sends there (``KILL`` unless set, e.g. ``TERM``).
+SIGNAL_ENV = "HAUL_TEST_SIGNAL"
 #: Seconds to sleep at every publishing step (tests that kill at random delays).
 PAUSE_ENV = "HAUL_TEST_PUBLISH_PAUSE"
 STORE_SUFFIX = ".haul"
@@ -117,7 +119,7 @@ def _step(name: str) -> None:
     if pause:
         time.sleep(float(pause))
     if os.environ.get(KILL_AT_ENV) == name:
-        os.kill(os.getpid(), signal.SIGKILL)
+        os.kill(os.getpid(), getattr(signal, "SIG" + os.environ.get(SIGNAL_ENV, "KILL")))
 
 
 def _fsync_dir(path: Path) -> None:
@@ -158,6 +160,8 @@ class RunFolder:
         self.path = p
         self.store = p.parent / f".{p.name}{STORE_SUFFIX}"
         self._lock_fd: Optional[int] = None
+        #: The version folder this object published, once it has.
+        self.published: Optional[Path] = None
         self._created: List[Path] = []  # folders this run created (removed again when nothing is published)
 
     # -- lock -------------------------------------------------------------------------------
@@ -289,6 +293,7 @@ class RunFolder:
                 os.rename(self.path, self.store / f"legacy-{staging.name}")
                 _step("converted")
         os.replace(link, self.path)
+        self.published = staging
         # published: from here on nothing may fail the run (what is left is removed by the next run)
         _fsync_dir(self.path.parent)
         _step("switched")
@@ -352,7 +357,10 @@ class RunOutputs:
 
     def abort(self) -> None:
         """Delete the staged results; the run folder keeps what it held."""
+        if self.folder.published is not None and self.folder.published == self.staging:
+            return  # switched already: this is the run folder's content now
         shutil.rmtree(self.staging, ignore_errors=True)
+        (self.folder.store / f"link-{self.staging.name}").unlink(missing_ok=True)
         self.folder.release(published=False)
 
     @contextmanager
@@ -401,10 +409,12 @@ def prepared(staging: PathLike) -> Optional[RunFolder]:
 def abandon_prepared() -> None:
     """Remove every staging folder :func:`prepare_run_folder` handed out and release the locks."""
     for staging, folder in list(_PREPARED.items()):
+        _PREPARED.pop(staging, None)
+        if isinstance(folder, RunFolder) and folder.published is not None:
+            continue
         shutil.rmtree(staging, ignore_errors=True)
         if isinstance(folder, RunFolder):
             folder.release(published=False)
-        _PREPARED.pop(staging, None)
 
 
 _SWEEP_CACHE: Dict[str, str] = {}

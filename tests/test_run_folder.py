@@ -153,6 +153,11 @@ def test_failed_killed_and_full_disk_runs_leave_the_earlier_run_untouched(tmp_pa
     p = haul(f"hydra.run.dir={folder}", *small, cwd=tmp_path, check=False, env={KILL_AT_ENV: "switch"})
     assert p.returncode == -signal.SIGKILL
     assert _hashes(folder) == before
+    # SIGTERM at the same point unwinds: the staged run is removed at once (and so is the killed one's)
+    p = haul(f"hydra.run.dir={folder}", *small, cwd=tmp_path, check=False,
+             env={KILL_AT_ENV: "switch", "HAUL_TEST_SIGNAL": "TERM"})
+    assert p.returncode == 128 + signal.SIGTERM and _hashes(folder) == before
+    assert_no_leftovers(folder)
     e = dict(os.environ, HYDRA_FULL_ERROR="0")
     p = subprocess.run([sys.executable, "-m", "haul", f"hydra.run.dir={folder}", *small, "dataset.options.n_reps=2"],
                        cwd=tmp_path, env=e, capture_output=True, text=True, preexec_fn=_limit_file_size, timeout=300)

@@ -35,6 +35,8 @@ LOADING_TASKS = ("run", "summary", "imitate")
 TRAJECTORY_COVARIANCES = ("paper", "total")
 PROTOCOLS = ("split", "loso")
 MODES = ("individual", "batch")
+#: Encoders whose K components (states) are fitted to each sample's frames (a DMP resamples them).
+MIXTURE_ENCODERS = ("gmm", "hmm")
 
 
 def dataset_chosen() -> bool:
@@ -362,7 +364,6 @@ def check_encoder_fits(cfg: DictConfig, samples) -> None:
     if not lengths:
         return
     K = int(cfg.encoder.K)
-    check_k_fits(K, lengths)
     F = int(samples[0].xi.shape[1])
     bs = cfg.encoder.get("batch_size") or (1024 if str(cfg.device) == "cpu" else 32768)
     check_memory(encoder_bytes(K, len(samples), F, max(lengths), bs), f"encoder.K={K} over {len(samples)} samples "
@@ -370,3 +371,5 @@ def check_encoder_fits(cfg: DictConfig, samples) -> None:
     L = int(cfg.aligner.length)  # aligned copies (batch mode, trajectories): samples x L x F x 3, a few times
     check_memory(4.0 * len(samples) * L * F * 3 * 4, f"aligner.length={L} over {len(samples)} samples x {F} features",
                  "aligner.length")
+    if cfg.encoder.name in MIXTURE_ENCODERS:  # K components or states fitted to each sample's own frames
+        check_k_fits(K, lengths)

@@ -37,24 +37,33 @@ DIMENSIONS: Dict[str, Tuple[float, float, float]] = {
     "gaze": (0.05871, 0.0, 0.06364),  # HeadPitch -> top camera (Aldebaran's published position)
 }
 
-#: Published joint limits (radians).  Left side for the paired joints; the right side mirrors the
-#: roll joints (``[-hi, -lo]``) and the elbow roll.  RAnklePitch has its own published range.
+#: Published joint limits in degrees (Aldebaran's NAO H25 V5 joint documentation), left side for
+#: the paired joints; the right side mirrors the roll joints (``[-hi, -lo]``) and the elbow roll.
+#: RAnklePitch has its own published range.  :data:`LIMITS` converts them exactly
+#: (``math.radians``): the reference URDF's 6-digit radians agree to 1e-6, while 4-decimal radians
+#: (e.g. 2.0857 for 119.5 deg = 2.085668 rad) would lie outside the robot's range.
+LIMITS_DEG: Dict[str, Tuple[float, float]] = {
+    "HeadYaw": (-119.5, 119.5),
+    "HeadPitch": (-38.5, 29.5),
+    "LShoulderPitch": (-119.5, 119.5),
+    "LShoulderRoll": (-18.0, 76.0),
+    "LElbowYaw": (-119.5, 119.5),
+    "LElbowRoll": (-88.5, -2.0),
+    "LWristYaw": (-104.5, 104.5),
+    "LHipYawPitch": (-65.62, 42.44),
+    "LHipRoll": (-21.74, 45.29),
+    "LHipPitch": (-88.0, 27.73),
+    "LKneePitch": (-5.29, 121.04),
+    "LAnklePitch": (-68.15, 52.86),
+    "LAnkleRoll": (-22.79, 44.06),
+    "RAnklePitch": (-67.97, 53.40),
+}
+
+#: Published joint limits (radians), exactly :data:`LIMITS_DEG` converted; the hands are
+#: openings 0..1.
 LIMITS: Dict[str, Tuple[float, float]] = {
-    "HeadYaw": (-2.0857, 2.0857),
-    "HeadPitch": (-0.6720, 0.5149),
-    "LShoulderPitch": (-2.0857, 2.0857),
-    "LShoulderRoll": (-0.3142, 1.3265),
-    "LElbowYaw": (-2.0857, 2.0857),
-    "LElbowRoll": (-1.5446, -0.0349),
-    "LWristYaw": (-1.8239, 1.8239),
+    **{k: (math.radians(lo), math.radians(hi)) for k, (lo, hi) in LIMITS_DEG.items()},
     "LHand": (0.0, 1.0),
-    "LHipYawPitch": (-1.1453, 0.7407),
-    "LHipRoll": (-0.3794, 0.7905),
-    "LHipPitch": (-1.5359, 0.4840),
-    "LKneePitch": (-0.0923, 2.1126),
-    "LAnklePitch": (-1.1894, 0.9226),
-    "LAnkleRoll": (-0.3978, 0.7690),
-    "RAnklePitch": (-1.1864, 0.9320),
 }
 
 #: Published link masses (kg) of NAO H25 V5, by link stem (``L``/``R`` or ``l_``/``r_`` added).
@@ -280,6 +289,24 @@ def _inertia(shape: str, size: Sequence[float], mass: float) -> Tuple[float, flo
     return (2 * mass * r * r / 5,) * 3
 
 
+def link_mass_properties(link: str) -> Tuple[float, Tuple[float, float, float], Tuple[float, float, float]]:
+    """(mass kg, centre of mass in the link frame, principal inertias kg m^2) of a link.
+
+    Published masses (:data:`MASSES`); the centre of mass and inertia are those of the link's
+    simple shape (the URDF's ``<inertial>``).  Frame links (soles, gaze, grippers) have mass 0.
+    """
+    stem, side = _stem(link)
+    mass = MASSES.get(stem)
+    vis = _VISUALS.get(stem)
+    if mass is None or vis is None:
+        return 0.0, (0.0, 0.0, 0.0), (0.0, 0.0, 0.0)
+    shape, size, xyz, rpy = vis
+    ix, iy, iz = _inertia(shape, size, mass)
+    if shape == "cylinder" and rpy[1]:  # cylinder along x
+        ix, iz = iz, ix
+    return mass, (xyz[0], side * xyz[1], xyz[2]), (ix, iy, iz)
+
+
 def _f(x: float) -> str:
     return f"{x:.6g}" if x != 0 else "0"
 
@@ -347,7 +374,7 @@ def urdf_text(*, visuals: bool = True, name: str = "haul_nao_h25_v5") -> str:
             f'  <joint name="{j.name}" type="revolute">\n'
             f'    <parent link="{j.parent}"/>\n    <child link="{j.child}"/>\n'
             f'    <origin xyz="{_v(j.xyz)}" rpy="0 0 0"/>\n    <axis xyz="{_v(j.axis)}"/>\n'
-            f'    <limit lower="{_f(j.lower)}" upper="{_f(j.upper)}" effort="{_f(j.effort)}" '
+            f'    <limit lower="{j.lower:.10g}" upper="{j.upper:.10g}" effort="{_f(j.effort)}" '
             f'velocity="{_f(j.velocity)}"/>{mimic}\n  </joint>'
         )
     for f in FIXED_FRAMES:

@@ -11,34 +11,35 @@ joints: [HeadYaw, HeadPitch,
          LHipYawPitch, LHipRoll, LHipPitch, LKneePitch, LAnklePitch, LAnkleRoll,
          RHipYawPitch, RHipRoll, RHipPitch, RKneePitch, RAnklePitch, RAnkleRoll,
          RShoulderPitch, RShoulderRoll, RElbowYaw, RElbowRoll, RWristYaw, RHand]
-# published joint limits, radians: [lower, upper]
+# published joint limits, radians: [lower, upper], converted exactly from the published degrees
+# (haul.robots.nao_description.LIMITS_DEG; the hands are openings 0..1)
 limits:
-  HeadYaw: [-2.0857, 2.0857]
-  HeadPitch: [-0.672, 0.5149]
-  LShoulderPitch: [-2.0857, 2.0857]
-  LShoulderRoll: [-0.3142, 1.3265]
-  LElbowYaw: [-2.0857, 2.0857]
-  LElbowRoll: [-1.5446, -0.0349]
-  LWristYaw: [-1.8239, 1.8239]
-  LHand: [0.0, 1.0]
-  LHipYawPitch: [-1.1453, 0.7407]
-  LHipRoll: [-0.3794, 0.7905]
-  LHipPitch: [-1.5359, 0.484]
-  LKneePitch: [-0.0923, 2.1126]
-  LAnklePitch: [-1.1894, 0.9226]
-  LAnkleRoll: [-0.3978, 0.769]
-  RHipYawPitch: [-1.1453, 0.7407]
-  RHipRoll: [-0.7905, 0.3794]
-  RHipPitch: [-1.5359, 0.484]
-  RKneePitch: [-0.0923, 2.1126]
-  RAnklePitch: [-1.1864, 0.932]
-  RAnkleRoll: [-0.769, 0.3978]
-  RShoulderPitch: [-2.0857, 2.0857]
-  RShoulderRoll: [-1.3265, 0.3142]
-  RElbowYaw: [-2.0857, 2.0857]
-  RElbowRoll: [0.0349, 1.5446]
-  RWristYaw: [-1.8239, 1.8239]
-  RHand: [0.0, 1.0]
+  HeadYaw: [-2.0856684561332237, 2.0856684561332237]  # [-119.5, 119.5] deg
+  HeadPitch: [-0.6719517620178169, 0.5148721293383273]  # [-38.5, 29.5] deg
+  LShoulderPitch: [-2.0856684561332237, 2.0856684561332237]  # [-119.5, 119.5] deg
+  LShoulderRoll: [-0.3141592653589793, 1.3264502315156905]  # [-18, 76] deg
+  LElbowYaw: [-2.0856684561332237, 2.0856684561332237]  # [-119.5, 119.5] deg
+  LElbowRoll: [-1.5446163880149817, -0.03490658503988659]  # [-88.5, -2] deg
+  LWristYaw: [-1.8238690683340744, 1.8238690683340744]  # [-104.5, 104.5] deg
+  LHand: [0.0, 1.0]  # opening
+  LHipYawPitch: [-1.145285055158679, 0.7407177345463934]  # [-65.62, 42.44] deg
+  LHipRoll: [-0.3794345793835672, 0.7904596182282319]  # [-21.74, 45.29] deg
+  LHipPitch: [-1.53588974175501, 0.4839798015780276]  # [-88, 27.73] deg
+  LKneePitch: [-0.09232791743050003, 2.1125465266139365]  # [-5.29, 121.04] deg
+  LAnklePitch: [-1.1894418852341357, 0.9225810426042026]  # [-68.15, 52.86] deg
+  LAnkleRoll: [-0.3977605365295077, 0.7689920684287016]  # [-22.79, 44.06] deg
+  RHipYawPitch: [-1.145285055158679, 0.7407177345463934]  # [-65.62, 42.44] deg
+  RHipRoll: [-0.7904596182282319, 0.3794345793835672]  # [-45.29, 21.74] deg
+  RHipPitch: [-1.53588974175501, 0.4839798015780276]  # [-88, 27.73] deg
+  RKneePitch: [-0.09232791743050003, 2.1125465266139365]  # [-5.29, 121.04] deg
+  RAnklePitch: [-1.1863002925805457, 0.9320058205649719]  # [-67.97, 53.4] deg
+  RAnkleRoll: [-0.7689920684287016, 0.3977605365295077]  # [-44.06, 22.79] deg
+  RShoulderPitch: [-2.0856684561332237, 2.0856684561332237]  # [-119.5, 119.5] deg
+  RShoulderRoll: [-1.3264502315156905, 0.3141592653589793]  # [-76, 18] deg
+  RElbowYaw: [-2.0856684561332237, 2.0856684561332237]  # [-119.5, 119.5] deg
+  RElbowRoll: [0.03490658503988659, 1.5446163880149817]  # [2, 88.5] deg
+  RWristYaw: [-1.8238690683340744, 1.8238690683340744]  # [-104.5, 104.5] deg
+  RHand: [0.0, 1.0]  # opening
 # follower: leader (one motor drives both HipYawPitch joints)
 coupling:
   RHipYawPitch: LHipYawPitch

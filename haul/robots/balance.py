@@ -1,0 +1,373 @@
+"""Balance of a standing NAO: centre of mass, support polygon, legs planted on the ground.
+
+* :class:`MassModel` -- the centre of mass of the robot (published link masses and centres of
+  mass of :mod:`haul.robots.nao_description`) from the chain's link transforms.
+* :func:`support_check` -- for joint angles alone: which feet carry the robot (the lower sole
+  is the ground; the other one supports too when it lies flat within 5 mm of it), the support
+  polygon (convex hull of the supporting soles, :data:`FOOT` each) and the signed distance of
+  the CoM's ground projection to its edges (the *margin*, metres, positive inside).
+* :func:`plant` -- the lower-body adaptation: the human's torso tilt and leg compression are
+  kept, the feet stay planted at a fixed stance (soles flat, :data:`STANCE_Y` apart from the
+  midline), the legs follow from an analytic 5-DOF leg IK (HipYawPitch 0), and the torso is
+  shifted horizontally until the CoM projects onto the centre of the support region.  Where
+  the human stands on one foot (one ankle clearly above the other) the robot stands on the
+  corresponding foot: the CoM is moved over it first, then the swing leg follows the human's
+  leg (blended in and out, kept above the ground).  Motions the robot cannot perform get a
+  documented adaptation and a flag: feet that change place without a step (jumps, hops,
+  locomotion) keep the stance; a torso lying (tilted beyond :data:`LYING_TILT_DEG`) is played
+  upper-body only, torso upright, legs in the stance.
+"""
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass
+from typing import Dict, List, Optional, Tuple
+
+import numpy as np
+import torch
+
+from haul.robots import ik as _ik
+from haul.robots import nao_description as desc
+from haul.skeleton.models import SHARED
+
+Tensor = torch.Tensor
+
+#: Sole rectangle in the sole frame (metres): x from heel to toe, y half-width (haul's foot model).
+FOOT = (-0.06, 0.10, 0.044)
+#: Stance: soles at y = +-STANCE_Y under the hips, x = 0.
+STANCE_Y = 0.05
+#: Torso tilt (deg from vertical) beyond which a pose counts as lying.
+LYING_TILT_DEG = 60.0
+#: Largest torso tilt played with the feet planted (deg); more is scaled down.
+MAX_TILT_DEG = 35.0
+#: One human ankle above the other by this much (body heights) = standing on the lower foot.
+LIFT_THRESHOLD = 0.04
+#: Feet whose horizontal offset changes by more than this (body heights) moved without a step.
+FOOT_MOVE_THRESHOLD = 0.12
+THIGH, TIBIA = 0.100, 0.1029
+SOLE = desc.DIMENSIONS["sole"][2]  # -0.04511
+
+
+class MassModel:
+    """Centre of mass of the robot from a pytorch-kinematics chain's link transforms."""
+
+    def __init__(self, robot) -> None:
+        idx, m, c = [], [], []
+        for link, i in robot.chain.frame_to_idx.items():
+            mass, com, _ = desc.link_mass_properties(link)
+            if mass > 0:
+                idx.append(i)
+                m.append(mass)
+                c.append(com)
+        self.frame_idx = torch.tensor(idx, dtype=torch.long, device=robot.device)
+        self.mass = torch.tensor(m, dtype=robot.dtype, device=robot.device)
+        self.com_local = torch.tensor(np.asarray(c), dtype=robot.dtype, device=robot.device)
+        self.total = float(self.mass.sum())
+
+    def com(self, T_all: Tensor) -> Tensor:
+        """CoM in the torso frame, shape (B, 3), from transforms (F, B, 4, 4)."""
+        Tk = T_all[self.frame_idx]  # (L, B, 4, 4)
+        p = (Tk[..., :3, :3] @ self.com_local[:, None, :, None]).squeeze(-1) + Tk[..., :3, 3]
+        return (self.mass[:, None, None] * p).sum(0) / self.total
+
+
+def _corners() -> np.ndarray:
+    x0, x1, hw = FOOT
+    return np.array([[x0, -hw, 0, 1], [x0, hw, 0, 1], [x1, -hw, 0, 1], [x1, hw, 0, 1]], dtype=np.float64)
+
+
+def _polygon_margin(points: np.ndarray, p: np.ndarray) -> float:
+    """Signed distance (positive inside) of ``p`` (2,) to the convex hull of ``points`` (N, 2)."""
+    pts = points[np.lexsort((points[:, 1], points[:, 0]))]
+
+    def half(seq):
+        h: List[np.ndarray] = []
+        for q in seq:
+            while len(h) >= 2 and np.cross(h[-1] - h[-2], q - h[-2]) <= 0:
+                h.pop()
+            h.append(q)
+        return h
+
+    hull = half(pts)[:-1] + half(pts[::-1])[:-1]  # counter-clockwise
+    d = np.inf
+    for a, b in zip(hull, hull[1:] + hull[:1]):
+        e = b - a
+        n = np.array([-e[1], e[0]]) / max(np.linalg.norm(e), 1e-12)  # inward normal
+        d = min(d, float(n @ (p - a)))
+    return d
+
+
+@dataclass
+class SupportReport:
+    """Per-frame support of joint angles: ``margin`` (T,) metres and ``support`` (T,) labels."""
+
+    margin: np.ndarray
+    support: List[str]
+
+    def summary(self) -> Dict[str, object]:
+        m = self.margin
+        return {"com_margin_min_m": float(m.min()) if len(m) else None,
+                "frames_double_support": int(sum(s == "double" for s in self.support)),
+                "frames_single_support": int(sum(s in ("left", "right") for s in self.support))}
+
+
+def support_check(robot, q, *, mass: Optional[MassModel] = None, flat_tol: float = 0.005) -> SupportReport:
+    """CoM margin over the support polygon for joint angles ``q`` (T, n) alone.
+
+    The lower sole is the ground (it must lie flat: its normal is the ground's); the other
+    sole supports too when it is within ``flat_tol`` of the ground and parallel to it.
+    """
+    mass = mass or MassModel(robot)
+    with torch.no_grad():
+        T_all = robot._fk(robot.to_params(q))
+        com = mass.com(T_all).double().cpu().numpy()
+    f2i = robot.chain.frame_to_idx
+    S = {s: T_all[f2i[f"{s}_sole"]].double().cpu().numpy() for s in ("l", "r")}
+    inv = {s: np.linalg.inv(S[s]) for s in S}
+    C = _corners()
+    h_r_in_l = (inv["l"] @ S["r"] @ C.T)[:, 2]  # (T, 4) right sole corners over the left sole plane
+    ground_r = h_r_in_l.min(axis=1) < -flat_tol  # the lower sole is the ground
+    G = np.where(ground_r[:, None, None], inv["r"], inv["l"])
+    O = np.where(ground_r[:, None, None], S["l"], S["r"])
+    oc = G @ O @ C.T  # (T, 4, 4): the other sole's corners in the ground frame
+    both = np.abs(oc[:, 2]).max(axis=1) < flat_tol
+    c = (G @ np.concatenate([com, np.ones((len(com), 1))], axis=1)[:, :, None])[:, :2, 0]
+    margins, labels = np.empty(len(com)), []
+    for t in range(len(com)):
+        pts = np.concatenate([C[:, :2], oc[t, :2].T]) if both[t] else C[:, :2]
+        margins[t] = _polygon_margin(pts, c[t])
+        labels.append("double" if both[t] else ("right" if ground_r[t] else "left"))
+    return SupportReport(margins, labels)
+
+
+# =============================================================================================
+# planted legs
+# =============================================================================================
+def leg_ik(hip: Tensor, ankle: Tensor, up: Tensor, lo: Dict[str, Tensor], hi: Dict[str, Tensor]):
+    """Analytic leg IK (HipYawPitch 0): angles that put the ankle at ``ankle`` with a flat sole.
+
+    Parameters
+    ----------
+    hip, ankle : Tensor, shape (B, 3)
+        Hip joint centre and ankle target in the torso frame.
+    up : Tensor, shape (B, 3)
+        Sole normal (the ground's up) in the torso frame.
+    lo, hi : dict
+        Limits by stem (``HipRoll``, ``HipPitch``, ``KneePitch``, ``AnklePitch``, ``AnkleRoll``).
+
+    Returns
+    -------
+    dict stem -> Tensor (B,), clamped into the limits
+    """
+    d = ankle - hip
+    L = d.norm(dim=-1).clamp(1e-6, THIGH + TIBIA - 1e-6)
+    ck = ((L ** 2 - THIGH ** 2 - TIBIA ** 2) / (2 * THIGH * TIBIA)).clamp(-1.0, 1.0)
+    kp = torch.acos(ck)
+    hr = torch.atan2(d[:, 1], -d[:, 2])
+    dz = -torch.sin(hr) * d[:, 1] + torch.cos(hr) * d[:, 2]
+    wx, wz = -TIBIA * torch.sin(kp), -THIGH - TIBIA * torch.cos(kp)
+    hp = torch.atan2(d[:, 0], dz) - torch.atan2(wx, wz)
+    hp = torch.remainder(hp + math.pi, 2 * math.pi) - math.pi
+    out = {"HipRoll": hr, "HipPitch": hp, "KneePitch": kp}
+    out = {k: v.clamp(lo[k], hi[k]) for k, v in out.items()}
+    R_tib = _ik.rot_x(out["HipRoll"]) @ _ik.rot_y(out["HipPitch"] + out["KneePitch"])
+    ap, ar = _ik.ankle_angles(R_tib, up, limits={k: (lo[k], hi[k]) for k in ("AnklePitch", "AnkleRoll")})
+    out["AnklePitch"], out["AnkleRoll"] = ap, ar
+    return out
+
+
+def _tilt_rotation(R: Tensor, max_tilt: float) -> Tuple[Tensor, Tensor]:
+    """Torso orientation in a heading-aligned world (yaw removed), tilt capped; and the tilt (rad)."""
+    left = R[:, :, 1]
+    psi = torch.atan2(-left[:, 0], left[:, 1])
+    Rw = _ik.rot_z(-psi) @ R
+    up = Rw[:, :, 2]
+    tilt = torch.acos(up[:, 2].clamp(-1.0, 1.0))
+    axis = torch.cross(torch.tensor([0.0, 0.0, 1.0], dtype=R.dtype).expand_as(up), up, dim=-1)
+    n = axis.norm(dim=-1, keepdim=True)
+    capped = tilt.clamp(max=max_tilt)
+    # rotate back by the excess tilt about the same axis (Rodrigues)
+    k = axis / n.clamp_min(1e-9)
+    ang = (capped - tilt)[:, None, None]
+    K = torch.zeros(R.shape[0], 3, 3, dtype=R.dtype)
+    K[:, 0, 1], K[:, 0, 2], K[:, 1, 0] = -k[:, 2], k[:, 1], k[:, 2]
+    K[:, 1, 2], K[:, 2, 0], K[:, 2, 1] = -k[:, 0], -k[:, 1], k[:, 0]
+    Rot = torch.eye(3, dtype=R.dtype) + torch.sin(ang) * K + (1 - torch.cos(ang)) * (K @ K)
+    return Rot @ Rw, tilt
+
+
+def _ramp_targets(single: np.ndarray, side: np.ndarray, k: int) -> np.ndarray:
+    """CoM target y per frame: the stance foot's y in single support, 0 in double support,
+    ramped over ``k`` frames before and after each single-support phase."""
+    T = len(single)
+    y = np.where(single, side * STANCE_Y, 0.0)
+    out = y.copy()
+    for t in range(T):
+        if single[t]:
+            continue
+        # nearest single-support frames before and after
+        w = 0.0
+        best = 0.0
+        for dt in range(1, k + 1):
+            for u in (t - dt, t + dt):
+                if 0 <= u < T and single[u]:
+                    wt = 1.0 - (dt - 1) / k
+                    if wt > w:
+                        w, best = wt, y[u]
+        out[t] = w * best
+    return out
+
+
+@dataclass
+class PlantResult:
+    q: Tensor
+    support: List[str]  # planned support per frame: double | left | right
+    flags: List[Dict[str, str]]
+    tilt_max_deg: float
+    adaptation: str
+
+
+def plant(robot, q: Tensor, positions, *, lift_threshold: float = LIFT_THRESHOLD,
+          max_tilt_deg: float = MAX_TILT_DEG, ramp_frames: int = 6, mass: Optional[MassModel] = None) -> PlantResult:
+    """Adapt the legs of ``q`` (T, n) so the feet stay planted and the CoM over the support.
+
+    Parameters
+    ----------
+    robot : NaoRobot
+    q : Tensor, shape (T, n)
+        Joint angles from the IK (arms, head and swing legs are kept).
+    positions : array-like, shape (T, 16, 3)
+        The human motion the IK followed (haul's normalised body frame, z up).
+
+    Returns
+    -------
+    PlantResult
+    """
+    mass = mass or MassModel(robot)
+    names = robot.joint_names
+    need = [s + j for s in "LR" for j in ("HipYawPitch", "HipRoll", "HipPitch", "KneePitch", "AnklePitch", "AnkleRoll")]
+    if any(n not in names for n in need):
+        return PlantResult(q, ["unknown"] * q.shape[0], [{"check": "balance", "reason": "leg joints not all in robot.joints: balance not adapted"}], 0.0, "none")
+    P = robot._positions(positions).to(torch.float64)
+    T = P.shape[0]
+    dt = robot.dtype
+    R = robot.torso_frame(P).to(torch.float64)
+    i = SHARED.index
+    flags: List[Dict[str, str]] = []
+    Rw, tilt = _tilt_rotation(R, math.radians(max_tilt_deg))
+    tilt_deg = np.degrees(tilt.numpy())
+    # lying: the torso and the legs far from vertical (a bend keeps the legs vertical)
+    legs = P[:, [i("ankle_l"), i("ankle_r")]].mean(1) - P[:, [i("hip_l"), i("hip_r")]].mean(1)
+    leg_tilt = np.degrees(torch.acos((-legs[:, 2] / legs.norm(dim=-1).clamp_min(1e-9)).clamp(-1, 1)).numpy())
+    lying_frames = (tilt_deg > LYING_TILT_DEG) & (leg_tilt > LYING_TILT_DEG)
+    lying = float(np.mean(lying_frames)) > 0.1
+    # human legs: compression and support
+    def leg(t):
+        hip, knee, ank = P[:, i(f"hip_{t}")], P[:, i(f"knee_{t}")], P[:, i(f"ankle_{t}")]
+        full = (knee - hip).norm(dim=-1) + (ank - knee).norm(dim=-1)
+        return ank, ((ank - hip).norm(dim=-1) / full.clamp_min(1e-6)).numpy()
+    ankL, rL = leg("l")
+    ankR, rR = leg("r")
+    dz = (ankL[:, 2] - ankR[:, 2]).numpy()
+    single = np.abs(dz) > lift_threshold
+    # a lift shorter than 3 frames is noise
+    run = np.zeros(T, dtype=bool)
+    t0 = 0
+    while t0 < T:
+        t1 = t0
+        while t1 < T and single[t1] == single[t0]:
+            t1 += 1
+        run[t0:t1] = single[t0] and (t1 - t0) >= 3
+        t0 = t1
+    single = run
+    side = np.where(dz < 0, 1.0, -1.0)  # stance: the lower foot (left = +1)
+    sep = (ankL - ankR)[:, :2].numpy()
+    ds = ~single
+    moved = False
+    if ds.sum() >= 2:
+        dev = np.linalg.norm(sep[ds] - np.median(sep[ds], axis=0), axis=1)
+        moved = float(dev.max()) > FOOT_MOVE_THRESHOLD
+    adaptation = "feet planted, CoM over the support"
+    if lying:
+        flags.append({"check": "balance", "reason": f"the human lies (torso tilted > {LYING_TILT_DEG:g} deg in "
+                      f"{100 * np.mean(lying_frames):.0f}% of frames, legs too): NAO cannot lie down and get up "
+                      "safely; played upper body only, torso upright, legs in the stance"})
+        adaptation = "upper body only, legs in stance"
+        single[:] = False
+        Rw = torch.eye(3, dtype=torch.float64).expand(T, 3, 3).clone()
+        rL = rR = np.full(T, 0.97)
+    elif moved:
+        flags.append({"check": "balance", "reason": "the feet change place while both are on the ground (a jump, hop or "
+                      "steps): NAO keeps its feet at the stance; single-support phases are played on the spot"})
+        adaptation = "feet kept at the stance"
+    if bool((tilt_deg > max_tilt_deg).any()) and not lying:
+        flags.append({"check": "balance", "reason": f"torso tilt up to {tilt_deg.max():.0f} deg capped at "
+                      f"{max_tilt_deg:g} deg (feet planted)"})
+    # leg compression -> hip-ankle distance of the robot
+    Lmax = THIGH + TIBIA
+    comp = np.where(single, np.where(side > 0, rL, rR), np.minimum(rL, rR))
+    dist = torch.tensor(np.clip(comp, 0.6, 0.985) * Lmax, dtype=torch.float64)
+    ytarget = torch.tensor(_ramp_targets(single, side, ramp_frames), dtype=torch.float64)
+    xtarget = 0.5 * (FOOT[0] + FOOT[1])
+    up_t = Rw.transpose(1, 2)[:, :, 2]  # world up in torso coordinates
+    hips = {s: torch.tensor([0.0, sy * STANCE_Y, -0.085], dtype=torch.float64) for s, sy in (("L", 1.0), ("R", -1.0))}
+    ankle_w = {s: torch.tensor([0.0, sy * STANCE_Y, -SOLE], dtype=torch.float64) for s, sy in (("L", 1.0), ("R", -1.0))}
+    lo = {s: {k: robot._lo[robot._pidx[s + k]].double() for k in ("HipRoll", "HipPitch", "KneePitch", "AnklePitch", "AnkleRoll")} for s in "LR"}
+    hi = {s: {k: robot._hi[robot._pidx[s + k]].double() for k in ("HipRoll", "HipPitch", "KneePitch", "AnklePitch", "AnkleRoll")} for s in "LR"}
+    stance_L = torch.tensor(~single | (side > 0))
+    stance_R = torch.tensor(~single | (side < 0))
+    qb = q.detach().to(torch.float64).clone()
+    col = {n: k for k, n in enumerate(names)}
+    if lying:
+        qb[:, [col[s + "HipYawPitch"] for s in "LR"]] = 0.0
+    p = torch.zeros(T, 3, dtype=torch.float64)
+    p[:, 0] = xtarget
+    p[:, 1] = ytarget
+    swing_q = {s: {k: qb[:, col[s + k]].clone() for k in ("HipRoll", "HipPitch", "KneePitch", "AnklePitch", "AnkleRoll")} for s in "LR"}
+    # swing blend: 0 at the last double-support frame, 1 after ``ramp_frames`` frames of lift
+    gap = np.full(T, ramp_frames, dtype=float)
+    last = -10 ** 9
+    for t in range(T):
+        last = t if not single[t] else last
+        gap[t] = min(gap[t], t - last)
+    last = 10 ** 9
+    for t in range(T - 1, -1, -1):
+        last = t if not single[t] else last
+        gap[t] = min(gap[t], last - t)
+    alpha = torch.tensor(np.clip(gap / max(ramp_frames, 1), 0.0, 1.0), dtype=torch.float64)
+    C3 = torch.tensor(_corners()[:, :3], dtype=torch.float64)
+    for it in range(8):
+        # torso height: every planted leg reaches its ankle at the wanted distance
+        z = torch.full((T,), float("inf"), dtype=torch.float64)
+        for s, planted in (("L", stance_L), ("R", stance_R)):
+            hw = p + (Rw @ hips[s])
+            hd = (ankle_w[s][:2] - hw[:, :2]).norm(dim=-1)
+            zs = ankle_w[s][2] - (Rw @ hips[s])[:, 2] + torch.sqrt((dist ** 2 - hd ** 2).clamp_min(1e-8))
+            z = torch.where(planted, torch.minimum(z, zs), z)
+        p[:, 2] = z
+        for s, planted in (("L", stance_L), ("R", stance_R)):
+            a_t = (Rw.transpose(1, 2) @ (ankle_w[s] - p)[:, :, None]).squeeze(-1)
+            sol = leg_ik(hips[s].expand(T, 3), a_t, up_t, lo[s], hi[s])
+            for k, v in sol.items():
+                # the swing leg follows the human's, blended in and out of the planted pose
+                qb[:, col[s + k]] = torch.where(planted, v, alpha * swing_q[s][k] + (1 - alpha) * v)
+        qb[:, col["LHipYawPitch"]] = 0.0  # the analytic legs assume it (one motor for both legs)
+        qb[:, col["RHipYawPitch"]] = 0.0
+        with torch.no_grad():
+            T_all = robot._fk(robot.to_params(qb.to(dt)))
+            c_t = mass.com(T_all).double()
+            # a swing sole below 1 cm over the ground: less of the human's leg there
+            low = torch.zeros(T, dtype=torch.bool)
+            for s, planted in (("L", stance_L), ("R", stance_R)):
+                S = T_all[robot.chain.frame_to_idx[f"{s.lower()}_sole"]].double()
+                corners = (S[:, None, :3, :3] @ C3[None, :, :, None]).squeeze(-1) + S[:, None, :3, 3]
+                zc = p[:, None, 2] + (corners @ Rw.transpose(1, 2))[..., 2]  # world heights (T, 4)
+                low |= (~planted) & (zc.min(dim=1).values < 0.01)
+            alpha = torch.where(low, 0.5 * alpha, alpha)
+        c_w = p + (Rw @ c_t[:, :, None]).squeeze(-1)
+        err = torch.stack([xtarget - c_w[:, 0], ytarget - c_w[:, 1]], dim=-1)
+        p[:, :2] = p[:, :2] + err
+        if float(err.abs().max()) < 2e-4 and not bool(low.any()):
+            break
+    return PlantResult(qb.to(dt), ["double" if not s else ("left" if d > 0 else "right") for s, d in zip(single, side)],
+                       flags, float(tilt_deg.max()), adaptation)

@@ -124,6 +124,8 @@ class NaoConfig(RobotConfig):
     keypoint_offsets: Dict[str, List[float]] = field(default_factory=dict)
     limb_lengths: Dict[str, float] = field(default_factory=dict)
     ik: Dict[str, Any] = field(default_factory=dict)
+    speed: float = 1.0  # at most this fraction of the generated speed (0.5: play everything twice as slow)
+    feasibility: Dict[str, Any] = field(default_factory=dict)  # haul.robots.feasibility.DEFAULTS
 
 
 @dataclass

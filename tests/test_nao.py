@@ -63,11 +63,33 @@ def test_description_has_the_26_body_joints_with_nao_axes():
     assert specs["LWristYaw"].xyz == (0.05595, 0.0, 0.0)
     assert specs["RHipYawPitch"].xyz == (0.0, -0.05, -0.085)
     assert specs["LKneePitch"].xyz == (0.0, 0.0, -0.1) and specs["LAnklePitch"].xyz == (0.0, 0.0, -0.1029)
-    # published limits, right side mirrored
-    assert (specs["RShoulderRoll"].lower, specs["RShoulderRoll"].upper) == (-1.3265, 0.3142)
-    assert (specs["RElbowRoll"].lower, specs["RElbowRoll"].upper) == (0.0349, 1.5446)
-    assert (specs["RHipRoll"].lower, specs["RHipRoll"].upper) == (-0.7905, 0.3794)
-    assert (specs["LKneePitch"].lower, specs["LKneePitch"].upper) == (-0.0923, 2.1126)
+    # published limits (degrees converted exactly), right side mirrored
+    r = math.radians
+    assert (specs["RShoulderRoll"].lower, specs["RShoulderRoll"].upper) == (r(-76.0), r(18.0))
+    assert (specs["RElbowRoll"].lower, specs["RElbowRoll"].upper) == (r(2.0), r(88.5))
+    assert (specs["RHipRoll"].lower, specs["RHipRoll"].upper) == (r(-45.29), r(21.74))
+    assert (specs["LKneePitch"].lower, specs["LKneePitch"].upper) == (r(-5.29), r(121.04))
+    assert specs["LElbowYaw"].upper == r(119.5) < 2.0857  # 4-decimal radians lay outside the range
+
+
+def test_limits_lie_within_the_reference_urdf(shared):
+    import xml.etree.ElementTree as ET
+
+    path = shared / "reference" / "nao" / "nao_V50_core_nomesh.urdf"
+    if not path.is_file():
+        pytest.skip(f"{path} not present")
+    specs = desc.joint_specs()
+    seen = 0
+    for j in ET.parse(path).getroot().iter("joint"):
+        lim = j.find("limit")
+        if lim is None or j.get("name") not in specs:
+            continue
+        s = specs[j.get("name")]
+        seen += 1
+        # the reference rounds to 6 significant digits (<= 5e-6 rad); the exporter clips into both
+        assert abs(float(lim.get("lower")) - s.lower) <= 5e-6 and abs(float(lim.get("upper")) - s.upper) <= 5e-6, s.name
+        assert s.velocity == pytest.approx(float(lim.get("velocity"))), s.name
+    assert seen == 26
 
 
 def test_urdf_is_mesh_free_torso_based_and_readable():

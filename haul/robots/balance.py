@@ -76,25 +76,31 @@ def _corners() -> np.ndarray:
     return np.array([[x0, -hw, 0, 1], [x0, hw, 0, 1], [x1, -hw, 0, 1], [x1, hw, 0, 1]], dtype=np.float64)
 
 
-def _polygon_margin(points: np.ndarray, p: np.ndarray) -> float:
-    """Signed distance (positive inside) of ``p`` (2,) to the convex hull of ``points`` (N, 2)."""
-    pts = points[np.lexsort((points[:, 1], points[:, 0]))]
+def polygon_margin(points: np.ndarray, p: np.ndarray) -> np.ndarray:
+    """Signed distance (positive inside) of ``p`` to the convex hull of ``points``, per frame.
 
-    def half(seq):
-        h: List[np.ndarray] = []
-        for q in seq:
-            while len(h) >= 2 and np.cross(h[-1] - h[-2], q - h[-2]) <= 0:
-                h.pop()
-            h.append(q)
-        return h
+    Parameters
+    ----------
+    points : ndarray, shape (T, N, 2)
+        Polygon vertices (any order; repeated points are fine).
+    p : ndarray, shape (T, 2)
 
-    hull = half(pts)[:-1] + half(pts[::-1])[:-1]  # counter-clockwise
-    d = np.inf
-    for a, b in zip(hull, hull[1:] + hull[:1]):
-        e = b - a
-        n = np.array([-e[1], e[0]]) / max(np.linalg.norm(e), 1e-12)  # inward normal
-        d = min(d, float(n @ (p - a)))
-    return d
+    Returns
+    -------
+    ndarray, shape (T,)
+        The distance to the nearest hull edge, positive when ``p`` is inside.
+    """
+    T, N, _ = points.shape
+    i, j = np.nonzero(~np.eye(N, dtype=bool))
+    a, b = points[:, i], points[:, j]  # (T, E, 2)
+    e = b - a
+    L = np.linalg.norm(e, axis=-1)
+    rel = points[:, None, :, :] - a[:, :, None, :]  # (T, E, N, 2)
+    cr = e[:, :, None, 0] * rel[..., 1] - e[:, :, None, 1] * rel[..., 0]
+    hull = (cr >= -1e-12 * np.maximum(L[..., None], 1e-12)).all(-1) & (L > 1e-9)  # all on the left
+    q = p[:, None, :] - a
+    d = (e[..., 0] * q[..., 1] - e[..., 1] * q[..., 0]) / np.maximum(L, 1e-12)
+    return np.where(hull, d, np.inf).min(axis=1)
 
 
 @dataclass
@@ -132,11 +138,10 @@ def support_check(robot, q, *, mass: Optional[MassModel] = None, flat_tol: float
     oc = G @ O @ C.T  # (T, 4, 4): the other sole's corners in the ground frame
     both = np.abs(oc[:, 2]).max(axis=1) < flat_tol
     c = (G @ np.concatenate([com, np.ones((len(com), 1))], axis=1)[:, :, None])[:, :2, 0]
-    margins, labels = np.empty(len(com)), []
-    for t in range(len(com)):
-        pts = np.concatenate([C[:, :2], oc[t, :2].T]) if both[t] else C[:, :2]
-        margins[t] = _polygon_margin(pts, c[t])
-        labels.append("double" if both[t] else ("right" if ground_r[t] else "left"))
+    own = np.broadcast_to(C[None, :, :2], (len(com), 4, 2))
+    other = np.where(both[:, None, None], oc[:, :2].transpose(0, 2, 1), own)  # single support: repeats
+    margins = polygon_margin(np.concatenate([own, other], axis=1), c)
+    labels = ["double" if b else ("right" if g else "left") for b, g in zip(both, ground_r)]
     return SupportReport(margins, labels)
 
 
@@ -218,6 +223,15 @@ def _ramp_targets(single: np.ndarray, side: np.ndarray, k: int) -> np.ndarray:
     return out
 
 
+def _lowpass(x: np.ndarray, sigma: float) -> np.ndarray:
+    """Zero-phase Gaussian low-pass along the first axis (``sigma`` frames; 0: unchanged)."""
+    if sigma <= 0 or len(x) < 3:
+        return np.asarray(x)
+    from scipy.ndimage import gaussian_filter1d
+
+    return gaussian_filter1d(np.asarray(x, dtype=np.float64), sigma, axis=0, mode="nearest")
+
+
 @dataclass
 class PlantResult:
     q: Tensor
@@ -228,7 +242,8 @@ class PlantResult:
 
 
 def plant(robot, q: Tensor, positions, *, lift_threshold: float = LIFT_THRESHOLD,
-          max_tilt_deg: float = MAX_TILT_DEG, ramp_frames: int = 6, mass: Optional[MassModel] = None) -> PlantResult:
+          max_tilt_deg: float = MAX_TILT_DEG, ramp_frames: int = 6, smooth: float = 2.0,
+          mass: Optional[MassModel] = None) -> PlantResult:
     """Adapt the legs of ``q`` (T, n) so the feet stay planted and the CoM over the support.
 
     Parameters
@@ -238,6 +253,8 @@ def plant(robot, q: Tensor, positions, *, lift_threshold: float = LIFT_THRESHOLD
         Joint angles from the IK (arms, head and swing legs are kept).
     positions : array-like, shape (T, 16, 3)
         The human motion the IK followed (haul's normalised body frame, z up).
+    smooth : float
+        Gaussian low-pass (sigma, frames) of the leg compression, torso tilt and torso shift.
 
     Returns
     -------
@@ -306,7 +323,15 @@ def plant(robot, q: Tensor, positions, *, lift_threshold: float = LIFT_THRESHOLD
     # leg compression -> hip-ankle distance of the robot
     Lmax = THIGH + TIBIA
     comp = np.where(single, np.where(side > 0, rL, rR), np.minimum(rL, rR))
-    dist = torch.tensor(np.clip(comp, 0.6, 0.985) * Lmax, dtype=torch.float64)
+    # standing straight is NAO's bent-knee stance (0.95 of the leg), squats go down to 0.6; the
+    # inputs are low-passed (Gaussian, ``smooth`` frames) so the legs do not jitter
+    dist = torch.tensor(_lowpass(np.clip(comp, 0.6, 0.95), smooth) * Lmax, dtype=torch.float64)
+    if smooth > 0:
+        up = torch.tensor(_lowpass(Rw[:, :, 2].numpy(), smooth), dtype=torch.float64)
+        fwd = torch.tensor(_lowpass(Rw[:, :, 0].numpy(), smooth), dtype=torch.float64)
+        up = _ik.unit(up)
+        left = _ik.unit(torch.cross(up, fwd, dim=-1))
+        Rw = torch.stack([torch.cross(left, up, dim=-1), left, up], dim=-1)
     ytarget = torch.tensor(_ramp_targets(single, side, ramp_frames), dtype=torch.float64)
     xtarget = 0.5 * (FOOT[0] + FOOT[1])
     up_t = Rw.transpose(1, 2)[:, :, 2]  # world up in torso coordinates
@@ -349,8 +374,12 @@ def plant(robot, q: Tensor, positions, *, lift_threshold: float = LIFT_THRESHOLD
             a_t = (Rw.transpose(1, 2) @ (ankle_w[s] - p)[:, :, None]).squeeze(-1)
             sol = leg_ik(hips[s].expand(T, 3), a_t, up_t, lo[s], hi[s])
             for k, v in sol.items():
-                # the swing leg follows the human's, blended in and out of the planted pose
-                qb[:, col[s + k]] = torch.where(planted, v, alpha * swing_q[s][k] + (1 - alpha) * v)
+                # the swing leg follows the human's, blended in and out of the planted pose; it
+                # never rolls inwards of its planted roll (towards the stance leg)
+                sw = swing_q[s][k]
+                if k == "HipRoll":
+                    sw = torch.maximum(sw, v) if s == "L" else torch.minimum(sw, v)
+                qb[:, col[s + k]] = torch.where(planted, v, alpha * sw + (1 - alpha) * v)
         qb[:, col["LHipYawPitch"]] = 0.0  # the analytic legs assume it (one motor for both legs)
         qb[:, col["RHipYawPitch"]] = 0.0
         with torch.no_grad():
@@ -366,7 +395,7 @@ def plant(robot, q: Tensor, positions, *, lift_threshold: float = LIFT_THRESHOLD
             alpha = torch.where(low, 0.5 * alpha, alpha)
         c_w = p + (Rw @ c_t[:, :, None]).squeeze(-1)
         err = torch.stack([xtarget - c_w[:, 0], ytarget - c_w[:, 1]], dim=-1)
-        p[:, :2] = p[:, :2] + err
+        p[:, :2] = torch.tensor(_lowpass((p[:, :2] + err).numpy(), smooth), dtype=torch.float64)
         if float(err.abs().max()) < 2e-4 and not bool(low.any()):
             break
     return PlantResult(qb.to(dt), ["double" if not s else ("left" if d > 0 else "right") for s, d in zip(single, side)],

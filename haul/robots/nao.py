@@ -105,7 +105,15 @@ def metadata() -> Dict[str, Any]:
         "limb_lengths": dict(LIMB_LENGTHS),
         "ik": {k: (list(v) if isinstance(v, list) else (dict(v) if isinstance(v, dict) else v))
                for k, v in IK_DEFAULTS.items()},
+        "speed": 1.0,
+        "feasibility": dict(_feasibility_defaults()),
     }
+
+
+def _feasibility_defaults() -> Dict[str, Any]:
+    from haul.robots.feasibility import DEFAULTS
+
+    return DEFAULTS
 
 
 def _known(kind: str, names: Sequence[str]) -> str:
@@ -135,6 +143,11 @@ class NaoRobot(ChainJoints):
         an error); informative otherwise.
     ik : mapping, optional
         IK options, see :data:`IK_DEFAULTS`.
+    speed : float
+        At most this fraction of the original speed when the motion is retimed for the robot
+        (1: never faster than the generated timing; 0.5: everything at least twice as slow).
+    feasibility : mapping, optional
+        Options of the feasibility stage (:data:`haul.robots.feasibility.DEFAULTS`).
     name : str, optional
         Must be ``"nao"`` when given (the registry strips it).
     dtype : torch.dtype
@@ -156,6 +169,8 @@ class NaoRobot(ChainJoints):
         keypoint_offsets: Optional[Mapping[str, Sequence[float]]] = None,
         limb_lengths: Optional[Mapping[str, float]] = None,
         ik: Optional[Mapping[str, Any]] = None,
+        speed: float = 1.0,
+        feasibility: Optional[Mapping[str, Any]] = None,
         *,
         name: Optional[str] = None,
         dtype: Union[torch.dtype, str] = torch.float32,
@@ -267,6 +282,15 @@ class NaoRobot(ChainJoints):
             if float(w) < 0:
                 raise ValueError(f"ik.keypoint_weights.{k}: must be >= 0, got {w!r}")
         self.ik_options: Dict[str, Any] = opts
+        from haul.robots.feasibility import check_options
+
+        try:
+            self.speed = float(speed)
+        except (TypeError, ValueError):
+            raise ValueError(f"speed: expected a positive number, got {speed!r}") from None
+        if not (self.speed > 0 and math.isfinite(self.speed)):
+            raise ValueError(f"speed: must be a positive number (1: original speed, 0.5: half), got {speed!r}")
+        self.feasibility_options: Dict[str, Any] = check_options(feasibility)
 
         # --- kinematic chain (pytorch-kinematics) ---------------------------------------------
         self.urdf: str = desc.urdf_text()
@@ -614,6 +638,26 @@ class NaoRobot(ChainJoints):
         """
         S = self.scale_human(positions)
         return self._errors(self._fk(self.to_params(q)), S[:, self._ik_kidx])
+
+    def feasible(self, q: ArrayLike, positions: ArrayLike, fps: float):
+        """Adapt IK angles ``q`` (T, n) of ``positions`` (T, 16, 3) to what a standing NAO can do.
+
+        Balance, self-collision, velocity/acceleration limits (``speed``, ``feasibility``
+        options); see :mod:`haul.robots.feasibility`.
+
+        Returns
+        -------
+        q : ndarray, shape (T', n)
+            Keyframes to export at ``fps_out``.
+        fps_out : float
+        report : dict
+            ``ok``, ``flags``, checks before/after, durations, keypoint errors.
+        """
+        from haul.robots.feasibility import Feasibility
+
+        if getattr(self, "_feasibility", None) is None:
+            self._feasibility = Feasibility(self, self.feasibility_options, speed=self.speed)
+        return self._feasibility.run(q, positions, fps)
 
     def __repr__(self) -> str:
         return f"NaoRobot(n_joints={self.n_joints}, dtype={self.dtype}, device={self.device})"

@@ -290,18 +290,27 @@ def retime(
     a = np.concatenate([safety * amax, [1e6]])
     h = np.diff(s)
     # gridpoints just inside both ends of every keyframe interval and at its middle: the PCHIP
-    # path's second derivative jumps at keyframes, so both sides are constrained
-    grid = np.unique(np.concatenate([s[:1], s[-1:], s[:-1] + 0.02 * h, s[:-1] + 0.5 * h, s[1:] - 0.02 * h]))
+    # path's second derivative jumps at keyframes, so both sides are constrained.  toppra's
+    # seidel solver sometimes reports a badly conditioned instance; coarser grids are tried next
+    grids = [np.unique(np.concatenate([s[:1], s[-1:], s[:-1] + 0.02 * h, s[:-1] + 0.5 * h, s[1:] - 0.02 * h])),
+             np.unique(np.concatenate([s, s[:-1] + 0.5 * h])), s]
     lo = None if lower is None else np.asarray(lower, dtype=np.float64)
     hi = None if upper is None else np.asarray(upper, dtype=np.float64)
     notes: List[str] = []
+    method = "toppra.TOPPRA (PCHIP path, ParametrizeConstAccel)"
     for attempt in range(6):
         v = np.concatenate([safety * vmax, [speed]])
-        a = np.concatenate([safety * amax, [1e6]])
+        a = np.concatenate([safety * amax, [100.0]])
         pc_v = constraint.JointVelocityConstraint(np.stack([-v, v], axis=1))
         pc_a = constraint.JointAccelerationConstraint(np.stack([-a, a], axis=1))
-        inst = algo.TOPPRA([pc_v, pc_a], path, gridpoints=grid, parametrizer="ParametrizeConstAccel")
-        traj = inst.compute_trajectory(0.0, 0.0)
+        traj = None
+        for g, grid in enumerate(grids):
+            inst = algo.TOPPRA([pc_v, pc_a], path, gridpoints=grid, parametrizer="ParametrizeConstAccel")
+            traj = inst.compute_trajectory(0.0, 0.0)
+            if traj is not None:
+                if g:
+                    notes.append(f"toppra failed on the finer grid; solved on grid {g + 1} ({len(grid)} points)")
+                break
         if traj is None:
             raise ValueError("retiming failed: toppra found no parameterisation within the velocity and "
                              "acceleration limits")
@@ -315,7 +324,7 @@ def retime(
         ratio = max(chk.max_velocity_ratio, chk.max_acceleration_ratio, 1.0)
         notes.append(f"attempt {attempt + 1}: planned at {safety:.3g} x limits, sampled peak {ratio:.3g} x limit; tightened")
         safety = safety / (1.05 * ratio)
-    rep = RetimeReport(orig, float((len(Q) - 1) / fps_out), speed, True, T, len(Q), fps_out, notes=notes)
+    rep = RetimeReport(orig, float((len(Q) - 1) / fps_out), speed, True, T, len(Q), fps_out, method=method, notes=notes)
     return Q, fps_out, rep
 
 

@@ -40,6 +40,13 @@ def perform(ctx: RunContext, generated: Dict[str, Dict]) -> None:
             q, report = robot.ik(P)
         q = q.detach().cpu().numpy()
         entry = {"ik": report.to_dict(), "fps": fps, "frames": int(q.shape[0])}
+        meta = {"class": label, "robot": cfg.robot.name}
+        if hasattr(robot, "feasible"):  # balance, self-collision, speed limits; the gate (haul.robots.feasibility)
+            with ctx.timer("robot_feasibility"):
+                q, fps, entry["feasibility"] = robot.feasible(q, P, fps)
+            meta["feasibility"] = {k: entry["feasibility"][k] for k in ("ok", "adaptation", "flags", "after",
+                                                                         "duration_original_s", "duration_retimed_s", "speed")}
+            entry.update(fps_exported=fps, frames_exported=int(q.shape[0]))
         buf = io.BytesIO()
         np.save(buf, q)
         ctx.outputs.path(f"robot/{name}_q.npy").write_bytes(buf.getvalue())
@@ -48,7 +55,7 @@ def perform(ctx: RunContext, generated: Dict[str, Dict]) -> None:
             limits = getattr(robot, "limits", None)
             coupling = getattr(robot, "coupling", None)
             export.naoqi_json(ctx.outputs.path(f"robot/{name}_naoqi.json"), robot.joint_names, q, fps,
-                              limits=limits, coupling=coupling, metadata={"class": label, "robot": cfg.robot.name})
+                              limits=limits, coupling=coupling, metadata=meta)
             export.csv(ctx.outputs.path(f"robot/{name}.csv"), robot.joint_names, q, fps, limits=limits, coupling=coupling)
         entry["export_warnings"] = [str(w.message) for w in caught]
         if player is not None:
@@ -57,18 +64,25 @@ def perform(ctx: RunContext, generated: Dict[str, Dict]) -> None:
             entry["playback"] = res.to_dict()
         if cfg.trajectory.plot_classes < 0 or i < cfg.trajectory.plot_classes:
             with ctx.timer("robot_gif"):
-                robot_gif(ctx.outputs.path(f"robot/{name}.gif"), robot, q, robot.scale_human(P).cpu().numpy()
-                          if hasattr(robot, "scale_human") else None, fps=fps, title=f"{cfg.robot.name}: {label}")
+                H = robot.scale_human(P).cpu().numpy() if hasattr(robot, "scale_human") else None
+                if H is not None and len(H) != len(q):  # retimed: the human's frames spread over the robot's
+                    H = H[np.round(np.linspace(0, len(H) - 1, len(q))).astype(int)]
+                robot_gif(ctx.outputs.path(f"robot/{name}.gif"), robot, q, H, fps=fps, title=f"{cfg.robot.name}: {label}")
         out[label] = entry
     ik_after = [v["ik"]["error_after_mean"] for v in out.values()]
     ik_before = [v["ik"]["error_before_mean"] for v in out.values()]
     violations = sum(int(v["ik"]["violations_after"]) for v in out.values())
+    flagged = {c: [f["reason"] for f in v["feasibility"]["flags"]] for c, v in out.items()
+               if v.get("feasibility") and v["feasibility"]["flags"]}
     ctx.metrics["robot"] = {
         "name": cfg.robot.name, "playback": cfg.playback.get("name"), "classes": out,
         "ik_error_before_mean_m": float(np.mean(ik_before)), "ik_error_after_mean_m": float(np.mean(ik_after)),
         "ik_violations_after": violations,
+        "feasible_classes": sum(bool(v.get("feasibility", {}).get("ok")) for v in out.values()),
+        "flagged_classes": flagged,
     }
     ctx.echo(f"robot {cfg.robot.name}: {len(out)} joint trajectories, IK keypoint error "
              f"{1000 * np.mean(ik_before):.1f} -> {1000 * np.mean(ik_after):.1f} mm after refinement, "
              f"{violations} limit violations" + (f"; played back in {cfg.playback.name}" if player is not None else "")
+             + (f"; {len(flagged)} class(es) adapted with a flag (metrics.json robot.flagged_classes)" if flagged else "")
              + "; files in robot/")

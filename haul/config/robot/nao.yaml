@@ -93,3 +93,18 @@ ik:
   hand: 0.0               # LHand/RHand (0 closed .. 1 open)
   keypoints: [head, elbow_l, wrist_l, elbow_r, wrist_r, knee_l, ankle_l, knee_r, ankle_r]
   keypoint_weights: {}    # keypoint: weight (default 1)
+# a real, standing NAO (haul.robots.feasibility): feet planted with the CoM over the support,
+# no self-collision, retimed (toppra) within the URDF velocity limits and the acceleration limits
+# a_max = accel_fraction * effort / I_max; never faster than `speed` x the generated timing
+speed: 1.0                # 0.5: play everything at most half as fast
+feasibility:
+  enabled: true           # false: export the IK as it is (the checks are still reported)
+  balance: true           # feet planted, CoM over the support polygon
+  collision: true         # correct self-collisions (arms and head; a lifted leg)
+  retime: true            # retime under velocity and acceleration limits
+  com_margin_m: 0.01      # required distance of the CoM projection to the support polygon's edges
+  collision_margin_m: 0.01  # clearance the collision correction aims for
+  accel_fraction: 0.5     # a_max = accel_fraction * effort / I_max (capped at velocity / 0.1 s)
+  max_tilt_deg: 35.0      # torso tilt played with the feet planted (more is scaled down, flagged)
+  smooth_frames: 1.5      # Gaussian low-pass (sigma, frames) of the IK angles first (0: none)
+  reference_urdf: ""      # limits checked against ("": $HAUL_SHARED/reference/nao/nao_V50_core_nomesh.urdf if present)

@@ -48,7 +48,7 @@ def main(argv=None) -> int:
         name, _, folder = spec.partition("=")
         for label, P, fps in classes_of(Path(folder)):
             q, ik = robot.ik(P)
-            Q, fps_out, rep = robot.feasible(q, P, fps)
+            Q, fps_out, rep = robot.feasible(q, P, fps, label=label)
             a, b = rep["after"], rep["before"]
             rows.append({
                 "dataset": name, "class": label, "ok": rep["ok"],

@@ -120,8 +120,9 @@ class SupportReport:
 def support_check(robot, q, *, mass: Optional[MassModel] = None, flat_tol: float = 0.005) -> SupportReport:
     """CoM margin over the support polygon for joint angles ``q`` (T, n) alone.
 
-    The lower sole is the ground (it must lie flat: its normal is the ground's); the other
-    sole supports too when it is within ``flat_tol`` of the ground and parallel to it.
+    The ground is the sole plane the other sole lies highest above (a lifted, tilted swing
+    foot never counts as the ground); the other sole supports too when all its corners are
+    within ``flat_tol`` of that plane.
     """
     mass = mass or MassModel(robot)
     with torch.no_grad():
@@ -131,8 +132,9 @@ def support_check(robot, q, *, mass: Optional[MassModel] = None, flat_tol: float
     S = {s: T_all[f2i[f"{s}_sole"]].double().cpu().numpy() for s in ("l", "r")}
     inv = {s: np.linalg.inv(S[s]) for s in S}
     C = _corners()
-    h_r_in_l = (inv["l"] @ S["r"] @ C.T)[:, 2]  # (T, 4) right sole corners over the left sole plane
-    ground_r = h_r_in_l.min(axis=1) < -flat_tol  # the lower sole is the ground
+    h_r_in_l = (inv["l"] @ S["r"] @ C.T)[:, 2].min(axis=1)  # lowest right-sole corner over the left sole plane
+    h_l_in_r = (inv["r"] @ S["l"] @ C.T)[:, 2].min(axis=1)
+    ground_r = h_l_in_r > h_r_in_l  # the ground is the sole the other one lies highest above
     G = np.where(ground_r[:, None, None], inv["r"], inv["l"])
     O = np.where(ground_r[:, None, None], S["l"], S["r"])
     oc = G @ O @ C.T  # (T, 4, 4): the other sole's corners in the ground frame
@@ -243,7 +245,7 @@ class PlantResult:
 
 def plant(robot, q: Tensor, positions, *, lift_threshold: float = LIFT_THRESHOLD,
           max_tilt_deg: float = MAX_TILT_DEG, ramp_frames: int = 6, smooth: float = 2.0,
-          mass: Optional[MassModel] = None) -> PlantResult:
+          single_support: bool = True, mass: Optional[MassModel] = None) -> PlantResult:
     """Adapt the legs of ``q`` (T, n) so the feet stay planted and the CoM over the support.
 
     Parameters
@@ -255,6 +257,8 @@ def plant(robot, q: Tensor, positions, *, lift_threshold: float = LIFT_THRESHOLD
         The human motion the IK followed (haul's normalised body frame, z up).
     smooth : float
         Gaussian low-pass (sigma, frames) of the leg compression, torso tilt and torso shift.
+    single_support : bool
+        False: both feet always stay planted (e.g. for a hop).
 
     Returns
     -------
@@ -296,7 +300,7 @@ def plant(robot, q: Tensor, positions, *, lift_threshold: float = LIFT_THRESHOLD
             t1 += 1
         run[t0:t1] = single[t0] and (t1 - t0) >= 3
         t0 = t1
-    single = run
+    single = run & bool(single_support)
     side = np.where(dz < 0, 1.0, -1.0)  # stance: the lower foot (left = +1)
     sep = (ankL - ankR)[:, :2].numpy()
     ds = ~single
@@ -317,6 +321,13 @@ def plant(robot, q: Tensor, positions, *, lift_threshold: float = LIFT_THRESHOLD
         flags.append({"check": "balance", "reason": "the feet change place while both are on the ground (a jump, hop or "
                       "steps): NAO keeps its feet at the stance; single-support phases are played on the spot"})
         adaptation = "feet kept at the stance"
+    thighs = torch.stack([P[:, i(f"knee_{t}")] - P[:, i(f"hip_{t}")] for t in "lr"], 1)
+    thigh_tilt = np.degrees(torch.acos((-thighs[..., 2] / thighs.norm(dim=-1).clamp_min(1e-9)).clamp(-1, 1)).numpy())
+    seated = (thigh_tilt.min(axis=1) > 60.0) & (tilt_deg < 45.0)
+    if not lying and float(np.mean(seated)) > 0.3:
+        flags.append({"check": "balance", "reason": f"the human sits (thighs near horizontal in {100 * np.mean(seated):.0f}% "
+                      "of frames): NAO has no chair; the legs stand in a squat at most as deep as its balance allows"})
+        adaptation = "seated pose played standing"
     if bool((tilt_deg > max_tilt_deg).any()) and not lying:
         flags.append({"check": "balance", "reason": f"torso tilt up to {tilt_deg.max():.0f} deg capped at "
                       f"{max_tilt_deg:g} deg (feet planted)"})

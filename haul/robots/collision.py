@@ -211,15 +211,16 @@ class SelfCollision:
         return total
 
     def correct(self, q: Tensor, frames: Optional[np.ndarray] = None, *, movable: Optional[Sequence[str]] = None,
-                iterations: int = 60, lr: float = 0.05, smooth: float = 1e-3, prior: float = 1e-4) -> Tensor:
+                iterations: int = 60, lr: float = 0.05, smooth: float = 1e-3, prior: float = 1e-4,
+                dilate: int = 3) -> Tensor:
         """Push colliding frames apart by moving ``movable`` joints (default: arms and head).
 
         Parameters
         ----------
         q : Tensor, shape (T, n)
         frames : ndarray of bool, shape (T,), optional
-            Frames to correct (default: those :meth:`colliding` finds), dilated by 3 frames so
-            the correction blends in and out.
+            Frames to correct (default: those :meth:`colliding` finds), dilated by ``dilate``
+            frames so the correction blends in and out.
         movable : sequence of str, optional
             Joints the correction may move.
 
@@ -235,7 +236,7 @@ class SelfCollision:
         if not frames.any():
             return q
         sel = frames.copy()
-        for k in range(1, 4):
+        for k in range(1, dilate + 1):
             sel[k:] |= frames[:-k]
             sel[:-k] |= frames[k:]
         names = robot.joint_names

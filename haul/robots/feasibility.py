@@ -46,6 +46,9 @@ DEFAULTS: Dict[str, Any] = {
     "accel_fraction": _timing.ACCEL_FRACTION,  # a_max = fraction * effort / I_max
     "max_tilt_deg": _balance.MAX_TILT_DEG,  # torso tilt played with the feet planted
     "smooth_frames": 1.5,  # Gaussian low-pass (sigma, frames) of the IK angles before the constraints (0: none)
+    # class names that say the feet leave the ground (a hop in place looks like a squat in
+    # root-centred data): both feet stay planted, with a flag
+    "airborne_classes": ["hop", "jump"],
     "reference_urdf": "",  # limits to check against (default: $HAUL_SHARED/reference/nao/nao_V50_core_nomesh.urdf if present)
 }
 
@@ -149,8 +152,10 @@ class Feasibility:
                 "com_margin_violations", "position_violations_reference_urdf")
         return not any(g.get(k) for k in keys)
 
-    def run(self, q_ik, positions, fps: float) -> Tuple[np.ndarray, float, Dict[str, Any]]:
+    def run(self, q_ik, positions, fps: float, label: Optional[str] = None) -> Tuple[np.ndarray, float, Dict[str, Any]]:
         """Adapt the IK trajectory ``q_ik`` (T, n) of ``positions`` (T, 16, 3) at ``fps``.
+
+        ``label`` (the class name) is matched against ``airborne_classes``.
 
         Returns
         -------
@@ -174,8 +179,13 @@ class Feasibility:
             q = robot.clamp(torch.as_tensor(sm, dtype=robot.dtype))
         support = ["double"] * q.shape[0]
         adaptation = "none"
+        airborne = [p for p in (o["airborne_classes"] or []) if label and str(p).lower() in str(label).lower()]
+        if airborne and o["enabled"] and o["balance"]:
+            flags.append({"check": "balance", "reason": f"the class name says {airborne[0]!r}: both feet leave the ground, "
+                          "which NAO must not do; played with both feet planted (upper body and knee bends only)"})
         if o["enabled"] and o["balance"]:
-            res = _balance.plant(robot, q, positions, max_tilt_deg=o["max_tilt_deg"], mass=self.mass)
+            res = _balance.plant(robot, q, positions, max_tilt_deg=o["max_tilt_deg"], mass=self.mass,
+                                 single_support=not airborne)
             q, support, adaptation = res.q, res.support, res.adaptation
             flags += res.flags
         if o["enabled"] and o["collision"]:
@@ -189,7 +199,7 @@ class Feasibility:
                     frames = hit & np.array([s == side for s in support])
                     if frames.any():
                         legs = [swing + j for j in ("HipRoll", "HipPitch", "KneePitch")]
-                        q = self.collision.correct(q, frames, movable=[n for n in legs if n in self.names])
+                        q = self.collision.correct(q, frames, movable=[n for n in legs if n in self.names], dilate=0)
         q = robot.clamp(q)
         err1 = robot.keypoint_error(q, positions)
         Q = np.clip(q.double().cpu().numpy(), self.lower, self.upper)

@@ -639,11 +639,12 @@ class NaoRobot(ChainJoints):
         S = self.scale_human(positions)
         return self._errors(self._fk(self.to_params(q)), S[:, self._ik_kidx])
 
-    def feasible(self, q: ArrayLike, positions: ArrayLike, fps: float):
+    def feasible(self, q: ArrayLike, positions: ArrayLike, fps: float, label: Optional[str] = None):
         """Adapt IK angles ``q`` (T, n) of ``positions`` (T, 16, 3) to what a standing NAO can do.
 
         Balance, self-collision, velocity/acceleration limits (``speed``, ``feasibility``
-        options); see :mod:`haul.robots.feasibility`.
+        options); see :mod:`haul.robots.feasibility`.  ``label`` is the class name (matched
+        against ``feasibility.airborne_classes``).
 
         Returns
         -------
@@ -657,7 +658,7 @@ class NaoRobot(ChainJoints):
 
         if getattr(self, "_feasibility", None) is None:
             self._feasibility = Feasibility(self, self.feasibility_options, speed=self.speed)
-        return self._feasibility.run(q, positions, fps)
+        return self._feasibility.run(q, positions, fps, label=label)
 
     def __repr__(self) -> str:
         return f"NaoRobot(n_joints={self.n_joints}, dtype={self.dtype}, device={self.device})"

@@ -43,7 +43,7 @@ def perform(ctx: RunContext, generated: Dict[str, Dict]) -> None:
         meta = {"class": label, "robot": cfg.robot.name}
         if hasattr(robot, "feasible"):  # balance, self-collision, speed limits; the gate (haul.robots.feasibility)
             with ctx.timer("robot_feasibility"):
-                q, fps, entry["feasibility"] = robot.feasible(q, P, fps)
+                q, fps, entry["feasibility"] = robot.feasible(q, P, fps, label=label)
             meta["feasibility"] = {k: entry["feasibility"][k] for k in ("ok", "adaptation", "flags", "after",
                                                                          "duration_original_s", "duration_retimed_s", "speed")}
             entry.update(fps_exported=fps, frames_exported=int(q.shape[0]))

@@ -40,6 +40,7 @@ def main(argv=None) -> int:
     ap.add_argument("runs", nargs="+", help="NAME=RUN_FOLDER")
     ap.add_argument("--out", default="robot_feasibility", help="output stem (.json and .md are added)")
     ap.add_argument("--speed", type=float, default=1.0)
+    ap.add_argument("--only", nargs="*", default=None, help="classes to run (default: all)")
     args = ap.parse_args(argv)
     torch.set_num_threads(1)
     robot = NaoRobot(speed=args.speed)
@@ -47,6 +48,8 @@ def main(argv=None) -> int:
     for spec in args.runs:
         name, _, folder = spec.partition("=")
         for label, P, fps in classes_of(Path(folder)):
+            if args.only and label not in args.only:
+                continue
             q, ik = robot.ik(P)
             Q, fps_out, rep = robot.feasible(q, P, fps, label=label)
             a, b = rep["after"], rep["before"]

@@ -117,12 +117,15 @@ class SupportReport:
                 "frames_single_support": int(sum(s in ("left", "right") for s in self.support))}
 
 
-def support_check(robot, q, *, mass: Optional[MassModel] = None, flat_tol: float = 0.005) -> SupportReport:
+def support_check(robot, q, *, mass: Optional[MassModel] = None, flat_tol: float = 0.005,
+                  stance: Optional[List[str]] = None) -> SupportReport:
     """CoM margin over the support polygon for joint angles ``q`` (T, n) alone.
 
-    The ground is the sole plane the other sole lies highest above (a lifted, tilted swing
-    foot never counts as the ground); the other sole supports too when all its corners are
-    within ``flat_tol`` of that plane.
+    ``stance`` (per frame ``left``/``right``/``double``, e.g. the plan of :func:`plant`) names
+    the foot that is the ground (``double``: the left one); without it the ground is the sole
+    plane the other sole lies highest above.  The other sole supports too when all its corners
+    are within ``flat_tol`` of that plane; a sole below the ground by more than ``flat_tol``
+    gives a negative margin (the depth).
     """
     mass = mass or MassModel(robot)
     with torch.no_grad():
@@ -134,7 +137,13 @@ def support_check(robot, q, *, mass: Optional[MassModel] = None, flat_tol: float
     C = _corners()
     h_r_in_l = (inv["l"] @ S["r"] @ C.T)[:, 2].min(axis=1)  # lowest right-sole corner over the left sole plane
     h_l_in_r = (inv["r"] @ S["l"] @ C.T)[:, 2].min(axis=1)
-    ground_r = h_l_in_r > h_r_in_l  # the ground is the sole the other one lies highest above
+    if stance is None:
+        ground_r = h_l_in_r > h_r_in_l  # the ground is the sole the other one lies highest above
+    else:
+        if len(stance) != len(com):
+            raise ValueError(f"stance: one label per frame expected ({len(com)}), got {len(stance)}")
+        ground_r = np.array([s == "right" for s in stance])
+    below = np.where(ground_r, h_l_in_r, h_r_in_l)  # the other sole's lowest corner over the ground
     G = np.where(ground_r[:, None, None], inv["r"], inv["l"])
     O = np.where(ground_r[:, None, None], S["l"], S["r"])
     oc = G @ O @ C.T  # (T, 4, 4): the other sole's corners in the ground frame
@@ -143,6 +152,7 @@ def support_check(robot, q, *, mass: Optional[MassModel] = None, flat_tol: float
     own = np.broadcast_to(C[None, :, :2], (len(com), 4, 2))
     other = np.where(both[:, None, None], oc[:, :2].transpose(0, 2, 1), own)  # single support: repeats
     margins = polygon_margin(np.concatenate([own, other], axis=1), c)
+    margins = np.where(below < -flat_tol, np.minimum(margins, below), margins)  # a sole under the ground
     labels = ["double" if b else ("right" if g else "left") for b, g in zip(both, ground_r)]
     return SupportReport(margins, labels)
 
@@ -321,13 +331,6 @@ def plant(robot, q: Tensor, positions, *, lift_threshold: float = LIFT_THRESHOLD
         flags.append({"check": "balance", "reason": "the feet change place while both are on the ground (a jump, hop or "
                       "steps): NAO keeps its feet at the stance; single-support phases are played on the spot"})
         adaptation = "feet kept at the stance"
-    thighs = torch.stack([P[:, i(f"knee_{t}")] - P[:, i(f"hip_{t}")] for t in "lr"], 1)
-    thigh_tilt = np.degrees(torch.acos((-thighs[..., 2] / thighs.norm(dim=-1).clamp_min(1e-9)).clamp(-1, 1)).numpy())
-    seated = (thigh_tilt.min(axis=1) > 60.0) & (tilt_deg < 45.0)
-    if not lying and float(np.mean(seated)) > 0.3:
-        flags.append({"check": "balance", "reason": f"the human sits (thighs near horizontal in {100 * np.mean(seated):.0f}% "
-                      "of frames): NAO has no chair; the legs stand in a squat at most as deep as its balance allows"})
-        adaptation = "seated pose played standing"
     if bool((tilt_deg > max_tilt_deg).any()) and not lying:
         flags.append({"check": "balance", "reason": f"torso tilt up to {tilt_deg.max():.0f} deg capped at "
                       f"{max_tilt_deg:g} deg (feet planted)"})
@@ -337,6 +340,11 @@ def plant(robot, q: Tensor, positions, *, lift_threshold: float = LIFT_THRESHOLD
     # standing straight is NAO's bent-knee stance (0.95 of the leg), squats go down to 0.6; the
     # inputs are low-passed (Gaussian, ``smooth`` frames) so the legs do not jitter
     dist = torch.tensor(_lowpass(np.clip(comp, 0.6, 0.95), smooth) * Lmax, dtype=torch.float64)
+    deep = comp < 0.6
+    if not lying and float(np.mean(deep)) > 0.1:
+        flags.append({"check": "balance", "reason": f"the legs bend deeper than NAO can while balanced (sitting or a deep "
+                      f"squat, {100 * np.mean(deep):.0f}% of frames): NAO squats at most to 0.6 of its leg length"})
+        adaptation += "; squat limited to 0.6 leg length"
     if smooth > 0:
         up = torch.tensor(_lowpass(Rw[:, :, 2].numpy(), smooth), dtype=torch.float64)
         fwd = torch.tensor(_lowpass(Rw[:, :, 0].numpy(), smooth), dtype=torch.float64)
@@ -372,7 +380,7 @@ def plant(robot, q: Tensor, positions, *, lift_threshold: float = LIFT_THRESHOLD
         gap[t] = min(gap[t], last - t)
     alpha = torch.tensor(np.clip(gap / max(ramp_frames, 1), 0.0, 1.0), dtype=torch.float64)
     C3 = torch.tensor(_corners()[:, :3], dtype=torch.float64)
-    for it in range(8):
+    for it in range(12):
         # torso height: every planted leg reaches its ankle at the wanted distance
         z = torch.full((T,), float("inf"), dtype=torch.float64)
         for s, planted in (("L", stance_L), ("R", stance_R)):
@@ -404,10 +412,22 @@ def plant(robot, q: Tensor, positions, *, lift_threshold: float = LIFT_THRESHOLD
                 zc = p[:, None, 2] + (corners @ Rw.transpose(1, 2))[..., 2]  # world heights (T, 4)
                 low |= (~planted) & (zc.min(dim=1).values < 0.01)
             alpha = torch.where(low, 0.5 * alpha, alpha)
+            # a planted sole that is not where it should be (a leg joint at its limit, e.g. the
+            # ankle in a deep squat): raise the torso there
+            miss = torch.zeros(T, dtype=torch.bool)
+            for s, planted in (("L", stance_L), ("R", stance_R)):
+                S = T_all[robot.chain.frame_to_idx[f"{s.lower()}_sole"]].double()
+                pos_w = p + (Rw @ S[:, :3, 3:]).squeeze(-1)
+                n_w = (Rw @ S[:, :3, 2:3]).squeeze(-1)
+                off = (pos_w - (ankle_w[s] + torch.tensor([0.0, 0.0, SOLE], dtype=torch.float64))).norm(dim=-1)
+                miss |= planted & ((off > 0.002) | (n_w[:, 2] < math.cos(math.radians(1.0))))
+            if bool(miss.any()):
+                raised = torch.where(miss, dist + 0.03 * Lmax, dist).clamp(max=0.95 * Lmax)
+                dist = torch.maximum(dist, torch.tensor(_lowpass(raised.numpy(), smooth)))
         c_w = p + (Rw @ c_t[:, :, None]).squeeze(-1)
         err = torch.stack([xtarget - c_w[:, 0], ytarget - c_w[:, 1]], dim=-1)
         p[:, :2] = torch.tensor(_lowpass((p[:, :2] + err).numpy(), smooth), dtype=torch.float64)
-        if float(err.abs().max()) < 2e-4 and not bool(low.any()):
+        if float(err.abs().max()) < 2e-4 and not bool(low.any()) and not bool(miss.any()):
             break
     return PlantResult(qb.to(dt), ["double" if not s else ("left" if d > 0 else "right") for s, d in zip(single, side)],
                        flags, float(tilt_deg.max()), adaptation)

@@ -95,6 +95,13 @@ def reference_limits(path: Optional[str] = None) -> Optional[Dict[str, Tuple[flo
     return out
 
 
+def _stance_at(support, x: float) -> str:
+    """Planned support at fractional keyframe ``x``: single support only where both neighbours
+    are (between phases the swing foot is still planted)."""
+    a, b = support[int(math.floor(x))], support[min(int(math.ceil(x)), len(support) - 1)]
+    return a if a == b else "double" if "double" in (a, b) else a
+
+
 class Feasibility:
     """The feasibility stage of one robot (models built once, reused for every class).
 
@@ -133,12 +140,13 @@ class Feasibility:
             self.upper = np.minimum(self.upper, self.ref_upper)
 
     # ------------------------------------------------------------------------------------------
-    def gate(self, q: np.ndarray, fps: float) -> Dict[str, Any]:
-        """Every check on keyframes ``q`` (T, n) at ``fps`` (times ``k / fps``)."""
+    def gate(self, q: np.ndarray, fps: float, stance=None) -> Dict[str, Any]:
+        """Every check on keyframes ``q`` (T, n) at ``fps`` (times ``k / fps``); ``stance`` as
+        for :func:`haul.robots.balance.support_check`."""
         t = np.arange(q.shape[0]) / fps
         chk = _timing.check(self.names, q, t, lower=self.lower, upper=self.upper, vmax=self.vmax, amax=self.amax)
         col = self.collision.check(torch.as_tensor(q, dtype=self.robot.dtype))
-        sup = _balance.support_check(self.robot, torch.as_tensor(q, dtype=self.robot.dtype), mass=self.mass)
+        sup = _balance.support_check(self.robot, torch.as_tensor(q, dtype=self.robot.dtype), mass=self.mass, stance=stance)
         out = {**chk.to_dict(), "colliding_frames": col.colliding_frames, "colliding_pairs": col.pairs,
                **sup.summary()}
         out["com_margin_violations"] = int((sup.margin < self.options["com_margin_m"]).sum())
@@ -193,6 +201,9 @@ class Feasibility:
             if hit.any():
                 q = self.collision.correct(q, hit)
                 hit, per = self.collision.colliding(q)
+                if hit.any():  # stuck between two links (e.g. a hand between torso and thigh): more steps
+                    q = self.collision.correct(q, hit, iterations=300, lr=0.03)
+                    hit, per = self.collision.colliding(q)
                 # a lifted leg against the stance leg: move the lifted leg
                 for side in ("left", "right"):
                     swing = "R" if side == "left" else "L"
@@ -205,18 +216,37 @@ class Feasibility:
         Q = np.clip(q.double().cpu().numpy(), self.lower, self.upper)
         retime = None
         fps_out = fps
+        stance = list(support) if o["enabled"] and o["balance"] else None
         if o["enabled"] and o["retime"]:
             Q, fps_out, rep = _timing.retime(self.names, Q, fps, speed=self.speed, vmax=self.vmax, amax=self.amax,
                                              lower=self.lower, upper=self.upper)
             retime = rep.to_dict()
-        after = self.gate(Q, fps_out)
-        if after["colliding_frames"] and o["enabled"] and o["collision"]:
-            # interpolation between corrected keyframes may graze: correct the exported frames
+            if stance is not None:  # the planned support of the keyframe each output frame plays
+                src = rep.source_frames
+                stance = [_stance_at(support, x) for x in src]
+        after = self.gate(Q, fps_out, stance)
+        for _ in range(2):
+            if not (after["colliding_frames"] and o["enabled"] and o["collision"]):
+                break
+            # interpolation between corrected keyframes may graze: correct the exported frames,
+            # then retime those (at the speed they have) so the correction keeps within the limits
             Qt = torch.as_tensor(Q, dtype=robot.dtype)
-            Q2 = np.clip(self.collision.correct(Qt).double().cpu().numpy(), self.lower, self.upper)
-            g2 = self.gate(Q2, fps_out)
-            if g2["colliding_frames"] < after["colliding_frames"] and not (g2["velocity_violations"] or g2["acceleration_violations"] or g2["jumps"]):
-                Q, after = Q2, g2
+            hit, _ = self.collision.colliding(Qt)
+            Q2 = np.clip(self.collision.correct(Qt, hit, iterations=200).double().cpu().numpy(), self.lower, self.upper)
+            st2 = stance
+            if o["retime"]:
+                Q2, fps2, rep2 = _timing.retime(self.names, Q2, fps_out, vmax=self.vmax, amax=self.amax,
+                                                lower=self.lower, upper=self.upper)
+                if stance is not None:
+                    st2 = [_stance_at(stance, x) for x in rep2.source_frames]
+            else:
+                fps2 = fps_out
+            g2 = self.gate(Q2, fps2, st2)
+            if g2["colliding_frames"] >= after["colliding_frames"]:
+                break
+            Q, fps_out, stance, after = Q2, fps2, st2, g2
+            if retime is not None:
+                retime.setdefault("notes", []).append("collision correction of the retimed frames, retimed again")
         ok = self._ok(after)
         if not ok:
             bad = [k for k in ("position_violations", "velocity_violations", "acceleration_violations", "jumps",
@@ -227,6 +257,8 @@ class Feasibility:
         report = {
             "ok": ok,
             "adaptation": adaptation,
+            "support_exported": {"double": sum(s == "double" for s in stance), "left": stance.count("left"),
+                                 "right": stance.count("right")} if stance is not None else None,
             "flags": flags,
             "before": before,
             "after": after,

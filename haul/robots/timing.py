@@ -223,9 +223,13 @@ class RetimeReport:
     fps_out: float
     method: str = "toppra.TOPPRA (PCHIP path, ParametrizeConstAccel)"
     notes: List[str] = field(default_factory=list)
+    #: for every output keyframe, the input keyframe (float index) it plays
+    source_frames: Optional[np.ndarray] = None
 
     def to_dict(self) -> Dict[str, object]:
-        return asdict(self)
+        d = asdict(self)
+        d.pop("source_frames")
+        return d
 
 
 def retime(
@@ -281,7 +285,8 @@ def retime(
     amax = acceleration_limits(names) if amax is None else np.asarray(amax, dtype=np.float64)
     orig = (T - 1) / fps
     if T < 2 or float(np.abs(np.diff(q, axis=0)).max(initial=0.0)) == 0.0:
-        rep = RetimeReport(orig, orig, speed, False, T, T, float(fps), method="none (no motion)")
+        rep = RetimeReport(orig, orig, speed, False, T, T, float(fps), method="none (no motion)",
+                           source_frames=np.arange(T, dtype=float))
         return q.copy(), float(fps), rep
     ta.setup_logging("WARNING")
     s = np.arange(T, dtype=np.float64) / fps
@@ -314,7 +319,7 @@ def retime(
         if traj is None:
             raise ValueError("retiming failed: toppra found no parameterisation within the velocity and "
                              "acceleration limits")
-        Q, fps_out, dur = _resample(traj, q, n, float(fps), lo, hi)
+        Q, fps_out, dur, src = _resample(traj, q, n, float(fps), lo, hi)
         # the keyframes are checked as exported (finite differences); between toppra's gridpoints
         # the sampled acceleration can exceed the plan, so plan tighter until the check passes
         chk = check(names, Q, np.arange(len(Q)) / fps_out, lower=lo if lo is not None else Q.min(0),
@@ -324,7 +329,8 @@ def retime(
         ratio = max(chk.max_velocity_ratio, chk.max_acceleration_ratio, 1.0)
         notes.append(f"attempt {attempt + 1}: planned at {safety:.3g} x limits, sampled peak {ratio:.3g} x limit; tightened")
         safety = safety / (1.05 * ratio)
-    rep = RetimeReport(orig, float((len(Q) - 1) / fps_out), speed, True, T, len(Q), fps_out, method=method, notes=notes)
+    rep = RetimeReport(orig, float((len(Q) - 1) / fps_out), speed, True, T, len(Q), fps_out, method=method, notes=notes,
+                       source_frames=np.clip(src * fps, 0, T - 1))
     return Q, fps_out, rep
 
 
@@ -332,8 +338,9 @@ def _resample(traj, q: np.ndarray, n: int, fps: float, lo, hi) -> Tuple[np.ndarr
     dur = float(traj.duration)
     K = max(int(math.ceil(dur * fps)), 1) + 1
     tt = np.linspace(0.0, dur, K)
-    Q = traj(tt)[:, :n]
+    X = traj(tt)
+    Q, src = X[:, :n], X[:, n]  # the extra coordinate is the original time
     Q[0], Q[-1] = q[0], q[-1]
     if lo is not None and hi is not None:
         Q = np.clip(Q, lo[None], hi[None])
-    return Q, float((K - 1) / dur) if dur > 0 else fps, dur
+    return Q, float((K - 1) / dur) if dur > 0 else fps, dur, src

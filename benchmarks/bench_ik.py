@@ -11,6 +11,11 @@ geometric solution and of the refined one, the limit violations, and the wall ti
 stage (median of ``--repeat`` runs, one thread).  The floor: whole-body refinement of 200
 frames in at most 300 ms.
 
+``--feasibility`` adds, for the human windows, the feasibility stage of
+:meth:`NaoRobot.feasible` (planted legs and CoM, self-collision check and correction with
+python-fcl, toppra retiming, the gate on the exported keyframes) and its time split by step;
+the floor of issue 11 is IK plus feasibility for 200 frames in at most 300 ms.
+
 Usage::
 
     python benchmarks/bench_ik.py
@@ -89,6 +94,41 @@ def report(title: str, rows) -> float:
     return tr
 
 
+def bench_feasibility(robot: NaoRobot, windows, repeat: int, fps: float = 30.0):
+    """Median seconds of IK and of the feasibility stage per window, with the steps' split."""
+    import cProfile
+    import pstats
+
+    rows = []
+    for P in windows:
+        ti, tf = [], []
+        for _ in range(repeat):
+            t0 = time.perf_counter()
+            q, _ = robot.ik(P)
+            t1 = time.perf_counter()
+            _, _, rep = robot.feasible(q, P, fps)
+            t2 = time.perf_counter()
+            ti.append(t1 - t0)
+            tf.append(t2 - t1)
+        rows.append((statistics.median(ti), statistics.median(tf), rep))
+    # one profiled run: where the feasibility time goes
+    prof = cProfile.Profile()
+    q, _ = robot.ik(windows[0])
+    prof.enable()
+    robot.feasible(q, windows[0], fps)
+    prof.disable()
+    st = pstats.Stats(prof)
+    split = {}
+    for (file, _, fn), (_, _, _, cum, _) in st.stats.items():
+        for key, (f_end, name) in {"balance (plant)": ("balance.py", "plant"), "support check": ("balance.py", "support_check"),
+                                   "self-collision check (fcl)": ("collision.py", "colliding"),
+                                   "self-collision correction": ("collision.py", "correct"),
+                                   "retiming (toppra)": ("timing.py", "retime")}.items():
+            if file.endswith(f_end) and fn == name:
+                split[key] = cum
+    return rows, split
+
+
 def main() -> None:
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("--frames", type=int, default=200)
@@ -97,6 +137,7 @@ def main() -> None:
     ap.add_argument("--iterations", type=int, default=None, help="default: the robot's ik.iterations")
     ap.add_argument("--threads", type=int, default=1)
     ap.add_argument("--dtype", choices=["float32", "float64"], default="float32")
+    ap.add_argument("--feasibility", action="store_true", help="also time the feasibility stage (issue 11)")
     args = ap.parse_args()
     torch.set_num_threads(args.threads)
     robot = NaoRobot(dtype=getattr(torch, args.dtype))
@@ -111,6 +152,17 @@ def main() -> None:
     worst = max(t_h, t_r)
     verdict = "OK" if worst <= 0.300 else "OVER"
     print(f"\nfloor: whole-body refinement of {args.frames} frames <= 300 ms: {1000 * worst:.1f} ms [{verdict}]")
+    if args.feasibility:
+        rows, split = bench_feasibility(robot, human_windows(args.frames, args.windows), max(1, args.repeat // 2))
+        ti = statistics.median([r[0] for r in rows])
+        tf = statistics.median([r[1] for r in rows])
+        ok = sum(bool(r[2]["ok"]) for r in rows)
+        print(f"\nfeasibility stage (human windows, 30 fps): {ok} of {len(rows)} windows pass the gate")
+        print(f"  IK {1000 * ti:.1f} ms + feasibility {1000 * tf:.1f} ms = {1000 * (ti + tf):.1f} ms per {args.frames} frames")
+        for k, v in sorted(split.items(), key=lambda kv: -kv[1]):
+            print(f"    {k:28s} {1000 * v:7.1f} ms (one profiled run, cumulative)")
+        v2 = "OK" if ti + tf <= 0.300 else "OVER"
+        print(f"floor: IK plus feasibility of {args.frames} frames <= 300 ms: {1000 * (ti + tf):.1f} ms [{v2}]")
 
 
 if __name__ == "__main__":

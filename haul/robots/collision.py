@@ -123,7 +123,7 @@ class SelfCollision:
         self.margin = float(margin)
         f2i = robot.chain.frame_to_idx
         self._fcl = fcl
-        self.objects, self.offsets, self.frame = {}, {}, {}
+        self.objects, self.offsets, self.frame, self.bound = {}, {}, {}, {}
         for name, (link, kind, prm) in SHAPES.items():
             self.frame[name] = f2i[link]
             if kind == "capsule":
@@ -135,6 +135,8 @@ class SelfCollision:
                 R, t = np.eye(3), np.asarray(c, float)
                 geom = fcl.Box(*size)
             self.offsets[name] = (R, t)
+            # bounding-sphere radius about the shape's centre (broad phase)
+            self.bound[name] = (0.5 * L + r) if kind == "capsule" else 0.5 * float(np.linalg.norm(size))
             self.objects[name] = fcl.CollisionObject(geom, fcl.Transform())
         self._req = fcl.CollisionRequest()
         # torch geometry of the capsules / boxes for the correction
@@ -157,16 +159,31 @@ class SelfCollision:
         fcl = self._fcl
         T_all = self._transforms(q)
         T = T_all.shape[1]
-        names = sorted({n for p in self.pairs for n in p})
         per: Dict[str, np.ndarray] = {f"{a}|{b}": np.zeros(T, dtype=bool) for a, b in self.pairs}
         any_ = np.zeros(T, dtype=bool)
+        # broad phase: bounding spheres of every shape, all frames at once
+        centre = {}
+        for n in {n for p in self.pairs for n in p}:
+            M = T_all[self.frame[n]]
+            centre[n] = M[:, :3, :3] @ self.offsets[n][1] + M[:, :3, 3]
+        cand = {}
+        for a, b in self.pairs:
+            near = np.linalg.norm(centre[a] - centre[b], axis=1) < self.bound[a] + self.bound[b]
+            if near.any():
+                cand[(a, b)] = near
         res = fcl.CollisionResult()
-        for t in range(T):
-            for n in names:
-                M = T_all[self.frame[n], t]
-                R, o = self.offsets[n]
-                self.objects[n].setTransform(fcl.Transform(M[:3, :3] @ R, M[:3, :3] @ o + M[:3, 3]))
-            for a, b in self.pairs:
+        placed = set()
+        for t in np.nonzero(np.any(list(cand.values()), axis=0))[0] if cand else []:
+            placed.clear()
+            for (a, b), near in cand.items():
+                if not near[t]:
+                    continue
+                for n in (a, b):
+                    if n not in placed:
+                        M = T_all[self.frame[n], t]
+                        R, o = self.offsets[n]
+                        self.objects[n].setTransform(fcl.Transform(M[:3, :3] @ R, M[:3, :3] @ o + M[:3, 3]))
+                        placed.add(n)
                 res.is_collision = False
                 if fcl.collide(self.objects[a], self.objects[b], self._req, res) > 0:
                     per[f"{a}|{b}"][t] = True

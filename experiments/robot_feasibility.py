@@ -58,6 +58,8 @@ def main(argv=None) -> int:
                 "position": a["position_violations"], "position_ref_urdf": a.get("position_violations_reference_urdf"),
                 "velocity": a["velocity_violations"], "acceleration": a["acceleration_violations"], "jumps": a["jumps"],
                 "jumps_before": b["jumps"], "velocity_before": b["velocity_violations"],
+                "ik_max_step_rad": float(np.abs(np.diff(q.detach().numpy(), axis=0)).max()),
+                "exported_max_step_rad": float(np.abs(np.diff(Q, axis=0)).max()),
                 "colliding_before": b["colliding_frames"], "colliding_after": a["colliding_frames"],
                 "com_margin_before_m": b["com_margin_min_m"], "com_margin_min_m": a["com_margin_min_m"],
                 "duration_original_s": rep["duration_original_s"], "duration_retimed_s": rep["duration_retimed_s"],
@@ -71,17 +73,18 @@ def main(argv=None) -> int:
                   f"vel={r['velocity_before']}->{r['velocity']} acc={r['acceleration']} jumps={r['jumps_before']}->{r['jumps']} "
                   f"coll={r['colliding_before']}->{r['colliding_after']} com={100 * r['com_margin_min_m']:.1f}cm "
                   f"dur={r['duration_original_s']:.1f}->{r['duration_retimed_s']:.1f}s "
-                  f"kp={r['kp_err_before_mm']:.1f}->{r['kp_err_after_mm']:.1f}mm {r['adaptation']}", flush=True)
+                  f"kp={r['kp_err_before_mm']:.1f}->{r['kp_err_after_mm']:.1f}mm step={r['ik_max_step_rad']:.2f}->"
+                  f"{r['exported_max_step_rad']:.3f}rad {r['adaptation']}", flush=True)
     out = Path(args.out)
     out.parent.mkdir(parents=True, exist_ok=True)
     out.with_suffix(".json").write_text(json.dumps(rows, indent=1) + "\n")
     head = ("| dataset | class | pos (haul/URDF) | vel before→after | acc | jumps before→after | colliding before→after "
-            "| CoM margin min (cm) | duration orig→retimed (s) | keypoint err before→after (mm) | adaptation / flags |")
-    lines = [head, "|" + "---|" * 11]
+            "| max IK→exported step (rad) | CoM margin min (cm) | duration orig→retimed (s) | keypoint err before→after (mm) | adaptation / flags |")
+    lines = [head, "|" + "---|" * 12]
     for r in rows:
         lines.append(f"| {r['dataset']} | {r['class']} | {r['position']}/{r['position_ref_urdf']} | {r['velocity_before']}→{r['velocity']} "
                      f"| {r['acceleration']} | {r['jumps_before']}→{r['jumps']} | {r['colliding_before']}→{r['colliding_after']} "
-                     f"| {100 * r['com_margin_min_m']:.1f} | {r['duration_original_s']:.1f}→{r['duration_retimed_s']:.1f} "
+                     f"| {r['ik_max_step_rad']:.2f}→{r['exported_max_step_rad']:.3f} | {100 * r['com_margin_min_m']:.1f} | {r['duration_original_s']:.1f}→{r['duration_retimed_s']:.1f} "
                      f"| {r['kp_err_before_mm']:.1f}→{r['kp_err_after_mm']:.1f} | {r['adaptation']}"
                      + ("; " + "; ".join(r["flags"]) if r["flags"] else "") + " |")
     bad = [r for r in rows if not r["ok"]]

@@ -170,6 +170,18 @@ def test_unwrap_and_continuous_clamp():
 
 
 # --- refinement -----------------------------------------------------------------------------
+def test_head_yaw_zero_gives_no_head_branch_flips(robot):
+    # a head turning through upright: free, the refinement may flip (yaw, pitch) <-> (yaw +- pi, -pitch)
+    q = smooth_trajectory(robot, T=120, seed=5, zero=("HeadYaw",))
+    P = robot.forward(q)
+    qr, _ = robot.ik(P)
+    i = robot.joint_names.index("HeadYaw")
+    assert float(qr[:, i].abs().max()) == 0.0
+    step = (qr[1:] - qr[:-1]).abs().max()
+    assert float(step) < 0.5
+
+
+
 def test_refinement_recovers_the_robots_own_motion(robot):
     q = smooth_trajectory(robot, T=200, seed=3)
     P = robot.forward(q)
@@ -185,7 +197,8 @@ def test_refinement_recovers_the_robots_own_motion(robot):
     assert float((qr[:, i] - q[:, i]).abs().mean()) < 0.05
 
 
-def test_refinement_of_independent_random_poses_without_smoothing(robot):
+def test_refinement_of_independent_random_poses_without_smoothing():
+    robot = NaoRobot(ik={"head_yaw": "free"})  # random poses turn the head: let the refinement find it
     g = torch.Generator().manual_seed(7)
     q = robot.clamp(robot.lower + (robot.upper - robot.lower) * torch.rand(300, robot.n_joints, generator=g))
     P = robot.forward(q)

@@ -70,6 +70,7 @@ IK_DEFAULTS: Dict[str, Any] = {
     "hand": 0.0,  # LHand/RHand value (0 closed .. 1 open)
     "keypoints": list(IK_KEYPOINTS),
     "keypoint_weights": {},  # keypoint -> weight (default 1)
+    "head_yaw": "zero",  # zero: HeadYaw 0 and HeadPitch from the neck-head line (no flips) | free: refined
 }
 FEET_MODES = ("ground", "torso")
 
@@ -263,6 +264,8 @@ class NaoRobot(ChainJoints):
             if k not in IK_DEFAULTS:
                 raise ValueError(f"ik.{k}: unknown option; {_known('options', list(IK_DEFAULTS))}")
             opts[k] = v
+        if opts["head_yaw"] not in ("zero", "free"):
+            raise ValueError(f"ik.head_yaw: expected zero or free, got {opts['head_yaw']!r}")
         if opts["feet"] not in FEET_MODES:
             raise ValueError(f"ik.feet: expected one of {', '.join(FEET_MODES)}, got {opts['feet']!r}")
         for k in ("iterations",):
@@ -593,6 +596,12 @@ class NaoRobot(ChainJoints):
             damping=float(o["damping"] if damping is None else damping),
         )
         params = torch.minimum(torch.maximum(params, self._lo), self._hi)
+        if self.ik_options["head_yaw"] == "zero" and "HeadYaw" in self.joint_names:
+            # a yaw about the neck-head line is not observable from two points: left free, it
+            # drifts and flips between (yaw, pitch) and (yaw -+ pi, -pitch) where the head is
+            # upright; keep the geometric solution (yaw 0, pitch from the neck-head line)
+            for n in ("HeadYaw", "HeadPitch"):
+                params[:, self._pidx[n]] = params0[:, self._pidx[n]]
         T_all = self._fk(params)
         params = self._ankles(params, T_all, self._up(R, S.shape[0]))
         params = self._couple(torch.minimum(torch.maximum(params, self._lo), self._hi))

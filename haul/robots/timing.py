@@ -20,6 +20,7 @@
 """
 from __future__ import annotations
 
+import logging
 import math
 from dataclasses import asdict, dataclass, field
 from typing import Dict, List, Mapping, Optional, Sequence, Tuple
@@ -272,7 +273,6 @@ def retime(
         Equal to ``fps`` unless a finer rate was needed for the jump bound.
     report : RetimeReport
     """
-    import toppra as ta
     import toppra.algorithm as algo
     import toppra.constraint as constraint
 
@@ -288,9 +288,21 @@ def retime(
         rep = RetimeReport(orig, orig, speed, False, T, T, float(fps), method="none (no motion)",
                            source_frames=np.arange(T, dtype=float))
         return q.copy(), float(fps), rep
-    ta.setup_logging("WARNING")
     s = np.arange(T, dtype=np.float64) / fps
     path = _PchipPath(s, q)
+    log = logging.getLogger("toppra")
+    level = log.level
+    log.setLevel(logging.ERROR)  # a failed grid is retried below and reported in the notes
+    try:
+        return _retime(path, s, q, names, T, n, fps, orig, speed, vmax, amax, lower, upper, safety)
+    finally:
+        log.setLevel(level)
+
+
+def _retime(path, s, q, names, T, n, fps, orig, speed, vmax, amax, lower, upper, safety):
+    import toppra.algorithm as algo
+    import toppra.constraint as constraint
+
     v = np.concatenate([safety * vmax, [speed]])
     a = np.concatenate([safety * amax, [1e6]])
     h = np.diff(s)

@@ -93,6 +93,7 @@ ik:
   hand: 0.0               # LHand/RHand (0 closed .. 1 open)
   keypoints: [head, elbow_l, wrist_l, elbow_r, wrist_r, knee_l, ankle_l, knee_r, ankle_r]
   keypoint_weights: {}    # keypoint: weight (default 1)
+  head_yaw: zero          # zero: HeadYaw 0, HeadPitch from the neck-head line (no branch flips) | free: refined
 # a real, standing NAO (haul.robots.feasibility): feet planted with the CoM over the support,
 # no self-collision, retimed (toppra) within the URDF velocity limits and the acceleration limits
 # a_max = accel_fraction * effort / I_max; never faster than `speed` x the generated timing

@@ -101,16 +101,18 @@ def bench_feasibility(robot: NaoRobot, windows, repeat: int, fps: float = 30.0):
 
     rows = []
     for P in windows:
-        ti, tf = [], []
+        ti, tf, ci, cf = [], [], [], []
         for _ in range(repeat):
-            t0 = time.perf_counter()
+            t0, c0 = time.perf_counter(), time.process_time()
             q, _ = robot.ik(P)
-            t1 = time.perf_counter()
+            t1, c1 = time.perf_counter(), time.process_time()
             _, _, rep = robot.feasible(q, P, fps)
-            t2 = time.perf_counter()
+            t2, c2 = time.perf_counter(), time.process_time()
             ti.append(t1 - t0)
             tf.append(t2 - t1)
-        rows.append((statistics.median(ti), statistics.median(tf), rep))
+            ci.append(c1 - c0)
+            cf.append(c2 - c1)
+        rows.append((statistics.median(ti), statistics.median(tf), rep, statistics.median(ci), statistics.median(cf)))
     # one profiled run: where the feasibility time goes
     prof = cProfile.Profile()
     q, _ = robot.ik(windows[0])
@@ -158,7 +160,9 @@ def main() -> None:
         tf = statistics.median([r[1] for r in rows])
         ok = sum(bool(r[2]["ok"]) for r in rows)
         print(f"\nfeasibility stage (human windows, 30 fps): {ok} of {len(rows)} windows pass the gate")
-        print(f"  IK {1000 * ti:.1f} ms + feasibility {1000 * tf:.1f} ms = {1000 * (ti + tf):.1f} ms per {args.frames} frames")
+        print(f"  IK {1000 * ti:.1f} ms + feasibility {1000 * tf:.1f} ms = {1000 * (ti + tf):.1f} ms per {args.frames} frames "
+              f"(CPU time of this process: {1000 * statistics.median([r[3] for r in rows]):.1f} + "
+              f"{1000 * statistics.median([r[4] for r in rows]):.1f} ms)")
         for k, v in sorted(split.items(), key=lambda kv: -kv[1]):
             print(f"    {k:28s} {1000 * v:7.1f} ms (one profiled run, cumulative)")
         v2 = "OK" if ti + tf <= 0.300 else "OVER"

@@ -427,7 +427,7 @@ def plant(robot, q: Tensor, positions, *, lift_threshold: float = LIFT_THRESHOLD
         c_w = p + (Rw @ c_t[:, :, None]).squeeze(-1)
         err = torch.stack([xtarget - c_w[:, 0], ytarget - c_w[:, 1]], dim=-1)
         p[:, :2] = torch.tensor(_lowpass((p[:, :2] + err).numpy(), smooth), dtype=torch.float64)
-        if float(err.abs().max()) < 2e-4 and not bool(low.any()) and not bool(miss.any()):
+        if float(err.abs().max()) < 1e-3 and not bool(low.any()) and not bool(miss.any()):
             break
     return PlantResult(qb.to(dt), ["double" if not s else ("left" if d > 0 else "right") for s, d in zip(single, side)],
                        flags, float(tilt_deg.max()), adaptation)

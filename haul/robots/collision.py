@@ -8,7 +8,8 @@ the torso, head, legs and the other arm; upper arms against the head; the two le
 other).
 
 * :class:`SelfCollision` -- :meth:`~SelfCollision.check` counts colliding frames with
-  python-fcl (``fcl.collide`` on every pair, every frame); :meth:`~SelfCollision.correct` pushes
+  python-fcl (``fcl.collide`` on every pair that a conservative broad phase -- bounding spheres,
+  or the exact distance of two capsules' segments -- finds within reach, every frame); :meth:`~SelfCollision.correct` pushes
   colliding frames apart: a differentiable penetration of the same shapes (segment-segment
   distances; the torso box as a rounded box) is minimised over the arm and head joints (and a
   lifted leg's), with a pull towards the original angles and their frame-to-frame changes, by
@@ -103,6 +104,20 @@ def _seg_closest(p0: Tensor, p1: Tensor, q0: Tensor, q1: Tensor) -> Tensor:
     return ((p0 + s[..., None] * d1) - (q0 + t[..., None] * d2)).norm(dim=-1)
 
 
+def _seg_dist_np(p0, p1, q0, q1) -> np.ndarray:
+    """Distance between segments p0-p1 and q0-q1, each (T, 3), per row (broad phase)."""
+    d1, d2, r = p1 - p0, q1 - q0, p0 - q0
+    a = np.maximum((d1 * d1).sum(-1), 1e-12)
+    e = np.maximum((d2 * d2).sum(-1), 1e-12)
+    f = (d2 * r).sum(-1)
+    b = (d1 * d2).sum(-1)
+    c = (d1 * r).sum(-1)
+    s = np.clip((b * f - c * e) / np.maximum(a * e - b * b, 1e-12), 0, 1)
+    t = np.clip((b * s + f) / e, 0, 1)
+    s = np.clip((b * t - c) / a, 0, 1)
+    return np.linalg.norm((p0 + s[:, None] * d1) - (q0 + t[:, None] * d2), axis=-1)
+
+
 class SelfCollision:
     """Self-collision checks (python-fcl) and corrections (torch) for a :class:`NaoRobot`.
 
@@ -144,6 +159,8 @@ class SelfCollision:
         self._caps = {n: (SHAPES[n][2][0], torch.tensor(SHAPES[n][2][1], dtype=dt, device=dev),
                           torch.tensor(SHAPES[n][2][2], dtype=dt, device=dev))
                       for n in SHAPES if SHAPES[n][1] == "capsule"}
+        self._caps_np = {n: (float(SHAPES[n][2][0]), np.asarray(SHAPES[n][2][1], float), np.asarray(SHAPES[n][2][2], float))
+                         for n in SHAPES if SHAPES[n][1] == "capsule"}
         self._boxes = {n: (torch.tensor(SHAPES[n][2][0], dtype=dt, device=dev) / 2,
                            torch.tensor(SHAPES[n][2][1], dtype=dt, device=dev))
                        for n in SHAPES if SHAPES[n][1] == "box"}
@@ -166,9 +183,20 @@ class SelfCollision:
         for n in {n for p in self.pairs for n in p}:
             M = T_all[self.frame[n]]
             centre[n] = M[:, :3, :3] @ self.offsets[n][1] + M[:, :3, 3]
+        seg = {}
+        for n in centre:
+            if n in self._caps_np:
+                r, p0, p1 = self._caps_np[n]
+                M = T_all[self.frame[n]]
+                seg[n] = (r, M[:, :3, :3] @ p0 + M[:, :3, 3], M[:, :3, :3] @ p1 + M[:, :3, 3])
         cand = {}
         for a, b in self.pairs:
-            near = np.linalg.norm(centre[a] - centre[b], axis=1) < self.bound[a] + self.bound[b]
+            if a in seg and b in seg:  # two capsules: their segments' distance decides who fcl sees
+                ra, a0, a1 = seg[a]
+                rb, b0, b1 = seg[b]
+                near = _seg_dist_np(a0, a1, b0, b1) < ra + rb + 1e-3
+            else:  # a box: bounding spheres
+                near = np.linalg.norm(centre[a] - centre[b], axis=1) < self.bound[a] + self.bound[b]
             if near.any():
                 cand[(a, b)] = near
         res = fcl.CollisionResult()

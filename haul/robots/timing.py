@@ -243,7 +243,7 @@ def retime(
     amax: Optional[np.ndarray] = None,
     lower: Optional[np.ndarray] = None,
     upper: Optional[np.ndarray] = None,
-    safety: float = 0.9,
+    safety: float = 0.85,
 ) -> Tuple[np.ndarray, float, RetimeReport]:
     """Retime keyframes so velocity and acceleration stay within limits; resample them.
 

@@ -95,4 +95,7 @@ def test_robot_stage_outputs(imitate_run):
             lo, hi = LIMITS[name]
             assert lo - 1e-6 <= min(angles) and max(angles) <= hi + 1e-6
         assert (imitate_run / "robot" / f"{c}.csv").is_file()
+        f = v["feasibility"]  # a standing NAO can do it: the gate passed, or the class is flagged
+        assert f["ok"] or f["flags"]
+        assert j["metadata"]["feasibility"]["ok"] == f["ok"]
     assert Image.open(imitate_run / "robot" / "sit_down.gif").n_frames > 10

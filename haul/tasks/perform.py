@@ -4,8 +4,10 @@ For every generated class it writes ``robot/<class>_naoqi.json`` (for NAOqi's
 ``ALMotion.angleInterpolation(names, angleLists, timeLists, True)``), ``robot/<class>.csv``
 (one column per joint) and ``robot/<class>_q.npy``; for the first ``trajectory.plot_classes``
 classes ``robot/<class>.gif`` (robot next to the human skeleton).  ``metrics.json`` gains
-``robot``: per class the IK report (keypoint error before/after refinement, limit violations)
-and the playback report (tracking error, limit violations, timing).
+``robot``: per class the IK report (keypoint error before/after refinement, limit violations),
+the feasibility report (:mod:`haul.robots.feasibility`: balance, self-collision, retiming, the
+gate; ``fps``/``frames`` are then those exported, ``fps_generated``/``frames_generated`` the
+generated ones) and the playback report (tracking error, limit violations, timing).
 """
 from __future__ import annotations
 
@@ -46,7 +48,7 @@ def perform(ctx: RunContext, generated: Dict[str, Dict]) -> None:
                 q, fps, entry["feasibility"] = robot.feasible(q, P, fps, label=label)
             meta["feasibility"] = {k: entry["feasibility"][k] for k in ("ok", "adaptation", "flags", "after",
                                                                          "duration_original_s", "duration_retimed_s", "speed")}
-            entry.update(fps_exported=fps, frames_exported=int(q.shape[0]))
+            entry.update(fps_generated=entry["fps"], frames_generated=entry["frames"], fps=fps, frames=int(q.shape[0]))
         buf = io.BytesIO()
         np.save(buf, q)
         ctx.outputs.path(f"robot/{name}_q.npy").write_bytes(buf.getvalue())

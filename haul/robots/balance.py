@@ -44,6 +44,9 @@ MAX_TILT_DEG = 35.0
 LIFT_THRESHOLD = 0.04
 #: Feet whose horizontal offset changes by more than this (body heights) moved without a step.
 FOOT_MOVE_THRESHOLD = 0.12
+#: A lifted sole keeps at least this height over the ground at every keyframe (metres), so the
+#: interpolation between keyframes does not graze it.
+SWING_CLEARANCE = 0.02
 THIGH, TIBIA = 0.100, 0.1029
 SOLE = desc.DIMENSIONS["sole"][2]  # -0.04511
 
@@ -404,13 +407,13 @@ def plant(robot, q: Tensor, positions, *, lift_threshold: float = LIFT_THRESHOLD
         with torch.no_grad():
             T_all = robot._fk(robot.to_params(qb.to(dt)))
             c_t = mass.com(T_all).double()
-            # a swing sole below 1 cm over the ground: less of the human's leg there
+            # a swing sole below SWING_CLEARANCE over the ground: less of the human's leg there
             low = torch.zeros(T, dtype=torch.bool)
             for s, planted in (("L", stance_L), ("R", stance_R)):
                 S = T_all[robot.chain.frame_to_idx[f"{s.lower()}_sole"]].double()
                 corners = (S[:, None, :3, :3] @ C3[None, :, :, None]).squeeze(-1) + S[:, None, :3, 3]
                 zc = p[:, None, 2] + (corners @ Rw.transpose(1, 2))[..., 2]  # world heights (T, 4)
-                low |= (~planted) & (zc.min(dim=1).values < 0.01)
+                low |= (~planted) & (zc.min(dim=1).values < SWING_CLEARANCE)
             alpha = torch.where(low, 0.5 * alpha, alpha)
             # a planted sole that is not where it should be (a leg joint at its limit, e.g. the
             # ankle in a deep squat): raise the torso there

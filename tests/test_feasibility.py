@@ -1,6 +1,5 @@
 """A real NAO can do the exported motions: speed/acceleration limits and retiming (toppra),
 self-collision (python-fcl), balance (CoM over the support polygon, planted legs) and the gate."""
-import math
 
 import numpy as np
 import pytest

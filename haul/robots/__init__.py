@@ -4,6 +4,11 @@
   description (:mod:`haul.robots.nao_description`), forward kinematics with pytorch-kinematics
   and inverse kinematics from shared-skeleton joint positions (:mod:`haul.robots.ik`).
 
+What a real, standing NAO can do (:mod:`haul.robots.feasibility`, run by the robot stage before
+export): :mod:`haul.robots.balance` (CoM, support polygon, planted legs),
+:mod:`haul.robots.collision` (self-collision with python-fcl) and :mod:`haul.robots.timing`
+(velocity/acceleration limits, toppra retiming).
+
 Importing this package has no side effect; :func:`register` adds the robots to a registry.
 """
 from __future__ import annotations

@@ -167,6 +167,15 @@ def main() -> None:
             print(f"    {k:28s} {1000 * v:7.1f} ms (one profiled run, cumulative)")
         v2 = "OK" if ti + tf <= 0.300 else "OVER"
         print(f"floor: IK plus feasibility of {args.frames} frames <= 300 ms: {1000 * (ti + tf):.1f} ms [{v2}]")
+        # the export path alone: without the diagnostic check of the IK output as it came
+        lean = NaoRobot(dtype=robot.dtype, feasibility={"report_before": False})
+        rows2, _ = bench_feasibility(lean, human_windows(args.frames, args.windows), max(1, args.repeat // 2))
+        ti2 = statistics.median([r[0] for r in rows2])
+        tf2 = statistics.median([r[1] for r in rows2])
+        c2 = statistics.median([r[3] for r in rows2]) + statistics.median([r[4] for r in rows2])
+        v3 = "OK" if ti2 + tf2 <= 0.300 else "OVER"
+        print(f"floor, export path only (feasibility.report_before=false): {1000 * (ti2 + tf2):.1f} ms "
+              f"(CPU time {1000 * c2:.1f} ms) [{v3}]")
 
 
 if __name__ == "__main__":

@@ -49,6 +49,7 @@ DEFAULTS: Dict[str, Any] = {
     # class names that say the feet leave the ground (a hop in place looks like a squat in
     # root-centred data): both feet stay planted, with a flag
     "airborne_classes": ["hop", "jump"],
+    "report_before": True,  # also check the IK output as it came (the "before" counts of the report)
     "reference_urdf": "",  # limits to check against (default: $HAUL_SHARED/reference/nao/nao_V50_core_nomesh.urdf if present)
 }
 
@@ -180,7 +181,7 @@ class Feasibility:
         fps = float(fps)
         flags = []
         err0 = robot.keypoint_error(q_ik, positions)
-        before = self.gate(q_ik.double().cpu().numpy(), fps)
+        before = self.gate(q_ik.double().cpu().numpy(), fps) if o["report_before"] else None
         q = q_ik
         if o["enabled"] and o["smooth_frames"] > 0:
             sm = _balance._lowpass(q.double().cpu().numpy(), o["smooth_frames"])

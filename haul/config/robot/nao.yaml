@@ -109,4 +109,5 @@ feasibility:
   max_tilt_deg: 35.0      # torso tilt played with the feet planted (more is scaled down, flagged)
   smooth_frames: 1.5      # Gaussian low-pass (sigma, frames) of the IK angles first (0: none)
   airborne_classes: [hop, jump]  # class names meaning the feet leave the ground: both feet stay planted, flagged
+  report_before: true     # also check the IK output as it came (the report's "before" counts)
   reference_urdf: ""      # limits checked against ("": $HAUL_SHARED/reference/nao/nao_V50_core_nomesh.urdf if present)

@@ -16,7 +16,7 @@
    the check and the reason.  Nothing is dropped silently.
 
 The report (a dict, for ``metrics.json`` ``robot.classes[<class>].feasibility`` and the
-exported file's metadata) holds the counts before and after, the keypoint error of the IK
+exported file's metadata) holds the counts before (``None`` with ``report_before: false``) and after, the keypoint error of the IK
 before and after the constraints, the durations and the flags.
 """
 from __future__ import annotations

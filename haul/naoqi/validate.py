@@ -16,10 +16,8 @@ limit) when
 
 Position and velocity limits are haul's NAO H25 V5 description
 (:func:`haul.robots.nao_description.joint_specs`, the ``<limit>`` values of its URDF).  Acceleration
-limits come from ``haul.robots`` when it defines ``ACCELERATION_LIMITS`` (joint -> rad/s^2, in
-``haul.robots.limits`` or ``haul.robots.nao_description``), else
-from the ``acceleration`` argument (one number for every joint); with neither, acceleration is not
-checked and the report says so (``acceleration_checked: false``).
+limits are the robot stage's (:func:`haul.robots.timing.acceleration_limits`: a fraction of
+effort / the largest inertia a joint turns, capped at velocity / 0.1 s).
 """
 from __future__ import annotations
 
@@ -52,21 +50,12 @@ class JointLimits:
 
 
 def _robot_acceleration_limits() -> Optional[Dict[str, float]]:
-    """``ACCELERATION_LIMITS`` from haul.robots (limits or nao_description; nao when already imported)."""
-    import importlib
-    import sys
+    """Acceleration limits (rad/s^2) of every NAO joint: :func:`haul.robots.timing.acceleration_limits`."""
+    from haul.robots import timing
+    from haul.robots.nao_description import joint_specs
 
-    mods = ["haul.robots.limits", "haul.robots.nao_description"]
-    if "haul.robots.nao" in sys.modules:  # it imports torch: only look when it is loaded anyway
-        mods.append("haul.robots.nao")
-    for mod in mods:
-        try:
-            table = getattr(importlib.import_module(mod), "ACCELERATION_LIMITS", None)
-        except ImportError:
-            continue
-        if table:
-            return {str(k): float(v) for k, v in dict(table).items()}
-    return None
+    names = list(joint_specs())
+    return {n: float(a) for n, a in zip(names, timing.acceleration_limits(names))}
 
 
 def nao_limits(acceleration: Optional[float] = None) -> JointLimits:

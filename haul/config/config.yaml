@@ -29,15 +29,14 @@ hydra:
     # and the summary table on the console (haul.report.sweep_page)
     sweep_report:
       _target_: haul.report.sweep_page.SweepReport
+    run_folder:  # single runs: Hydra writes .hydra/ and haul.log into a staging folder (haul/io.py)
+      _target_: haul.app.RunFolderCallback
   run:
     dir: outputs/${now:%Y-%m-%d}/${now:%H-%M-%S}_${dataset.name}
   sweep:
     dir: multirun/${now:%Y-%m-%d}/${now:%H-%M-%S}
     # haul_stage locks the job folder and returns its staging folder (all-or-nothing, see haul/io.py)
     subdir: ${haul_stage:${hydra.sweep.dir},${hydra.job.num}_${hydra.job.override_dirname}}
-  callbacks:
-    run_folder:  # single runs: Hydra writes .hydra/ and haul.log into a staging folder (haul/io.py)
-      _target_: haul.app.RunFolderCallback
   job_logging:
     version: 1
     formatters:

@@ -16,7 +16,7 @@ import numpy as np
 import torch
 from omegaconf import DictConfig, OmegaConf
 
-from haul.align.dtw import pad_sequences
+from haul.sequences import pad_sequences
 from haul.errors import ConfigError
 from haul.registry import Registries
 

@@ -1,7 +1,9 @@
 """Structured configs (dataclasses) that type-check every config group of the haul app.
 
 Each group option's YAML extends its schema from the ConfigStore (``defaults: [<name>_schema]``),
-so ``encoder.K=abc`` fails at composition with an error naming the key.  Plugins may ship
+so ``encoder.K=abc`` fails at composition with an error naming the key.  The dataclasses are
+also the one source of defaults of the classes (``GMMEncoder``, ``SVMClassifier``, the
+estimators in :mod:`haul.estimators`): their keyword defaults are read from here.  Plugins may ship
 plain YAML options, or extend :class:`EncoderBase` etc. the same way.
 """
 from __future__ import annotations
@@ -9,7 +11,6 @@ from __future__ import annotations
 from dataclasses import dataclass, field
 from typing import Any, Dict, List, Optional
 
-from hydra.core.config_store import ConfigStore
 from omegaconf import MISSING
 
 
@@ -202,6 +203,8 @@ class HaulConfig:
     model: Optional[str] = None  # task=classify: a model.pt from a run folder
     input: Optional[str] = None  # task=classify: a file or folder of recordings
     action: Optional[str] = None  # task=imitate: only this class
+    cache: bool = True  # reuse preprocessing and the trajectory/robot stages across runs (haul.pipeline.cache)
+    cache_dir: Optional[str] = None  # null: outputs/.cache below the launch folder
 
 
 #: ConfigStore entries: (group, name, node).  Group options extend ``<group>/<name>``.
@@ -227,6 +230,8 @@ SCHEMAS = [
 
 def register_configs() -> None:
     """Store the schemas in Hydra's ConfigStore (idempotent)."""
+    from hydra.core.config_store import ConfigStore  # here: the dataclasses are the library's defaults too
+
     cs = ConfigStore.instance()
     for group, name, node in SCHEMAS:
         cs.store(group=group, name=name, node=node)

@@ -273,7 +273,7 @@ def encoder_data(B=5, T=60, F=3, seed=0):
 def test_encoder_shapes_and_representation_layout():
     X, lengths = encoder_data()
     K, F = 4, 3
-    enc = GMMEncoder(K=K, random_state=0)
+    enc = GMMEncoder(K=K, random_state=0, representation=["means"])
     assert isinstance(enc, Encoder) and enc.name == "gmm"
     assert enc.fit_many(X, lengths) is enc
     r = enc.representation()

@@ -10,6 +10,8 @@ from sklearn.pipeline import make_pipeline
 from sklearn.preprocessing import StandardScaler
 from sklearn.svm import SVC
 
+from haul.schema import SVMConfig
+
 log = logging.getLogger(__name__)
 
 
@@ -18,6 +20,9 @@ def _gamma(g):
     if isinstance(g, str) and g in ("scale", "auto"):
         return g
     return float(g)
+
+
+_DEFAULTS = SVMConfig()
 
 
 class SVMClassifier:
@@ -45,16 +50,20 @@ class SVMClassifier:
 
     def __init__(
         self,
-        C: float = 10.0,
-        gamma="scale",
+        C: float = _DEFAULTS.C,  # defaults: haul.schema.SVMConfig
+        gamma=_DEFAULTS.gamma,
         *,
-        gamma_factor: float = 1.0,
-        grid_search: bool = False,
-        C_grid: Sequence[float] = (1.0, 10.0, 100.0),
-        gamma_grid: Sequence = ("scale",),
+        gamma_factor: float = _DEFAULTS.gamma_factor,
+        grid_search: bool = _DEFAULTS.grid_search,
+        C_grid: Sequence[float] = tuple(_DEFAULTS.C_grid),
+        gamma_grid: Sequence = tuple(_DEFAULTS.gamma_grid),
         random_state: int = 0,
-        **_ignored,
+        **options,
     ) -> None:
+        if options.get("name", self.name) == self.name:
+            options.pop("name", None)
+        if options:
+            raise TypeError(f"classifier {self.name!r}: unknown options {sorted(options)}")
         self.C = float(C)
         self.gamma = _gamma(gamma)
         self.gamma_factor = float(gamma_factor)

@@ -49,6 +49,7 @@ import numpy as np
 import torch
 
 from haul.encoders.base import Encoder, sequence_points
+from haul.schema import GMMEncoderConfig
 
 log = logging.getLogger(__name__)
 
@@ -1179,6 +1180,9 @@ def select_k_bic(
 
 
 # -------------------------------------------------------------------------------- the encoder
+_DEFAULTS = GMMEncoderConfig()
+
+
 class GMMEncoder(Encoder):
     """One GMM per (sample, feature) over the points ``(t, ξ)`` (paper, Section III-B).
 
@@ -1220,19 +1224,19 @@ class GMMEncoder(Encoder):
 
     def __init__(
         self,
-        K: int = 10,
+        K: int = _DEFAULTS.K,
         *,
         random_state: Optional[int] = 0,
         dtype: Union[torch.dtype, str] = torch.float32,
         device: Union[str, torch.device] = "cpu",
-        covariance_type: str = "full",
-        reg_covar: float = 1e-4,
-        tol: float = 1e-3,
-        max_iter: int = 100,
-        init: str = "kmeans++",
-        n_init: int = 1,
-        representation: Sequence[str] = ("means",),
-        batch_size: Optional[int] = None,
+        covariance_type: str = _DEFAULTS.covariance_type,  # defaults: haul.schema.GMMEncoderConfig
+        reg_covar: float = _DEFAULTS.reg_covar,
+        tol: float = _DEFAULTS.tol,
+        max_iter: int = _DEFAULTS.max_iter,
+        init: str = _DEFAULTS.init,
+        n_init: int = _DEFAULTS.n_init,
+        representation: Sequence[str] = tuple(_DEFAULTS.representation),
+        batch_size: Optional[int] = _DEFAULTS.batch_size,
         **options: Any,
     ) -> None:
         super().__init__(K, random_state=random_state, dtype=dtype, device=device, **options)

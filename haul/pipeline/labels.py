@@ -1,0 +1,157 @@
+"""Stage ``labels``: action-label learning and its evaluation (paper Sections III-B/C).
+
+Inputs: ``state.dataset``, ``state.xi``; ``cfg.mode``, ``cfg.aligner``, ``cfg.encoder``,
+``cfg.classifier``, ``cfg.dataset.protocol``, ``cfg.task.bic_ks``.
+Outputs: ``state.recognizer`` (fitted on the protocol's training samples); ``model.pt``,
+``confusion.png``; metrics ``mode``, ``protocol``, ``counts``, ``subjects``, ``representation``,
+``accuracy``, ``per_class_accuracy``, ``confusion``, ``folds``, ``classify_ms_per_activity``, ...
+"""
+from __future__ import annotations
+
+import time
+from typing import List, Tuple
+
+import numpy as np
+
+from haul.data.dataset import Dataset, split
+from haul.errors import ConfigError
+from haul.model_io import save_model
+from haul.pipeline.state import State
+from haul.plots import confusion_png
+from haul.recognition import Recognizer, scores
+
+REQUIRES = ("dataset", "xi")
+PROVIDES = ("recognizer",)
+PROTOCOLS = ("split", "loso")
+
+
+def folds(ds: Dataset, dcfg) -> List[Tuple[str, List[str], List[str]]]:
+    """(name, train subjects, test subjects) per fold of ``dataset.protocol``."""
+    if dcfg.protocol == "split":
+        train, test = split(ds, dcfg)
+        return [("split", train.subjects, test.subjects)]
+    if dcfg.protocol == "loso":
+        listed = set(map(str, (dcfg.train_subjects or []))) | set(map(str, (dcfg.test_subjects or [])))
+        subjects = [s for s in ds.subjects if not listed or s in listed]
+        if len(subjects) < 2:
+            raise ConfigError("dataset.protocol", f"loso needs at least 2 subjects, found {subjects}")
+        return [(s, [x for x in subjects if x != s], [s]) for s in subjects]
+    raise ConfigError("dataset.protocol", f"got {dcfg.protocol!r}; expected one of {', '.join(PROTOCOLS)}")
+
+
+def classify_ms(rec: Recognizer, records, limit: int = 40) -> float:
+    """Median milliseconds from a raw sequence to its label, one sequence at a time."""
+    times = []
+    for r in records[:limit]:
+        t0 = time.perf_counter()
+        rec.predict_records([r])
+        times.append(1000.0 * (time.perf_counter() - t0))
+    return float(np.median(times)) if times else float("nan")
+
+
+def bic_per_k(rec: Recognizer, samples, ks) -> dict:
+    """Mean BIC of the per-(sample, feature) GMMs over (t, ξ) for each K (lower is better)."""
+    from haul.encoders.base import sequence_points
+    from haul.encoders.gmm import select_k_bic
+    from haul.sequences import pad_sequences
+
+    X, lengths = pad_sequences([s.xi for s in samples])
+    times, _ = pad_sequences([s.times for s in samples])
+    P, mask, _ = sequence_points(X, lengths, times)
+    e = rec.cfg.encoder
+    return select_k_bic(P, mask, ks, reg_covar=float(e.get("reg_covar", 1e-4)), random_state=int(rec.cfg.seed))
+
+
+def run(ctx, state: State) -> None:
+    cfg, ds = ctx.cfg, state.dataset
+    fold_list = folds(ds, cfg.dataset)
+    train_subj = sorted({s for _, tr, _ in fold_list for s in tr})
+    test_subj = sorted({s for _, _, te in fold_list for s in te})
+    # for loso every subject is both trained on and tested (in different folds)
+    n_train = sum(r.subject in set(train_subj) for r in ds.records)
+    n_test = sum(r.subject in set(test_subj) for r in ds.records)
+    ctx.metrics.update({
+        "dataset": ds.name, "mode": cfg.mode.name, "protocol": cfg.dataset.protocol, "classes": ds.classes,
+        "counts": {"total": len(ds), "train": n_train, "test": n_test},
+        "subjects": {"train": fold_list[0][1], "test": fold_list[0][2]} if len(fold_list) == 1
+        else {"folds": [f for f, _, _ in fold_list]},
+    })
+    state.recognizer = Recognizer(cfg, ctx.registries)
+    if len(ds.classes) < 2:
+        ctx.echo(f"{ds.name}: {len(ds)} instances of {len(ds.classes)} class(es); action-label learning needs 2 or more")
+        return
+    learn_labels(ctx, ds, state.recognizer, state.xi, fold_list, train_subj, test_subj)
+
+
+def _encode(ctx, ds, rec: Recognizer, xi):
+    """Samples per mode and their representation vectors (``metrics.representation``, ``bic``)."""
+    cfg = ctx.cfg
+    with ctx.timer("samples"):
+        samples = rec.samples(xi, [r.label for r in ds.records], [r.subject for r in ds.records])
+    with ctx.timer("encode"):
+        reps = rec.represent(samples, keep=True)
+    ctx.metrics["representation"] = {"encoder": cfg.encoder.name, "K": int(cfg.encoder.K), "length": int(reps.shape[1]),
+                                     "samples": len(samples)}
+    ctx.log.info("representation: %d samples x %d values", *reps.shape)
+    if cfg.task.get("bic_ks"):
+        with ctx.timer("bic"):
+            ctx.metrics["bic"] = bic_per_k(rec, samples, list(cfg.task.bic_ks))
+        ctx.echo("mean BIC per K: " + ", ".join(f"K={k}: {v:.1f}" for k, v in ctx.metrics["bic"].items()))
+    return samples, reps
+
+
+def _evaluate_folds(ctx, rec: Recognizer, reps, s_labels, s_subj, fold_list):
+    """Fit on each fold's training samples and label its test samples."""
+    truth, pred, per_fold = [], [], []
+    with ctx.timer("classify"):
+        for name, tr, te in fold_list:
+            itr, ite = np.flatnonzero(np.isin(s_subj, tr)), np.flatnonzero(np.isin(s_subj, te))
+            if len(ite) == 0:
+                continue
+            rec.fit(reps[itr], [s_labels[i] for i in itr], s_subj[itr].tolist())
+            p = rec.predict_reps(reps[ite])
+            t = [s_labels[i] for i in ite]
+            truth += t
+            pred += p
+            per_fold.append({"fold": name, "test_subjects": list(te), "n_test": len(ite),
+                             "accuracy": float(np.mean(np.array(p) == np.array(t)))})
+    return truth, pred, per_fold
+
+
+def learn_labels(ctx, ds, rec: Recognizer, xi, fold_list, train_subj, test_subj) -> None:
+    """Samples per mode, representations, SVM per fold, evaluation, confusion PNG, model.pt."""
+    cfg = ctx.cfg
+    samples, reps = _encode(ctx, ds, rec, xi)
+    s_labels = [s.label for s in samples]
+    s_subj = np.array([s.subject for s in samples])
+    truth, pred, per_fold = _evaluate_folds(ctx, rec, reps, s_labels, s_subj, fold_list)
+    # the saved model is trained on every training sample of the protocol: for split that is the
+    # one fold's classifier; for loso (or a split without test data) it is fitted here
+    itrain = np.flatnonzero(np.isin(s_subj, train_subj if cfg.dataset.protocol == "loso" else fold_list[0][1]))
+    if cfg.dataset.protocol == "loso" or not per_fold:
+        with ctx.timer("fit_final"):
+            rec.fit(reps[itrain], [s_labels[i] for i in itrain], s_subj[itrain].tolist())
+    save_model(ctx.outputs.path("model.pt"), rec.payload())
+    if not truth:
+        ctx.echo(f"{ds.name}: no test instance (test subjects {test_subj} absent); trained on {len(itrain)} samples. "
+                 "Use dataset.protocol=loso or set dataset.test_subjects")
+        return
+    result = scores(truth, pred, ds.classes)
+    test_records = [r for r in ds.records if r.subject in set(fold_list[-1][2])]
+    with ctx.timer("classify_timing"):
+        ms = classify_ms(rec, test_records)
+    ctx.metrics.update(result)
+    ctx.metrics.update({"folds": per_fold, "classify_ms_per_activity": ms,
+                        "test_instances": len(truth), "train_samples": int(len(itrain))})
+    _report(ctx, ds, result, per_fold, len(truth), ms)
+
+
+def _report(ctx, ds, result, per_fold, n_test: int, ms: float) -> None:
+    """``confusion.png`` and the console line."""
+    cfg = ctx.cfg
+    confusion_png(np.array(result["confusion"]), ds.classes, ctx.outputs.path("confusion.png"),
+                  title=f"{ds.name} {cfg.mode.name} K={cfg.encoder.K}: accuracy {100 * result['accuracy']:.2f}%")
+    folds_txt = "" if len(per_fold) == 1 else " (" + ", ".join(f"{f['fold']}: {100 * f['accuracy']:.1f}%" for f in per_fold) + ")"
+    ctx.echo(f"{ds.name} [{cfg.dataset.protocol}, {cfg.mode.name}, {cfg.encoder.name} K={cfg.encoder.K}]: "
+             f"accuracy {100 * result['accuracy']:.2f}% on {n_test} test samples{folds_txt}; "
+             f"{ms:.1f} ms per activity")

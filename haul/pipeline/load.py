@@ -1,0 +1,20 @@
+"""Stage ``load``: read the configured dataset and record its summary.
+
+Inputs: ``cfg.dataset``.  Outputs: ``state.dataset``, ``state.records_key``;
+``metrics.dataset_summary`` (printed as a table).
+"""
+from __future__ import annotations
+
+from haul.pipeline.cache import records_digest
+from haul.pipeline.state import State
+from haul.tasks.summary import load_and_summarise
+
+REQUIRES = ()
+PROVIDES = ("dataset", "records_key")
+
+
+def run(ctx, state: State) -> None:
+    state.dataset = load_and_summarise(ctx)
+    state.records_key = records_digest(state.dataset.records)
+    ctx.metrics.setdefault("dataset", state.dataset.name)
+    ctx.metrics.setdefault("classes", state.dataset.classes)

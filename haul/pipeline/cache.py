@@ -158,7 +158,8 @@ def cached(ctx, stage: str, key: str, compute: Callable[[], Tuple[Arrays, Any]])
     with _locked(folder.parent / f"{key}.lock"):
         if (folder / "manifest.json").is_file():
             try:
-                out = _restore(ctx, folder)
+                with ctx.timer(f"{stage}_cached"):
+                    out = _restore(ctx, folder)
                 status[stage] = "hit"
                 log.info("cache: %s restored from %s", stage, folder)
                 return out

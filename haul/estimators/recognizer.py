@@ -1,0 +1,134 @@
+"""Action recognition as a scikit-learn classifier: skeleton sequences in, action labels out."""
+from __future__ import annotations
+
+from typing import Any, Dict, Mapping, Optional, Sequence
+
+import numpy as np
+from omegaconf import DictConfig, OmegaConf
+from sklearn.base import BaseEstimator, ClassifierMixin
+
+from haul.estimators._config import APP_GROUPS, as_records, group_config
+from haul.schema import EncoderBase, ModeConfig
+
+GROUPS = ("skeleton", "features", "aligner", "encoder", "classifier")
+
+
+class ActionRecognizer(ClassifierMixin, BaseEstimator):
+    """Skeleton sequences → shared skeleton → features → one GMM per feature → SVM → label.
+
+    The same pipeline as the app's ``labels`` stage, with the app's defaults (every keyword
+    default comes from :mod:`haul.schema`), usable in scikit-learn (``clone``,
+    ``cross_val_score``, ``GridSearchCV``).
+
+    Parameters
+    ----------
+    features, encoder, classifier : str
+        Registry names (``combined``/``limb_diff``; ``gmm`` or a plugin's; ``svm``).
+    mode : {"individual", "batch"}
+        ``batch`` groups the training instances of one subject (``groups``) and class.
+    K : int
+        Size of each per-feature model (GMM components).
+    groups_per_subject : int
+        Groups per (subject, class) cell in batch mode.
+    skeleton : str
+        Layout of array inputs (a registered skeleton model: ``kinect20``, ``mocap31``, ``shared``);
+        records carry their own.
+    options : dict of str to dict, optional
+        Further settings per config group, e.g. ``{"encoder": {"reg_covar": 1e-3},
+        "classifier": {"C": 100.0}, "skeleton": {"body_frame": "none"}}``.
+    random_state : int
+    dtype : {"float32", "float64"}
+        Working dtype of the encoder.
+    device : str
+        ``cpu`` or ``cuda``.
+
+    Attributes
+    ----------
+    classes_ : ndarray of str
+    recognizer_ : haul.recognition.Recognizer
+        The fitted pipeline (``predict_records``, ``payload``).
+    """
+
+    def __init__(self, *, features: str = APP_GROUPS["features"], encoder: str = APP_GROUPS["encoder"],
+                 classifier: str = APP_GROUPS["classifier"], mode: str = APP_GROUPS["mode"], K: int = EncoderBase.K,
+                 groups_per_subject: int = ModeConfig.groups_per_subject, skeleton: str = "kinect20",
+                 options: Optional[Mapping[str, Mapping[str, Any]]] = None, random_state: int = 0,
+                 dtype: str = "float32", device: str = "cpu") -> None:
+        self.features = features
+        self.encoder = encoder
+        self.classifier = classifier
+        self.mode = mode
+        self.K = K
+        self.groups_per_subject = groups_per_subject
+        self.skeleton = skeleton
+        self.options = options
+        self.random_state = random_state
+        self.dtype = dtype
+        self.device = device
+
+    def config(self) -> DictConfig:
+        """The config groups this estimator runs with (the app's ``cfg`` subset)."""
+        opts: Dict[str, Mapping] = dict(self.options or {})
+        unknown = sorted(set(opts) - set(GROUPS) - {"mode"})
+        if unknown:
+            raise ValueError(f"options: unknown config groups {unknown}; expected some of {', '.join(GROUPS)}, mode")
+        names = {"skeleton": APP_GROUPS["skeleton"], "features": self.features, "aligner": APP_GROUPS["aligner"],
+                 "encoder": self.encoder, "classifier": self.classifier}
+        cfg = {g: group_config(g, names[g], opts.get(g)) for g in GROUPS}
+        cfg["encoder"]["K"] = int(self.K)
+        cfg["mode"] = {"name": self.mode, "groups_per_subject": int(self.groups_per_subject), **dict(opts.get("mode", {}))}
+        cfg.update(seed=int(self.random_state), device=str(self.device))
+        return OmegaConf.create(cfg)
+
+    def _recognizer(self):
+        from haul.recognition import Recognizer
+        from haul.registry import get_registries
+
+        cfg = self.config()
+        cfg.encoder.dtype = str(self.dtype)
+        return Recognizer(cfg, get_registries())
+
+    def fit(self, X: Sequence, y: Sequence[str], groups: Optional[Sequence] = None) -> "ActionRecognizer":
+        """Fit on skeleton sequences.
+
+        Parameters
+        ----------
+        X : sequence of SkeletonRecord, or of ndarray each shape (T_i, J, 3)
+        y : sequence of str, length n
+        groups : sequence, length n, optional
+            Subject of each sequence: batch mode groups by it, and the classifier's grid search
+            (``options={"classifier": {"grid_search": True}}``) splits by it.
+
+        Returns
+        -------
+        self
+        """
+        y = [str(v) for v in y]
+        records = as_records(X, self.skeleton, groups, y)
+        if len(records) != len(y):
+            raise ValueError(f"X has {len(records)} sequences and y {len(y)} labels")
+        rec = self._recognizer()
+        xi = rec.preprocess(records)
+        samples = rec.samples(xi, y, [r.subject for r in records])
+        reps = rec.represent(samples, keep=True)
+        rec.fit(reps, [s.label for s in samples], [s.subject for s in samples])
+        self.recognizer_ = rec
+        self.classes_ = np.array(rec.classes_)
+        return self
+
+    def predict(self, X: Sequence) -> np.ndarray:
+        """Label of each sequence (each on its own, also in batch mode).
+
+        Parameters
+        ----------
+        X : sequence of SkeletonRecord, or of ndarray each shape (T_i, J, 3)
+
+        Returns
+        -------
+        ndarray of str, shape (n,)
+        """
+        if not hasattr(self, "recognizer_"):
+            from sklearn.exceptions import NotFittedError
+
+            raise NotFittedError("ActionRecognizer is not fitted yet: call fit() first")
+        return np.array(self.recognizer_.predict_records(as_records(X, self.skeleton)))

@@ -66,6 +66,20 @@ class ActionRecognizer(ClassifierMixin, BaseEstimator):
         self.dtype = dtype
         self.device = device
 
+    @classmethod
+    def from_config(cls, cfg: DictConfig, **params: Any) -> "ActionRecognizer":
+        """The estimator the app's config describes (``cfg`` holds the groups of :meth:`config`)."""
+        node = {g: OmegaConf.to_container(cfg[g], resolve=True) for g in (*GROUPS, "mode")}
+        options = {g: {k: v for k, v in node[g].items() if k != "name"} for g in GROUPS if g != "encoder"}
+        options["encoder"] = {k: v for k, v in node["encoder"].items() if k not in ("name", "K")}
+        options["mode"] = {k: v for k, v in node["mode"].items() if k not in ("name", "groups_per_subject")}
+        kw = dict(features=node["features"]["name"], encoder=node["encoder"]["name"],
+                  classifier=node["classifier"]["name"], mode=node["mode"]["name"], K=int(node["encoder"]["K"]),
+                  groups_per_subject=int(node["mode"].get("groups_per_subject", ModeConfig.groups_per_subject)),
+                  options=options, random_state=int(cfg.seed), device=str(cfg.device))
+        kw.update(params)
+        return cls(**kw)
+
     def config(self) -> DictConfig:
         """The config groups this estimator runs with (the app's ``cfg`` subset)."""
         opts: Dict[str, Mapping] = dict(self.options or {})
@@ -80,7 +94,8 @@ class ActionRecognizer(ClassifierMixin, BaseEstimator):
         cfg.update(seed=int(self.random_state), device=str(self.device))
         return OmegaConf.create(cfg)
 
-    def _recognizer(self):
+    def make_recognizer(self):
+        """An unfitted :class:`haul.recognition.Recognizer` (the app's label stage runs one) with these settings."""
         from haul.recognition import Recognizer
         from haul.registry import get_registries
 
@@ -107,7 +122,7 @@ class ActionRecognizer(ClassifierMixin, BaseEstimator):
         records = as_records(X, self.skeleton, groups, y)
         if len(records) != len(y):
             raise ValueError(f"X has {len(records)} sequences and y {len(y)} labels")
-        rec = self._recognizer()
+        rec = self.make_recognizer()
         xi = rec.preprocess(records)
         samples = rec.samples(xi, y, [r.subject for r in records])
         reps = rec.represent(samples, keep=True)

@@ -60,6 +60,16 @@ class TrajectoryLearner(BaseEstimator):
         self.dtype = dtype
         self.device = device
 
+    @classmethod
+    def from_config(cls, cfg, **params) -> "TrajectoryLearner":
+        """The estimator of the app's ``trajectory`` group (with ``aligner.length``, ``seed``, ``device``)."""
+        t = cfg.trajectory
+        kw = dict(K=int(t.K), length=int(cfg.aligner.length), covariance=str(t.covariance),
+                  reg_covar=float(t.reg_covar), tol=float(t.tol), max_iter=int(t.max_iter), init=str(t.init),
+                  random_state=int(cfg.seed), device=str(cfg.device))
+        kw.update(params)
+        return cls(**kw)
+
     def _preprocess(self, demos: Sequence):
         """Normalised shared-skeleton positions and ξ of each demo."""
         from omegaconf import OmegaConf
@@ -73,7 +83,14 @@ class TrajectoryLearner(BaseEstimator):
         ext = LimbDifference(device=self.device)
         return pos, features_of(ext, pos), [list(p) for p in ext.pairs]
 
-    def _new_learner(self, pairs):
+    def per_class_learner(self, pairs=None):
+        """An unfitted :class:`haul.imitation.TrajectoryLearner` (all classes) with these settings.
+
+        Parameters
+        ----------
+        pairs : list of [str, str, str], optional
+            The ξ feature pairs; default the paper's.
+        """
         from haul.imitation import TrajectoryLearner as PerClass
 
         dtype = getattr(torch, str(self.dtype).replace("torch.", ""))
@@ -93,7 +110,7 @@ class TrajectoryLearner(BaseEstimator):
         self
         """
         pos, xi, pairs = self._preprocess(demos)
-        self.learner_ = self._new_learner(pairs).learn({_LABEL: xi}, {_LABEL: pos})
+        self.learner_ = self.per_class_learner(pairs).learn({_LABEL: xi}, {_LABEL: pos})
         self._frames = sum(p.shape[0] for p in pos)
         self.n_demos_ = len(pos)
         return self

@@ -18,6 +18,7 @@ from typing import Dict, List
 
 import numpy as np
 
+from haul.estimators.trajectory import TrajectoryLearner as TrajectoryEstimator
 from haul.features.limb_diff import LimbDifference
 from haul.imitation import TrajectoryLearner
 from haul.pipeline.cache import cached, config_part, digest
@@ -78,14 +79,11 @@ def _compute(ctx, state: State):
 
 def _learner(ctx, xi_by, pos_by, pairs) -> TrajectoryLearner:
     """Learn per-class models from every instance (or load them: ``task=imitate model=...``)."""
-    cfg, tcfg = ctx.cfg, ctx.cfg.trajectory
+    cfg = ctx.cfg
     if _loads_model(cfg):
         with ctx.timer("trajectory_load"):
             return TrajectoryLearner.load(Path(cfg.model))
-    learner = TrajectoryLearner(int(tcfg.K), length=int(cfg.aligner.length), pairs=pairs,
-                                covariance=tcfg.covariance, reg_covar=float(tcfg.reg_covar), tol=float(tcfg.tol),
-                                max_iter=int(tcfg.max_iter), init=str(tcfg.init), random_state=int(cfg.seed),
-                                device=cfg.device)
+    learner = TrajectoryEstimator.from_config(cfg).per_class_learner(pairs)
     with ctx.timer("trajectory_learn"):
         learner.learn(xi_by, pos_by)
     learner.save(ctx.outputs.path("trajectories.pt"))

@@ -1,0 +1,123 @@
+"""haul as a library: the estimators follow scikit-learn's conventions and default to the app's config."""
+import inspect
+
+import numpy as np
+import pytest
+import torch
+
+import haul
+from haul.data.synthetic import generate
+
+ACTS = ["squat", "wave_right", "sit_down"]
+
+
+@pytest.fixture(scope="module")
+def app_cfg():
+    from hydra import compose, initialize_config_module
+
+    from haul.schema import register_configs
+
+    register_configs()
+    with initialize_config_module(config_module="haul.config", version_base=None):
+        return compose(config_name="config", overrides=["+dataset=synthetic"])
+
+
+@pytest.fixture(scope="module")
+def data():
+    torch.set_num_threads(1)
+    recs = [generate(a, s, t) for a in ACTS for s in (1, 2, 3) for t in (1, 2)]
+    return [r.positions for r in recs], np.array([r.label for r in recs]), np.array([r.subject for r in recs])
+
+
+def _defaults(cls):
+    return {k: p.default for k, p in inspect.signature(cls.__init__).parameters.items()
+            if p.default is not inspect.Parameter.empty}
+
+
+def _plain(node):
+    from omegaconf import OmegaConf
+
+    return OmegaConf.to_container(node, resolve=True)
+
+
+def test_component_defaults_equal_the_app_config(app_cfg):
+    from haul.classifiers.svm import SVMClassifier
+    from haul.encoders.gmm import GMMEncoder
+
+    for cls, node in ((GMMEncoder, app_cfg.encoder), (SVMClassifier, app_cfg.classifier)):
+        d = _defaults(cls)
+        for k, v in _plain(node).items():
+            if k != "name":
+                got = list(d[k]) if isinstance(d[k], tuple) else d[k]
+                assert got == v, f"{cls.__name__}({k}={d[k]!r}) but the app's {node.name}.{k} is {v!r}"
+
+
+def test_estimator_defaults_equal_the_app_config(app_cfg):
+    from haul.imitation import TrajectoryLearner as PerClass
+
+    rec = haul.ActionRecognizer()
+    cfg = rec.config()
+    for g in ("skeleton", "features", "aligner", "encoder", "classifier", "mode"):
+        app = _plain(app_cfg[g])
+        assert _plain(cfg[g]) == {**app, **({} if g != "mode" else {"groups_per_subject": 2})}, g
+    assert _plain(haul.ActionRecognizer.from_config(app_cfg).config()) == _plain(cfg)
+    t, d = app_cfg.trajectory, _defaults(haul.TrajectoryLearner)
+    assert {k: d[k] for k in ("K", "covariance", "reg_covar", "tol", "max_iter", "init")} == \
+        {k: t[k] for k in ("K", "covariance", "reg_covar", "tol", "max_iter", "init")}
+    assert d["length"] == app_cfg.aligner.length and d["random_state"] == app_cfg.seed
+    assert haul.TrajectoryLearner.from_config(app_cfg).get_params() == haul.TrajectoryLearner().get_params()
+    per_class = PerClass()
+    assert (per_class.K, per_class.length, per_class.gmm_options["reg_covar"]) == (t.K, app_cfg.aligner.length, t.reg_covar)
+    assert haul.RobotRetargeter().robot == app_cfg.robot.name
+
+
+def test_svm_rejects_unknown_keys():
+    from haul.classifiers.svm import SVMClassifier
+
+    with pytest.raises(TypeError, match="unknown options"):
+        SVMClassifier(C=1.0, bogus=2)
+    assert SVMClassifier(name="svm").C == 1000.0
+
+
+def test_sklearn_conventions():
+    from sklearn.base import clone
+
+    rec = haul.ActionRecognizer(K=3, options={"classifier": {"C": 10.0}})
+    c = clone(rec)
+    assert c.get_params() == rec.get_params() and c is not rec
+    assert c.set_params(K=4, mode="batch") is c and c.K == 4 and c.config().mode.name == "batch"
+    with pytest.raises(ValueError, match="unknown config groups"):
+        haul.ActionRecognizer(options={"encodr": {}}).config()
+    assert clone(haul.TrajectoryLearner(K=3)).K == 3
+    assert clone(haul.RobotRetargeter(options={"ik": {"iterations": 5}})).options == {"ik": {"iterations": 5}}
+
+
+def test_recognizer_in_cross_val_score_grouped_by_subject(data):
+    from sklearn.model_selection import GroupKFold, cross_val_score
+
+    X, y, subjects = data
+    rec = haul.ActionRecognizer(features="limb_diff", K=3)
+    scores = cross_val_score(rec, X, y, groups=subjects, cv=GroupKFold(n_splits=3))
+    assert scores.shape == (3,) and scores.mean() >= 0.8, scores
+    fitted = rec.fit(X, y, groups=subjects)
+    assert fitted is rec and list(rec.classes_) == sorted(ACTS)
+    assert rec.score(X[:6], y[:6]) == 1.0
+
+
+def test_trajectory_learner_and_retargeter(data):
+    X, y, _ = data
+    squats = [x for x, a in zip(X, y) if a == "squat"]
+    m = haul.TrajectoryLearner(K=3, length=50).fit(squats[:4])
+    assert m.partial_fit(squats[4]) is m and m.n_demos_ == 5
+    g = m.generate()
+    assert g["joints"].shape == (50, 16, 3) and np.isfinite(g["joints"]).all()
+    assert np.isfinite(m.score(squats[5:]))
+    # partial_fit from scratch works demo by demo
+    s = haul.TrajectoryLearner(K=2, length=30)
+    for x in squats[:3]:
+        s.partial_fit(x)
+    assert s.n_demos_ == 3 and s.generate()["joints"].shape == (30, 16, 3)
+    r = haul.RobotRetargeter()
+    q = r.retarget(g["joints"])
+    assert q.shape == (50, len(r.joint_names_)) and np.isfinite(q).all()
+    assert r.report_["error_after_mean"] < 0.05

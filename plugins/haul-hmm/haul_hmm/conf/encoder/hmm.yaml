@@ -2,7 +2,7 @@
 # (haul-hmm plugin).  Plain YAML: the keys are checked by HMMEncoder itself.
 # K, reg_covar and the representation were chosen by leave-one-subject-out cross-validation
 # on MSR Action3D's training subjects (1, 3, 5, 7, 9), as the gmm option's reg_covar.
-# Note: the main job's trajectory stage reads encoder.K, reg_covar and tol for its own GMMs.
+# The main job's trajectory stage has its own keys (trajectory.K, reg_covar, tol); it does not read these.
 name: hmm
 K: 5                       # hidden states per HMM
 topology: left_to_right    # left_to_right | ergodic

@@ -1,0 +1,83 @@
+"""The stage pipeline: stated inputs/outputs, and the stage cache (hits restore what a stage wrote)."""
+import json
+from types import SimpleNamespace
+
+import numpy as np
+import pytest
+from omegaconf import OmegaConf
+
+from haul.io import RunOutputs
+from haul.pipeline import TASKS, run_stages, stage_name
+from haul.pipeline.cache import cached, digest, load_arrays, pack_sequences, unpack_sequences
+from haul.tasks.context import RunContext
+from haul.timing import StageTimer
+
+
+def make_ctx(tmp_path, name, **cfg):
+    run = tmp_path / name
+    return RunContext(cfg=OmegaConf.create({"cache": True, "cache_dir": str(tmp_path / "cache"), **cfg}),
+                      registries=None, run_dir=run, outputs=RunOutputs(run), progress=False, timer=StageTimer())
+
+
+def test_every_task_lists_stages_whose_inputs_come_earlier():
+    for task, stages in TASKS.items():
+        provided = set()
+        for st in stages:
+            assert set(st.REQUIRES) <= provided, (task, stage_name(st))
+            provided |= set(st.PROVIDES)
+            assert "Inputs" in st.__doc__ and "Outputs" in st.__doc__, stage_name(st)
+    assert [stage_name(s) for s in TASKS["run"]] == ["load", "preprocess", "labels", "trajectories", "robot"]
+
+
+def test_orchestrator_refuses_a_missing_input_and_says_what_is_wanted():
+    seen = []
+    a = SimpleNamespace(__name__="x.a", REQUIRES=(), PROVIDES=("p",), run=lambda ctx, s: seen.append(set(s.wanted)))
+    b = SimpleNamespace(__name__="x.b", REQUIRES=("p",), PROVIDES=(), run=lambda ctx, s: seen.append(set(s.wanted)))
+    run_stages(None, (a, b))
+    assert seen == [{"p"}, set()]
+    with pytest.raises(ValueError, match="stage 'b' requires"):
+        run_stages(None, (b, a))
+
+
+def test_cache_hit_restores_files_metrics_lines_and_arrays(tmp_path, capsys):
+    calls = []
+
+    def stage(ctx):
+        def compute():
+            calls.append(1)
+            ctx.outputs.write_json("out/a.json", {"v": 1})
+            ctx.metrics["stage"] = {"value": 2.5}
+            ctx.echo("stage done")
+            return {"x": np.arange(6.0).reshape(2, 3)}, {"names": ["a"]}
+        return cached(ctx, "demo", digest("demo", 1), compute)
+
+    first, second = make_ctx(tmp_path, "r1"), make_ctx(tmp_path, "r2")
+    a1, m1 = stage(first)
+    a2, m2 = stage(second)
+    assert calls == [1] and first.metrics["cache"] == {"demo": "miss"} and second.metrics["cache"] == {"demo": "hit"}
+    np.testing.assert_array_equal(a1["x"], a2["x"])
+    assert m1 == m2 == {"names": ["a"]} and second.metrics["stage"] == {"value": 2.5}
+    second.outputs.commit()
+    assert json.loads((tmp_path / "r2" / "out" / "a.json").read_text()) == {"v": 1}
+    assert capsys.readouterr().out.count("stage done") == 2
+    assert "echo" not in second.__dict__  # the context's echo is its method again
+    # a damaged entry is recomputed, cache=false computes every time
+    entry = next((tmp_path / "cache" / "demo").iterdir())
+    (entry / "arrays.npz").write_bytes(b"not an npz")
+    stage(make_ctx(tmp_path, "r3"))
+    off = make_ctx(tmp_path, "r4", cache=False)
+    stage(off)
+    assert calls == [1, 1, 1] and off.metrics["cache"] == {"demo": "off"}
+
+
+def test_cached_arrays_are_plain_npz(tmp_path):
+    seqs = [np.ones((3, 2), np.float32), np.zeros((5, 2), np.float32)]
+    packed = pack_sequences("s", seqs)
+    np.savez(tmp_path / "a.npz", **packed)
+    back = unpack_sequences("s", load_arrays(tmp_path / "a.npz"))  # allow_pickle=False
+    assert [b.shape for b in back] == [(3, 2), (5, 2)]
+    with pytest.raises(TypeError, match="Python objects"):
+        from haul.pipeline.cache import save_arrays
+
+        save_arrays(tmp_path / "b.npz", {"o": np.array([{"a": 1}], dtype=object)})
+    assert digest("a", {"k": 1}) != digest("a", {"k": 2}) and digest("a", {"k": 1}) == digest("a", {"k": 1})

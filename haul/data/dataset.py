@@ -115,7 +115,3 @@ def split(ds: Dataset, dcfg: DictConfig) -> Tuple[Dataset, Dataset]:
         )
     return tr, te
 
-
-def loso_folds(ds: Dataset) -> List[Tuple[str, Dataset, Dataset]]:
-    """Leave-one-subject-out folds: (held-out subject, train, test) for every subject."""
-    return [(s, ds.subset(subjects=[x for x in ds.subjects if x != s]), ds.subset(subjects=[s])) for s in ds.subjects]

@@ -17,18 +17,22 @@ stage              does                                                     cach
 ``trajectories``   per-class incremental GMMs, GMR, joints, pictures        records + config
 ``robot``          IK, export, playback, robot GIFs                         trajectories + config
 =================  ======================================================  ====================
+
+``task=imitate`` runs load → preprocess (positions only) → trajectories → robot, and
+``task=classify`` runs model (``model.pt``) → inputs (``input=...``) → predict.
 """
 from __future__ import annotations
 
 from typing import Dict, Optional, Sequence, Tuple
 
-from haul.pipeline import labels, load, preprocess, robot, trajectories
+from haul.pipeline import inputs, labels, load, model, predict, preprocess, robot, trajectories
 from haul.pipeline.state import State
 
 #: Stages of each task that is a pipeline.
 TASKS: Dict[str, Tuple] = {
     "run": (load, preprocess, labels, trajectories, robot),
     "imitate": (load, preprocess, trajectories, robot),
+    "classify": (model, inputs, predict),
 }
 
 

@@ -1,0 +1,22 @@
+"""Stage ``model``: the fitted recognizer of a run folder's ``model.pt`` (``task=classify``).
+
+Inputs: ``cfg.model``.  Outputs: ``state.recognizer``.
+"""
+from __future__ import annotations
+
+from pathlib import Path
+
+from haul.errors import ConfigError
+from haul.model_io import load_model
+from haul.pipeline.state import State
+from haul.recognition import Recognizer
+
+REQUIRES = ()
+PROVIDES = ("recognizer",)
+
+
+def run(ctx, state: State) -> None:
+    if not ctx.cfg.model:
+        raise ConfigError("model", "task=classify needs model=PATH (a model.pt from a run folder)")
+    with ctx.timer("load_model"):
+        state.recognizer = Recognizer.from_payload(load_model(Path(ctx.cfg.model)), ctx.registries)

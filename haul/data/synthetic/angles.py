@@ -129,20 +129,30 @@ def joint_angles(
         Degrees (``flight`` in metres, ``plant_*`` and ``flat_*`` in 0..1), in the order of
         :data:`DOFS`.
     """
+    t, knots = _knot_times(act, body, rng, fps)
+    keys, amp = _key_poses(act, body, rng, style, variability)
+    angles = _interpolate(keys, knots, t)
+    _add_oscillations(angles, act, knots, t, rng, amp)
+    _add_sway_and_limits(angles, t, rng)
+    return t, angles
+
+
+def _knot_times(act: Activity, body: Body, rng: np.random.Generator, fps: float) -> Tuple[np.ndarray, np.ndarray]:
+    """Frame times (s) and the key poses' times: hold, transitions (jittered), hold."""
     duration = float(np.clip(act.duration * body.speed * rng.uniform(0.85, 1.18), 1.5, 3.0))
     T = int(round(duration * fps)) + 1
     t = np.arange(T) / fps
     duration = t[-1]
-
-    # knot times: hold, transitions (jittered), hold
     w = np.array([k[0] for k in act.keys], dtype=float)
     w = w * rng.uniform(0.8, 1.25, len(w))
     w[0] *= rng.uniform(0.3, 1.5)  # the hold before the motion starts
     lead_out = rng.uniform(0.03, 0.12) * max(w[1:].sum(), 1e-9)
     knots = np.cumsum(w)
-    knots = knots / (knots[-1] + lead_out) * duration
+    return t, knots / (knots[-1] + lead_out) * duration
 
-    # key poses = base + subject style + instance posture + amplitude * delta
+
+def _key_poses(act: Activity, body: Body, rng: np.random.Generator, style, variability: float):
+    """Key poses = base + subject style + instance posture + amplitude * delta; and the amplitude."""
     amp = body.amp * rng.uniform(1.0 - act.amp, 1.0 + act.amp)
     dof_amp = amp * (1.0 + variability * rng.normal(0.0, 0.04, len(DOFS)))
     dof_amp[~_ANGLE_MASK] = 1.0
@@ -162,17 +172,21 @@ def joint_angles(
         gain = style[1]
     _symmetrise(offset)
     keys = np.stack([base + gain * dof_amp * _pose_vector(p) + (offset if p else 0.0) for _, p in act.keys])
+    return keys, amp
 
-    # minimum-jerk interpolation between consecutive key poses
+
+def _interpolate(keys: np.ndarray, knots: np.ndarray, t: np.ndarray) -> np.ndarray:
+    """Minimum-jerk interpolation between consecutive key poses: shape (T, len(DOFS))."""
     if len(knots) > 1:
         seg = np.clip(np.searchsorted(knots, t, side="right") - 1, 0, len(knots) - 2)
         tau = (t - knots[seg]) / np.maximum(knots[seg + 1] - knots[seg], 1e-9)
         s = _minjerk(tau)[:, None]
-        angles = keys[seg] + s * (keys[seg + 1] - keys[seg])
-    else:
-        angles = np.repeat(keys[:1], T, axis=0)
+        return keys[seg] + s * (keys[seg + 1] - keys[seg])
+    return np.repeat(keys[:1], len(t), axis=0)
 
-    # periodic parts; oscillations of one activity that share a cycle range share the draw
+
+def _add_oscillations(angles: np.ndarray, act: Activity, knots, t, rng: np.random.Generator, amp: float) -> None:
+    """Periodic parts, in place; oscillations of one activity that share a cycle range share the draw."""
     cycles_drawn: Dict[Tuple[int, int], int] = {}
     freq_factor = rng.uniform(0.9, 1.1)
     for osc in act.osc:
@@ -194,7 +208,9 @@ def joint_angles(
         for d, a in osc.dofs.items():
             angles[:, _DOF[d]] += a * (amp if _ANGLE_MASK[_DOF[d]] or d == "flight" else 1.0) * wave
 
-    # postural sway: slow sums of sinusoids of about a degree
+
+def _add_sway_and_limits(angles: np.ndarray, t: np.ndarray, rng: np.random.Generator) -> None:
+    """Postural sway (slow sums of sinusoids of about a degree), then the joint limits, in place."""
     for d in _SWAY_DOFS:
         for _ in range(2):
             angles[:, _DOF[d]] += rng.normal(0.0, 1.0) * np.sin(
@@ -205,4 +221,3 @@ def joint_angles(
             angles[:, _DOF[d]] = np.clip(angles[:, _DOF[d]], 0.0, 1.0)
     for d, (lo, hi) in _LIMITS.items():
         angles[:, _DOF[d]] = _soft_clip(angles[:, _DOF[d]], lo, hi)
-    return t, angles

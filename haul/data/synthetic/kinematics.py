@@ -79,17 +79,31 @@ def forward_kinematics(body: Body, angles: np.ndarray, anchor: Optional[str] = "
         side ``s`` in ``l, r``: ``hip_s, knee_s, ankle_s, heel_s, ball_s, toe_s, shoulder_s,
         elbow_s, wrist_s, handbase_s, hand_s, fingers_s, thumb_s``.
     """
-    L = body.lengths
     T = angles.shape[0]
     a = np.deg2rad(angles)
     A = lambda name: a[:, _DOF[name]]  # noqa: E731
-    up = np.array([0.0, 0.0, 1.0])
-    down = -up
     J: Dict[str, np.ndarray] = {}
     feet: Dict[str, Dict[str, np.ndarray]] = {}  # foot points relative to the ankle
     bend: Dict[str, np.ndarray] = {}
+    R_p, R_t = _trunk(J, body.lengths, A, T)
+    for s in _SIDES:
+        _arm(J, body.lengths, A, s, R_t)
+        feet[s], bend[s] = _leg(J, body, A, angles, s, R_p)
+    J, lowest, offset = _place_on_floor(J, feet, angles, anchor)
+    for s in _SIDES:
+        _plant(J, body.lengths, angles, s, feet[s], bend[s], lowest[s][0] + offset[0, 2])
+    return J
 
-    # trunk: pelvis -> (lower back, upper back: rigid with the pelvis) -> bend at the upper back
+
+_UP = np.array([0.0, 0.0, 1.0])
+
+
+def _trunk(J: Dict[str, np.ndarray], L, A, T: int):
+    """Pelvis -> (lower back, upper back: rigid with the pelvis) -> bend at the upper back -> neck, head.
+
+    Fills ``J`` in place; returns the pelvis and thorax rotations, shape (T, 3, 3) each.
+    """
+    up = _UP
     R_p = _rz(A("pelvis_yaw")) @ _ry(A("pelvis_pitch")) @ _rx(-A("pelvis_roll"))
     J["root"] = np.zeros((T, 3))
     J["lowerback"] = _apply(R_p, L["lowerback"] * up)
@@ -102,44 +116,56 @@ def forward_kinematics(body: Body, angles: np.ndarray, anchor: Optional[str] = "
     J["upperneck"] = J["lowerneck"] + _apply(R_n, L["upperneck"] * up)
     J["headc"] = J["upperneck"] + _apply(R_n, L["head"] * up)
     J["headtop"] = J["upperneck"] + _apply(R_n, 2.0 * L["head"] * up)
+    return R_p, R_t
 
-    for s in _SIDES:
-        sg = _SIGN[s]
-        # clavicle: elevation about the forward axis
-        R_c = R_t @ _rx(sg * A(f"clav_{s}"))
-        J[f"shoulder_{s}"] = J["thorax"] + _apply(R_c, [-L["clav_back"], sg * L["clav_w"], -L["clav_drop"]])
-        R_ua = R_t @ _ry(-A(f"sh_flex_{s}")) @ _rx(sg * A(f"sh_abd_{s}")) @ _rz(-sg * A(f"sh_rot_{s}"))
-        J[f"elbow_{s}"] = J[f"shoulder_{s}"] + _apply(R_ua, L["upper_arm"] * down)
-        R_fa = R_ua @ _ry(-A(f"elbow_{s}"))
-        J[f"wrist_{s}"] = J[f"elbow_{s}"] + _apply(R_fa, L["forearm"] * down)
-        R_h = R_fa @ _ry(-A(f"wrist_{s}"))
-        J[f"handbase_{s}"] = J[f"wrist_{s}"] + _apply(R_h, L["wrist"] * down)
-        J[f"hand_{s}"] = J[f"handbase_{s}"] + _apply(R_h, L["hand"] * down)
-        J[f"fingers_{s}"] = J[f"hand_{s}"] + _apply(R_h, L["fingers"] * np.array([0.2, 0.0, -0.98]))
-        J[f"thumb_{s}"] = J[f"handbase_{s}"] + _apply(R_h, L["thumb"] * np.array([0.6, -0.1 * sg, -0.79]))
 
-        # leg: thigh orientation relative to the upright body, hip joint on the pelvis
-        J[f"hip_{s}"] = _apply(R_p, [0.0, sg * L["hip_w"], -L["hip_drop"]])
-        R_th = _ry(-A(f"hip_flex_{s}")) @ _rx(sg * A(f"hip_abd_{s}")) @ _rz(sg * A(f"hip_rot_{s}"))
-        J[f"knee_{s}"] = J[f"hip_{s}"] + _apply(R_th, L["thigh"] * down)
-        R_sh = R_th @ _ry(A(f"knee_{s}"))
-        J[f"ankle_{s}"] = J[f"knee_{s}"] + _apply(R_sh, L["shin"] * down)
-        bend[s] = _apply(R_th, [1.0, 0.0, 0.0])  # the way the knee bends
-        # a flat foot is level with its initial heading; a free one follows the shin and the
-        # ankle angle; in between, the rotations are interpolated
-        level = np.arctan2(R_sh[0, 2, 0], R_sh[0, 2, 2])  # plantar flexion making the foot level
-        fwd = R_sh[0] @ _ry(np.array(level)) @ np.array([1.0, 0.0, 0.0])
-        R_level = _rz(np.array(np.arctan2(fwd[1], fwd[0])))
-        R_free = R_sh @ _ry(A(f"ankle_{s}"))
-        w = angles[:, _DOF[f"flat_{s}"]]
-        R_f = R_free @ _rot_exp(w[:, None] * _rot_log(np.swapaxes(R_free, 1, 2) @ R_level))
-        feet[s] = {
-            "heel": _apply(R_f, [-L["heel"], 0.0, -L["ankle_h"]]),
-            "ball": _apply(R_f, [L["ball"], 0.0, -L["ankle_h"]]),
-        }
-        feet[s]["toe"] = feet[s]["ball"] + _apply(R_f, [L["toes"], 0.0, 0.006 * body.height])
+def _arm(J: Dict[str, np.ndarray], L, A, s: str, R_t: np.ndarray) -> None:
+    """Clavicle (elevation about the forward axis), shoulder, elbow, wrist, hand of side ``s``, in place."""
+    sg, down = _SIGN[s], -_UP
+    R_c = R_t @ _rx(sg * A(f"clav_{s}"))
+    J[f"shoulder_{s}"] = J["thorax"] + _apply(R_c, [-L["clav_back"], sg * L["clav_w"], -L["clav_drop"]])
+    R_ua = R_t @ _ry(-A(f"sh_flex_{s}")) @ _rx(sg * A(f"sh_abd_{s}")) @ _rz(-sg * A(f"sh_rot_{s}"))
+    J[f"elbow_{s}"] = J[f"shoulder_{s}"] + _apply(R_ua, L["upper_arm"] * down)
+    R_fa = R_ua @ _ry(-A(f"elbow_{s}"))
+    J[f"wrist_{s}"] = J[f"elbow_{s}"] + _apply(R_fa, L["forearm"] * down)
+    R_h = R_fa @ _ry(-A(f"wrist_{s}"))
+    J[f"handbase_{s}"] = J[f"wrist_{s}"] + _apply(R_h, L["wrist"] * down)
+    J[f"hand_{s}"] = J[f"handbase_{s}"] + _apply(R_h, L["hand"] * down)
+    J[f"fingers_{s}"] = J[f"hand_{s}"] + _apply(R_h, L["fingers"] * np.array([0.2, 0.0, -0.98]))
+    J[f"thumb_{s}"] = J[f"handbase_{s}"] + _apply(R_h, L["thumb"] * np.array([0.6, -0.1 * sg, -0.79]))
 
-    # place the pelvis: lowest foot point on the floor, anchor foot fixed horizontally
+
+def _leg(J: Dict[str, np.ndarray], body: Body, A, angles: np.ndarray, s: str, R_p: np.ndarray):
+    """Hip, knee, ankle of side ``s`` (in place); returns its foot points relative to the ankle and
+    the way the knee bends, shape (T, 3)."""
+    L, sg, down = body.lengths, _SIGN[s], -_UP
+    # thigh orientation relative to the upright body, hip joint on the pelvis
+    J[f"hip_{s}"] = _apply(R_p, [0.0, sg * L["hip_w"], -L["hip_drop"]])
+    R_th = _ry(-A(f"hip_flex_{s}")) @ _rx(sg * A(f"hip_abd_{s}")) @ _rz(sg * A(f"hip_rot_{s}"))
+    J[f"knee_{s}"] = J[f"hip_{s}"] + _apply(R_th, L["thigh"] * down)
+    R_sh = R_th @ _ry(A(f"knee_{s}"))
+    J[f"ankle_{s}"] = J[f"knee_{s}"] + _apply(R_sh, L["shin"] * down)
+    bend = _apply(R_th, [1.0, 0.0, 0.0])
+    # a flat foot is level with its initial heading; a free one follows the shin and the
+    # ankle angle; in between, the rotations are interpolated
+    level = np.arctan2(R_sh[0, 2, 0], R_sh[0, 2, 2])  # plantar flexion making the foot level
+    fwd = R_sh[0] @ _ry(np.array(level)) @ np.array([1.0, 0.0, 0.0])
+    R_level = _rz(np.array(np.arctan2(fwd[1], fwd[0])))
+    R_free = R_sh @ _ry(A(f"ankle_{s}"))
+    w = angles[:, _DOF[f"flat_{s}"]]
+    R_f = R_free @ _rot_exp(w[:, None] * _rot_log(np.swapaxes(R_free, 1, 2) @ R_level))
+    foot = {"heel": _apply(R_f, [-L["heel"], 0.0, -L["ankle_h"]]), "ball": _apply(R_f, [L["ball"], 0.0, -L["ankle_h"]])}
+    foot["toe"] = foot["ball"] + _apply(R_f, [L["toes"], 0.0, 0.006 * body.height])
+    return foot, bend
+
+
+def _place_on_floor(J: Dict[str, np.ndarray], feet, angles: np.ndarray, anchor: Optional[str]):
+    """Move the body so that its lowest foot point is on the floor and the anchor foot keeps its place.
+
+    Returns the moved joints, the lowest foot point per side before the move, shape (T,), and
+    the offset, shape (T, 3).
+    """
+    T = angles.shape[0]
     lowest = {s: np.min([J[f"ankle_{s}"][:, 2] + p[:, 2] for p in feet[s].values()], axis=0) for s in _SIDES}
     offset = np.zeros((T, 3))
     offset[:, 2] = -np.minimum(lowest["l"], lowest["r"]) + angles[:, _DOF["flight"]]
@@ -147,21 +173,22 @@ def forward_kinematics(body: Body, angles: np.ndarray, anchor: Optional[str] = "
         sides = _SIDES if anchor == "both" else (anchor,)
         foot = np.mean([J[f"ankle_{s}"][:, :2] for s in sides], axis=0)
         offset[:, :2] = foot[:1] - foot
-    J = {k: v + offset for k, v in J.items()}
+    return {k: v + offset for k, v in J.items()}, lowest, offset
 
-    # planted legs: two-link inverse kinematics that keeps the ankle where it stood at the start
-    for s in _SIDES:
-        w = angles[:, _DOF[f"plant_{s}"]][:, None]
-        hip, knee, ankle = J[f"hip_{s}"], J[f"knee_{s}"], J[f"ankle_{s}"]
-        if w.max() > 0:
-            fixed = ankle[0].copy()
-            fixed[2] -= lowest[s][0] + offset[0, 2]  # this foot's lowest point on the floor
-            target = w * fixed + (1.0 - w) * ankle
-            knee, ankle = _two_link(hip, target, knee - hip + 1e-3 * bend[s], L["thigh"], L["shin"])
-            J[f"knee_{s}"], J[f"ankle_{s}"] = knee, ankle
-        for p, off in feet[s].items():
-            J[f"{p}_{s}"] = ankle + off
-    return J
+
+def _plant(J: Dict[str, np.ndarray], L, angles: np.ndarray, s: str, foot, bend: np.ndarray, drop: float) -> None:
+    """Planted leg of side ``s``: two-link inverse kinematics keeping the ankle where it stood at
+    the start (its lowest point ``drop`` above the floor then); foot points follow the ankle, in place."""
+    w = angles[:, _DOF[f"plant_{s}"]][:, None]
+    hip, knee, ankle = J[f"hip_{s}"], J[f"knee_{s}"], J[f"ankle_{s}"]
+    if w.max() > 0:
+        fixed = ankle[0].copy()
+        fixed[2] -= drop  # this foot's lowest point on the floor
+        target = w * fixed + (1.0 - w) * ankle
+        knee, ankle = _two_link(hip, target, knee - hip + 1e-3 * bend, L["thigh"], L["shin"])
+        J[f"knee_{s}"], J[f"ankle_{s}"] = knee, ankle
+    for p, off in foot.items():
+        J[f"{p}_{s}"] = ankle + off
 
 
 def _two_link(hip: np.ndarray, target: np.ndarray, pole: np.ndarray, l1: float, l2: float):

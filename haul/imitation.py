@@ -17,6 +17,7 @@ import torch
 
 from haul.errors import ConfigError, HaulError
 from haul.io import atomic_write_bytes
+from haul.schema import AlignerConfig, TrajectoryConfig
 from haul.trajectory.incremental import IncrementalGMM, align_demos
 from haul.trajectory.reconstruct import mean_anchor_trajectory, mean_bone_lengths, reconstruct
 
@@ -41,9 +42,10 @@ class TrajectoryLearner:
         Passed to :class:`haul.trajectory.incremental.IncrementalGMM`.
     """
 
-    def __init__(self, K: int = 10, *, length: int = 200, pairs=None, covariance: str = "paper",
-                 reg_covar: float = 1e-4, tol: float = 1e-3, max_iter: int = 100, init: str = "kmeans++",
-                 random_state: int = 0, dtype=torch.float32, device="cpu") -> None:
+    def __init__(self, K: int = TrajectoryConfig.K, *, length: int = AlignerConfig.length, pairs=None,
+                 covariance: str = TrajectoryConfig.covariance, reg_covar: float = TrajectoryConfig.reg_covar,
+                 tol: float = TrajectoryConfig.tol, max_iter: int = TrajectoryConfig.max_iter,
+                 init: str = TrajectoryConfig.init, random_state: int = 0, dtype=torch.float32, device="cpu") -> None:
         self.K, self.length, self.pairs, self.covariance = int(K), int(length), pairs, covariance
         self.gmm_options = dict(reg_covar=reg_covar, tol=tol, max_iter=max_iter, init=init,
                                 random_state=random_state, dtype=dtype, device=device)

@@ -22,7 +22,7 @@ from haul.trajectory.incremental import IncrementalGMM, align_demos
 from haul.trajectory.reconstruct import mean_anchor_trajectory, mean_bone_lengths, reconstruct
 
 TRAJECTORY_FORMAT = "haul-trajectories"
-TRAJECTORY_VERSION = 1
+TRAJECTORY_VERSION = 2  # 2: plain tensors only, read with torch.load(weights_only=True)
 
 
 class TrajectoryLearner:
@@ -116,7 +116,9 @@ class TrajectoryLearner:
                 "config": {"K": self.K, "length": self.length, "pairs": self.pairs, "covariance": self.covariance,
                            **{k: v for k, v in self.gmm_options.items() if k not in ("dtype", "device")}},
                 "models": {c: m.state_dict() for c, m in self.models.items()},
-                "anchors": self.anchors, "bone_lengths": self.bone_lengths, "n_demos": self.n_demos}
+                "anchors": {c: torch.from_numpy(np.asarray(a)) for c, a in self.anchors.items()},
+                "bone_lengths": None if self.bone_lengths is None else torch.from_numpy(np.asarray(self.bone_lengths)),
+                "n_demos": self.n_demos}
 
     def save(self, path: Path) -> Path:
         buf = io.BytesIO()
@@ -128,18 +130,22 @@ class TrajectoryLearner:
         path = Path(path)
         if not path.is_file():
             raise ConfigError("model", f"{path} does not exist; expected trajectories.pt from a haul run folder")
-        try:
-            s = torch.load(path, map_location="cpu", weights_only=False)
+        try:  # weights_only: loading never runs code
+            s = torch.load(path, map_location="cpu", weights_only=True)
         except Exception as exc:
-            raise HaulError(f"{path}: not a haul trajectory file ({type(exc).__name__}: {exc})") from None
+            raise HaulError(f"{path}: not a haul trajectory file, or one of an older haul that stored "
+                            f"numpy objects (re-run to write format {TRAJECTORY_VERSION}) "
+                            f"({type(exc).__name__}: {str(exc).splitlines()[0] if str(exc) else ''})") from None
         if not isinstance(s, dict) or s.get("format") != TRAJECTORY_FORMAT:
             raise HaulError(f"{path}: not a haul trajectory file (no '{TRAJECTORY_FORMAT}' format tag)")
-        if s.get("version") != TRAJECTORY_VERSION:
-            raise HaulError(f"{path}: trajectory format version {s.get('version')}, this haul reads {TRAJECTORY_VERSION}")
         if s.get("encoder") != "gmm":
             raise HaulError(f"{path}: trajectories of encoder {s.get('encoder')!r}; this loader reads 'gmm' models")
+        if s.get("version") != TRAJECTORY_VERSION:
+            raise HaulError(f"{path}: trajectory format version {s.get('version')}, this haul reads {TRAJECTORY_VERSION}")
         cfg = dict(s["config"])
         self = cls(**cfg)
         self.models = {c: IncrementalGMM.from_state_dict(st) for c, st in s["models"].items()}
-        self.anchors, self.bone_lengths, self.n_demos = s["anchors"], s["bone_lengths"], s["n_demos"]
+        self.anchors = {c: a.numpy() for c, a in s["anchors"].items()}
+        self.bone_lengths = None if s["bone_lengths"] is None else s["bone_lengths"].numpy()
+        self.n_demos = s["n_demos"]
         return self

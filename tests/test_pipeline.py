@@ -81,3 +81,21 @@ def test_cached_arrays_are_plain_npz(tmp_path):
 
         save_arrays(tmp_path / "b.npz", {"o": np.array([{"a": 1}], dtype=object)})
     assert digest("a", {"k": 1}) != digest("a", {"k": 2}) and digest("a", {"k": 1}) == digest("a", {"k": 1})
+
+
+@pytest.mark.slow
+def test_second_run_restores_the_cached_stages(tmp_path):
+    from tests.test_app import haul
+
+    small = ["dataset.options.n_subjects=3", "dataset.options.n_reps=2", "dataset.classes=[squat,wave_right,sit_down]",
+             "dataset.train_subjects=[1,2]", "dataset.test_subjects=[3]", "trajectory.plot_classes=1", "playback=none"]
+    haul(f"hydra.run.dir={tmp_path / 'a'}", *small, cwd=tmp_path)
+    p = haul(f"hydra.run.dir={tmp_path / 'b'}", "encoder.K=5", *small, cwd=tmp_path)
+    a, b = (json.loads((tmp_path / r / "metrics.json").read_text()) for r in "ab")
+    assert set(a["cache"].values()) == {"miss"} and set(b["cache"].values()) == {"hit"}
+    assert a["trajectory"]["classes"].keys() == b["trajectory"]["classes"].keys()
+    assert a["robot"]["ik_error_after_mean_m"] == b["robot"]["ik_error_after_mean_m"]
+    assert "trajectories of 3 classes" in p.stdout and "robot nao" in p.stdout
+    for f in ("trajectories/squat.npz", "trajectories.pt", "robot/squat_naoqi.json", "generalisation.json"):
+        assert (tmp_path / "a" / f).read_bytes() == (tmp_path / "b" / f).read_bytes(), f
+    assert (tmp_path / "outputs" / ".cache" / "trajectories").is_dir()

@@ -49,7 +49,7 @@ def run_stages(ctx, stages: Sequence, state: Optional[State] = None) -> State:
     """
     state = State() if state is None else state
     provided = set()
-    for i, st in enumerate(stages):
+    for st in stages:
         missing = [f for f in st.REQUIRES if f not in provided]
         if missing:
             raise ValueError(f"stage {stage_name(st)!r} requires {missing}, which no earlier stage provides")

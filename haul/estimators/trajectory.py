@@ -22,14 +22,9 @@ class TrajectoryLearner(BaseEstimator):
 
     Parameters
     ----------
-    K : int
-        Components per feature model.
-    length : int
-        Frames of the aligned demonstrations and of the generated trajectory.
-    covariance : {"paper", "total"}
-        GMR covariance (Eq. 9, or the law of total covariance).
-    reg_covar, tol, max_iter, init
-        EM settings of :class:`haul.trajectory.incremental.IncrementalGMM`.
+    K, length, covariance, reg_covar, tol, max_iter, init
+        As :class:`haul.imitation.TrajectoryLearner` (components per feature model, frames of
+        the aligned demos and of the output, GMR covariance ``paper``/``total``, EM settings).
     skeleton : str
         Layout of array demos (``kinect20``, ``mocap31``, ``shared``, ...).
     random_state : int

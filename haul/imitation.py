@@ -15,6 +15,7 @@ import numpy as np
 import torch
 
 from haul.errors import ConfigError, HaulError
+from haul.schema import AlignerConfig, TrajectoryConfig
 from haul.trajectory.incremental import IncrementalGMM, align_demos
 from haul.trajectory.reconstruct import mean_anchor_trajectory, mean_bone_lengths, reconstruct
 
@@ -39,9 +40,10 @@ class TrajectoryLearner:
         Passed to :class:`haul.trajectory.incremental.IncrementalGMM`.
     """
 
-    def __init__(self, K: int = 10, *, length: int = 200, pairs=None, covariance: str = "paper",
-                 reg_covar: float = 1e-4, tol: float = 1e-3, max_iter: int = 100, init: str = "kmeans++",
-                 random_state: int = 0, dtype=torch.float32, device="cpu") -> None:
+    def __init__(self, K: int = TrajectoryConfig.K, *, length: int = AlignerConfig.length, pairs=None,
+                 covariance: str = TrajectoryConfig.covariance, reg_covar: float = TrajectoryConfig.reg_covar,
+                 tol: float = TrajectoryConfig.tol, max_iter: int = TrajectoryConfig.max_iter,
+                 init: str = TrajectoryConfig.init, random_state: int = 0, dtype=torch.float32, device="cpu") -> None:
         self.K, self.length, self.pairs, self.covariance = int(K), int(length), pairs, covariance
         self.gmm_options = dict(reg_covar=reg_covar, tol=tol, max_iter=max_iter, init=init,
                                 random_state=random_state, dtype=dtype, device=device)
@@ -112,7 +114,9 @@ class TrajectoryLearner:
                 "config": {"K": self.K, "length": self.length, "pairs": self.pairs, "covariance": self.covariance,
                            **{k: v for k, v in self.gmm_options.items() if k not in ("dtype", "device")}},
                 "models": {c: m.state_dict() for c, m in self.models.items()},
-                "anchors": self.anchors, "bone_lengths": self.bone_lengths, "n_demos": self.n_demos}
+                "anchors": {c: torch.from_numpy(np.asarray(a)) for c, a in self.anchors.items()},
+                "bone_lengths": None if self.bone_lengths is None else torch.from_numpy(np.asarray(self.bone_lengths)),
+                "n_demos": self.n_demos}
 
     def save(self, path: Path) -> Path:
         """Write :meth:`state` as tensors and plain data (see :mod:`haul.model_io`)."""
@@ -138,6 +142,6 @@ class TrajectoryLearner:
         except (KeyError, TypeError, ValueError, AttributeError) as exc:
             raise HaulError(f"{path}: damaged haul trajectory file ({type(exc).__name__}: {exc})") from None
         self.anchors = {c: np.asarray(a) for c, a in s["anchors"].items()}
-        self.bone_lengths = np.asarray(s["bone_lengths"])
+        self.bone_lengths = None if s["bone_lengths"] is None else np.asarray(s["bone_lengths"])
         self.n_demos = {c: int(n) for c, n in s["n_demos"].items()}
         return self

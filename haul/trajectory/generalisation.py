@@ -27,7 +27,7 @@ from typing import Any, Dict, List, Mapping, Optional, Sequence, Tuple, Union
 import numpy as np
 import torch
 
-from haul.encoders.gmm import _as_dtype
+from haul.mixture.kernels import as_dtype as _as_dtype
 from haul.trajectory.incremental import IncrementalGMM, _sync, align_demos
 
 __all__ = ["prepare_demos", "generalisation_curves", "reproduction_rmse", "timing_summary"]

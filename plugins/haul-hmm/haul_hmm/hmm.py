@@ -55,138 +55,66 @@ import numpy as np
 import torch
 
 from haul.encoders.base import Encoder, sequence_points
+from haul.mixture.init import kmeans
+from haul.mixture.kernels import (
+    LOG_2PI,
+    as_dtype,
+    gaussian_coefficients,
+    jittered_cholesky,
+    quadratic_features,
+    tri_index,
+)
 
 __all__ = ["BatchedHMM", "HMMEncoder", "register"]
 
 TOPOLOGIES = ("left_to_right", "ergodic")
 COV_TYPES = ("full", "diag")
 INITS = ("auto", "segments", "kmeans")
-_LOG_2PI = math.log(2.0 * math.pi)
 _NEG_INF = -math.inf
 
 TensorLike = Union[torch.Tensor, np.ndarray]
 
 
-def _as_dtype(dtype: Union[str, torch.dtype]) -> torch.dtype:
-    out = dtype if isinstance(dtype, torch.dtype) else getattr(torch, str(dtype).replace("torch.", ""), None)
-    if out not in (torch.float32, torch.float64):
-        raise ValueError(f"dtype must be float32 or float64, got {dtype!r}")
-    return out
-
-
 # ------------------------------------------------------------------------------ small algebra
-def _pairs(D: int) -> List[Tuple[int, int]]:
-    """Upper-triangle index pairs ``(i, j), i <= j``, row-major (the order of ``φ``)."""
-    return [(i, j) for i in range(D) for j in range(i, D)]
-
-
-def _features(Xs: torch.Tensor) -> torch.Tensor:
-    """``φ(x) = [x_i x_j (i <= j), x, 1]`` of every point; ``(M, T, D) -> (M, T, Q)``."""
-    D = Xs.shape[-1]
-    quad = [Xs[..., i] * Xs[..., j] for i, j in _pairs(D)]
-    return torch.stack(quad + [Xs[..., d] for d in range(D)] + [torch.ones_like(Xs[..., 0])], dim=-1)
-
-
-def _cholesky_planes(C: torch.Tensor) -> Tuple[List[List[Optional[torch.Tensor]]], torch.Tensor]:
-    """Cholesky factor of many small SPD matrices, entry by entry on ``(...)`` planes.
-
-    Parameters
-    ----------
-    C : Tensor, shape (..., D, D), float64
-
-    Returns
-    -------
-    L : list of lists of Tensor
-        ``L[i][j]`` (``j <= i``) is a plane of shape ``(...)``.
-    ok : Tensor of bool, shape (...)
-        Whether each matrix was numerically positive definite.
-    """
-    D = C.shape[-1]
-    Cs = C.movedim((-2, -1), (0, 1))
-    L: List[List[Optional[torch.Tensor]]] = [[None] * D for _ in range(D)]
-    ok = torch.ones(C.shape[:-2], dtype=torch.bool, device=C.device)
-    for j in range(D):
-        s = Cs[j, j]
-        for k in range(j):
-            s = s - L[j][k] * L[j][k]
-        ok = ok & (s > 1e-300) & torch.isfinite(s)
-        ljj = torch.sqrt(s.clamp_min(1e-300))
-        L[j][j] = ljj
-        rinv = torch.reciprocal(ljj)
-        for i in range(j + 1, D):
-            acc = Cs[i, j]
-            for k in range(j):
-                acc = acc - L[i][k] * L[j][k]
-            L[i][j] = acc * rinv
-    return L, ok
-
-
-def _safe_cov(cov: torch.Tensor, jitter0: float = 1e-6) -> Tuple[List[List[Optional[torch.Tensor]]], torch.Tensor]:
-    """Cholesky planes of ``cov``, raising the diagonal (relative to its size) where needed.
-
-    Returns the planes and the covariances actually factored (identity where all failed).
-    """
-    L, ok = _cholesky_planes(cov)
-    if bool(ok.all()):
-        return L, cov
-    D = cov.shape[-1]
-    eye = torch.eye(D, dtype=cov.dtype, device=cov.device)
-    jitter = jitter0
-    while not bool(ok.all()) and jitter <= 1.0:
-        size = torch.diagonal(cov, dim1=-2, dim2=-1).abs().mean(-1).clamp_min(1e-12)
-        cov = torch.where(ok[..., None, None], cov, cov + (jitter * size)[..., None, None] * eye)
-        L, ok = _cholesky_planes(cov)
-        jitter *= 10.0
-    if not bool(ok.all()):
-        cov = torch.where(ok[..., None, None], cov, eye.expand_as(cov))
-        L, ok = _cholesky_planes(cov)
-    return L, cov
-
-
-def _coefficients(mu: torch.Tensor, cov: torch.Tensor) -> torch.Tensor:
-    """Coefficients ``A`` with ``log N(x; mu_k, cov_k) = A_k · φ(x)``.
+def _emission_coefficients(mu: torch.Tensor, cov: torch.Tensor) -> torch.Tensor:
+    """Coefficients ``A`` with ``log N(x; mu_k, cov_k) = A_k · φ(x)`` (no mixture weight).
 
     Parameters
     ----------
     mu : Tensor, shape (M, K, D), float64
-    cov : Tensor, shape (M, K, D, D), float64 (made positive definite if it is not)
+    cov : Tensor, shape (M, K, D, D), float64 (made positive definite by the Cholesky policy
+        of :func:`haul.mixture.jittered_cholesky` if it is not)
 
     Returns
     -------
     Tensor, shape (M, K, Q), float64
     """
-    D = mu.shape[-1]
-    L, _ = _safe_cov(cov)
-    ms = mu.movedim(-1, 0)  # (D, M, K)
-    rdiag = [torch.reciprocal(L[i][i]) for i in range(D)]
-    inv: List[List[Optional[torch.Tensor]]] = [[None] * D for _ in range(D)]
-    for i in range(D):  # L^{-1} by forward substitution
-        inv[i][i] = rdiag[i]
-        for j in range(i):
-            acc = L[i][j] * inv[j][j]
-            for m in range(j + 1, i):
-                acc = acc + L[i][m] * inv[m][j]
-            inv[i][j] = -acc * rdiag[i]
-    P: Dict[Tuple[int, int], torch.Tensor] = {}
-    for a, b in _pairs(D):  # P = L^{-T} L^{-1}
-        acc = inv[b][a] * inv[b][b]
-        for c in range(b + 1, D):
-            acc = acc + inv[c][a] * inv[c][b]
-        P[(a, b)] = acc
-    quad = [(-0.5 if a == b else -1.0) * P[(a, b)] for a, b in _pairs(D)]
-    pmu = []
-    for a in range(D):
-        acc = P[(0, a)] * ms[0]
-        for b in range(1, D):
-            acc = acc + P[(min(a, b), max(a, b))] * ms[b]
-        pmu.append(acc)
-    mPm = pmu[0] * ms[0]
-    logdet = torch.log(L[0][0])
-    for a in range(1, D):
-        mPm = mPm + pmu[a] * ms[a]
-        logdet = logdet + torch.log(L[a][a])
-    const = -0.5 * (D * _LOG_2PI + mPm) - logdet
-    return torch.stack(quad + pmu + [const], dim=-1)
+    L = _cholesky(cov).L
+    tri = tri_index(mu.shape[-1], mu.device)
+    return gaussian_coefficients(torch.zeros(mu.shape[:-1], dtype=mu.dtype, device=mu.device), mu, L, tri)
+
+
+def _cholesky(cov: torch.Tensor):
+    """The package's jittered Cholesky with this model's jitter (relative ``1e-6``, floor ``1e-12``)."""
+    return jittered_cholesky(cov, 1e-6, size_floor=1e-12)
+
+
+def _second_moments_to_cov(sec: torch.Tensor, mu: torch.Tensor) -> torch.Tensor:
+    """Covariances ``E[x x^T] - μ μ^T`` from upper-triangle second moments.
+
+    Parameters
+    ----------
+    sec : Tensor, shape (M, K, Dq)
+        ``E[x_i x_j]`` for ``(i, j), i <= j`` in row-major order (the order of ``φ``).
+    mu : Tensor, shape (M, K, D)
+
+    Returns
+    -------
+    Tensor, shape (M, K, D, D)
+    """
+    tri = tri_index(mu.shape[-1], mu.device)
+    mi, mj = tri.pairs(mu)
+    return tri.full(sec - mi * mj)
 
 
 def _log(x: torch.Tensor) -> torch.Tensor:
@@ -426,58 +354,6 @@ class _Lattice:
         return out
 
 
-# ------------------------------------------------------------------------------- k-means
-def _sample(p: torch.Tensor, u: torch.Tensor) -> torch.Tensor:
-    """Index drawn from each row of non-negative weights ``p`` (M, N) with uniforms ``u`` (M,)."""
-    c = torch.cumsum(p, 1)
-    tot = c[:, -1:]
-    idx = torch.searchsorted(c, (u[:, None] * tot).contiguous(), right=True)[:, 0]
-    return idx.clamp_(0, p.shape[1] - 1)
-
-
-def _kmeans(X: torch.Tensor, w: torch.Tensor, K: int, u: torch.Tensor, n_iter: int) -> torch.Tensor:
-    """Batched k-means++ seeding and Lloyd iterations.
-
-    Parameters
-    ----------
-    X : Tensor, shape (M, N, D)
-    w : Tensor, shape (M, N)
-        Point weights (0 for masked points).
-    u : Tensor, shape (M, K), float64
-        Uniform draws of the seeding.
-
-    Returns
-    -------
-    labels : Tensor of int64, shape (M, N)
-    """
-    M, N, D = X.shape
-    ar = torch.arange(M, device=X.device)
-    wd = w.double()
-    centers = X.new_empty(M, K, D)
-    idx = _sample(wd, u[:, 0])
-    centers[:, 0] = X[ar, idx]
-    closest = ((X - centers[:, :1]) ** 2).sum(-1).double()
-    for c in range(1, K):
-        p = closest * wd
-        p = torch.where(p.sum(1, keepdim=True) > 0, p, wd)
-        idx = _sample(p, u[:, c])
-        centers[:, c] = X[ar, idx]
-        closest = torch.minimum(closest, ((X - centers[:, c:c + 1]) ** 2).sum(-1).double())
-    xx = (X * X).sum(-1)[:, :, None]
-    labels = None
-    for _ in range(max(n_iter, 1)):
-        d = torch.baddbmm(xx + (centers * centers).sum(-1)[:, None, :], X, centers.transpose(1, 2), alpha=-2.0)
-        new = d.argmin(-1)
-        if labels is not None and bool((new == labels).all()):
-            break
-        labels = new
-        R = torch.nn.functional.one_hot(labels, K).to(X.dtype) * w[..., None]
-        cnt = R.sum(1)  # (M, K)
-        sums = torch.bmm(R.transpose(1, 2), X)
-        centers = torch.where(cnt[..., None] > 0, sums / cnt.clamp_min(1e-30)[..., None], centers)
-    return labels
-
-
 # ----------------------------------------------------------------------------- the model
 class BatchedHMM:
     """Many independent Gaussian HMMs fitted by Baum-Welch in one tensor program.
@@ -591,7 +467,7 @@ class BatchedHMM:
         self.max_jump = int(max_jump)
         self.init = init
         self.random_state = None if random_state is None else int(random_state)
-        self.dtype = _as_dtype(dtype)
+        self.dtype = as_dtype(dtype)
         self.device = torch.device(device)
         self.batch_size = None if batch_size is None else int(batch_size)
         self.kmeans_iter = int(kmeans_iter)
@@ -744,7 +620,7 @@ class BatchedHMM:
         Xs = ((X - shift[:, None]) / scale[:, None]) * okf[..., None]
         reg_s = self.reg_covar / scale ** 2  # (M, D)
         log_scale = torch.log(scale).sum(-1)  # (M,)
-        Phi = _features(Xs.to(dt))  # (M, T, Q) zero rows on missing frames
+        Phi = quadratic_features(Xs.to(dt), points_last=False)  # (M, T, Q) zero rows on missing frames
         Phi = Phi * ok[..., None].to(dt)
         Ph64 = Phi.double()
         last = (L - 1).clamp_min(0)
@@ -837,7 +713,7 @@ class BatchedHMM:
     # ------------------------------------------------------------------ E and M steps
     def _log_emissions(self, Phi: torch.Tensor, ok: torch.Tensor, mu: torch.Tensor, cov: torch.Tensor) -> torch.Tensor:
         """Emission log-densities in the layout ``(T, M, K)``, 0 on missing frames."""
-        A = _coefficients(mu.double(), cov.double()).to(Phi.dtype)  # (M, K, Q)
+        A = _emission_coefficients(mu.double(), cov.double()).to(Phi.dtype)  # (M, K, Q)
         logB = torch.bmm(Phi, A.transpose(1, 2))  # (M, T, K)
         logB = logB.masked_fill_(~ok[..., None], 0.0)
         M, T, K = logB.shape
@@ -882,17 +758,13 @@ class BatchedHMM:
         inv = torch.reciprocal(nk.clamp_min(1e-300))[..., None]
         new_mu = S[..., Dq:Dq + D] * inv
         sec = S[..., :Dq] * inv  # E[x_i x_j]
-        C = torch.empty(M, K, D, D, dtype=torch.float64, device=mu.device)
-        for q, (i, j) in enumerate(_pairs(D)):
-            c = sec[..., q] - new_mu[..., i] * new_mu[..., j]
-            C[..., i, j] = c
-            C[..., j, i] = c
+        C = _second_moments_to_cov(sec, new_mu)
         if self.covariance_type == "diag":
             C = torch.diag_embed(torch.diagonal(C, dim1=-2, dim2=-1))
         C = C + torch.diag_embed(reg_s)[:, None]
         new_mu = torch.where(live[..., None], new_mu, mu.double())
         C = torch.where(live[..., None, None], C, cov.double())
-        _, C = _safe_cov(C)  # keep what the emissions will use
+        C = _cholesky(C).cov  # keep what the emissions will use
         # start and transitions
         g0 = st["start"]
         sp = g0 / g0.sum(-1, keepdim=True).clamp_min(1e-300)
@@ -917,7 +789,7 @@ class BatchedHMM:
             lab = torch.div(rank.clamp_min(0) * K, n.long().clamp_min(1)[:, None], rounding_mode="floor")
             lab = lab.clamp_(0, K - 1)
         else:
-            lab = _kmeans(Xs, ok.double(), K, draws, self.kmeans_iter)
+            lab = kmeans(Xs, ok.double(), K, self.kmeans_iter, draws, n_trials=1)[0]
         R = torch.nn.functional.one_hot(lab, K).double() * ok.double()[..., None]  # (M, T, K)
         S = torch.bmm(R.transpose(1, 2), Ph64)  # (M, K, Q)
         nk = S[..., -1]
@@ -926,11 +798,7 @@ class BatchedHMM:
         inv = torch.reciprocal(nk.clamp_min(1e-300))[..., None]
         mu = torch.where(has[..., None], S[..., Dq:Dq + D] * inv, torch.zeros(M, K, D, dtype=torch.float64, device=dev))
         sec = S[..., :Dq] * inv
-        C = torch.empty(M, K, D, D, dtype=torch.float64, device=dev)
-        for q, (i, j) in enumerate(_pairs(D)):
-            c = sec[..., q] - mu[..., i] * mu[..., j]
-            C[..., i, j] = c
-            C[..., j, i] = c
+        C = _second_moments_to_cov(sec, mu)
         if self.covariance_type == "diag":
             C = torch.diag_embed(torch.diagonal(C, dim1=-2, dim2=-1))
         C = C + torch.diag_embed(reg_s)[:, None]
@@ -1065,7 +933,7 @@ class BatchedHMM:
             scale = torch.where(var > 1e-300, var, torch.ones_like(var)).sqrt()
             okc = ok[ids, :Tc]
             Xs = ((X[ids, :Tc] - shift[:, None]) / scale[:, None]) * okc[..., None].double()
-            Phi = _features(Xs.to(self.dtype)) * okc[..., None].to(self.dtype)
+            Phi = quadratic_features(Xs.to(self.dtype), points_last=False) * okc[..., None].to(self.dtype)
             mu_s = (mu - shift[:, None]) / scale[:, None]
             cov_s = cov / (scale[:, None, :, None] * scale[:, None, None, :])
             n = n_all[ids]

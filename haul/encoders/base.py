@@ -38,6 +38,8 @@ from typing import Any, Dict, Optional, Sequence, Tuple, Union
 import numpy as np
 import torch
 
+from haul.mixture.kernels import as_dtype, dtype_name
+
 __all__ = ["Encoder", "STATE_FORMAT_VERSION", "check_batch", "default_times", "sequence_points"]
 
 #: Version of the :meth:`Encoder.state_dict` layout; bumped on incompatible changes.
@@ -46,15 +48,8 @@ STATE_FORMAT_VERSION = 1
 TensorLike = Union[torch.Tensor, np.ndarray]
 
 
-def _dtype_name(dtype: torch.dtype) -> str:
-    return str(dtype).replace("torch.", "")
-
-
-def _as_dtype(dtype: Union[str, torch.dtype]) -> torch.dtype:
-    out = dtype if isinstance(dtype, torch.dtype) else getattr(torch, str(dtype).replace("torch.", ""), None)
-    if out not in (torch.float32, torch.float64):
-        raise ValueError(f"dtype must be float32 or float64, got {dtype!r}")
-    return out
+# the one dtype parser (haul.mixture.kernels), under the names this module always used
+_dtype_name, _as_dtype = dtype_name, as_dtype
 
 
 def default_times(lengths: TensorLike, T: int, *, dtype=torch.float32, device="cpu") -> torch.Tensor:

@@ -172,6 +172,13 @@ class GMMEncoder(Encoder):
         P, mask, (B, F) = sequence_points(X, lengths, times, dtype=self.dtype, device=self.device)
         self._gmm = BatchedGMM(self.K, **self._gmm_options()).fit(P, mask)
         self.n_samples_, self.n_features_ = B, F
+        d = self._gmm.diagnostics()
+        if d["failed_models"]:
+            log.warning("gmm encoder: %d of %d GMMs needed a covariance fallback (jittered or replaced "
+                        "covariances); see encoder_diagnostics", d["failed_models"], d["models"])
+        if d["not_converged"]:
+            log.info("gmm encoder: %d of %d GMMs did not converge in max_iter=%d", d["not_converged"], d["models"],
+                     self.max_iter)
         return self
 
     @property

@@ -104,6 +104,7 @@ def learn_labels(ctx: RunContext, ds, rec: Recognizer, xi, fold_list, train_subj
         samples = rec.samples(xi, labels, subjects)
     with ctx.timer("encode"):
         reps = rec.represent(samples, keep=True)
+    ctx.metrics["encoder_diagnostics"] = getattr(rec.encoder_, "diagnostics_", None)  # EM convergence/fallbacks
     ctx.metrics["representation"] = {"encoder": cfg.encoder.name, "K": int(cfg.encoder.K), "length": int(reps.shape[1]),
                                      "samples": len(samples)}
     ctx.log.info("representation: %d samples x %d values", *reps.shape)

@@ -60,6 +60,7 @@ from haul.mixture.kernels import (
     gaussian_coefficients,
     jittered_cholesky,
     quadratic_features,
+    responsibilities_,
     stable_exp_floor,
     tri_index,
 )
@@ -303,10 +304,12 @@ class BatchedGMM:
         reg_s = self.reg_covar / frame.scale**2  # (B, D) float64
         iu = tri_index(D, X.device)
         Ft = quadratic_features(Xs, iu)  # (B, Q, N)
+        # and its contiguous transpose: the M-step's product with it is ~2x faster on CPUs
+        FtT = Ft.transpose(1, 2).contiguous()  # (B, N, Q)
         best = None
         for u in draws:
-            p0 = self._initialize(X, Xs, w, Ft, frame, reg_s, iu, u, user)
-            res = self._em(Ft, w, n, p0, reg_s, iu)
+            p0 = self._initialize(X, Xs, w, FtT, frame, reg_s, iu, u, user)
+            res = self._em(Ft, FtT, w, n, p0, reg_s, iu)
             if best is None:
                 best = res
             else:
@@ -501,7 +504,7 @@ class BatchedGMM:
             X = X.masked_fill((w <= 0)[..., None], 0.0)
         return X, w
 
-    def _initialize(self, X, Xs, w, Ft, frame, reg_s, iu, u, user) -> Dict[str, torch.Tensor]:
+    def _initialize(self, X, Xs, w, FtT, frame, reg_s, iu, u, user) -> Dict[str, torch.Tensor]:
         """Initial parameters in the standardised frame (float64).
 
         ``u`` (B, 1 + (K - 1) L) holds the uniforms of the k-means++ seeding; ``user`` the
@@ -521,9 +524,9 @@ class BatchedGMM:
             Xc = Xs * frame.scale[:, None].to(self.dtype)  # centred, data units (k-means metric)
             labels, centers_c = kmeans(Xc, w, K, self.init_iter, u)
             centers = centers_c / frame.scale[:, None].to(self.dtype)
-        Q = Ft.shape[1]
+        Q = FtT.shape[2]
         M = torch.zeros(B, K, Q, dtype=self.dtype, device=X.device)
-        M.scatter_add_(1, labels[..., None].expand(B, N, Q), Ft.transpose(1, 2) * w[..., None])
+        M.scatter_add_(1, labels[..., None].expand(B, N, Q), FtT * w[..., None])
         fallback = {
             "log_w": torch.full((B, K), -math.log(K), dtype=torch.float64, device=X.device),
             "mu": centers.double(),
@@ -584,13 +587,15 @@ class BatchedGMM:
         weights = nk / nk.sum(1, keepdim=True)
         return {"log_w": torch.log(weights), "mu": mu, "cov": cov}
 
-    def _em(self, Ft, w, n, p0, reg_s, iu) -> Dict[str, torch.Tensor]:
+    def _em(self, Ft, FtT, w, n, p0, reg_s, iu) -> Dict[str, torch.Tensor]:
         """EM with per-model convergence on a working set that is compacted as models stop.
 
         Parameters
         ----------
         Ft : Tensor, shape (B, Q, N)
             Feature map ``φ`` of the standardised points, transposed.
+        FtT : Tensor, shape (B, N, Q)
+            The same, contiguous in the other layout (for the M-step's product).
         w : Tensor, shape (B, N)
             Point weights.
         n : Tensor, shape (B,), float64
@@ -627,12 +632,12 @@ class BatchedGMM:
 
         idx = torch.nonzero(has_data).flatten()
         if idx.numel() == B:  # the common case: no copy
-            Ftw, ww, nw, rw = Ft, w[:, None, :], n, reg_s
+            Ftw, FtTw, ww, nw, rw = Ft, FtT, w[:, None, :], n, reg_s
             pw = {k: full[k] for k in ("log_w", "mu", "cov")}
             Lw, fb_w = full_L, fallback
         else:
             sel = lambda t: t.index_select(0, idx)  # noqa: E731
-            Ftw, ww, nw, rw = sel(Ft), sel(w)[:, None, :], sel(n), sel(reg_s)
+            Ftw, FtTw, ww, nw, rw = sel(Ft), sel(FtT), sel(w)[:, None, :], sel(n), sel(reg_s)
             pw = {k: sel(full[k]) for k in ("log_w", "mu", "cov")}
             Lw, fb_w = sel(full_L), sel(fallback)
         lp_buf = torch.empty(idx.numel(), K, N, dtype=dt, device=dev)
@@ -650,14 +655,10 @@ class BatchedGMM:
             lp = lp_buf[:Bw]
             # ---- E-step: log w_k N(x_n | k) for all (model, component, point), in place
             torch.bmm(At, Ftw, out=lp)  # (Bw, K, N)
-            mx = lp.amax(1, keepdim=True)  # (Bw, 1, N)
-            lp.sub_(mx).clamp_min_(exp_floor).exp_()
-            s = lp.sum(1, keepdim=True)
-            lse = torch.log(s).add_(mx)  # (Bw, 1, N) log density of every point
-            lp.mul_(s.reciprocal_().mul_(ww))  # responsibilities times point weights
+            lse = responsibilities_(lp, ww, exp_floor)  # (Bw, 1, N); lp: responsibilities x weights
             lb = torch.bmm(lse.double(), ww64).view(-1) / nw  # accumulated in float64
             # ---- M-step: sufficient statistics R^T φ, then the parameters
-            M = torch.bmm(lp, Ftw.transpose(1, 2), out=M_buf[:Bw])  # (Bw, K, Q)
+            M = torch.bmm(lp, FtTw, out=M_buf[:Bw])  # (Bw, K, Q)
             new = self._mstep(M, nw, rw, iu, pw)
             ch = jittered_cholesky(new["cov"], jitter0)
             Lnew, new["cov"], bumped = ch.L, ch.cov, ch.jittered
@@ -700,7 +701,8 @@ class BatchedGMM:
                     break
                 keep = torch.nonzero(live).flatten()
                 sel = lambda t: t.index_select(0, keep)  # noqa: E731
-                idx, Ftw, ww, ww64, nw, rw = sel(idx), sel(Ftw), sel(ww), sel(ww64), sel(nw), sel(rw)
+                idx, Ftw, FtTw, ww, ww64 = sel(idx), sel(Ftw), sel(FtTw), sel(ww), sel(ww64)
+                nw, rw = sel(nw), sel(rw)
                 pw = {k: sel(v) for k, v in pw.items()}
                 Lw, lb_prev, fb_w, live = sel(Lw), sel(lb_prev), sel(fb_w), sel(live)
                 all_live = True

@@ -70,6 +70,7 @@ from haul.mixture.kernels import (
     gaussian_coefficients,
     jittered_cholesky,
     quadratic_features,
+    responsibilities_,
     stable_exp_floor,
     tri_index,
 )
@@ -228,11 +229,7 @@ def direct_update(
         L = jittered_cholesky(cov_s, jitter0).L
         A = gaussian_coefficients(log_w, mu_s, L, iu).to(dtype)  # (B, K, Q)
         torch.bmm(A, Ft, out=lp)
-        mx = lp.amax(1, keepdim=True)
-        lp.sub_(mx).clamp_min_(exp_floor).exp_()
-        s = lp.sum(1, keepdim=True)
-        lse = torch.log(s).add_(mx)  # (B, 1, N)
-        lp.mul_(s.reciprocal_().mul_(wv))  # responsibilities x point weights
+        lse = responsibilities_(lp, wv, exp_floor)  # (B, 1, N); lp: responsibilities x point weights
         lb = (lse[:, 0].double() * w.double()).sum(1) / n.clamp_min(tiny) - log_det
         Mst = torch.bmm(lp, FtT).double()  # (B, K, Q): R^T φ
         # ---- new points' statistics per component, back to data units

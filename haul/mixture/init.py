@@ -13,6 +13,9 @@ import torch
 
 __all__ = ["cluster_sums", "kmeans", "kmeans_trials", "nearest_center", "sample_indices", "time_bins"]
 
+#: Lloyd's working set is compacted when the models still moving drop to this fraction of it.
+_LLOYD_COMPACT_AT = 0.8
+
 
 def nearest_center(X: torch.Tensor, C: torch.Tensor, out: Optional[torch.Tensor] = None) -> torch.Tensor:
     """Index of the nearest centre for every point.
@@ -38,11 +41,16 @@ def nearest_center(X: torch.Tensor, C: torch.Tensor, out: Optional[torch.Tensor]
     return d.min(1).indices  # min() is much faster than argmin() along dim 1 on CPU
 
 
-def cluster_sums(X: torch.Tensor, w: torch.Tensor, labels: torch.Tensor, K: int) -> Tuple[torch.Tensor, torch.Tensor]:
-    """Weighted sums and counts per cluster, ``(B, K, D)`` and ``(B, K)``, by scatter-add."""
+def cluster_sums(
+    X: torch.Tensor, w: torch.Tensor, labels: torch.Tensor, K: int, Xw: Optional[torch.Tensor] = None
+) -> Tuple[torch.Tensor, torch.Tensor]:
+    """Weighted sums and counts per cluster, ``(B, K, D)`` and ``(B, K)``, by scatter-add.
+
+    ``Xw`` (B, N, D), optional: ``X * w[..., None]`` when the caller already has it.
+    """
     B, N, D = X.shape
     sums = torch.zeros(B, K, D, dtype=X.dtype, device=X.device)
-    sums.scatter_add_(1, labels[..., None].expand(B, N, D), X * w[..., None])
+    sums.scatter_add_(1, labels[..., None].expand(B, N, D), X * w[..., None] if Xw is None else Xw)
     cnt = torch.zeros(B, K, dtype=X.dtype, device=X.device)
     cnt.scatter_add_(1, labels, w)
     return sums, cnt
@@ -119,22 +127,28 @@ def kmeans(
         closest = d[ar, best].clamp_min_(0.0)
     buf = torch.empty(B, K, N, dtype=X.dtype, device=dev)
     labels = nearest_center(X, centers, buf)
-    # Lloyd iterations on a working set that shrinks as models stop moving
+    # Lloyd iterations on a working set that shrinks as models stop moving.  A model whose
+    # labels did not move is at a fixed point (the same labels give the same centres), so it
+    # may stay in the working set until enough models have stopped to make compacting pay.
     idx = torch.nonzero(w.sum(1) > 0).flatten()
     Xa, wa, la, Ca = X[idx], w[idx], labels[idx], centers[idx]
-    for _ in range(n_iter):
+    Xwa = Xa * wa[..., None]
+    for it in range(n_iter):
         if idx.numel() == 0:
             break
-        sums, cnt = cluster_sums(Xa, wa, la, K)
+        sums, cnt = cluster_sums(Xa, wa, la, K, Xw=Xwa)
         Ca = torch.where(cnt[..., None] > 0, sums / cnt.clamp_min(1e-30)[..., None], Ca)
         new = nearest_center(Xa, Ca, buf)
         moved = ((new != la) & (wa > 0)).any(1)
         la = new
-        centers[idx] = Ca
-        labels[idx] = la
-        if not bool(moved.all()):
+        n_live = int(moved.sum())
+        if n_live <= _LLOYD_COMPACT_AT * idx.numel() or it == n_iter - 1:
+            centers[idx] = Ca
+            labels[idx] = la
+            if n_live == 0:
+                break
             keep = torch.nonzero(moved).flatten()
-            idx, Xa, wa, la, Ca = idx[keep], Xa[keep], wa[keep], la[keep], Ca[keep]
+            idx, Xa, wa, Xwa, la, Ca = idx[keep], Xa[keep], wa[keep], Xwa[keep], la[keep], Ca[keep]
     return labels, centers
 
 

@@ -41,6 +41,7 @@ __all__ = [
     "gaussian_coefficients",
     "jittered_cholesky",
     "quadratic_features",
+    "responsibilities_",
     "scale_from_var",
     "stable_exp_floor",
     "tri_index",
@@ -289,6 +290,31 @@ def quadratic_features(Xs: torch.Tensor, tri: Optional[TriIndex] = None, *, poin
     Xt = Xs.transpose(1, 2).contiguous()  # (B, D, N)
     quad = Xt[:, tri.i] * Xt[:, tri.j]  # (B, Dq, N)
     return torch.cat([quad, Xt, torch.ones_like(Xt[:, :1])], dim=1)
+
+
+def responsibilities_(lp: torch.Tensor, weights: torch.Tensor, exp_floor: float) -> torch.Tensor:
+    """Turn log joint densities into weighted responsibilities, in place (stable log-sum-exp).
+
+    Parameters
+    ----------
+    lp : Tensor, shape (B, K, N)
+        ``log(w_k N(x_n | k))``; overwritten by ``p(k | x_n) * weights[n]``.
+    weights : Tensor, shape (B, 1, N)
+        Point weights (0 for masked points).
+    exp_floor : float
+        :func:`stable_exp_floor` of the dtype.
+
+    Returns
+    -------
+    Tensor, shape (B, 1, N)
+        ``log p(x_n)``, the log-sum-exp over components.
+    """
+    mx = lp.amax(1, keepdim=True)  # (B, 1, N)
+    lp.sub_(mx).clamp_min_(exp_floor).exp_()
+    s = lp.sum(1, keepdim=True)
+    lse = torch.log(s).add_(mx)
+    lp.mul_(s.reciprocal_().mul_(weights))
+    return lse
 
 
 # ------------------------------------------------------------------------ Cholesky policy

@@ -4,26 +4,35 @@ Fits the same ``B`` GMMs (``K = 10``, ``D = 4`` points ``(t, ξ)``, ~200 points 
 smooth random 3-D trajectories with noise and rest phases, variable lengths; full
 covariances) with
 
-* :class:`haul.encoders.gmm.BatchedGMM` — one call for all ``B`` models (padded + mask),
+* :class:`haul.mixture.BatchedGMM` — one call for all ``B`` models (padded + mask),
 * a loop over :class:`sklearn.mixture.GaussianMixture` (same ``K``, ``tol``, ``max_iter``,
-  ``reg_covar``, k-means initialisation), and
-* a loop over :class:`gmr.GMM` when the ``gmr`` package is importable,
+  ``reg_covar``, ``n_init = 1``, k-means(++) initialisation, same stopping rule: the change of
+  the mean log-likelihood per point below ``tol``), and
+* with ``--gmr``, a loop over :class:`gmr.GMM` (when the ``gmr`` package is importable),
 
 and prints, per ``B``: wall and process-CPU time of each and the speed-ups, the mean
 log-likelihood per point of each (scored *the same way* for all: one float64 NumPy scorer
 applied to every method's fitted parameters on the training points, averaged over models),
-failed fits (exception or non-finite parameters / log-likelihood), mean EM iterations and the
-fraction of batched models that converged.  CPU time is shown because on a shared machine
-other processes inflate wall time; with one thread it is the honest cost.
+failed fits, mean EM iterations and the fraction of batched models that converged.  A failed
+fit is, for scikit-learn, an exception (e.g. "ill-defined empirical covariance") or non-finite
+parameters / log-likelihood; for BatchedGMM, non-finite parameters / log-likelihood *or any
+covariance fallback* (a jittered or replaced covariance, or an EM halted by a non-finite
+update: :meth:`BatchedGMM.diagnostics` ``failed_models``) — the places where scikit-learn
+would have raised.  ``dLL`` is the mean of the per-model paired differences, with its
+standard error.  CPU time is shown because on a shared machine other processes inflate wall
+time; with one thread it is the honest cost.  ``--repeats R`` times every method ``R`` times
+on the same data (same seeds) and keeps each one's fastest run.
 
 Usage::
 
     python benchmarks/bench_gmm.py                      # B = 40, 400, 4000, one thread
-    python benchmarks/bench_gmm.py --sizes 40 400 --dtype float64 --threads 2
+    python benchmarks/bench_gmm.py --sizes 4000 --repeats 2
+    python benchmarks/bench_gmm.py --sizes 40 400 --dtype float64 --threads 2 --gmr
 
-Floors checked at the largest size (exit status 1 if one fails): >= 15x faster than the
-sklearn loop in both wall and CPU time, mean log-likelihood >= sklearn's - 0.05, zero failed
-fits.  Thread pools are limited with threadpoolctl *after* importing sklearn and scipy (a pool
+Floors checked at the largest size (exit status 1 if one fails): >= 30x faster than the
+sklearn loop in CPU time (wall time is printed; it is at the mercy of other processes on a
+shared machine), mean log-likelihood no worse than sklearn's (paired difference >= -2
+standard errors), zero failed fits on the batched side.  Thread pools are limited with threadpoolctl *after* importing sklearn and scipy (a pool
 loaded later would escape the limit and use every core).
 """
 from __future__ import annotations
@@ -38,7 +47,7 @@ from typing import Dict, List, Optional, Tuple
 import numpy as np
 import torch
 
-from haul.encoders.gmm import BatchedGMM
+from haul.mixture import BatchedGMM
 
 K_DEFAULT = 10
 
@@ -137,6 +146,7 @@ def run_batched(X, lengths, K, tol, max_iter, reg, dtype) -> Dict:
     g = BatchedGMM(K, covariance_type="full", reg_covar=reg, tol=tol, max_iter=max_iter, init="kmeans++", dtype=dtype)
     g.fit(Xt, mask)
     wall, cpu = time.perf_counter() - t0, time.process_time() - c0
+    diag = g.diagnostics()
     return dict(
         wall=wall,
         cpu=cpu,
@@ -144,6 +154,8 @@ def run_batched(X, lengths, K, tol, max_iter, reg, dtype) -> Dict:
         means=g.means_.double().numpy(),
         covs=g.covariances_.double().numpy(),
         exceptions=0,
+        fallbacks=diag["failed_models"],
+        fallback_mask=(g.n_jitter_ > 0).numpy() | (g.n_cov_failed_ > 0).numpy() | g.stopped_.numpy(),
         n_iter=g.n_iter_.double().mean().item(),
         converged=g.converged_.double().mean().item(),
     )
@@ -199,11 +211,35 @@ def run_gmr(X, lengths, K, tol, max_iter, reg) -> Optional[Dict]:
 
 
 def summarise(res: Dict, X, lengths) -> Dict:
+    """Adds ``ll_models`` (per-model LL), ``ll`` (their mean) and ``failed`` (per-model failures:
+    non-finite LL, an exception, or a covariance fallback of the batched side)."""
     ll = mean_loglik(res["weights"], res["means"], res["covs"], X, lengths)
     bad = ~np.isfinite(ll)
+    if "fallback_mask" in res:
+        bad = bad | res["fallback_mask"]
+    res["ll_models"] = ll
     res["failed"] = int(bad.sum())
-    res["ll"] = float(np.mean(ll[~bad])) if (~bad).any() else float("nan")
+    res["ll"] = float(np.mean(ll[np.isfinite(ll)])) if np.isfinite(ll).any() else float("nan")
     return res
+
+
+def paired_dll(rb: Dict, rs: Dict) -> Tuple[float, float]:
+    """Mean and standard error of the per-model LL differences (batched - sklearn)."""
+    d = rb["ll_models"] - rs["ll_models"]
+    d = d[np.isfinite(d)]
+    if d.size == 0:
+        return float("nan"), float("nan")
+    return float(d.mean()), float(d.std(ddof=1) / math.sqrt(d.size)) if d.size > 1 else 0.0
+
+
+def best_of(repeats: int, fn, *args) -> Dict:
+    """Run ``fn(*args)`` ``repeats`` times (same data, same seeds); keep the fastest (CPU time)."""
+    best = None
+    for _ in range(max(int(repeats), 1)):
+        r = fn(*args)
+        if best is None or r["cpu"] < best["cpu"]:
+            best = r
+    return best
 
 
 # --------------------------------------------------------------------------------------- main
@@ -218,6 +254,8 @@ def main(argv: Optional[List[str]] = None) -> int:
     ap.add_argument("--max-iter", type=int, default=100)
     ap.add_argument("--reg-covar", type=float, default=1e-6)
     ap.add_argument("--no-sklearn", action="store_true", help="time BatchedGMM only")
+    ap.add_argument("--gmr", action="store_true", help="also time a loop over the gmr package's GMM")
+    ap.add_argument("--repeats", type=int, default=1, help="runs per method (same data); the fastest is kept")
     args = ap.parse_args(argv)
 
     torch.set_num_threads(args.threads)
@@ -243,14 +281,15 @@ def main(argv: Optional[List[str]] = None) -> int:
     if not args.no_sklearn:
         run_sklearn(Xw[:2], lw[:2], args.K, args.tol, args.max_iter, args.reg_covar)
 
-    have_gmr = run_gmr(Xw[:1], lw[:1], args.K, args.tol, 2, args.reg_covar) is not None
-    others = " vs gmr loop" if have_gmr else " (gmr not importable)"
+    have_gmr = args.gmr and run_gmr(Xw[:1], lw[:1], args.K, args.tol, 2, args.reg_covar) is not None
+    others = " vs gmr loop" if have_gmr else ""
     print(f"# BatchedGMM ({args.dtype}) vs sklearn GaussianMixture loop{others}")
     print(f"# K={args.K} D=4 full covariances, ~{args.points} points/model, tol={args.tol}, "
-          f"max_iter={args.max_iter}, reg_covar={args.reg_covar}, threads={args.threads}, torch {torch.__version__}")
+          f"max_iter={args.max_iter}, reg_covar={args.reg_covar}, threads={args.threads}, repeats={args.repeats}, "
+          f"torch {torch.__version__}")
     print(f"# thread pools (api, threads): {pools}, torch threads {torch.get_num_threads()}")
     head = (f"{'B':>5} | {'batched s':>9} {'sklearn s':>9} {'ratio':>6} | {'cpu b s':>7} {'cpu s s':>8} {'ratio':>6} | "
-            f"{'LL batched':>10} {'LL sklearn':>10} {'dLL':>7} | {'fail b':>6} {'fail s':>6} | "
+            f"{'LL batched':>10} {'LL sklearn':>10} {'dLL':>7} {'se':>6} | {'fail b':>6} {'fail s':>6} | "
             f"{'iter b':>6} {'iter s':>6} {'conv b':>6}")
     if have_gmr:
         head += f" | {'gmr s':>8} {'LL gmr':>8} {'fail g':>6}"
@@ -259,31 +298,38 @@ def main(argv: Optional[List[str]] = None) -> int:
     last = None
     for B in args.sizes:
         X, lengths = make_data(B, args.points, seed=B)
-        rb = summarise(run_batched(X, lengths, args.K, args.tol, args.max_iter, args.reg_covar, dtype), X, lengths)
+        rb = summarise(best_of(args.repeats, run_batched, X, lengths, args.K, args.tol, args.max_iter,
+                               args.reg_covar, dtype), X, lengths)
         if args.no_sklearn:
             rs = dict(wall=float("nan"), cpu=float("nan"), ll=float("nan"), failed=0, exceptions=0,
-                      n_iter=float("nan"))
+                      n_iter=float("nan"), ll_models=np.full(B, np.nan))
         else:
-            rs = summarise(run_sklearn(X, lengths, args.K, args.tol, args.max_iter, args.reg_covar), X, lengths)
+            rs = summarise(best_of(args.repeats, run_sklearn, X, lengths, args.K, args.tol, args.max_iter,
+                                   args.reg_covar), X, lengths)
         fb, fs = rb["failed"] + rb["exceptions"], rs["failed"] + rs["exceptions"]
+        dll, se = paired_dll(rb, rs)
         row = (f"{B:>5} | {rb['wall']:>9.3f} {rs['wall']:>9.3f} {rs['wall'] / rb['wall']:>5.1f}x | "
                f"{rb['cpu']:>7.3f} {rs['cpu']:>8.3f} {rs['cpu'] / rb['cpu']:>5.1f}x | "
-               f"{rb['ll']:>10.4f} {rs['ll']:>10.4f} {rb['ll'] - rs['ll']:>+7.4f} | {fb:>6d} {fs:>6d} | "
+               f"{rb['ll']:>10.4f} {rs['ll']:>10.4f} {dll:>+7.4f} {se:>6.4f} | {fb:>6d} {fs:>6d} | "
                f"{rb['n_iter']:>6.1f} {rs['n_iter']:>6.1f} {rb['converged']:>6.3f}")
         if have_gmr:
             rg = summarise(run_gmr(X, lengths, args.K, args.tol, args.max_iter, args.reg_covar), X, lengths)
             row += f" | {rg['wall']:>8.2f} {rg['ll']:>8.4f} {rg['failed'] + rg['exceptions']:>6d}"
         print(row, flush=True)
-        last = (B, rb, rs, fb)
+        if rb["fallbacks"]:
+            print(f"#   batched covariance fallbacks at B={B}: {rb['fallbacks']} models (counted as failed)")
+        last = (B, rb, rs, fb, dll, se)
     print("# ratio = sklearn time / batched time; cpu = process CPU time (robust to other load on a "
-          "shared machine); LL = mean log-likelihood per point, same float64 scorer for all")
+          "shared machine); LL = mean log-likelihood per point, same float64 scorer for all; dLL = mean "
+          "paired per-model difference (batched - sklearn), se its standard error; fail b counts "
+          "covariance fallbacks")
     if last is not None and not args.no_sklearn:
-        B, rb, rs, fb = last
+        B, rb, rs, fb, dll, se = last
         wall_x, cpu_x = rs["wall"] / rb["wall"], rs["cpu"] / rb["cpu"]
         checks = [
-            (f"speed-up at B={B} >= 15x (wall {wall_x:.1f}x, cpu {cpu_x:.1f}x)", min(wall_x, cpu_x) >= 15.0),
-            (f"mean LL >= sklearn - 0.05 ({rb['ll'] - rs['ll']:+.4f})", rb["ll"] >= rs["ll"] - 0.05),
-            (f"zero failed fits ({fb})", fb == 0),
+            (f"speed-up at B={B} >= 30x in CPU time (cpu {cpu_x:.1f}x; wall {wall_x:.1f}x)", cpu_x >= 30.0),
+            (f"mean LL no worse than sklearn's (paired dLL {dll:+.4f} >= -2 se = {-2 * se:.4f})", dll >= -2 * se),
+            (f"zero failed fits, covariance fallbacks included ({fb})", fb == 0),
         ]
         for name, ok in checks:
             print(f"# {'PASS' if ok else 'FAIL'}: {name}")

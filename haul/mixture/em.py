@@ -617,9 +617,9 @@ class BatchedGMM:
         jitter0 = default_jitter(dt)
         exp_floor = stable_exp_floor(dt)
 
-        full = dict(p0)
+        full = {k: v.clone() for k, v in p0.items()}
         ch = jittered_cholesky(full["cov"], jitter0)
-        full_L, full["cov"], bumped = ch.L, ch.cov, ch.jittered
+        full_L, full["cov"], bumped = ch.L.clone(), ch.cov.clone(), ch.jittered
         lower = torch.zeros(B, dtype=torch.float64, device=dev)
         n_iter = torch.zeros(B, dtype=torch.long, device=dev)
         has_data = n > 0
@@ -631,6 +631,8 @@ class BatchedGMM:
         stopped = torch.zeros(B, dtype=torch.bool, device=dev)
 
         idx = torch.nonzero(has_data).flatten()
+        if idx.numel() == 0:
+            return self._em_result(full, lower, n_iter, converged, fallback, n_jitter, n_failed, stopped)
         if idx.numel() == B:  # the common case: no copy
             Ftw, FtTw, ww, nw, rw = Ft, FtT, w[:, None, :], n, reg_s
             pw = {k: full[k] for k in ("log_w", "mu", "cov")}
@@ -646,12 +648,20 @@ class BatchedGMM:
         lb_prev = torch.full((idx.numel(),), -math.inf, dtype=torch.float64, device=dev)
         ww64 = ww.transpose(1, 2).double()  # (Bw, N, 1)
         live = torch.ones(idx.numel(), dtype=torch.bool, device=dev)
-        all_live = True
+
+        def settle(rows: torch.Tensor, params: Dict[str, torch.Tensor], L: torch.Tensor, fb: torch.Tensor,
+                   lb: torch.Tensor, it: int) -> None:
+            """Write the final state of working-set ``rows`` (stopping now) into the full arrays."""
+            g = idx.index_select(0, rows)
+            for key in params:
+                full[key].index_copy_(0, g, params[key].index_select(0, rows))
+            full_L.index_copy_(0, g, L.index_select(0, rows))
+            fallback.index_copy_(0, g, fb.index_select(0, rows))
+            lower.index_copy_(0, g, lb.index_select(0, rows))
+            n_iter.index_fill_(0, g, it)
 
         for it in range(1, self.max_iter + 1):
             Bw = idx.numel()
-            if Bw == 0:
-                break
             lp = lp_buf[:Bw]
             # ---- E-step: log w_k N(x_n | k) for all (model, component, point), in place
             torch.bmm(At, Ftw, out=lp)  # (Bw, K, N)
@@ -671,49 +681,42 @@ class BatchedGMM:
             if bool(bumped.any()):
                 n_jitter.index_add_(0, idx, (bumped & upd[:, None]).sum(1))
                 n_failed.index_add_(0, idx, (ch.failed & upd[:, None]).sum(1))
-            if not bool(ok.all()):
-                stopped[idx[live & ~ok]] = True
-            if all_live and bool(upd.all()):
-                pw, Lw, fb_w = new, Lnew, bumped.sum(1)
-            else:
-                for key in pw:
-                    shape = (-1,) + (1,) * (pw[key].dim() - 1)
-                    pw[key] = torch.where(upd.view(shape), new[key], pw[key])
-                Lw = torch.where(upd[:, None, None, None], Lnew, Lw)
-                fb_w = torch.where(upd, bumped.sum(1), fb_w)
+            failed = live & ~ok
+            if bool(failed.any()):  # rare: such a model stops at its last good state
+                rows = torch.nonzero(failed).flatten()
+                settle(rows, pw, Lw, fb_w, lb, it)
+                stopped[idx.index_select(0, rows)] = True
+            # Rows that stopped earlier stay in the working set until it is compacted; their
+            # (ignored) updates go on, their results were settled when they stopped.
+            pw, Lw, fb_w = new, Lnew, bumped.sum(1)
             # ---- per-model convergence (as scikit-learn: change of the mean log-likelihood)
-            done = live & ((lb - lb_prev).abs() < self.tol)
-            lb_prev = torch.where(live, lb, lb_prev)
-            gl = idx[live]
-            n_iter[gl] = it
-            lower[gl] = lb[live]
-            converged[idx[done]] = True
-            live = live & ~done & ok  # a model whose update failed stops at its last good state
+            done = upd & ((lb - lb_prev).abs() < self.tol)
+            lb_prev = lb
+            if bool(done.any()):
+                rows = torch.nonzero(done).flatten()
+                settle(rows, pw, Lw, fb_w, lb, it)
+                converged[idx.index_select(0, rows)] = True
+            live = upd & ~done
             n_live = int(live.sum())
-            all_live = n_live == Bw
-            if n_live == 0 or n_live <= self._compact_at * Bw or it == self.max_iter:
-                # write the working set back, then keep only the live models
-                for key in pw:
-                    full[key] = full[key].index_copy(0, idx, pw[key])
-                full_L = full_L.index_copy(0, idx, Lw)
-                fallback = fallback.index_copy(0, idx, fb_w)
-                if n_live == 0 or it == self.max_iter:
-                    break
+            if n_live == 0:
+                break
+            if it == self.max_iter:
+                settle(torch.nonzero(live).flatten(), pw, Lw, fb_w, lb, it)
+                break
+            if n_live <= self._compact_at * Bw:  # keep only the live models
                 keep = torch.nonzero(live).flatten()
                 sel = lambda t: t.index_select(0, keep)  # noqa: E731
                 idx, Ftw, FtTw, ww, ww64 = sel(idx), sel(Ftw), sel(FtTw), sel(ww), sel(ww64)
                 nw, rw = sel(nw), sel(rw)
                 pw = {k: sel(v) for k, v in pw.items()}
                 Lw, lb_prev, fb_w, live = sel(Lw), sel(lb_prev), sel(fb_w), sel(live)
-                all_live = True
             At = gaussian_coefficients(pw["log_w"], pw["mu"], Lw, iu).to(dt)
-        full["lower_bound"] = lower
-        full["n_iter"] = n_iter
-        full["converged"] = converged
-        full["n_fallback"] = fallback
-        full["n_jitter"] = n_jitter
-        full["n_cov_failed"] = n_failed
-        full["stopped"] = stopped
+        return self._em_result(full, lower, n_iter, converged, fallback, n_jitter, n_failed, stopped)
+
+    @staticmethod
+    def _em_result(full, lower, n_iter, converged, fallback, n_jitter, n_failed, stopped) -> Dict[str, torch.Tensor]:
+        full.update(lower_bound=lower, n_iter=n_iter, converged=converged, n_fallback=fallback, n_jitter=n_jitter,
+                    n_cov_failed=n_failed, stopped=stopped)
         return full
 
     def _finish(self, res: Dict[str, torch.Tensor], frame: StandardFrame, n: torch.Tensor) -> Dict[str, torch.Tensor]:

@@ -30,6 +30,7 @@ def test_synthetic_default_accuracy_floor(default_run):
     # means (4), prior (1) and covariance terms (10) of K = 10 components per feature
     assert m["representation"]["length"] == 10 * (4 + 1 + 10) * m["features"]["n_features"]
     assert (run_dir / "confusion.png").stat().st_size > 1000
+    assert m["encoder_diagnostics"]["models"] > 0 and m["encoder_diagnostics"]["failed_models"] == 0
 
 
 def test_saved_model_classifies_new_recordings(default_run, tmp_path):

@@ -304,8 +304,10 @@ class BatchedGMM:
         reg_s = self.reg_covar / frame.scale**2  # (B, D) float64
         iu = tri_index(D, X.device)
         Ft = quadratic_features(Xs, iu)  # (B, Q, N)
-        # and its contiguous transpose: the M-step's product with it is ~2x faster on CPUs
-        FtT = Ft.transpose(1, 2).contiguous()  # (B, N, Q)
+        # The M-step multiplies by the transposed view Ft^T.  (A contiguous copy is faster per
+        # product but MKL then takes another kernel for long sequences, N >= ~240, which
+        # changes the rounding and so the fits; the view keeps results exactly as they were.)
+        FtT = Ft.transpose(1, 2)  # (B, N, Q), a view
         best = None
         for u in draws:
             p0 = self._initialize(X, Xs, w, FtT, frame, reg_s, iu, u, user)
@@ -595,7 +597,7 @@ class BatchedGMM:
         Ft : Tensor, shape (B, Q, N)
             Feature map ``φ`` of the standardised points, transposed.
         FtT : Tensor, shape (B, N, Q)
-            The same, contiguous in the other layout (for the M-step's product).
+            Its transposed view (the M-step's product).
         w : Tensor, shape (B, N)
             Point weights.
         n : Tensor, shape (B,), float64
@@ -639,7 +641,8 @@ class BatchedGMM:
             Lw, fb_w = full_L, fallback
         else:
             sel = lambda t: t.index_select(0, idx)  # noqa: E731
-            Ftw, FtTw, ww, nw, rw = sel(Ft), sel(FtT), sel(w)[:, None, :], sel(n), sel(reg_s)
+            Ftw, ww, nw, rw = sel(Ft), sel(w)[:, None, :], sel(n), sel(reg_s)
+            FtTw = Ftw.transpose(1, 2)
             pw = {k: sel(full[k]) for k in ("log_w", "mu", "cov")}
             Lw, fb_w = sel(full_L), sel(fallback)
         lp_buf = torch.empty(idx.numel(), K, N, dtype=dt, device=dev)
@@ -706,7 +709,8 @@ class BatchedGMM:
             if n_live <= self._compact_at * Bw:  # keep only the live models
                 keep = torch.nonzero(live).flatten()
                 sel = lambda t: t.index_select(0, keep)  # noqa: E731
-                idx, Ftw, FtTw, ww, ww64 = sel(idx), sel(Ftw), sel(FtTw), sel(ww), sel(ww64)
+                idx, Ftw, ww, ww64 = sel(idx), sel(Ftw), sel(ww), sel(ww64)
+                FtTw = Ftw.transpose(1, 2)
                 nw, rw = sel(nw), sel(rw)
                 pw = {k: sel(v) for k, v in pw.items()}
                 Lw, lb_prev, fb_w, live = sel(Lw), sel(lb_prev), sel(fb_w), sel(live)

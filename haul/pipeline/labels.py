@@ -94,6 +94,7 @@ def _encode(ctx, ds, rec: Recognizer, xi):
     check_encoder_fits(cfg, samples)
     with ctx.timer("encode"), busy(ctx, "encode (EM)"):
         reps = rec.represent(samples, keep=True)
+    ctx.metrics["encoder_diagnostics"] = getattr(rec.encoder_, "diagnostics_", None)  # EM convergence/fallbacks
     ctx.metrics["representation"] = {"encoder": cfg.encoder.name, "K": int(cfg.encoder.K), "length": int(reps.shape[1]),
                                      "samples": len(samples)}
     ctx.log.info("representation: %d samples x %d values", *reps.shape)

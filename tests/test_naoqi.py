@@ -45,7 +45,9 @@ def files(tmp_path):
     d["angleLists"][NAMES.index("HeadYaw")][10] = 2.2  # beyond HeadYaw's 2.0857 rad
     bad = tmp_path / "bad_naoqi.json"
     bad.write_text(json.dumps(d))
-    topple = write(tmp_path / "topple_naoqi.json", motion(changes={"LAnklePitch": -1.0, "RAnklePitch": -1.0}, ramp_s=0.3))
+    # within every limit (acceleration included), yet the lean puts the centre of mass far ahead of the toes
+    topple = write(tmp_path / "topple_naoqi.json",
+                   motion(seconds=2.5, changes={"LAnklePitch": -1.0, "RAnklePitch": -1.0}, ramp_s=1.0))
     return {"run": tmp_path / "run", "good": good, "bad": bad, "topple": topple}
 
 
@@ -68,7 +70,9 @@ def test_validator_refuses_every_broken_limit():
     for args, kw, msg in cases:
         with pytest.raises(MotionRefused, match=msg):
             check_call(*args, **{"limits": lim, **kw})
-    assert check_call(["HeadYaw"], [[0.0, 0.5, 0.0]], [[1.0, 1.1, 1.2]], limits=lim)["acceleration_checked"] is False
+    with pytest.raises(MotionRefused, match="acceleration 100 rad/s\\^2 is above its limit"):  # the robot stage's limits
+        check_call(["HeadYaw"], [[0.0, 0.5, 0.0]], [[1.0, 1.1, 1.2]], limits=lim)
+    assert check_call(["HeadYaw"], [[0.0, 0.05, 0.0]], [[1.0, 1.1, 1.2]], limits=lim)["acceleration_checked"] is True
 
 
 def test_dry_run_checks_and_refuses_without_connecting(files):

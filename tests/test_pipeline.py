@@ -26,7 +26,7 @@ def test_every_task_lists_stages_whose_inputs_come_earlier():
             assert set(st.REQUIRES) <= provided, (task, stage_name(st))
             provided |= set(st.PROVIDES)
             assert "Inputs" in st.__doc__ and "Outputs" in st.__doc__, stage_name(st)
-    assert [stage_name(s) for s in TASKS["run"]] == ["load", "preprocess", "labels", "trajectories", "robot"]
+    assert [stage_name(s) for s in TASKS["run"]] == ["load", "preprocess", "labels", "trajectories", "robot", "report"]
 
 
 def test_orchestrator_refuses_a_missing_input_and_says_what_is_wanted():

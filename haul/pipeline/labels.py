@@ -42,6 +42,22 @@ def folds(ds: Dataset, dcfg) -> List[Tuple[str, List[str], List[str]]]:
     raise ConfigError("dataset.protocol", f"got {dcfg.protocol!r}; expected one of {', '.join(PROTOCOLS)}")
 
 
+def check_folds(ds: Dataset, dcfg) -> None:
+    """Refuse a protocol whose folds cannot train a classifier (fewer than 2 classes in a training set).
+
+    Called by stage ``load`` as soon as the records are known, so such a run stops before any work.
+    """
+    labels, subjects = np.array([r.label for r in ds.records]), np.array([r.subject for r in ds.records])
+    if len(set(labels.tolist())) < 2:
+        return  # one class in the whole dataset: stage labels says so and skips action labels
+    fold_list = folds(ds, dcfg)
+    for name, tr, te in fold_list:
+        if np.isin(subjects, te).any():
+            check_training_classes(labels[np.isin(subjects, tr)].tolist(), name, tr)
+    final = sorted({s for _, tr, _ in fold_list for s in tr}) if dcfg.protocol == "loso" else fold_list[0][1]
+    check_training_classes(labels[np.isin(subjects, final)].tolist(), "final", final)  # the saved model's
+
+
 def classify_ms(rec: Recognizer, records, limit: int = 40) -> float:
     """Median milliseconds from a raw sequence to its label, one sequence at a time."""
     times = []

@@ -169,10 +169,19 @@ class Recognizer:
         return make_samples(self.mode, xi, labels, subjects, aligner=self.aligner,
                             groups_per_subject=int(self.cfg.mode.get("groups_per_subject", 2)), index=index)
 
-    def represent(self, samples: Sequence[Sample], *, keep: bool = False) -> np.ndarray:
+    @property
+    def universal(self) -> bool:
+        """Whether the encoder fits one universal model on training samples (``fit_universal``)."""
+        return hasattr(self.registries.encoders.get(str(self.cfg.encoder.name)), "fit_universal")
+
+    def represent(self, samples: Sequence[Sample], *, keep: bool = False, fit_on=None) -> np.ndarray:
         """Representation vectors, shape (n_samples, R); ``keep`` stores the fitted encoder
-        (one model per sample and feature) and the samples' labels for :meth:`payload`."""
-        enc = self.new_encoder()
+        (one model per sample and feature) and the samples' labels for :meth:`payload`.
+        A universal encoder is fitted on ``samples[fit_on]`` (the training samples), or reused
+        from :meth:`fit`'s stored one when ``fit_on`` is None."""
+        from haul.universal import universal_encoder
+
+        enc = universal_encoder(self, samples, fit_on) if self.universal else self.new_encoder()
         reps = encode(enc, samples)
         if keep:
             self.encoder_ = enc
@@ -212,4 +221,6 @@ class Recognizer:
         rec = cls(OmegaConf.create(payload["config"]), registries)
         rec.classifier = payload["classifier"]
         rec.classes_ = list(payload["classes"])
+        if rec.universal and payload.get("encoder_state"):
+            rec.encoder_ = registries.encoders.get(name).from_state_dict(payload["encoder_state"])
         return rec

@@ -90,6 +90,25 @@ class GMMEncoderConfig(EncoderBase):
 
 
 @dataclass
+class FisherEncoderConfig(EncoderBase):
+    """``encoder=fisher``: Fisher vectors against one universal GMM per feature (haul.encoders.fisher)."""
+
+    name: str = "fisher"
+    K: int = 8
+    velocity: float = 3.0  # scale of dxi/dframe appended to every xi; 0: no velocity
+    time: bool = False  # include the normalised time in the GMM points
+    pyramid: List[int] = field(default_factory=lambda: [1, 2, 3])
+    representation: List[str] = field(default_factory=lambda: ["means", "variances"])
+    power: float = 0.5
+    reg_covar: float = 1e-3
+    tol: float = 1e-3
+    max_iter: int = 100
+    init: str = "kmeans++"
+    init_iter: int = 10
+    max_frames: Optional[int] = None
+
+
+@dataclass
 class ClassifierBase:
     name: str = MISSING
 
@@ -103,6 +122,24 @@ class SVMConfig(ClassifierBase):
     grid_search: bool = False
     C_grid: List[float] = field(default_factory=lambda: [1.0, 10.0, 100.0])
     gamma_grid: List[str] = field(default_factory=lambda: ["scale"])
+
+
+@dataclass
+class LinearSVMConfig(ClassifierBase):
+    """``classifier=linear_svm``: one-against-rest linear SVM (haul.classifiers.linear)."""
+
+    name: str = "linear_svm"
+    C: float = 1.0
+    max_iter: int = 5000
+
+
+@dataclass
+class StreamConfig:
+    """``task=stream``: sliding-window labelling of one long recording (haul.tasks.stream)."""
+
+    window: int = 30  # frames per window
+    hop: int = 5  # frames between window starts
+    smooth: int = 1  # majority vote over this many consecutive windows (1: none)
 
 
 @dataclass
@@ -195,6 +232,7 @@ class HaulConfig:
     mode: Any = MISSING
     task: Any = MISSING
     trajectory: TrajectoryConfig = field(default_factory=TrajectoryConfig)
+    stream: StreamConfig = field(default_factory=StreamConfig)
     seed: int = 0
     device: str = "cpu"
     threads: int = 1
@@ -214,8 +252,10 @@ SCHEMAS = [
     ("aligner", "aligner_schema", AlignerConfig),
     ("encoder", "encoder_schema", EncoderBase),
     ("encoder", "gmm_schema", GMMEncoderConfig),
+    ("encoder", "fisher_schema", FisherEncoderConfig),
     ("classifier", "classifier_schema", ClassifierBase),
     ("classifier", "svm_schema", SVMConfig),
+    ("classifier", "linear_svm_schema", LinearSVMConfig),
     ("robot", "robot_schema", RobotConfig),
     ("robot", "nao_schema", NaoConfig),
     ("playback", "playback_schema", PlaybackConfig),

@@ -22,6 +22,8 @@ from haul.tasks.context import RunContext
 from haul.tasks.summary import load_and_summarise
 
 PROTOCOLS = ("split", "loso")
+#: metrics.json "test_grouping" per mode: how test instances are put into samples.
+TEST_GROUPING = {"individual": "none (each test instance alone)", "batch": "true subject and class (paper protocol)"}
 
 
 def folds(ds: Dataset, dcfg) -> List[Tuple[str, List[str], List[str]]]:
@@ -102,23 +104,26 @@ def learn_labels(ctx: RunContext, ds, rec: Recognizer, xi, fold_list, train_subj
     subjects = [r.subject for r in ds.records]
     with ctx.timer("samples"):
         samples = rec.samples(xi, labels, subjects)
-    with ctx.timer("encode"):
-        reps = rec.represent(samples, keep=True)
+    s_subj = np.array([s.subject for s in samples])
+    with ctx.timer("encode"):  # a universal encoder (fisher) is fitted per fold on its training samples
+        reps = rec.represent(samples, keep=True, fit_on=np.flatnonzero(np.isin(s_subj, fold_list[0][1])) if rec.universal else None)
     ctx.metrics["representation"] = {"encoder": cfg.encoder.name, "K": int(cfg.encoder.K), "length": int(reps.shape[1]),
                                      "samples": len(samples)}
+    ctx.metrics["test_grouping"] = TEST_GROUPING.get(str(cfg.mode.name), str(cfg.mode.name))
     ctx.log.info("representation: %d samples x %d values", *reps.shape)
     if cfg.task.get("bic_ks"):
         with ctx.timer("bic"):
             ctx.metrics["bic"] = bic_per_k(rec, samples, list(cfg.task.bic_ks))
         ctx.echo("mean BIC per K: " + ", ".join(f"K={k}: {v:.1f}" for k, v in ctx.metrics["bic"].items()))
     s_labels = [s.label for s in samples]
-    s_subj = np.array([s.subject for s in samples])
     truth, pred, per_fold = [], [], []
     with ctx.timer("classify"):
         for name, tr, te in fold_list:
             itr, ite = np.flatnonzero(np.isin(s_subj, tr)), np.flatnonzero(np.isin(s_subj, te))
             if len(ite) == 0:
                 continue
+            if rec.universal and name != fold_list[0][0]:
+                reps = rec.represent(samples, keep=True, fit_on=itr)
             rec.fit(reps[itr], [s_labels[i] for i in itr], s_subj[itr].tolist())
             p = rec.predict_reps(reps[ite])
             t = [s_labels[i] for i in ite]
@@ -131,6 +136,8 @@ def learn_labels(ctx: RunContext, ds, rec: Recognizer, xi, fold_list, train_subj
     itrain = np.flatnonzero(np.isin(s_subj, train_subj if cfg.dataset.protocol == "loso" else fold_list[0][1]))
     if cfg.dataset.protocol == "loso" or not per_fold:
         with ctx.timer("fit_final"):
+            if rec.universal:
+                reps = rec.represent(samples, keep=True, fit_on=itrain)
             rec.fit(reps[itrain], [s_labels[i] for i in itrain], s_subj[itrain].tolist())
     save_model(ctx.outputs.path("model.pt"), rec.payload())
     if not truth:

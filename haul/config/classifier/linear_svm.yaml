@@ -1,0 +1,7 @@
+# One-against-rest linear SVM on unscaled vectors (for L2-normalised Fisher vectors).
+defaults:
+  - linear_svm_schema
+  - _self_
+name: linear_svm
+C: 1.0
+max_iter: 5000

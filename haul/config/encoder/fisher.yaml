@@ -1,0 +1,20 @@
+# Fisher vectors against one universal diagonal GMM per feature over (xi, velocity), fitted once
+# on the training frames (haul.encoders.fisher); temporal pyramid, power + L2 normalisation.
+# Test time is one E-step per sequence, no EM.  Values chosen by experiments/msr_action3d_fisher_cv.py
+# (leave-one-subject-out over MSR Action3D's training subjects 1,3,5,7,9 only).
+defaults:
+  - fisher_schema
+  - _self_
+name: fisher
+K: 8
+velocity: 3.0
+time: false
+pyramid: [1, 2, 3]
+representation: [means, variances]
+power: 0.5
+reg_covar: 1.0e-3
+tol: 1.0e-3
+max_iter: 100
+init: kmeans++
+init_iter: 10
+max_frames: null

@@ -206,11 +206,13 @@ class Recognizer:
         return self.predict_reps(self.represent(samples))
 
     def payload(self) -> Dict:
-        """What :func:`haul.model_io.save_model` stores."""
+        """What :func:`haul.model_io.save_model` stores (``fast``: :class:`haul.fast.FastRecognizer` data)."""
+        from haul.fast import FastRecognizer
+
         return {"config": OmegaConf.to_container(self.cfg, resolve=True), "classifier": self.classifier,
                 "classes": list(self.classes_), "encoder": str(self.cfg.encoder.name),
                 "encoder_state": self.encoder_.state_dict() if self.encoder_ is not None else None,
-                "encoded_samples": self.encoded_samples_}
+                "encoded_samples": self.encoded_samples_, "fast": FastRecognizer.plain_or_none(self)}
 
     @classmethod
     def from_payload(cls, payload: Dict, registries: Registries) -> "Recognizer":

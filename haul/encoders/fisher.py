@@ -176,6 +176,8 @@ class FisherEncoder(Encoder):
         self.weights_: Optional[torch.Tensor] = None
         self._all: Optional[torch.Tensor] = None
         self.fit_seconds_ = float("nan")
+        #: samples encoded together by :meth:`transform`
+        self.chunk = 16
 
     # ------------------------------------------------------------------ config
     def _gmm_options(self) -> Dict[str, Any]:
@@ -272,6 +274,14 @@ class FisherEncoder(Encoder):
         self._check_fitted()
         parts = self.default_parts if parts is None else tuple(parts)
         self._check_parts(parts)
+        X, lengths = check_batch(X, lengths)
+        if X.shape[0] > self.chunk:  # bounded memory: (chunk, T, F, K, D) working values
+            B = X.shape[0]
+            ts = [None if times is None else torch.as_tensor(times)[i:i + self.chunk] for i in range(0, B, self.chunk)]
+            return torch.cat([self.transform(X[i:i + self.chunk, :max(int(lengths[i:i + self.chunk].max()), 1)],
+                                             lengths[i:i + self.chunk],
+                                             None if tc is None else tc[:, :max(int(lengths[i:i + self.chunk].max()), 1)],
+                                             parts) for i, tc in zip(range(0, B, self.chunk), ts)])
         P, valid, t = self._points(X, lengths, times)
         B, T, F, D = P.shape
         if F != self.n_features_:

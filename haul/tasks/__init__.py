@@ -6,7 +6,7 @@ from typing import Callable, Dict
 
 def tasks() -> Dict[str, Callable]:
     """Task name -> function(ctx) (imported lazily so ``task=list`` stays fast)."""
-    from haul.tasks import classify, imitate, listing, run, summary
+    from haul.tasks import classify, imitate, listing, run, stream, summary
 
     return {"run": run.run, "list": listing.run, "summary": summary.run, "classify": classify.run,
-            "imitate": imitate.run}
+            "imitate": imitate.run, "stream": stream.run}

@@ -1,0 +1,86 @@
+"""encoder=fisher: universal GMMs, Fisher vectors, the NumPy fast path, the linear SVM."""
+import numpy as np
+import pytest
+import torch
+
+from haul.align.dtw import pad_sequences
+from haul.classifiers.linear import LinearSVMClassifier
+from haul.encoders.fisher import FisherEncoder
+from haul.fast import fisher_vector
+
+
+def _toy(n_per_class=12, seed=0):
+    """Two classes of 2-feature sequences that differ only in the *order* of the same poses."""
+    rng = np.random.default_rng(seed)
+    seqs, labels = [], []
+    for c in (0, 1):
+        for _ in range(n_per_class):
+            T = int(rng.integers(20, 40))
+            s = np.linspace(0, 1, T)
+            path = np.stack([np.cos(np.pi * s), np.sin(np.pi * s), s], -1)  # (T, 3)
+            if c == 1:
+                path = path[::-1]
+            x = np.stack([path, 0.5 * path[:, ::-1]], 1) + 0.05 * rng.standard_normal((T, 2, 3))
+            seqs.append(torch.tensor(x, dtype=torch.float32))
+            labels.append(f"c{c}")
+    return seqs, labels
+
+
+def _fitted(**kw):
+    seqs, labels = _toy()
+    X, lengths = pad_sequences(seqs)
+    enc = FisherEncoder(K=3, **kw).fit_universal(X, lengths)
+    return enc, seqs, labels
+
+
+def test_shape_norm_and_padding_invariance():
+    enc, seqs, _ = _fitted()
+    X, lengths = pad_sequences(seqs)
+    R = enc.transform(X, lengths)
+    F, K, D = 2, 3, 6  # xi + velocity
+    assert R.shape == (len(seqs), sum(enc.pyramid) * F * K * 2 * D) == (len(seqs), enc.representation_size())
+    assert torch.allclose(R.norm(dim=1), torch.ones(len(seqs)), atol=1e-5)
+    one = enc.transform(*pad_sequences(seqs[:1]))
+    assert torch.allclose(one[0], R[0], atol=1e-5)  # padding of the batch changes nothing
+
+
+def test_numpy_fast_path_matches_the_batched_encoder():
+    enc, seqs, _ = _fitted(representation=["means", "variances", "priors"], time=True)
+    gmm = {"weights": enc.weights_.numpy(), "means": enc.means_.numpy(), "inv_sd": 1 / enc.variances_.sqrt().numpy(),
+           "log_norm": (enc.weights_.log() - 0.5 * enc.variances_.log().sum(-1)).numpy()}
+    x = seqs[3].numpy()
+    v = fisher_vector(x, np.linspace(0, 1, len(x), dtype=np.float32), gmm, velocity=enc.velocity, use_time=True,
+                      pyramid=enc.pyramid, parts=enc.default_parts, power=enc.power)
+    ref = enc.transform(*pad_sequences(seqs[3:4]))[0].numpy()
+    np.testing.assert_allclose(v, ref, atol=2e-5)
+
+
+def test_order_of_poses_is_recognised_by_a_linear_svm():
+    enc, seqs, labels = _fitted()
+    R = enc.transform(*pad_sequences(seqs)).double().numpy()
+    test, _ = _toy(6, seed=1)
+    Rt = enc.transform(*pad_sequences(test)).double().numpy()
+    clf = LinearSVMClassifier(C=1.0).fit(R, labels)
+    assert list(clf.predict(Rt)) == ["c0"] * 6 + ["c1"] * 6
+
+
+def test_state_dict_round_trip_and_errors():
+    enc, seqs, _ = _fitted()
+    X, lengths = pad_sequences(seqs)
+    back = FisherEncoder.from_state_dict(enc.state_dict())
+    assert torch.allclose(back.transform(X, lengths), enc.transform(X, lengths))
+    with pytest.raises(RuntimeError, match="fit_universal"):
+        FisherEncoder(K=3).transform(X, lengths)
+    with pytest.raises(ValueError, match="features"):
+        enc.transform(X[:, :, :1], lengths)
+    with pytest.raises(TypeError, match="unknown options"):
+        FisherEncoder(K=3, bogus=1)
+    ll = enc.log_likelihood(X, lengths)
+    assert ll.shape == (len(seqs), 2) and torch.isfinite(ll).all()
+
+
+def test_fit_many_fits_on_the_given_samples_when_not_fitted():
+    seqs, _ = _toy(4)
+    X, lengths = pad_sequences(seqs)
+    enc = FisherEncoder(K=2, pyramid=[1]).fit_many(X, lengths)
+    assert enc.fitted and enc.representation().shape == (8, 2 * 2 * 2 * 6)

@@ -124,6 +124,7 @@ class FastRecognizer:
         from omegaconf import OmegaConf
 
         cfg = OmegaConf.to_container(rec.cfg, resolve=True)
+        cfg["encoder"] = {"name": enc.name, **enc.config()}  # every option, defaults included
         gmm = {"weights": enc.weights_.cpu().numpy(), "means": enc.means_.cpu().numpy(),
                "variances": enc.variances_.cpu().numpy()}
         return cls(cfg, gmm, clf.coef_, clf.intercept_, clf.classes_, rec.registries)

@@ -49,9 +49,14 @@ BASE = {"K": 8, "velocity": 3.0, "time": False, "pyramid": [1, 2, 3], "represent
         "power": 0.5, "reg_covar": 1e-3}
 #: Greedy stages: each row changes one key of the current choice.
 STAGES = [
-    ("velocity", [{"velocity": 1.0}, {"velocity": 10.0}]),
-    ("K", [{"K": 4}, {"K": 16}]),
+    ("velocity", [{"velocity": 10.0}]),
+    ("K", [{"K": 16}]),
     ("time", [{"time": True}]),
+]
+#: More rows for a machine with time to spare (``--full``).
+MORE_STAGES = [
+    ("velocity", [{"velocity": 1.0}]),
+    ("K", [{"K": 4}]),
     ("pyramid / parts", [{"pyramid": [1, 2, 4]}, {"representation": ["means", "variances", "priors"]}]),
 ]
 APP = {"skeleton": {"name": "shared", "center": "frame", "scale": "height", "body_frame": "heading",
@@ -80,13 +85,18 @@ def features(root: str, cache: str):
     return xi, labels, subjects
 
 
-def encode(enc_cfg: Dict, xi, fit_idx, seed: int = 0) -> np.ndarray:
-    """Fisher vectors of every sequence against universal GMMs fitted on ``xi[fit_idx]``."""
+def encode(enc_cfg: Dict, xi, fit_idx, seed: int = 0, only=None) -> np.ndarray:
+    """Fisher vectors of every sequence (or of ``xi[only]``, the other rows zero) against universal
+    GMMs fitted on ``xi[fit_idx]``."""
     enc = FisherEncoder(random_state=seed, **enc_cfg)
     X, lengths = pad_sequences([xi[i] for i in fit_idx])
     enc.fit_universal(X, lengths)
-    X, lengths = pad_sequences(xi)
-    return enc.transform(X, lengths).double().numpy()
+    only = np.arange(len(xi)) if only is None else np.asarray(only)
+    X, lengths = pad_sequences([xi[i] for i in only])
+    R = enc.transform(X, lengths).double().numpy()
+    out = np.zeros((len(xi), R.shape[1]))
+    out[only] = R
+    return out
 
 
 def accuracy(R, labels, itr, ite, C) -> float:
@@ -100,7 +110,7 @@ def loso(enc_cfg: Dict, xi, labels, subjects) -> Dict[float, float]:
     idx = np.flatnonzero(np.isin(subjects, TRAIN))
     for s in TRAIN:
         itr, ite = idx[subjects[idx] != s], idx[subjects[idx] == s]
-        R = encode(enc_cfg, xi, itr)
+        R = encode(enc_cfg, xi, itr, only=idx)
         for C in C_GRID:
             correct[C] += accuracy(R, labels, itr, ite, C) * len(ite)
     return {C: v / len(idx) for C, v in correct.items()}
@@ -112,6 +122,7 @@ def main(argv: Optional[List[str]] = None) -> int:
     ap.add_argument("--cache", default="/tmp/haul_msr_action3d_combined.npz")
     ap.add_argument("--json", default=None)
     ap.add_argument("--quick", action="store_true", help="only the base row, then the test")
+    ap.add_argument("--full", action="store_true", help="also the rows of MORE_STAGES")
     args = ap.parse_args(argv)
     torch.set_num_threads(1)
     t_start = time.time()
@@ -130,7 +141,7 @@ def main(argv: Optional[List[str]] = None) -> int:
         return table[-1]
 
     best = row("base", BASE)
-    for stage, changes in ([] if args.quick else STAGES):
+    for stage, changes in ([] if args.quick else STAGES + (MORE_STAGES if args.full else [])):
         cands = [best] + [row(stage, {**best["encoder"], **ch}) for ch in changes]
         best = max(cands, key=lambda r: round(r["cv"], 9))
         print(f"  -> {json.dumps(best['encoder'])} (LOSO {100 * best['cv']:.1f}%)", flush=True)

@@ -1,0 +1,142 @@
+"""Benchmark: one raw sequence to its label, side by side, one thread.
+
+Paths, all trained on the same training subjects and timed on the same test recordings, one
+recording at a time (raw positions in, label out, everything in between included):
+
+* ``fast``: :class:`haul.fast.FastRecognizer` (``encoder=fisher classifier=linear_svm``):
+  normalisation, features, one E-step against the universal GMMs, one matrix-vector product;
+* ``gmm``: the per-sample path (``encoder=gmm classifier=svm``, the app's paper method):
+  :meth:`haul.recognition.Recognizer.predict_records` fits 34 GMMs by EM per activity;
+* ``minirocket``: aeon's ``MiniRocketClassifier`` (when ``aeon`` is installed: the ``bench``
+  extra) on the same normalised shared-skeleton positions (48 channels) resampled to
+  ``--length`` frames.
+
+Prints the median wall and thread-CPU milliseconds per activity, the test accuracy of each
+path, and the ratios against the fast path.  Data: MSR Action3D from ``$HAUL_SHARED`` (train
+subjects 1,3,5,7,9, test 2,4,6,8,10), else the synthetic dataset.
+
+Usage::
+
+    /work/bin/hpy benchmarks/bench_classify.py [--limit 60] [--gmm-limit 20] [--json out.json]
+"""
+from __future__ import annotations
+
+import argparse
+import json
+import os
+import time
+from pathlib import Path
+from typing import Callable, Dict, List
+
+import numpy as np
+import torch
+from omegaconf import OmegaConf
+
+from haul.fast import FastRecognizer
+from haul.preprocess import shared_positions
+from haul.recognition import Recognizer
+from haul.registry import build_registries
+
+SKELETON = {"name": "shared", "center": "frame", "scale": "height", "body_frame": "heading", "reference_frames": 10}
+FEATURES = {"name": "combined"}
+BASE = {"skeleton": SKELETON, "features": FEATURES, "aligner": {"name": "dtw", "length": 200},
+        "mode": {"name": "individual"}, "seed": 0, "device": "cpu"}
+
+
+def load(shared: Path):
+    """(name, train records, test records)."""
+    root = shared / "data" / "msr-action3d"
+    if root.is_dir():
+        from haul.data.sources.kinect import MsrAction3DSource
+
+        recs = MsrAction3DSource(str(root), min_frames=8, progress=False).load()
+        return ("msr_action3d", [r for r in recs if r.subject in {"1", "3", "5", "7", "9"}],
+                [r for r in recs if r.subject in {"2", "4", "6", "8", "10"}])
+    from haul.data.synthetic import SyntheticSource
+
+    recs = SyntheticSource(progress=False).load()
+    return "synthetic", [r for r in recs if int(r.subject) <= 4], [r for r in recs if int(r.subject) > 4]
+
+
+def train(cfg: Dict, reg, records) -> Recognizer:
+    rec = Recognizer(OmegaConf.create(cfg), reg)
+    xi = rec.preprocess(records)
+    samples = rec.samples(xi, [r.label for r in records], [r.subject for r in records])
+    reps = rec.represent(samples, keep=True, fit_on=range(len(samples)) if rec.universal else None)
+    return rec.fit(reps, [s.label for s in samples], [s.subject for s in samples])
+
+
+def timed(fn: Callable, records, repeat: int) -> Dict:
+    """Median wall / thread-CPU ms per record (each record ``repeat`` times) and the labels."""
+    wall, cpu, labels = [], [], []
+    for r in records:
+        w, c = [], []
+        for _ in range(repeat):
+            t0, c0 = time.perf_counter(), time.thread_time()
+            lab = fn(r)
+            w.append(1000 * (time.perf_counter() - t0))
+            c.append(1000 * (time.thread_time() - c0))
+        wall.append(np.median(w))
+        cpu.append(np.median(c))
+        labels.append(lab)
+    acc = float(np.mean([a == r.label for a, r in zip(labels, records)]))
+    return {"wall_ms": float(np.median(wall)), "cpu_ms": float(np.median(cpu)), "accuracy": acc, "n": len(records)}
+
+
+def minirocket_path(reg, train_recs, length: int):
+    """A fitted MiniRocket on resampled normalised positions, and its one-record predictor."""
+    from aeon.classification.convolution_based import MiniRocketClassifier
+
+    scfg = OmegaConf.create(SKELETON)
+
+    def series(recs) -> np.ndarray:
+        out = []
+        for p in shared_positions(recs, reg, scfg):
+            x = p.reshape(len(p), -1).T  # (48, T)
+            src = np.linspace(0, x.shape[1] - 1, length)
+            out.append(np.stack([np.interp(src, np.arange(x.shape[1]), row) for row in x]))
+        return np.asarray(out, np.float32)
+
+    clf = MiniRocketClassifier(random_state=0, n_jobs=1).fit(series(train_recs), np.array([r.label for r in train_recs]))
+    return lambda r: str(clf.predict(series([r]))[0])
+
+
+def main(argv=None) -> int:
+    ap = argparse.ArgumentParser(description=__doc__.split("\n")[0])
+    ap.add_argument("--limit", type=int, default=100, help="test recordings timed (fast, minirocket)")
+    ap.add_argument("--gmm-limit", type=int, default=20, help="test recordings timed on the slow per-sample path")
+    ap.add_argument("--repeat", type=int, default=3)
+    ap.add_argument("--length", type=int, default=64, help="MiniRocket series length")
+    ap.add_argument("--json", default=None)
+    args = ap.parse_args(argv)
+    torch.set_num_threads(1)
+    os.environ.setdefault("NUMBA_NUM_THREADS", "1")
+    reg = build_registries()
+    name, tr, te = load(Path(os.environ.get("HAUL_SHARED", Path(__file__).resolve().parents[2] / "shared")))
+    print(f"{name}: {len(tr)} training, {len(te)} test recordings; one thread")
+    t0 = time.perf_counter()
+    fisher = train({**BASE, "encoder": {"name": "fisher"}, "classifier": {"name": "linear_svm"}}, reg, tr)
+    fast = FastRecognizer.from_recognizer(fisher)
+    print(f"trained fisher in {time.perf_counter() - t0:.1f} s (universal GMM fit {fisher.encoder_.fit_seconds_:.2f} s)")
+    spread = lambda n: te[::max(1, len(te) // n)][:n]  # noqa: E731  (every class, not the first few)
+    res = {"fast": timed(lambda r: fast.predict(r.positions, r.skeleton), spread(args.limit), args.repeat)}
+    try:
+        mr = minirocket_path(reg, tr, args.length)
+        res["minirocket"] = timed(mr, spread(args.limit), args.repeat)
+    except ImportError:
+        print("minirocket: aeon is not installed (pip install 'haul[bench]'); skipped")
+    t0 = time.perf_counter()
+    gmm = train({**BASE, "encoder": {"name": "gmm"}, "classifier": {"name": "svm"}}, reg, tr)
+    print(f"trained the per-sample GMM path in {time.perf_counter() - t0:.1f} s")
+    res["gmm"] = timed(lambda r: gmm.predict_records([r])[0], spread(args.gmm_limit), 1)
+    print(f"\n{'path':12s} {'wall ms':>9s} {'cpu ms':>8s} {'accuracy':>9s} {'n':>4s}  ratio to fast (wall, cpu)")
+    for k, v in res.items():
+        print(f"{k:12s} {v['wall_ms']:9.2f} {v['cpu_ms']:8.2f} {100 * v['accuracy']:8.1f}% {v['n']:4d}  "
+              f"{v['wall_ms'] / res['fast']['wall_ms']:.1f}x, {v['cpu_ms'] / res['fast']['cpu_ms']:.1f}x")
+    if args.json:
+        Path(args.json).write_text(json.dumps({"dataset": name, "results": res}, indent=1))
+    return 0
+
+
+if __name__ == "__main__":
+    raise SystemExit(main())

@@ -18,7 +18,7 @@ import torch
 from haul.errors import ConfigError
 from haul.skeleton.shared import normalise, to_shared
 
-__all__ = ["FastRecognizer", "fisher_vector"]
+__all__ = ["FastRecognizer", "fisher_vector", "record_predictor"]
 
 
 def _velocity(x: np.ndarray) -> np.ndarray:
@@ -118,7 +118,7 @@ class FastRecognizer:
     def from_recognizer(cls, rec) -> "FastRecognizer":
         """From a fitted recognizer with a universal encoder and a ``linear_svm`` classifier."""
         enc, clf = rec.encoder_, rec.classifier
-        if enc is None or not hasattr(enc, "fit_universal") or not hasattr(clf, "coef_"):
+        if not has_fast_path(rec):
             raise ConfigError("encoder", "the fast path needs encoder=fisher with classifier=linear_svm "
                                          f"(got encoder={rec.cfg.encoder.name}, classifier={rec.cfg.classifier.name})")
         from omegaconf import OmegaConf
@@ -146,9 +146,7 @@ class FastRecognizer:
     @staticmethod
     def plain_or_none(rec) -> Optional[Dict]:
         """:meth:`to_plain` of a fitted recognizer, or None when it has no fast path."""
-        if rec.encoder_ is None or not hasattr(rec.encoder_, "fit_universal") or not hasattr(rec.classifier, "coef_"):
-            return None
-        return FastRecognizer.from_recognizer(rec).to_plain()
+        return FastRecognizer.from_recognizer(rec).to_plain() if has_fast_path(rec) else None
 
     # ------------------------------------------------------------------ the path
     def positions(self, positions: np.ndarray, skeleton: str) -> np.ndarray:
@@ -201,3 +199,17 @@ class FastRecognizer:
             labels.append(lab)
             ms.append(float(np.median(best)))
         return labels, ms
+
+
+def has_fast_path(rec) -> bool:
+    """Whether a fitted recognizer has a universal encoder and a linear classifier."""
+    return rec.encoder_ is not None and hasattr(rec.encoder_, "fit_universal") and hasattr(rec.classifier, "coef_")
+
+
+def record_predictor(rec):
+    """``record -> label`` for one raw record: the fast path when ``rec`` has one, else
+    :meth:`haul.recognition.Recognizer.predict_records` on that record alone."""
+    if has_fast_path(rec):
+        fast = FastRecognizer.from_recognizer(rec)
+        return lambda r: fast.predict(r.positions, r.skeleton)
+    return lambda r: rec.predict_records([r])[0]

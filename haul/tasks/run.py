@@ -42,10 +42,12 @@ def folds(ds: Dataset, dcfg) -> List[Tuple[str, List[str], List[str]]]:
 
 def classify_ms(rec: Recognizer, records, limit: int = 40) -> float:
     """Median milliseconds from a raw sequence to its label, one sequence at a time."""
-    times = []
+    from haul.fast import record_predictor
+
+    predict, times = record_predictor(rec), []  # the fast path of encoder=fisher when there is one
     for r in records[:limit]:
         t0 = time.perf_counter()
-        rec.predict_records([r])
+        predict(r)
         times.append(1000.0 * (time.perf_counter() - t0))
     return float(np.median(times)) if times else float("nan")
 

@@ -117,7 +117,8 @@ def main(argv=None) -> int:
     t0 = time.perf_counter()
     fisher = train({**BASE, "encoder": {"name": "fisher"}, "classifier": {"name": "linear_svm"}}, reg, tr)
     fast = FastRecognizer.from_recognizer(fisher)
-    print(f"trained fisher in {time.perf_counter() - t0:.1f} s (universal GMM fit {fisher.encoder_.fit_seconds_:.2f} s)")
+    print(f"trained fisher in {time.perf_counter() - t0:.1f} s (universal GMM fit {fisher.encoder_.fit_seconds_:.2f} s wall, "
+          f"{fisher.encoder_.fit_cpu_seconds_:.2f} s CPU)")
     spread = lambda n: te[::max(1, len(te) // n)][:n]  # noqa: E731  (every class, not the first few)
     res = {"fast": timed(lambda r: fast.predict(r.positions, r.skeleton), spread(args.limit), args.repeat)}
     try:

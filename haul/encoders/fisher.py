@@ -128,8 +128,8 @@ class FisherEncoder(Encoder):
     weights_ : Tensor, shape (F, K)
     means_ : Tensor, shape (F, K, D)
     variances_ : Tensor, shape (F, K, D)
-    fit_seconds_ : float
-        Wall time of the last universal fit.
+    fit_seconds_, fit_cpu_seconds_ : float
+        Wall and CPU (this thread) time of the last universal fit.
     """
 
     name = "fisher"
@@ -228,7 +228,7 @@ class FisherEncoder(Encoder):
         """
         import time as _time
 
-        t0 = _time.perf_counter()
+        t0, c0 = _time.perf_counter(), _time.thread_time()
         P, valid, _ = self._points(X, lengths, times)
         pts = P[valid]  # (N, F, D)
         if pts.shape[0] == 0:
@@ -242,6 +242,7 @@ class FisherEncoder(Encoder):
         self.variances_ = torch.diagonal(g.covariances_, dim1=-2, dim2=-1).clamp_min(1e-12)
         self.n_features_ = int(pts.shape[1])
         self.fit_seconds_ = _time.perf_counter() - t0
+        self.fit_cpu_seconds_ = _time.thread_time() - c0
         return self
 
     def _check_fitted(self) -> None:

@@ -109,7 +109,10 @@ def main(argv=None) -> int:
     ap.add_argument("--length", type=int, default=64, help="MiniRocket series length")
     ap.add_argument("--json", default=None)
     args = ap.parse_args(argv)
+    from threadpoolctl import threadpool_limits
+
     torch.set_num_threads(1)
+    threadpool_limits(1)  # NumPy's BLAS on one thread too
     os.environ.setdefault("NUMBA_NUM_THREADS", "1")
     reg = build_registries()
     name, tr, te = load(Path(os.environ.get("HAUL_SHARED", Path(__file__).resolve().parents[2] / "shared")))

@@ -20,6 +20,7 @@ def default_run(tmp_path_factory):
 def test_synthetic_default_accuracy_floor(default_run):
     run_dir, m, p = default_run
     assert m["accuracy"] >= 0.95, m["per_class_accuracy"]
+    assert m["test_grouping"] == "none (each test instance alone)"
     assert "accuracy" in p.stdout
     C = len(m["class_names"])
     M = np.array(m["confusion"])
@@ -60,6 +61,7 @@ def test_batch_mode_and_loso_run(tmp_path):
          "dataset.options.n_reps=4", "encoder.K=5", "trajectory.enabled=false", cwd=tmp_path)
     m = json.loads((run_dir / "metrics.json").read_text())
     assert m["mode"] == "batch" and m["protocol"] == "loso"
+    assert m["test_grouping"] == "true subject and class (paper protocol)"
     assert [f["fold"] for f in m["folds"]] == ["1", "2", "3", "4"]
     # 4 subjects x classes x 2 groups per (subject, class)
     assert m["test_instances"] == 4 * len(m["class_names"]) * 2

@@ -94,8 +94,8 @@ class FisherEncoderConfig(EncoderBase):
     """``encoder=fisher``: Fisher vectors against one universal GMM per feature (haul.encoders.fisher)."""
 
     name: str = "fisher"
-    K: int = 8
-    velocity: float = 3.0  # scale of dxi/dframe appended to every xi; 0: no velocity
+    K: int = 16
+    velocity: float = 10.0  # scale of dxi/dframe appended to every xi; 0: no velocity
     time: bool = False  # include the normalised time in the GMM points
     pyramid: List[int] = field(default_factory=lambda: [1, 2, 3])
     representation: List[str] = field(default_factory=lambda: ["means", "variances"])
@@ -129,7 +129,7 @@ class LinearSVMConfig(ClassifierBase):
     """``classifier=linear_svm``: one-against-rest linear SVM (haul.classifiers.linear)."""
 
     name: str = "linear_svm"
-    C: float = 1.0
+    C: float = 10.0
     max_iter: int = 5000
 
 

@@ -28,7 +28,7 @@ class LinearSVMClassifier:
 
     name = "linear_svm"
 
-    def __init__(self, C: float = 1.0, *, max_iter: int = 5000, random_state: int = 0, **_ignored) -> None:
+    def __init__(self, C: float = 10.0, *, max_iter: int = 5000, random_state: int = 0, **_ignored) -> None:
         if float(C) <= 0:
             raise ValueError(f"classifier 'linear_svm': C must be > 0, got {C}")
         self.C = float(C)

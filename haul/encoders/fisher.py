@@ -137,12 +137,12 @@ class FisherEncoder(Encoder):
 
     def __init__(
         self,
-        K: int = 8,
+        K: int = 16,
         *,
         random_state: Optional[int] = 0,
         dtype: Union[torch.dtype, str] = torch.float32,
         device: Union[str, torch.device] = "cpu",
-        velocity: float = 3.0,
+        velocity: float = 10.0,
         time: bool = False,
         pyramid: Sequence[int] = (1, 2, 3),
         representation: Sequence[str] = ("means", "variances"),

@@ -3,5 +3,5 @@ defaults:
   - linear_svm_schema
   - _self_
 name: linear_svm
-C: 1.0
+C: 10.0
 max_iter: 5000

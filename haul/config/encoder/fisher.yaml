@@ -1,13 +1,14 @@
 # Fisher vectors against one universal diagonal GMM per feature over (xi, velocity), fitted once
 # on the training frames (haul.encoders.fisher); temporal pyramid, power + L2 normalisation.
 # Test time is one E-step per sequence, no EM.  Values chosen by experiments/msr_action3d_fisher_cv.py
-# (leave-one-subject-out over MSR Action3D's training subjects 1,3,5,7,9 only).
+# (leave-one-subject-out over MSR Action3D's training subjects 1,3,5,7,9 only: LOSO 85.6 %;
+# the test subjects then give 87.3 % on all 20 actions, with classifier=linear_svm C=10).
 defaults:
   - fisher_schema
   - _self_
 name: fisher
-K: 8
-velocity: 3.0
+K: 16
+velocity: 10.0
 time: false
 pyramid: [1, 2, 3]
 representation: [means, variances]

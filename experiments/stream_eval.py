@@ -60,7 +60,10 @@ def main(argv=None) -> int:
     ap.add_argument("--smooth", type=int, default=d.smooth)
     ap.add_argument("--out", default="/tmp/haul_stream_eval")
     args = ap.parse_args(argv)
+    from threadpoolctl import threadpool_limits
+
     torch.set_num_threads(1)
+    threadpool_limits(1)  # NumPy's BLAS on one thread too
     out_dir = Path(args.out)
     out_dir.mkdir(parents=True, exist_ok=True)
     reg = build_registries()

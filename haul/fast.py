@@ -210,6 +210,13 @@ def record_predictor(rec):
     """``record -> label`` for one raw record: the fast path when ``rec`` has one, else
     :meth:`haul.recognition.Recognizer.predict_records` on that record alone."""
     if has_fast_path(rec):
+        from threadpoolctl import threadpool_limits
+
         fast = FastRecognizer.from_recognizer(rec)
-        return lambda r: fast.predict(r.positions, r.skeleton)
+
+        def predict(r):
+            with threadpool_limits(1):  # small products: BLAS threads only add waiting
+                return fast.predict(r.positions, r.skeleton)
+
+        return predict
     return lambda r: rec.predict_records([r])[0]

@@ -45,7 +45,9 @@ def run(ctx: RunContext) -> None:
         raise ConfigError("input", f"no usable recording in {inp} for source '{cfg.dataset.source}'")
     s = cfg.stream
     rows, windows, ms, labels = [], [], [], []
-    with ctx.timer("stream"):
+    from threadpoolctl import threadpool_limits
+
+    with ctx.timer("stream"), threadpool_limits(max(1, int(cfg.threads))):  # NumPy's BLAS as torch: cfg.threads
         for r in records:  # a file with several segments is streamed segment after segment
             out = label_stream(fast, r.positions, r.skeleton, window=int(s.window), hop=int(s.hop), smooth=int(s.smooth))
             base = len(labels)

@@ -58,7 +58,8 @@ def fisher_vector(xi: np.ndarray, times: np.ndarray, gmm: Dict[str, np.ndarray],
         pts.insert(0, np.broadcast_to(times[:, None, None], (T, F, 1)))
     P = np.concatenate(pts, -1) if len(pts) > 1 else xi  # (T, F, D)
     z = (P[:, :, None, :] - gmm["means"]) * gmm["inv_sd"]  # (T, F, K, D)
-    lp = gmm["log_norm"] - 0.5 * (z * z).sum(-1)
+    zz = z * z
+    lp = gmm["log_norm"] - 0.5 * zz.sum(-1)
     lp -= lp.max(-1, keepdims=True)
     g = np.exp(lp)
     g /= g.sum(-1, keepdims=True)  # (T, F, K)
@@ -77,11 +78,13 @@ def fisher_vector(xi: np.ndarray, times: np.ndarray, gmm: Dict[str, np.ndarray],
             s0 = (A @ g.reshape(T, -1)).reshape(C, F, K)
             blocks.append(((s0 - w) / np.sqrt(w))[..., None])
         else:
-            v = g[..., None] * (z if p == "means" else z * z - 1.0)
+            v = g[..., None] * (z if p == "means" else zz - 1.0)
             s = (A @ v.reshape(T, -1)).reshape(C, F, K, -1)
             blocks.append(s / np.sqrt(w if p == "means" else 2.0 * w)[..., None])
     V = np.concatenate(blocks, -1).reshape(C, -1)
-    if power != 1.0:
+    if power == 0.5:
+        V = np.sign(V) * np.sqrt(np.abs(V))
+    elif power != 1.0:
         V = np.sign(V) * np.abs(V) ** power
     V /= np.maximum(np.linalg.norm(V, axis=1, keepdims=True), 1e-12)
     V = V.reshape(-1)

@@ -319,17 +319,7 @@ class FisherEncoder(Encoder):
     def fit_many(self, X: TensorLike, lengths: TensorLike, times: Optional[TensorLike] = None) -> "FisherEncoder":
         """Encode the given samples against the universal GMMs (fitted on them first if not yet
         fitted: call :meth:`fit_universal` on training samples to keep test data out of it).
-
-        Parameters
-        ----------
-        X : Tensor, shape (B, T, F, 3)
-        lengths : Tensor of int, shape (B,)
-        times : Tensor, shape (B, T), optional
-
-        Returns
-        -------
-        self
-        """
+        ``X``, ``lengths``, ``times`` as in :meth:`fit_universal`; returns ``self``."""
         if not self.fitted:
             self.fit_universal(X, lengths, times)
         self._all = self.transform(X, lengths, times)

@@ -57,9 +57,12 @@ def fisher_vector(xi: np.ndarray, times: np.ndarray, gmm: Dict[str, np.ndarray],
     if use_time:
         pts.insert(0, np.broadcast_to(times[:, None, None], (T, F, 1)))
     P = np.concatenate(pts, -1) if len(pts) > 1 else xi  # (T, F, D)
-    z = (P[:, :, None, :] - gmm["means"]) * gmm["inv_sd"]  # (T, F, K, D)
+    K, D = gmm["means"].shape[1:]
+    z = np.empty((T, F, K, D), np.result_type(P, gmm["means"]))
+    np.subtract(P[:, :, None, :], gmm["means"], out=z)
+    z *= gmm["inv_sd"]  # (T, F, K, D)
     zz = z * z
-    lp = gmm["log_norm"] - 0.5 * zz.sum(-1)
+    lp = gmm["log_norm"] - 0.5 * (zz @ np.ones(D, zz.dtype))  # a product is faster than sum(-1) over D
     lp -= lp.max(-1, keepdims=True)
     g = np.exp(lp)
     g /= g.sum(-1, keepdims=True)  # (T, F, K)
@@ -71,15 +74,16 @@ def fisher_vector(xi: np.ndarray, times: np.ndarray, gmm: Dict[str, np.ndarray],
         rows.append(cell[None, :] == np.arange(lv)[:, None])
     A = np.concatenate(rows).astype(np.float32)
     A /= np.maximum(A.sum(1, keepdims=True), 1.0)
-    C, K = A.shape[0], w.shape[1]
+    C = A.shape[0]
     blocks = []
     for p in parts:
         if p == "priors":
             s0 = (A @ g.reshape(T, -1)).reshape(C, F, K)
             blocks.append(((s0 - w) / np.sqrt(w))[..., None])
         else:
-            v = g[..., None] * (z if p == "means" else zz - 1.0)
-            s = (A @ v.reshape(T, -1)).reshape(C, F, K, -1)
+            s = (A @ (g[..., None] * (z if p == "means" else zz)).reshape(T, -1)).reshape(C, F, K, -1)
+            if p == "variances":  # sum of g (z^2 - 1) = sum of g z^2 - sum of g
+                s -= (A @ g.reshape(T, -1)).reshape(C, F, K, 1)
             blocks.append(s / np.sqrt(w if p == "means" else 2.0 * w)[..., None])
     V = np.concatenate(blocks, -1).reshape(C, -1)
     if power == 0.5:

@@ -172,7 +172,8 @@ class Recognizer:
     @property
     def universal(self) -> bool:
         """Whether the encoder fits one universal model on training samples (``fit_universal``)."""
-        return hasattr(self.registries.encoders.get(str(self.cfg.encoder.name)), "fit_universal")
+        name = str(self.cfg.encoder.name)
+        return name in self.registries.encoders and hasattr(self.registries.encoders.get(name), "fit_universal")
 
     def represent(self, samples: Sequence[Sample], *, keep: bool = False, fit_on=None) -> np.ndarray:
         """Representation vectors, shape (n_samples, R); ``keep`` stores the fitted encoder

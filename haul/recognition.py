@@ -169,10 +169,20 @@ class Recognizer:
         return make_samples(self.mode, xi, labels, subjects, aligner=self.aligner,
                             groups_per_subject=int(self.cfg.mode.get("groups_per_subject", 2)), index=index)
 
-    def represent(self, samples: Sequence[Sample], *, keep: bool = False) -> np.ndarray:
+    @property
+    def universal(self) -> bool:
+        """Whether the encoder fits one universal model on training samples (``fit_universal``)."""
+        name = str(self.cfg.encoder.name)
+        return name in self.registries.encoders and hasattr(self.registries.encoders.get(name), "fit_universal")
+
+    def represent(self, samples: Sequence[Sample], *, keep: bool = False, fit_on=None) -> np.ndarray:
         """Representation vectors, shape (n_samples, R); ``keep`` stores the fitted encoder
-        (one model per sample and feature) and the samples' labels for :meth:`payload`."""
-        enc = self.new_encoder()
+        (one model per sample and feature) and the samples' labels for :meth:`payload`.
+        A universal encoder is fitted on ``samples[fit_on]`` (the training samples), or reused
+        from :meth:`fit`'s stored one when ``fit_on`` is None."""
+        from haul.universal import universal_encoder
+
+        enc = universal_encoder(self, samples, fit_on) if self.universal else self.new_encoder()
         reps = encode(enc, samples)
         if keep:
             self.encoder_ = enc
@@ -197,11 +207,13 @@ class Recognizer:
         return self.predict_reps(self.represent(samples))
 
     def payload(self) -> Dict:
-        """What :func:`haul.model_io.save_model` stores."""
+        """What :func:`haul.model_io.save_model` stores (``fast``: :class:`haul.fast.FastRecognizer` data)."""
+        from haul.fast import FastRecognizer
+
         return {"config": OmegaConf.to_container(self.cfg, resolve=True), "classifier": self.classifier,
                 "classes": list(self.classes_), "encoder": str(self.cfg.encoder.name),
                 "encoder_state": self.encoder_.state_dict() if self.encoder_ is not None else None,
-                "encoded_samples": self.encoded_samples_}
+                "encoded_samples": self.encoded_samples_, "fast": FastRecognizer.plain_or_none(self)}
 
     @classmethod
     def from_payload(cls, payload: Dict, registries: Registries) -> "Recognizer":
@@ -212,4 +224,6 @@ class Recognizer:
         rec = cls(OmegaConf.create(payload["config"]), registries)
         rec.classifier = payload["classifier"]
         rec.classes_ = list(payload["classes"])
+        if rec.universal and payload.get("encoder_state"):
+            rec.encoder_ = registries.encoders.get(name).from_state_dict(payload["encoder_state"])
         return rec

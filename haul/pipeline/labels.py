@@ -26,6 +26,8 @@ from haul.validate import check_encoder_fits, check_training_classes
 REQUIRES = ("dataset", "xi")
 PROVIDES = ("recognizer",)
 PROTOCOLS = ("split", "loso")
+#: metrics.json "test_grouping" per mode: how test instances are put into samples.
+TEST_GROUPING = {"individual": "none (each test instance alone)", "batch": "true subject and class (paper protocol)"}
 
 
 def folds(ds: Dataset, dcfg) -> List[Tuple[str, List[str], List[str]]]:
@@ -60,10 +62,12 @@ def check_folds(ds: Dataset, dcfg) -> None:
 
 def classify_ms(rec: Recognizer, records, limit: int = 40) -> float:
     """Median milliseconds from a raw sequence to its label, one sequence at a time."""
-    times = []
+    from haul.fast import record_predictor
+
+    predict, times = record_predictor(rec), []  # the fast path of encoder=fisher when there is one
     for r in records[:limit]:
         t0 = time.perf_counter()
-        rec.predict_records([r])
+        predict(r)
         times.append(1000.0 * (time.perf_counter() - t0))
     return float(np.median(times)) if times else float("nan")
 
@@ -102,17 +106,23 @@ def run(ctx, state: State) -> None:
     learn_labels(ctx, ds, state.recognizer, state.xi, fold_list, train_subj, test_subj)
 
 
-def _encode(ctx, ds, rec: Recognizer, xi):
-    """Samples per mode and their representation vectors (``metrics.representation``, ``bic``)."""
+def _encode(ctx, ds, rec: Recognizer, xi, fold_list):
+    """Samples per mode and their representation vectors (``metrics.representation``, ``bic``).
+
+    A universal encoder (``encoder=fisher``) is fitted on the first fold's training samples only.
+    """
     cfg = ctx.cfg
     with ctx.timer("samples"):
         samples = rec.samples(xi, [r.label for r in ds.records], [r.subject for r in ds.records])
     check_encoder_fits(cfg, samples)
+    s_subj = np.array([s.subject for s in samples])
+    fit_on = np.flatnonzero(np.isin(s_subj, fold_list[0][1])) if rec.universal else None
     with ctx.timer("encode"), busy(ctx, "encode (EM)"):
-        reps = rec.represent(samples, keep=True)
+        reps = rec.represent(samples, keep=True, fit_on=fit_on)
     ctx.metrics["encoder_diagnostics"] = getattr(rec.encoder_, "diagnostics_", None)  # EM convergence/fallbacks
     ctx.metrics["representation"] = {"encoder": cfg.encoder.name, "K": int(cfg.encoder.K), "length": int(reps.shape[1]),
                                      "samples": len(samples)}
+    ctx.metrics["test_grouping"] = TEST_GROUPING.get(str(cfg.mode.name), str(cfg.mode.name))
     ctx.log.info("representation: %d samples x %d values", *reps.shape)
     if cfg.task.get("bic_ks"):
         with ctx.timer("bic"), busy(ctx, "BIC per K"):
@@ -121,8 +131,9 @@ def _encode(ctx, ds, rec: Recognizer, xi):
     return samples, reps
 
 
-def _evaluate_folds(ctx, rec: Recognizer, reps, s_labels, s_subj, fold_list):
-    """Fit on each fold's training samples and label its test samples."""
+def _evaluate_folds(ctx, rec: Recognizer, samples, reps, s_labels, s_subj, fold_list):
+    """Fit on each fold's training samples and label its test samples (a universal encoder is
+    refitted on every later fold's training samples, so no fold sees its test subjects)."""
     truth, pred, per_fold = [], [], []
     with ctx.timer("classify"):
         for name, tr, te in progress(fold_list, "folds", ctx, unit="fold"):
@@ -130,6 +141,8 @@ def _evaluate_folds(ctx, rec: Recognizer, reps, s_labels, s_subj, fold_list):
             if len(ite) == 0:
                 continue
             check_training_classes([s_labels[i] for i in itr], name, tr)
+            if rec.universal and name != fold_list[0][0]:
+                reps = rec.represent(samples, keep=True, fit_on=itr)
             rec.fit(reps[itr], [s_labels[i] for i in itr], s_subj[itr].tolist())
             p = rec.predict_reps(reps[ite])
             t = [s_labels[i] for i in ite]
@@ -143,16 +156,18 @@ def _evaluate_folds(ctx, rec: Recognizer, reps, s_labels, s_subj, fold_list):
 def learn_labels(ctx, ds, rec: Recognizer, xi, fold_list, train_subj, test_subj) -> None:
     """Samples per mode, representations, SVM per fold, evaluation, confusion PNG, model.pt."""
     cfg = ctx.cfg
-    samples, reps = _encode(ctx, ds, rec, xi)
+    samples, reps = _encode(ctx, ds, rec, xi, fold_list)
     s_labels = [s.label for s in samples]
     s_subj = np.array([s.subject for s in samples])
-    truth, pred, per_fold = _evaluate_folds(ctx, rec, reps, s_labels, s_subj, fold_list)
+    truth, pred, per_fold = _evaluate_folds(ctx, rec, samples, reps, s_labels, s_subj, fold_list)
     # the saved model is trained on every training sample of the protocol: for split that is the
     # one fold's classifier; for loso (or a split without test data) it is fitted here
     itrain = np.flatnonzero(np.isin(s_subj, train_subj if cfg.dataset.protocol == "loso" else fold_list[0][1]))
     if cfg.dataset.protocol == "loso" or not per_fold:
         check_training_classes([s_labels[i] for i in itrain], "final", train_subj)
         with ctx.timer("fit_final"), busy(ctx, "final fit"):
+            if rec.universal:
+                reps = rec.represent(samples, keep=True, fit_on=itrain)
             rec.fit(reps[itrain], [s_labels[i] for i in itrain], s_subj[itrain].tolist())
     save_model(ctx.outputs.path("model.pt"), rec.payload(), dataset=cfg.dataset,
                skeleton=ds.records[0].skeleton if ds.records else None)

@@ -28,7 +28,7 @@ class LinearSVMClassifier:
 
     name = "linear_svm"
 
-    def __init__(self, C: float = 10.0, *, max_iter: int = 5000, random_state: int = 0, **_ignored) -> None:
+    def __init__(self, C: float = 10.0, *, max_iter: int = 5000, random_state: int = 0) -> None:
         if float(C) <= 0:
             raise ValueError(f"classifier 'linear_svm': C must be > 0, got {C}")
         self.C = float(C)
@@ -77,6 +77,17 @@ class LinearSVMClassifier:
         self.classes_ = np.asarray(d["classes"])
         self.coef_ = np.asarray(d["coef"], np.float64)
         self.intercept_ = np.asarray(d["intercept"], np.float64)
+        return self
+
+
+    # the interface haul.model_io saves classifiers through (tensors and plain data only)
+    def state_dict(self) -> Dict:
+        return dict(self.to_plain(), max_iter=self.max_iter, random_state=self.random_state)
+
+    @classmethod
+    def from_state_dict(cls, d: Dict) -> "LinearSVMClassifier":
+        self = cls.from_plain(d)
+        self.max_iter, self.random_state = int(d.get("max_iter", self.max_iter)), d.get("random_state", 0)
         return self
 
 

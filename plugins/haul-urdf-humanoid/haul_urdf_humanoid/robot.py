@@ -23,6 +23,7 @@ URDF whose links can carry the shared skeleton's joints.
 """
 from __future__ import annotations
 
+import dataclasses
 import time
 import warnings
 from typing import Any, Dict, List, Mapping, Optional, Sequence, Tuple, Union
@@ -30,6 +31,7 @@ from typing import Any, Dict, List, Mapping, Optional, Sequence, Tuple, Union
 import numpy as np
 import torch
 
+from haul.mixture import as_dtype
 from haul.robots.chain import ChainJoints
 from haul.robots import ik as _ik
 from haul.skeleton.models import SHARED
@@ -56,16 +58,49 @@ OPTIONAL_KEYPOINTS: Dict[str, Tuple[str, ...]] = {
 }
 REQUIRED_KEYPOINTS: Tuple[str, ...] = tuple(j for j in SHARED.joints if j not in OPTIONAL_KEYPOINTS)
 INIT_MODES = ("zeros", "previous")
+
+
+@dataclasses.dataclass(frozen=True)
+class IKOptions:
+    """The IK options of :class:`UrdfHumanoid` (flat keys of the robot config of the same names).
+
+    See :class:`UrdfHumanoid` for their meaning; :meth:`parse` validates config values.
+    """
+
+    iterations: int = 50
+    smooth_weight: float = 1e-4
+    prior_weight: float = 0.0
+    damping: float = 1e-4
+    init: str = "zeros"
+    restarts: int = 4
+    tol: float = 1e-5
+
+    @classmethod
+    def parse(cls, **values: Any) -> "IKOptions":
+        """Validated options from config values; ``ValueError`` naming the key otherwise."""
+        out: Dict[str, Any] = {}
+        for key in ("iterations", "smooth_weight", "prior_weight", "damping", "init", "restarts", "tol"):
+            if key not in values:
+                continue
+            v = values[key]
+            if key == "init":
+                if v not in INIT_MODES:
+                    raise ValueError(f"init: expected one of {', '.join(INIT_MODES)}, got {v!r}")
+                out[key] = str(v)
+                continue
+            kind, conv = ("an integer", int) if key in ("iterations", "restarts") else ("a number", float)
+            try:
+                fv = conv(v)
+            except (TypeError, ValueError):
+                raise ValueError(f"{key}: expected {kind}, got {v!r}") from None
+            if not fv >= 0:
+                raise ValueError(f"{key}: must be >= 0, got {v!r}")
+            out[key] = fv
+        return cls(**out)
+
+
 #: Defaults of the IK options (the constructor's keywords of the same names).
-IK_DEFAULTS: Dict[str, Any] = {
-    "iterations": 50,
-    "smooth_weight": 1e-4,
-    "prior_weight": 0.0,
-    "damping": 1e-4,
-    "init": "zeros",
-    "restarts": 4,
-    "tol": 1e-5,
-}
+IK_DEFAULTS: Dict[str, Any] = dataclasses.asdict(IKOptions())
 
 
 def _known(kind: str, names: Sequence[str], limit: int = 40) -> str:
@@ -74,13 +109,41 @@ def _known(kind: str, names: Sequence[str], limit: int = 40) -> str:
     return f"known {kind}: {', '.join(names[:limit])}{more}"
 
 
-def _dtype(dtype: Union[torch.dtype, str]) -> torch.dtype:
-    if isinstance(dtype, str):
-        dt = getattr(torch, dtype.replace("torch.", ""), None)
-        if not isinstance(dt, torch.dtype):
-            raise ValueError(f"dtype: not a torch dtype: {dtype!r}")
-        return dt
-    return dtype
+def _limit_overrides(limits: Optional[Mapping[str, Sequence[float]]], movable: Sequence[str]) -> Dict[str, Tuple[float, float]]:
+    """The ``limits`` config key, validated: ``joint -> (lower, upper)``."""
+    overrides: Dict[str, Tuple[float, float]] = {}
+    for j, v in dict(limits or {}).items():
+        if j not in movable:
+            raise ValueError(f"limits.{j}: unknown or fixed joint {j!r}; {_known('movable joints', movable)}")
+        try:
+            lo, hi = (float(x) for x in v)
+        except (TypeError, ValueError):
+            raise ValueError(f"limits.{j}: expected [lower, upper], got {v!r}") from None
+        if not lo <= hi:
+            raise ValueError(f"limits.{j}: lower {lo} is above upper {hi}")
+        overrides[j] = (lo, hi)
+    return overrides
+
+
+def _mimic_coupling(model: UrdfModel, joint_names: Sequence[str]) -> Dict[str, str]:
+    """``follower -> leader`` of the URDF's mimic joints (equal values only: the refiner's coupling)."""
+    movable = model.movable
+    coupling: Dict[str, str] = {}
+    for j in movable:
+        info = model.joints[j]
+        if info.mimic is None:
+            continue
+        if info.multiplier != 1.0 or info.offset != 0.0:
+            raise ValueError(
+                f"urdf: joint {j!r} mimics {info.mimic!r} with multiplier {info.multiplier} and offset "
+                f"{info.offset}; only equal mimic joints (multiplier 1, offset 0) are supported"
+            )
+        if info.mimic not in movable or model.joints[info.mimic].mimic is not None:
+            raise ValueError(f"urdf: joint {j!r} mimics {info.mimic!r}, which is fixed or itself a mimic joint")
+        if (j in joint_names) != (info.mimic in joint_names):
+            raise ValueError(f"joints: the mimic joint {j!r} and its leader {info.mimic!r} must both be listed or both left out")
+        coupling[j] = info.mimic
+    return coupling
 
 
 class UrdfHumanoid(ChainJoints):
@@ -160,24 +223,40 @@ class UrdfHumanoid(ChainJoints):
         dtype: Union[torch.dtype, str] = torch.float32,
         device: Union[str, torch.device] = "cpu",
     ) -> None:
-        import pytorch_kinematics as pk
-
+        # the config keys stay flat (the robot's YAML); the steps below each own one group
         if name is not None and name != "urdf_humanoid":
             raise ValueError(f"name: UrdfHumanoid is the 'urdf_humanoid' robot, got {name!r}")
-        self.dtype, self.device = _dtype(dtype), torch.device(device)
+        self.dtype, self.device = as_dtype(dtype), torch.device(device)
+        self._read_model(urdf, base_link)
+        self._set_joints(joints, limits)
+        self._set_keypoints(keypoints, keypoint_offsets)
+        options = IKOptions.parse(iterations=iterations, smooth_weight=smooth_weight, prior_weight=prior_weight,
+                                  damping=damping, init=init, restarts=restarts, tol=tol)
+        for key, value in dataclasses.asdict(options).items():
+            setattr(self, key, value)
+        self._build_chain()
+        self._build_keypoint_map()
+        T0 = self._fk(self._default[None])
+        self._T_base0 = T0[self._base_idx, 0]  # base pose in the root frame at the zero pose
+        self._zero_kp = self._keypoints_from(T0)[0]  # (16, 3), base frame
+        self._build_refiner(ik_keypoints, keypoint_weights)
 
-        # --- the URDF ---------------------------------------------------------------------------
+    # =========================================================================================
+    # construction steps (each validates its own config keys)
+    # =========================================================================================
+    def _read_model(self, urdf: Optional[str], base_link: Optional[str]) -> None:
+        """``urdf`` and ``base_link``: :attr:`model`, :attr:`urdf`, :attr:`urdf_path`, :attr:`base_link`."""
         model: UrdfModel = read_urdf(urdf)
         self.model = model
         self.urdf: str = model.text
         self.urdf_path: Optional[str] = None if model.source == "<text>" else model.source
-        links = model.links
         self.base_link: str = model.root if base_link is None else str(base_link)
-        if self.base_link not in links:
-            raise ValueError(f"base_link: unknown link {self.base_link!r}; {_known('links', links)}")
+        if self.base_link not in model.links:
+            raise ValueError(f"base_link: unknown link {self.base_link!r}; {_known('links', model.links)}")
 
-        # --- joints and limits --------------------------------------------------------------
-        movable = model.movable
+    def _set_joints(self, joints: Optional[Sequence[str]], limits: Optional[Mapping[str, Sequence[float]]]) -> None:
+        """``joints`` and ``limits``: :attr:`joint_names`, :attr:`limits`, :attr:`coupling`."""
+        model, movable = self.model, self.model.movable
         self.joint_names: List[str] = list(movable if joints is None else [str(j) for j in joints])
         for j in self.joint_names:
             if j not in model.joints:
@@ -186,17 +265,7 @@ class UrdfHumanoid(ChainJoints):
                 raise ValueError(f"joints: {j!r} is a fixed joint; {_known('movable joints', movable)}")
         if len(set(self.joint_names)) != len(self.joint_names):
             raise ValueError("joints: a joint is listed twice")
-        overrides: Dict[str, Tuple[float, float]] = {}
-        for j, v in dict(limits or {}).items():
-            if j not in movable:
-                raise ValueError(f"limits.{j}: unknown or fixed joint {j!r}; {_known('movable joints', movable)}")
-            try:
-                lo, hi = (float(x) for x in v)
-            except (TypeError, ValueError):
-                raise ValueError(f"limits.{j}: expected [lower, upper], got {v!r}") from None
-            if not lo <= hi:
-                raise ValueError(f"limits.{j}: lower {lo} is above upper {hi}")
-            overrides[j] = (lo, hi)
+        overrides = _limit_overrides(limits, movable)
         lim: Dict[str, Tuple[float, float]] = {}
         for j in movable:
             v = overrides.get(j) or model.urdf_limits(j)
@@ -210,24 +279,13 @@ class UrdfHumanoid(ChainJoints):
                 raise ValueError(f"urdf: joint {j!r} has lower limit {v[0]} above upper {v[1]} in {model.source}")
             lim[j] = (float(v[0]), float(v[1]))
         self.limits: Dict[str, Tuple[float, float]] = lim
-        # mimic joints: equal values only (the refiner's coupling)
-        self.coupling: Dict[str, str] = {}
-        for j in movable:
-            info = model.joints[j]
-            if info.mimic is None:
-                continue
-            if info.multiplier != 1.0 or info.offset != 0.0:
-                raise ValueError(
-                    f"urdf: joint {j!r} mimics {info.mimic!r} with multiplier {info.multiplier} and offset "
-                    f"{info.offset}; only equal mimic joints (multiplier 1, offset 0) are supported"
-                )
-            if info.mimic not in movable or model.joints[info.mimic].mimic is not None:
-                raise ValueError(f"urdf: joint {j!r} mimics {info.mimic!r}, which is fixed or itself a mimic joint")
-            if (j in self.joint_names) != (info.mimic in self.joint_names):
-                raise ValueError(f"joints: the mimic joint {j!r} and its leader {info.mimic!r} must both be listed or both left out")
-            self.coupling[j] = info.mimic
+        self.coupling: Dict[str, str] = _mimic_coupling(model, self.joint_names)
 
-        # --- keypoints ----------------------------------------------------------------------
+    def _set_keypoints(self, keypoints: Optional[Mapping[str, Optional[str]]],
+                       keypoint_offsets: Optional[Mapping[str, Sequence[float]]]) -> None:
+        """``keypoints`` and ``keypoint_offsets``: :attr:`keypoint_links`, :attr:`keypoint_offsets`,
+        :attr:`mapped_keypoints`."""
+        model = self.model
         kps: Dict[str, Optional[str]] = dict(DEFAULT_KEYPOINTS)
         for j, link in dict(keypoints or {}).items():
             if j not in SHARED.joints:
@@ -239,8 +297,8 @@ class UrdfHumanoid(ChainJoints):
                     raise ValueError(f"keypoints.{j}: required (a link of the URDF); only "
                                      f"{', '.join(OPTIONAL_KEYPOINTS)} may be null")
                 continue
-            if link not in links:
-                raise ValueError(f"keypoints.{j}: unknown link {link!r} in {model.source}; {_known('links', links)}")
+            if link not in model.links:
+                raise ValueError(f"keypoints.{j}: unknown link {link!r} in {model.source}; {_known('links', model.links)}")
         offs: Dict[str, Tuple[float, float, float]] = {}
         for j, v in dict(keypoint_offsets or {}).items():
             if j not in SHARED.joints:
@@ -259,33 +317,11 @@ class UrdfHumanoid(ChainJoints):
         self.keypoint_offsets: Dict[str, Tuple[float, float, float]] = offs
         self.mapped_keypoints: List[str] = [j for j in SHARED.joints if kps[j] is not None]
 
-        # --- IK options ---------------------------------------------------------------------
-        try:
-            self.iterations = int(iterations)
-        except (TypeError, ValueError):
-            raise ValueError(f"iterations: expected an integer, got {iterations!r}") from None
-        if self.iterations < 0:
-            raise ValueError(f"iterations: must be >= 0, got {iterations!r}")
-        for key, v in (("smooth_weight", smooth_weight), ("prior_weight", prior_weight),
-                       ("damping", damping), ("tol", tol)):
-            try:
-                fv = float(v)
-            except (TypeError, ValueError):
-                raise ValueError(f"{key}: expected a number, got {v!r}") from None
-            if not fv >= 0:
-                raise ValueError(f"{key}: must be >= 0, got {v!r}")
-            setattr(self, key, fv)
-        if init not in INIT_MODES:
-            raise ValueError(f"init: expected one of {', '.join(INIT_MODES)}, got {init!r}")
-        self.init: str = str(init)
-        try:
-            self.restarts = int(restarts)
-        except (TypeError, ValueError):
-            raise ValueError(f"restarts: expected an integer, got {restarts!r}") from None
-        if self.restarts < 0:
-            raise ValueError(f"restarts: must be >= 0, got {restarts!r}")
+    def _build_chain(self) -> None:
+        """The pytorch-kinematics chain, its parameter order and the limits as tensors."""
+        import pytorch_kinematics as pk
 
-        # --- kinematic chain (pytorch-kinematics) ---------------------------------------------
+        model, movable, lim = self.model, self.model.movable, self.limits
         try:
             with warnings.catch_warnings():
                 warnings.simplefilter("ignore")
@@ -299,7 +335,7 @@ class UrdfHumanoid(ChainJoints):
                              f"expected {movable}")
         pidx = {n: i for i, n in enumerate(self.param_names)}
         self._pidx = pidx
-        self._out_param = torch.tensor([pidx[j] for j in self.joint_names], dtype=torch.long, device=self.device)
+        self._out_param = self._index([pidx[j] for j in self.joint_names])
         lo = torch.tensor([lim[n][0] for n in self.param_names], dtype=self.dtype, device=self.device)
         hi = torch.tensor([lim[n][1] for n in self.param_names], dtype=self.dtype, device=self.device)
         for f, lead in self.coupling.items():  # the follower's limits bind the leader too
@@ -312,15 +348,16 @@ class UrdfHumanoid(ChainJoints):
         self.lower: Tensor = lo[self._out_param]
         self.upper: Tensor = hi[self._out_param]
         self._default = torch.zeros(len(self.param_names), dtype=self.dtype, device=self.device).clamp(lo, hi)
-        self._follow = torch.tensor([pidx[f] for f in self.coupling], dtype=torch.long, device=self.device)
-        self._lead = torch.tensor([pidx[l] for l in self.coupling.values()], dtype=torch.long, device=self.device)
+        self._follow = self._index([pidx[f] for f in self.coupling])
+        self._lead = self._index([pidx[l] for l in self.coupling.values()])
 
-        # keypoints: the mapped ones are link points; the 16 shared joints are a fixed linear
-        # combination of them (identity rows for mapped joints, midpoints for derived ones)
+    def _build_keypoint_map(self) -> None:
+        """Keypoint frames and offsets; the 16 shared joints as a fixed linear combination of the
+        mapped keypoints (identity rows for mapped joints, midpoints for derived ones)."""
         f2i = self.chain.frame_to_idx
-        self._kp_frames = [kps[j] for j in self.mapped_keypoints]
-        self._kp_frame_idx = torch.tensor([f2i[f] for f in self._kp_frames], dtype=torch.long, device=self.device)
-        self._kp_offsets = torch.tensor([offs.get(j, (0.0, 0.0, 0.0)) for j in self.mapped_keypoints],
+        self._kp_frames = [self.keypoint_links[j] for j in self.mapped_keypoints]
+        self._kp_frame_idx = self._index([f2i[f] for f in self._kp_frames])
+        self._kp_offsets = torch.tensor([self.keypoint_offsets.get(j, (0.0, 0.0, 0.0)) for j in self.mapped_keypoints],
                                         dtype=self.dtype, device=self.device)
         rows: Dict[str, Tensor] = {}
         M = len(self.mapped_keypoints)
@@ -332,13 +369,10 @@ class UrdfHumanoid(ChainJoints):
                 rows[j] = sum(rows[s] for s in srcs) / len(srcs)
         self._combine = torch.stack([rows[j] for j in SHARED.joints])  # (16, M)
         self._base_idx = f2i[self.base_link]
-        self._base_joints = model.ancestor_joints(self.base_link)
+        self._base_joints = self.model.ancestor_joints(self.base_link)
 
-        zero = self._default[None]
-        T0 = self._fk(zero)
-        self._T_base0 = T0[self._base_idx, 0]  # base pose in the root frame at the zero pose
-        self._zero_kp = self._keypoints_from(T0)[0]  # (16, 3), base frame
-        self._build_refiner(ik_keypoints, keypoint_weights)
+    def _index(self, values: Sequence[int]) -> Tensor:
+        return torch.tensor(list(values), dtype=torch.long, device=self.device)
 
     # =========================================================================================
     # joint vectors

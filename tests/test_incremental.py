@@ -280,7 +280,7 @@ def test_align_demos(synthetic_features):
 # ------------------------------------------------------------------------ generalisation
 def test_generalisation_curves(synthetic_features):
     data = _small(synthetic_features, n_classes=3, n_demos=5)
-    res = generalisation_curves(data, K=4, length=60)
+    res = generalisation_curves(data, {"K": 4}, length=60)
     json.dumps(res)  # plain JSON
     assert set(res["classes"]) == set(data)
     for c, e in res["classes"].items():
@@ -300,10 +300,11 @@ def test_generalisation_curves(synthetic_features):
     assert res["models"] == [1, 2, 3, 4, 5] and res["average_n_classes"] == [3] * 5
     assert res["time_ms"]["n"] == 12
     # capped number of models; batched classes give the same curves
-    capped = generalisation_curves(data, K=4, length=60, max_models=3, reproduction=False, dtype=torch.float64)
+    capped = generalisation_curves(data, {"K": 4, "dtype": torch.float64}, length=60, max_models=3,
+                                   reproduction=False)
     assert np.array(capped["classes"][next(iter(data))]["inverse_log_likelihood"]).shape == (3, 5)
-    batched = generalisation_curves(data, K=4, length=60, max_models=3, reproduction=False, batch_classes=True,
-                                    dtype=torch.float64)
+    batched = generalisation_curves(data, {"K": 4, "dtype": torch.float64}, length=60, max_models=3,
+                                    reproduction=False, batch_classes=True)
     json.dumps(batched)
     for c in data:
         assert np.allclose(batched["classes"][c]["inverse_log_likelihood"],
@@ -315,7 +316,7 @@ def test_curves_feed_the_plots(synthetic_features, tmp_path):
     """The result dict is what haul.trajectory.plots draws (Figs. 9 and 10)."""
     plots = pytest.importorskip("haul.trajectory.plots")
     pytest.importorskip("matplotlib")
-    res = generalisation_curves(_small(synthetic_features, n_classes=2, n_demos=3), K=3, length=40,
+    res = generalisation_curves(_small(synthetic_features, n_classes=2, n_demos=3), {"K": 3}, length=40,
                                 reproduction=False)
     assert plots.generalisation_png(tmp_path / "fig9.png", res).stat().st_size > 0
     avg = {"synthetic": {"mean": res["average"], "std": res["average_std"]}}
@@ -325,7 +326,7 @@ def test_curves_feed_the_plots(synthetic_features, tmp_path):
 def test_uneven_classes_and_unaligned(synthetic_features):
     names = sorted(synthetic_features)[:2]
     data = {names[0]: synthetic_features[names[0]][:4], names[1]: synthetic_features[names[1]][:2]}
-    res = generalisation_curves(data, K=3, align=False, reproduction=False)
+    res = generalisation_curves(data, {"K": 3}, align=False, reproduction=False)
     assert res["average_n_classes"] == [2, 2, 1, 1]
     assert res["average"][2] == res["classes"][names[0]]["mean"][2]
     assert np.array(res["classes"][names[1]]["inverse_log_likelihood"]).shape == (2, 2)
@@ -333,7 +334,7 @@ def test_uneven_classes_and_unaligned(synthetic_features):
 
 def test_reproduction_rmse(synthetic_features):
     data = _small(synthetic_features, n_classes=2, n_demos=6)
-    res = reproduction_rmse(data, K=10, length=100)
+    res = reproduction_rmse(data, gmm_options={"K": 10}, length=100)
     json.dumps(res)
     prep = prepare_demos(data, length=100)
     for c, (demos, times) in prep.items():

@@ -100,10 +100,10 @@ def _curves(ctx, learner: TrajectoryLearner, classes, xi_by) -> Dict:
         demos = {c: (list(learner.aligned[c]) if aligned else xi_by[c]) for c in classes if c in xi_by}
         if not xi_by:
             return {}
-        return generalisation_curves(demos, K=learner.K, align=not aligned,
-                                     max_demos=int(tcfg.curve_demos), length=learner.length,
-                                     reg_covar=float(tcfg.reg_covar), tol=float(tcfg.tol), max_iter=int(tcfg.max_iter),
-                                     init=str(tcfg.init), random_state=int(cfg.seed), device=cfg.device)
+        gmm = dict(K=learner.K, reg_covar=float(tcfg.reg_covar), tol=float(tcfg.tol), max_iter=int(tcfg.max_iter),
+                   init=str(tcfg.init), random_state=int(cfg.seed), device=cfg.device)
+        return generalisation_curves(demos, gmm, align=not aligned, max_demos=int(tcfg.curve_demos),
+                                     length=learner.length)
 
 
 def _write_class(ctx, ds, learner: TrajectoryLearner, c: str, g: Dict, xi_by, feature_names, fps: float) -> Dict:

@@ -20,6 +20,7 @@ All results are plain JSON-serialisable dicts (lists, floats, ints, strings, ``N
 """
 from __future__ import annotations
 
+import dataclasses
 import statistics
 import time
 from typing import Any, Dict, List, Mapping, Optional, Sequence, Tuple, Union
@@ -30,7 +31,7 @@ import torch
 from haul.mixture.kernels import as_dtype as _as_dtype
 from haul.trajectory.incremental import IncrementalGMM, _sync, align_demos
 
-__all__ = ["prepare_demos", "generalisation_curves", "reproduction_rmse", "timing_summary"]
+__all__ = ["GMMOptions", "prepare_demos", "generalisation_curves", "reproduction_rmse", "timing_summary"]
 
 TensorLike = Union[torch.Tensor, np.ndarray]
 Prepared = Dict[str, Tuple[List[torch.Tensor], List[torch.Tensor]]]
@@ -91,9 +92,47 @@ def timing_summary(ms: Sequence[float]) -> Dict[str, Optional[float]]:
     return {"n": len(ms), "median": float(statistics.median(ms)), "mean": float(statistics.fmean(ms)), "max": max(ms)}
 
 
-def _model_options(K, reg_covar, tol, max_iter, init, random_state, dtype, device) -> Dict[str, Any]:
-    return dict(K=K, reg_covar=reg_covar, tol=tol, max_iter=max_iter, init=init, random_state=random_state,
-                dtype=dtype, device=device)
+@dataclasses.dataclass(frozen=True)
+class GMMOptions:
+    """Options of the :class:`~haul.trajectory.incremental.IncrementalGMM` models of a study.
+
+    The ``gmm_options`` of :func:`generalisation_curves` and :func:`reproduction_rmse`: a
+    ``GMMOptions``, or a mapping with any of its keys (the rest keep these defaults).
+    """
+
+    K: int = 10
+    reg_covar: float = 1e-4
+    tol: float = 1e-3
+    max_iter: int = 100
+    init: str = "kmeans++"
+    random_state: Optional[int] = 0
+    dtype: Union[torch.dtype, str] = torch.float32
+    device: Union[str, torch.device] = "cpu"
+
+    @classmethod
+    def of(cls, options: Union["GMMOptions", Mapping[str, Any], None]) -> "GMMOptions":
+        """``options`` as a :class:`GMMOptions` (``None``: the defaults); dtype and device parsed."""
+        if options is None:
+            opts = cls()
+        elif isinstance(options, cls):
+            opts = options
+        else:
+            unknown = sorted(set(options) - {f.name for f in dataclasses.fields(cls)})
+            if unknown:
+                raise ValueError(f"gmm_options: unknown key(s) {', '.join(map(str, unknown))}; "
+                                 f"expected {', '.join(f.name for f in dataclasses.fields(cls))}")
+            opts = cls(**dict(options))
+        return dataclasses.replace(opts, dtype=_as_dtype(opts.dtype), device=torch.device(opts.device))
+
+    def model_kwargs(self) -> Dict[str, Any]:
+        """Keyword arguments of :class:`~haul.trajectory.incremental.IncrementalGMM`."""
+        return dataclasses.asdict(self)
+
+    def config(self) -> Dict[str, Any]:
+        """JSON-ready form (the ``"config"`` entries of the results)."""
+        return {"K": int(self.K), "reg_covar": float(self.reg_covar), "tol": float(self.tol),
+                "max_iter": int(self.max_iter), "init": self.init, "random_state": self.random_state,
+                "dtype": str(self.dtype).replace("torch.", ""), "device": str(self.device)}
 
 
 def _rmse_of(model: IncrementalGMM, demos: List[torch.Tensor], times: List[torch.Tensor]) -> Dict[str, Any]:
@@ -123,20 +162,13 @@ def _rmse_of(model: IncrementalGMM, demos: List[torch.Tensor], times: List[torch
 def reproduction_rmse(
     demos_by_class: Mapping[str, Sequence[TensorLike]],
     models: Optional[Mapping[str, IncrementalGMM]] = None,
+    gmm_options: Union[GMMOptions, Mapping[str, Any], None] = None,
     *,
-    K: int = 10,
     align: bool = True,
     length: int = 200,
     reference: str = "medoid",
     window=None,
     max_demos: Optional[int] = None,
-    reg_covar: float = 1e-4,
-    tol: float = 1e-3,
-    max_iter: int = 100,
-    init: str = "kmeans++",
-    random_state: Optional[int] = 0,
-    dtype: Union[torch.dtype, str] = torch.float32,
-    device: Union[str, torch.device] = "cpu",
 ) -> Dict[str, Any]:
     """RMSE between the GMR trajectory and each (aligned) demonstration, per class.
 
@@ -151,8 +183,10 @@ def reproduction_rmse(
     models : mapping of str to IncrementalGMM, optional
         Fitted models per class; by default each class's model is learnt incrementally on
         all its demonstrations (in the given order).
-    K, reg_covar, tol, max_iter, init, random_state, dtype, device
-        :class:`~haul.trajectory.incremental.IncrementalGMM` options (when learning).
+    gmm_options : GMMOptions or mapping, optional
+        ``K``, ``reg_covar``, ``tol``, ``max_iter``, ``init``, ``random_state``, ``dtype``,
+        ``device`` of the :class:`~haul.trajectory.incremental.IncrementalGMM` models (when
+        learning; dtype and device also of the prepared demos).
     align, length, reference, window, max_demos
         See :func:`prepare_demos`.
 
@@ -162,9 +196,9 @@ def reproduction_rmse(
         ``{"classes": {name: {"rmse": [per demo], "mean", "max", "per_feature": [F]}},
         "average": mean over classes of their mean RMSE}``.
     """
+    opts = GMMOptions.of(gmm_options)
     prep = prepare_demos(demos_by_class, align=align, length=length, reference=reference, window=window,
-                         max_demos=max_demos, dtype=dtype, device=device)
-    opts = _model_options(K, reg_covar, tol, max_iter, init, random_state, dtype, device)
+                         max_demos=max_demos, dtype=opts.dtype, device=opts.device)
     out: Dict[str, Any] = {}
     for name, (demos, times) in prep.items():
         if models is not None:
@@ -172,7 +206,7 @@ def reproduction_rmse(
                 continue
             m = models[name]
         else:
-            m = IncrementalGMM(**opts)
+            m = IncrementalGMM(**opts.model_kwargs())
             for d, t in zip(demos, times):
                 m.partial_fit(d, t)
         out[name] = _rmse_of(m, demos, times)
@@ -182,8 +216,8 @@ def reproduction_rmse(
 
 def generalisation_curves(
     demos_by_class: Mapping[str, Sequence[TensorLike]],
+    gmm_options: Union[GMMOptions, Mapping[str, Any], None] = None,
     *,
-    K: int = 10,
     max_models: Optional[int] = None,
     max_demos: Optional[int] = None,
     align: bool = True,
@@ -192,13 +226,6 @@ def generalisation_curves(
     window=None,
     batch_classes: bool = False,
     reproduction: bool = True,
-    reg_covar: float = 1e-4,
-    tol: float = 1e-3,
-    max_iter: int = 100,
-    init: str = "kmeans++",
-    random_state: Optional[int] = 0,
-    dtype: Union[torch.dtype, str] = torch.float32,
-    device: Union[str, torch.device] = "cpu",
 ) -> Dict[str, Any]:
     """Inverse log-likelihood of every demo under every incremental model (Figs. 9, 10, 12).
 
@@ -206,8 +233,11 @@ def generalisation_curves(
     ----------
     demos_by_class : mapping of str to sequence of Tensor, each shape (T_i, F, 3)
         Demonstrations per class, in learning order.
-    K : int
-        Components per feature model.
+    gmm_options : GMMOptions or mapping, optional
+        ``K`` (components per feature model), ``reg_covar``, ``tol``, ``max_iter``, ``init``,
+        ``random_state``, ``dtype``, ``device``: the
+        :class:`~haul.trajectory.incremental.IncrementalGMM` options (:class:`GMMOptions`
+        defaults for the keys left out).
     max_models : int, optional
         Models ``1..max_models`` at most per class (default: one per demonstration).
     max_demos : int, optional
@@ -220,8 +250,6 @@ def generalisation_curves(
         classes (``"batched_step_ms"``), not per class.
     reproduction : bool
         Also report :func:`reproduction_rmse` of each class's last model.
-    reg_covar, tol, max_iter, init, random_state, dtype, device
-        :class:`~haul.trajectory.incremental.IncrementalGMM` options.
 
     Returns
     -------
@@ -250,91 +278,100 @@ def generalisation_curves(
     their per-point log-likelihood is positive (about 7-8 nats on the synthetic data): the
     inverse log-likelihood is then negative; lower is still better.
     """
-    dt = _as_dtype(dtype)
-    dev = torch.device(device)
+    opts = GMMOptions.of(gmm_options)
     prep = prepare_demos(demos_by_class, align=align, length=length, reference=reference, window=window,
-                         max_demos=max_demos, dtype=dt, device=dev)
-    opts = _model_options(K, reg_covar, tol, max_iter, init, random_state, dt, dev)
-    names = list(prep)
-    n_models = {c: (len(prep[c][0]) if max_models is None else min(len(prep[c][0]), int(max_models))) for c in names}
-    models = {c: IncrementalGMM(**opts) for c in names}
-    inv: Dict[str, List[List[float]]] = {c: [] for c in names}
-    times_ms: Dict[str, List[float]] = {c: [] for c in names}
-    iters: Dict[str, List[float]] = {c: [] for c in names}
-    batched_steps: List[float] = []
+                         max_demos=max_demos, dtype=opts.dtype, device=opts.device)
+    n_models = {c: (len(d) if max_models is None else min(len(d), int(max_models))) for c, (d, _) in prep.items()}
+    study = _Study(prep, n_models, opts)
+    study.run(batch_classes)
+    classes = {c: study.class_entry(c, timed=not batch_classes, reproduction=reproduction) for c in prep}
+    gmm_config = opts.config()
+    out: Dict[str, Any] = {
+        "config": {"K": gmm_config.pop("K"), "max_models": max_models, "max_demos": max_demos, "align": bool(align),
+                   "length": int(length), "reference": reference, "batch_classes": bool(batch_classes), **gmm_config},
+        "classes": classes,
+        "models": list(range(1, study.M + 1)),
+        **_average_curve(classes, n_models, study.M),
+    }
+    if batch_classes:
+        out["batched_step_ms"] = {"per_step": study.batched_steps, **timing_summary(study.batched_steps[1:])}
+        out["time_ms"] = timing_summary(study.batched_steps[1:])
+    else:
+        out["time_ms"] = timing_summary([x for c in prep for x in study.times_ms[c][1:]])
+    if reproduction:
+        vals = [classes[c]["reproduction"]["mean"] for c in prep]
+        out["reproduction_average"] = float(np.mean(vals)) if vals else None
+    return out
 
-    def score(c: str) -> None:
-        demos, ts = prep[c]
-        ll = models[c].log_likelihood_many(demos, ts)  # (n, F)
-        inv[c].append([float(v) for v in (-ll.mean(1))])
-        iters[c].append(float(models[c].n_iter_.double().mean()))
 
-    M = max(n_models.values()) if names else 0
-    for m in range(1, M + 1):
-        active = [c for c in names if n_models[c] >= m]
-        if batch_classes:
-            _sync(dev)
-            t0 = time.perf_counter()
-            IncrementalGMM.partial_fit_many(
-                [models[c] for c in active], [prep[c][0][m - 1] for c in active], [prep[c][1][m - 1] for c in active]
-            )
-            _sync(dev)
-            batched_steps.append(1e3 * (time.perf_counter() - t0))
-        else:
+class _Study:
+    """The models of :func:`generalisation_curves`: learnt step by step, scored after each step."""
+
+    def __init__(self, prep: Prepared, n_models: Dict[str, int], opts: GMMOptions) -> None:
+        self.prep, self.n_models, self.device = prep, n_models, opts.device
+        self.models = {c: IncrementalGMM(**opts.model_kwargs()) for c in prep}
+        self.inv: Dict[str, List[List[float]]] = {c: [] for c in prep}
+        self.times_ms: Dict[str, List[float]] = {c: [] for c in prep}
+        self.iters: Dict[str, List[float]] = {c: [] for c in prep}
+        self.batched_steps: List[float] = []
+        self.M = max(n_models.values()) if prep else 0
+
+    def _timed(self, fn) -> float:
+        _sync(self.device)
+        t0 = time.perf_counter()
+        fn()
+        _sync(self.device)
+        return 1e3 * (time.perf_counter() - t0)
+
+    def run(self, batch_classes: bool) -> None:
+        """Add demonstration ``m`` to every class with a model ``m``, then score, for ``m = 1..M``."""
+        prep, models = self.prep, self.models
+        for m in range(1, self.M + 1):
+            active = [c for c in prep if self.n_models[c] >= m]
+            if batch_classes:
+                self.batched_steps.append(self._timed(lambda: IncrementalGMM.partial_fit_many(
+                    [models[c] for c in active], [prep[c][0][m - 1] for c in active],
+                    [prep[c][1][m - 1] for c in active])))
+            else:
+                for c in active:
+                    self.times_ms[c].append(self._timed(lambda: models[c].partial_fit(prep[c][0][m - 1],
+                                                                                      prep[c][1][m - 1])))
             for c in active:
-                _sync(dev)
-                t0 = time.perf_counter()
-                models[c].partial_fit(prep[c][0][m - 1], prep[c][1][m - 1])
-                _sync(dev)
-                times_ms[c].append(1e3 * (time.perf_counter() - t0))
-        for c in active:
-            score(c)
+                self._score(c)
 
-    classes: Dict[str, Any] = {}
-    for c in names:
-        mat = inv[c]
-        n = len(prep[c][0])
+    def _score(self, c: str) -> None:
+        demos, ts = self.prep[c]
+        ll = self.models[c].log_likelihood_many(demos, ts)  # (n, F)
+        self.inv[c].append([float(v) for v in (-ll.mean(1))])
+        self.iters[c].append(float(self.models[c].n_iter_.double().mean()))
+
+    def class_entry(self, c: str, *, timed: bool, reproduction: bool) -> Dict[str, Any]:
+        """The ``"classes"`` entry of class ``c``."""
+        mat = self.inv[c]
+        n = len(self.prep[c][0])
         entry: Dict[str, Any] = {
             "n_demos": n,
-            "n_models": n_models[c],
+            "n_models": self.n_models[c],
             "inverse_log_likelihood": mat,
             "seen": [float(np.mean(row[: i + 1])) for i, row in enumerate(mat)],
             "unseen": [float(np.mean(row[i + 1:])) if i + 1 < n else None for i, row in enumerate(mat)],
             "mean": [float(np.mean(row)) for row in mat],
-            "n_iter": iters[c],
+            "n_iter": self.iters[c],
         }
-        if not batch_classes:
-            tm = times_ms[c]
+        if timed:
+            tm = self.times_ms[c]
             entry["time_ms"] = {"per_demo": tm, "first": tm[0] if tm else None, **timing_summary(tm[1:])}
         if reproduction:
-            entry["reproduction"] = _rmse_of(models[c], *prep[c])
-        classes[c] = entry
+            entry["reproduction"] = _rmse_of(self.models[c], *self.prep[c])
+        return entry
 
+
+def _average_curve(classes: Dict[str, Any], n_models: Dict[str, int], M: int) -> Dict[str, List]:
+    """Per model ``m``: mean, std and count over the classes with a model ``m`` (Fig. 10)."""
     avg, std, cnt = [], [], []
     for m in range(1, M + 1):
-        vals = [classes[c]["mean"][m - 1] for c in names if n_models[c] >= m]
+        vals = [classes[c]["mean"][m - 1] for c in classes if n_models[c] >= m]
         avg.append(float(np.mean(vals)))
         std.append(float(np.std(vals)))
         cnt.append(len(vals))
-    out: Dict[str, Any] = {
-        "config": {
-            "K": int(K), "max_models": max_models, "max_demos": max_demos, "align": bool(align),
-            "length": int(length), "reference": reference, "batch_classes": bool(batch_classes),
-            "reg_covar": float(reg_covar), "tol": float(tol), "max_iter": int(max_iter), "init": init,
-            "random_state": random_state, "dtype": str(dt).replace("torch.", ""), "device": str(dev),
-        },
-        "classes": classes,
-        "models": list(range(1, M + 1)),
-        "average": avg,
-        "average_std": std,
-        "average_n_classes": cnt,
-    }
-    if batch_classes:
-        out["batched_step_ms"] = {"per_step": batched_steps, **timing_summary(batched_steps[1:])}
-        out["time_ms"] = timing_summary(batched_steps[1:])
-    else:
-        out["time_ms"] = timing_summary([x for c in names for x in times_ms[c][1:]])
-    if reproduction:
-        vals = [classes[c]["reproduction"]["mean"] for c in names]
-        out["reproduction_average"] = float(np.mean(vals)) if vals else None
-    return out
+    return {"average": avg, "average_std": std, "average_n_classes": cnt}

@@ -9,10 +9,11 @@ effects.  Every function writes the file (creating its folder) and returns its p
 from __future__ import annotations
 
 from pathlib import Path
-from typing import List, Tuple, Union
+from typing import List, Optional, Tuple, Union
 
 import numpy as np
 
+from haul.animation import as_float_array, sample_frames
 from haul.skeleton.models import SHARED
 
 __all__ = ["robot_gif", "robot_keypoints"]
@@ -25,10 +26,7 @@ EXTRA_SEGMENTS: Tuple[Tuple[str, str], ...] = (
 )
 
 
-def _np(x) -> np.ndarray:
-    if hasattr(x, "detach"):  # torch tensor, without importing torch here
-        x = x.detach().cpu().numpy()
-    return np.asarray(x, dtype=np.float64)
+_np = as_float_array
 
 
 def _side(name: str) -> str:
@@ -158,6 +156,17 @@ def robot_gif(
         Wrong shapes, a ``human_positions`` of another length than ``q``, non-finite angles or
         a non-positive ``fps``.
     """
+    Q, H, fps = _gif_inputs(robot, q, human_positions, fps)
+    T = Q.shape[0]
+    idx, gif_fps = sample_frames(T, max_frames, fps)
+    K, extras = robot_keypoints(robot, Q[idx])  # only the frames drawn
+    view = dict(dpi=dpi, size=size, elev=elev, azim=azim)
+    frames = _render_frames(robot, K, extras, None if H is None else H[idx], idx, T, title, **view)
+    return _save_gif(frames, path, gif_fps, colors)
+
+
+def _gif_inputs(robot, q, human_positions, fps) -> Tuple[np.ndarray, Optional[np.ndarray], float]:
+    """Validated ``q`` (T, n_joints), ``human_positions`` (T, 16, 3) or None, and ``fps``."""
     Q = _np(q)
     if Q.ndim != 2 or Q.shape[0] < 1:
         raise ValueError(f"robot_gif: q must have shape (T, n_joints), got {Q.shape}")
@@ -180,23 +189,19 @@ def robot_gif(
         raise ValueError(f"robot_gif: fps must be a number, got {fps!r}") from None
     if not fps > 0:
         raise ValueError(f"robot_gif: fps must be positive, got {fps!r}")
+    return Q, H, fps
 
-    T = Q.shape[0]
-    n = max(1, min(int(max_frames), T))
-    idx = np.unique(np.round(np.linspace(0, T - 1, n)).astype(int))
-    gif_fps = float(fps) * (len(idx) - 1) / (T - 1) if T > 1 and len(idx) > 1 else float(fps)
-    gif_fps = max(gif_fps, 0.5)
 
-    K, extras = robot_keypoints(robot, Q[idx])  # only the frames drawn
-    pts = [K.reshape(-1, 3)] + [np.concatenate([a, b]) for _, a, b in extras]
-    r_centre, r_half = _box(np.concatenate(pts))
-
+def _render_frames(robot, K, extras, H, idx, T, title, *, dpi, size, elev, azim) -> list:
+    """One PIL image per drawn frame: the human (when ``H`` is given) and the robot ``K``."""
     import matplotlib
 
     matplotlib.use("Agg", force=True)
     import matplotlib.pyplot as plt
     from PIL import Image
 
+    pts = [K.reshape(-1, 3)] + [np.concatenate([a, b]) for _, a, b in extras]
+    r_centre, r_half = _box(np.concatenate(pts))
     panels = 2 if H is not None else 1
     fig = plt.figure(figsize=(size * panels, size), dpi=dpi)
     bones = SHARED.bones()
@@ -207,9 +212,9 @@ def robot_gif(
         return lns, ax.plot([], [], [], "o", color="k", ms=ms, animated=True)[0]
 
     if H is not None:
-        h_centre, h_half = _box(H[idx])
+        h_centre, h_half = _box(H)
         axh = _axes3d(fig, (1, 2, 1), h_centre, h_half, elev, azim, "human")
-        drawn.append((axh, H[idx], *stick(axh, 2.0, 2.0)))
+        drawn.append((axh, H, *stick(axh, 2.0, 2.0)))
     axr = _axes3d(fig, (1, panels, panels), r_centre, r_half, elev, azim,
                   f"{type(robot).__name__.replace('Robot', '') or 'robot'} (torso fixed)")
     drawn.append((axr, K, *stick(axr, 2.5, 2.5)))
@@ -240,6 +245,13 @@ def robot_gif(
             frames.append(Image.fromarray(np.asarray(canvas.buffer_rgba())[..., :3].copy()))
     finally:
         plt.close(fig)
+    return frames
+
+
+def _save_gif(frames: list, path: PathLike, gif_fps: float, colors: int) -> Path:
+    """Write ``frames`` (PIL images) as a looping GIF, atomically (a temporary file, then renamed)."""
+    from PIL import Image
+
     if colors:
         pal = frames[0].quantize(colors=min(max(int(colors), 2), 256), method=Image.Quantize.MEDIANCUT)
         frames = [pal] + [f.quantize(palette=pal, dither=Image.Dither.NONE) for f in frames[1:]]

@@ -16,6 +16,7 @@ from typing import List, Mapping, Optional, Sequence, Tuple, Union
 
 import numpy as np
 
+from haul.animation import as_float_array, sample_frames
 from haul.skeleton.models import SHARED
 
 __all__ = ["gmr_band_png", "skeleton_gif", "generalisation_png", "generalisation_average_png"]
@@ -39,10 +40,7 @@ def _out(path: PathLike) -> Path:
     return p
 
 
-def _np(x) -> np.ndarray:
-    if hasattr(x, "detach"):  # torch tensor, without importing torch here
-        x = x.detach().cpu().numpy()
-    return np.asarray(x, dtype=np.float64)
+_np = as_float_array
 
 
 # ------------------------------------------------------------------------------------------------
@@ -256,10 +254,7 @@ def skeleton_gif(
     if not fps > 0:
         raise ValueError(f"skeleton_gif: fps must be positive, got {fps!r}")
     T = X.shape[0]
-    n = max(1, min(int(max_frames), T))
-    idx = np.unique(np.round(np.linspace(0, T - 1, n)).astype(int))
-    gif_fps = float(fps) * (len(idx) - 1) / (T - 1) if T > 1 and len(idx) > 1 else float(fps)
-    gif_fps = max(gif_fps, 0.5)
+    idx, gif_fps = sample_frames(T, max_frames, fps)
 
     pts = X if R is None else np.concatenate([X, R])
     lo, hi = np.nanmin(pts.reshape(-1, 3), axis=0), np.nanmax(pts.reshape(-1, 3), axis=0)

@@ -187,75 +187,24 @@ def direct_update(
     B, K, D = mu0.shape
     if X.dim() != 3 or X.shape[0] != B or X.shape[-1] != D:
         raise ValueError(f"direct_update: X must have shape ({B}, N, {D}), got {tuple(X.shape)}")
-    X = X.to(dev, torch.float64 if X.dtype == torch.float64 else dtype)
-    finite = torch.isfinite(X).all(-1)
-    valid = finite if mask is None else (torch.as_tensor(mask, device=dev).bool() & finite)
-    w = valid.to(dtype)
-    X = X.masked_fill(~valid[..., None], 0.0)
-    n = w.double().sum(1)  # (B,)
-    n0 = E0.sum(1)  # (B,)
-    eye = torch.eye(D, dtype=torch.float64, device=dev)
-    regI = float(reg_covar) * eye
-
-    frame = StandardFrame.from_data(X, w, reg_covar)
-    Xs = frame.points(X, dtype).masked_fill_(~valid[..., None], 0.0)
-    iu = tri_index(D, dev)
-    Ft = quadratic_features(Xs, iu)  # (B, Q, N)
-    FtT = Ft.transpose(1, 2)
-    Dq = D * (D + 1) // 2
-    wv = w[:, None, :]  # (B, 1, N)
-    log_det = frame.log_det()  # (B,)
-    jitter0 = default_jitter(dtype)
-    exp_floor = stable_exp_floor(dtype)
-    tiny = 1e-300
-
+    new = _NewPoints.build(X, mask, K, reg_covar, dtype)
+    regI = float(reg_covar) * torch.eye(D, dtype=torch.float64, device=dev)
     # current parameters (data units, float64) and the statistics they come from
     E_cur, mu_cur, S_cur = E0.clone(), mu0.clone(), S0.clone()
-    log_w = torch.log((E0 / n0.clamp_min(tiny)[:, None]).clamp_min(tiny))
-    mu_s = frame.means_in(mu0)
-    cov_s = frame.covs_in(S0 + regI)
+    log_w = torch.log((E0 / E0.sum(1).clamp_min(_TINY)[:, None]).clamp_min(_TINY))
+    mu_s = new.frame.means_in(mu0)
+    cov_s = new.frame.covs_in(S0 + regI)
 
-    has = n > 0
-    live = has.clone()
-    converged = ~has
+    live = new.n > 0
+    converged = ~live
     n_iter = torch.zeros(B, dtype=torch.long, device=dev)
     lower = torch.zeros(B, dtype=torch.float64, device=dev)
     lb_prev = torch.full((B,), -math.inf, dtype=torch.float64, device=dev)
-    lp = torch.empty(B, K, Ft.shape[-1], dtype=dtype, device=dev)
     for it in range(1, int(max_iter) + 1):
         if not bool(live.any()):
             break
-        # ---- E-step on the new points, in each model's standardised frame
-        L = jittered_cholesky(cov_s, jitter0).L
-        A = gaussian_coefficients(log_w, mu_s, L, iu).to(dtype)  # (B, K, Q)
-        torch.bmm(A, Ft, out=lp)
-        lse = responsibilities_(lp, wv, exp_floor)  # (B, 1, N); lp: responsibilities x point weights
-        lb = (lse[:, 0].double() * w.double()).sum(1) / n.clamp_min(tiny) - log_det
-        Mst = torch.bmm(lp, FtT).double()  # (B, K, Q): R^T φ
-        # ---- new points' statistics per component, back to data units
-        nk = Mst[..., -1]  # Ẽ_k
-        nkc = nk.clamp_min(tiny)
-        m_s = Mst[..., Dq:Dq + D] / nkc[..., None]
-        mi, mj = iu.pairs(m_s)
-        scat_s = iu.full(Mst[..., :Dq] - nk[..., None] * mi * mj)  # C̃_k, standardised frame
-        m_new = frame.means_out(m_s)
-        C_new = frame.covs_out(scat_s)
-        # ---- M-step: stored statistics + the new ones
-        E_tot = E0 + nk
-        Etc = E_tot.clamp_min(tiny)
-        mu = (E0[..., None] * mu0 + nk[..., None] * m_new) / Etc[..., None]
-        d0 = mu0 - mu
-        d1 = m_new - mu
-        S = (
-            E0[..., None, None] * (S0 + d0[..., :, None] * d0[..., None, :])
-            + C_new
-            + nk[..., None, None] * (d1[..., :, None] * d1[..., None, :])
-        ) / Etc[..., None, None]
-        S = 0.5 * (S + S.transpose(-1, -2))
-        dead = E_tot < 1e-8  # no earlier nor new mass: keep the component as it is
-        if bool(dead.any()):
-            mu = torch.where(dead[..., None], mu_cur, mu)
-            S = torch.where(dead[..., None, None], S_cur, S)
+        lb, nk, m_new, C_new = new.statistics(log_w, mu_s, cov_s)
+        E_tot, mu, S = _combine(E0, mu0, S0, nk, m_new, C_new, mu_cur, S_cur)
         ok = torch.isfinite(lb) & torch.isfinite(mu).flatten(1).all(1) & torch.isfinite(S).flatten(1).all(1)
         upd = live & ok
         E_cur = torch.where(upd[:, None], E_tot, E_cur)
@@ -269,9 +218,9 @@ def direct_update(
         live = live & ~done & ok
         if not bool(live.any()):
             break
-        log_w = torch.log((E_cur / E_cur.sum(1, keepdim=True).clamp_min(tiny)).clamp_min(tiny))
-        mu_s = frame.means_in(mu_cur)
-        cov_s = frame.covs_in(S_cur + regI)
+        log_w = torch.log((E_cur / E_cur.sum(1, keepdim=True).clamp_min(_TINY)).clamp_min(_TINY))
+        mu_s = new.frame.means_in(mu_cur)
+        cov_s = new.frame.covs_in(S_cur + regI)
     return {
         "counts": E_cur,
         "means": mu_cur,
@@ -280,6 +229,81 @@ def direct_update(
         "converged": converged,
         "lower_bound": lower,
     }
+
+
+_TINY = 1e-300
+
+
+class _NewPoints:
+    """The new points of :func:`direct_update` in each model's standardised frame, with their
+    quadratic features (fixed during the EM iterations)."""
+
+    def __init__(self, frame: StandardFrame, iu, Ft: torch.Tensor, w: torch.Tensor, K: int, dtype: torch.dtype) -> None:
+        B, _, N = Ft.shape
+        self.frame, self.iu, self.D = frame, iu, iu.D
+        self.Ft, self.FtT, self.w, self.dtype = Ft, Ft.transpose(1, 2), w, dtype
+        self.wv = w[:, None, :]  # (B, 1, N)
+        self.n = w.double().sum(1)  # (B,)
+        self.log_det = frame.log_det()  # (B,)
+        self.jitter0 = default_jitter(dtype)
+        self.exp_floor = stable_exp_floor(dtype)
+        self.lp = torch.empty(B, K, N, dtype=dtype, device=Ft.device)
+
+    @classmethod
+    def build(cls, X: torch.Tensor, mask: Optional[torch.Tensor], K: int, reg_covar: float,
+              dtype: torch.dtype) -> "_NewPoints":
+        """Mask the invalid (or non-finite) points, standardise, and take quadratic features."""
+        dev, D = X.device, X.shape[-1]
+        X = X.to(dev, torch.float64 if X.dtype == torch.float64 else dtype)
+        finite = torch.isfinite(X).all(-1)
+        valid = finite if mask is None else (torch.as_tensor(mask, device=dev).bool() & finite)
+        w = valid.to(dtype)
+        X = X.masked_fill(~valid[..., None], 0.0)
+        frame = StandardFrame.from_data(X, w, reg_covar)
+        Xs = frame.points(X, dtype).masked_fill_(~valid[..., None], 0.0)
+        iu = tri_index(D, dev)
+        return cls(frame, iu, quadratic_features(Xs, iu), w, K, dtype)  # features (B, Q, N)
+
+    def statistics(self, log_w: torch.Tensor, mu_s: torch.Tensor, cov_s: torch.Tensor):
+        """E-step: the new points' mean log-likelihood (B,) and, per component, their count
+        ``Ẽ_k`` (B, K), mean ``m̃_k`` (B, K, D) and scatter ``C̃_k`` (B, K, D, D), in data units."""
+        iu, D = self.iu, self.D
+        Dq = D * (D + 1) // 2
+        L = jittered_cholesky(cov_s, self.jitter0).L
+        A = gaussian_coefficients(log_w, mu_s, L, iu).to(self.dtype)  # (B, K, Q)
+        torch.bmm(A, self.Ft, out=self.lp)
+        lse = responsibilities_(self.lp, self.wv, self.exp_floor)  # (B, 1, N); lp: responsibilities x weights
+        lb = (lse[:, 0].double() * self.w.double()).sum(1) / self.n.clamp_min(_TINY) - self.log_det
+        Mst = torch.bmm(self.lp, self.FtT).double()  # (B, K, Q): R^T φ
+        nk = Mst[..., -1]  # Ẽ_k
+        m_s = Mst[..., Dq:Dq + D] / nk.clamp_min(_TINY)[..., None]
+        mi, mj = iu.pairs(m_s)
+        scat_s = iu.full(Mst[..., :Dq] - nk[..., None] * mi * mj)  # C̃_k, standardised frame
+        return lb, nk, self.frame.means_out(m_s), self.frame.covs_out(scat_s)
+
+
+def _combine(E0, mu0, S0, nk, m_new, C_new, mu_cur, S_cur):
+    """M-step: the stored statistics of the earlier data plus the new points' (module docstring).
+
+    Returns the total counts (B, K), means (B, K, D) and covariances (B, K, D, D), float64;
+    a component with no mass at all keeps ``mu_cur`` / ``S_cur``.
+    """
+    E_tot = E0 + nk
+    Etc = E_tot.clamp_min(_TINY)
+    mu = (E0[..., None] * mu0 + nk[..., None] * m_new) / Etc[..., None]
+    d0 = mu0 - mu
+    d1 = m_new - mu
+    S = (
+        E0[..., None, None] * (S0 + d0[..., :, None] * d0[..., None, :])
+        + C_new
+        + nk[..., None, None] * (d1[..., :, None] * d1[..., None, :])
+    ) / Etc[..., None, None]
+    S = 0.5 * (S + S.transpose(-1, -2))
+    dead = E_tot < 1e-8  # no earlier nor new mass: keep the component as it is
+    if bool(dead.any()):
+        mu = torch.where(dead[..., None], mu_cur, mu)
+        S = torch.where(dead[..., None, None], S_cur, S)
+    return E_tot, mu, S
 
 
 # ----------------------------------------------------------------------------- the estimator

@@ -46,7 +46,7 @@ by the identity, and a :class:`RuntimeWarning` says how many were.
 from __future__ import annotations
 
 import warnings
-from typing import Sequence, Tuple, Union
+from typing import Dict, Sequence, Tuple, Union
 
 import numpy as np
 import torch
@@ -107,6 +107,17 @@ def gmr(
     """
     if covariance not in COVARIANCES:
         raise ValueError(f"gmr: covariance must be one of {COVARIANCES}, got {covariance!r}")
+    w, mu, cov, x, ii, oo = _gmr_inputs(weights, means, covariances, t, in_dims)
+    comp = _conditionals(w, mu, cov, ii, oo, priors)
+    mean, out_cov, beta = _condition_at(comp, x, mu.dtype, covariance)
+    if return_responsibilities:
+        return mean, out_cov, beta.transpose(1, 2)
+    return mean, out_cov
+
+
+def _gmr_inputs(weights, means, covariances, t, in_dims):
+    """Validated tensors of :func:`gmr` in the working dtype: weights (M, K), means (M, K, D),
+    covariances (M, K, D, D), queries (M, Q, D_in), and the input and output dimensions."""
     mu = torch.as_tensor(means)
     dt = mu.dtype if mu.dtype in (torch.float32, torch.float64) else torch.get_default_dtype()
     dev = mu.device
@@ -126,9 +137,8 @@ def gmr(
     if len(ii) == D:
         raise ValueError("gmr: at least one output dimension is needed")
     oo = [d for d in range(D) if d not in set(ii)]
-    Di, Do = len(ii), len(oo)
-
-    # ---- queries -> (M, Q, Di)
+    Di = len(ii)
+    # queries -> (M, Q, Di)
     x = torch.as_tensor(t).to(dev, dt)
     if Di == 1 and (x.dim() in (1, 2)) and not (x.dim() == 2 and x.shape[-1] == 1 and x.shape[0] != M):
         x = x.unsqueeze(-1)
@@ -139,8 +149,14 @@ def gmr(
             f"gmr: t must have shape (Q,) or (M, Q) for one input dimension, (Q, D_in) or (M, Q, D_in) "
             f"otherwise; got {tuple(torch.as_tensor(t).shape)} for M={M}, D_in={Di}"
         )
+    return w, mu, cov, x, ii, oo
 
-    # ---- per-component algebra in float64: (M, K, ...)
+
+def _conditionals(w, mu, cov, ii, oo, priors: bool) -> Dict[str, torch.Tensor]:
+    """Per-component algebra in float64 (Eq. 7): regression matrices ``A`` (M, K, Do, Di),
+    Schur complements ``S_hat`` (M, K, Do, Do), ``Linv`` = L^{-1} of ``Σ_t,k`` (M, K, Di, Di),
+    the constant of the input log density ``const`` (M, K), and the means ``mu_i``, ``mu_o``."""
+    dev, Di = mu.device, len(ii)
     i_t = torch.tensor(ii, device=dev)
     o_t = torch.tensor(oo, device=dev)
     C = cov.double()
@@ -154,7 +170,7 @@ def gmr(
     if n_failed:
         warnings.warn(
             f"gmr: {n_failed} input-block covariance(s) Σ_t,k not positive definite even with jitter; "
-            "replaced by the identity", RuntimeWarning, stacklevel=2,
+            "replaced by the identity", RuntimeWarning, stacklevel=3,
         )
     # A = Σ_oi Σ_ii^{-1}  (solve L L^T A^T = Σ_io)
     A = torch.cholesky_solve(S_oi.transpose(-1, -2), L).transpose(-1, -2)  # (M, K, Do, Di)
@@ -164,18 +180,20 @@ def gmr(
     logdet = 2.0 * torch.log(torch.diagonal(L, dim1=-2, dim2=-1)).sum(-1)  # (M, K)
     w64 = w.double()
     log_pi = torch.log(w64.clamp_min(1e-300)) if priors else torch.zeros_like(w64)
-    const = log_pi - 0.5 * (Di * LOG_2PI + logdet)  # (M, K)
     mu64 = mu.double()
-    mu_i = mu64.index_select(-1, i_t)  # (M, K, Di)
-    mu_o = mu64.index_select(-1, o_t)  # (M, K, Do)
+    return {"A": A, "S_hat": S_hat, "Linv": Linv, "const": log_pi - 0.5 * (Di * LOG_2PI + logdet),
+            "mu_i": mu64.index_select(-1, i_t), "mu_o": mu64.index_select(-1, o_t)}
 
-    # ---- per-query work in the working dtype
-    A_, Linv_, S_hat_ = A.to(dt), Linv.to(dt), S_hat.to(dt)
-    diff = x[:, None, :, :] - mu_i.to(dt)[:, :, None, :]  # (M, K, Q, Di)
+
+def _condition_at(comp: Dict[str, torch.Tensor], x: torch.Tensor, dt: torch.dtype, covariance: str):
+    """Per-query work in the working dtype: responsibilities (Eq. 8, log-space), conditional
+    mean and covariance (Eq. 9).  Returns mean (M, Q, Do), cov (M, Q, Do, Do), β (M, K, Q)."""
+    A_, Linv_, S_hat_ = comp["A"].to(dt), comp["Linv"].to(dt), comp["S_hat"].to(dt)
+    diff = x[:, None, :, :] - comp["mu_i"].to(dt)[:, :, None, :]  # (M, K, Q, Di)
     z = diff @ Linv_.transpose(-1, -2)  # (M, K, Q, Di): L^{-1} (x - μ_t)
-    log_b = const.to(dt)[..., None] - 0.5 * (z * z).sum(-1)  # (M, K, Q)
+    log_b = comp["const"].to(dt)[..., None] - 0.5 * (z * z).sum(-1)  # (M, K, Q)
     beta = torch.softmax(log_b, dim=1)  # log-space normalisation over k
-    xi_k = mu_o.to(dt)[:, :, None, :] + diff @ A_.transpose(-1, -2)  # (M, K, Q, Do)
+    xi_k = comp["mu_o"].to(dt)[:, :, None, :] + diff @ A_.transpose(-1, -2)  # (M, K, Q, Do)
     mean = torch.einsum("mkq,mkqo->mqo", beta, xi_k)  # (M, Q, Do)
     if covariance == "paper":
         out_cov = torch.einsum("mkq,mkab->mqab", beta * beta, S_hat_)
@@ -184,9 +202,7 @@ def gmr(
         out_cov = torch.einsum("mkq,mkab->mqab", beta, S_hat_) + torch.einsum(
             "mkq,mkqa,mkqb->mqab", beta, dev_k, dev_k
         )
-    if return_responsibilities:
-        return mean, out_cov, beta.transpose(1, 2)
-    return mean, out_cov
+    return mean, out_cov, beta
 
 
 #: Alias of :func:`gmr` (exported by :mod:`haul.trajectory`, where ``gmr`` names a module).

@@ -28,6 +28,7 @@ from typing import List, Optional, Sequence, Tuple, Union
 import numpy as np
 import torch
 
+from haul.mixture.kernels import as_dtype
 from haul.sequences import _float_dtype, pad_sequences  # pad_sequences: re-exported here
 
 __all__ = ["dtw", "pairwise_dtw", "resample", "pad_sequences", "DTWAligner", "register"]
@@ -489,7 +490,7 @@ class DTWAligner:
         self.length = int(length)
         self.window = window
         self.reference = reference
-        self.dtype = _torch_dtype(dtype)
+        self.dtype = as_dtype(dtype)
         self.device = torch.device(device)
         self.reference_index_: Optional[int] = None
         self.reference_: Optional[torch.Tensor] = None
@@ -602,16 +603,6 @@ class DTWAligner:
         return out.reshape((B, self.length) + tail), self.times(B)
 
     __call__ = align
-
-
-def _torch_dtype(dtype) -> torch.dtype:
-    if isinstance(dtype, torch.dtype):
-        return dtype
-    if isinstance(dtype, str):
-        d = getattr(torch, dtype.replace("torch.", ""), None)
-        if isinstance(d, torch.dtype):
-            return d
-    raise ValueError(f"not a torch dtype: {dtype!r}")
 
 
 def register(reg) -> None:

@@ -43,7 +43,8 @@ from haul.features.joints import (
     JointVelocities,
     _check_positions,
 )
-from haul.features.limb_diff import LimbDifference, _dtype
+from haul.features.limb_diff import LimbDifference
+from haul.mixture.kernels import as_dtype as _dtype
 
 __all__ = ["CombinedFeatures", "register"]
 

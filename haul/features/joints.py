@@ -30,7 +30,7 @@ from typing import List, Optional, Sequence, Tuple, Union
 import numpy as np
 import torch
 
-from haul.features.limb_diff import _dtype
+from haul.mixture.kernels import as_dtype as _dtype
 from haul.skeleton.models import SHARED
 
 __all__ = [

@@ -41,6 +41,7 @@ from typing import List, Optional, Sequence, Tuple, Union
 import numpy as np
 import torch
 
+from haul.mixture.kernels import as_dtype
 from haul.skeleton.models import SHARED
 
 __all__ = ["DEFAULT_PAIRS", "CROSS_BODY_PAIRS", "EXTENDED_PAIRS", "LimbDifference", "register"]
@@ -151,7 +152,7 @@ class LimbDifference:
             raise ValueError(f"limb_diff: eps must be >= 0, got {eps!r}")
         self.eps = float(eps)
         self.singularity_fix = bool(singularity_fix)
-        self.dtype = _dtype(dtype)
+        self.dtype = as_dtype(dtype)
         self.device = torch.device(device)
         self.index = torch.tensor([[SHARED.index(j) for j in t] for t in self.pairs], dtype=torch.long, device=self.device)
 
@@ -200,16 +201,6 @@ class LimbDifference:
             fix = u1 * (n2 / n1.clamp_min(torch.finfo(xi.dtype).tiny))
             xi = torch.where((n_xi < self.eps) & (n1 > 0), fix, xi)
         return xi
-
-
-def _dtype(dtype) -> torch.dtype:
-    if isinstance(dtype, torch.dtype):
-        return dtype
-    if isinstance(dtype, str):  # from a config: "float32", "torch.float64"
-        d = getattr(torch, dtype.replace("torch.", ""), None)
-        if isinstance(d, torch.dtype):
-            return d
-    raise ValueError(f"not a torch dtype: {dtype!r}")
 
 
 def register(reg) -> None:

@@ -1,7 +1,9 @@
 """Helpers shared by haul's animated GIFs (:func:`haul.trajectory.plots.skeleton_gif`,
-:func:`haul.robots.plots.robot_gif`): array conversion and the choice of frames.
+:func:`haul.robots.plots.robot_gif`): array conversion, the choice of frames and
+the 3-D axes.
 
-Imports only NumPy; importing this module has no side effects.
+Imports only NumPy (matplotlib comes with the figure passed in); importing this module has no
+side effects.
 """
 from __future__ import annotations
 
@@ -9,7 +11,7 @@ from typing import Tuple
 
 import numpy as np
 
-__all__ = ["as_float_array", "sample_frames"]
+__all__ = ["as_float_array", "cube_axes", "sample_frames"]
 
 
 def as_float_array(x) -> np.ndarray:
@@ -33,3 +35,21 @@ def sample_frames(T: int, max_frames: int, fps: float) -> Tuple[np.ndarray, floa
     idx = np.unique(np.round(np.linspace(0, T - 1, n)).astype(int))
     gif_fps = float(fps) * (len(idx) - 1) / (T - 1) if T > 1 and len(idx) > 1 else float(fps)
     return idx, max(gif_fps, 0.5)
+
+
+def cube_axes(fig, pos: Tuple[int, int, int], centre, half: float, elev: float, azim: float):
+    """A 3-D subplot ``fig.add_subplot(*pos)`` showing the cube ``centre ± half`` (equal aspect),
+    viewed from ``elev``/``azim``, with small x/y/z labels and tick labels."""
+    ax = fig.add_subplot(*pos, projection="3d")
+    ax.set_xlim(centre[0] - half, centre[0] + half)
+    ax.set_ylim(centre[1] - half, centre[1] + half)
+    ax.set_zlim(centre[2] - half, centre[2] + half)
+    try:
+        ax.set_box_aspect((1, 1, 1))
+    except AttributeError:  # very old matplotlib
+        pass
+    ax.view_init(elev=elev, azim=azim)
+    for set_label, a in ((ax.set_xlabel, "x"), (ax.set_ylabel, "y"), (ax.set_zlabel, "z")):
+        set_label(a, fontsize=7)
+    ax.tick_params(labelsize=6)
+    return ax

@@ -13,7 +13,7 @@ from typing import List, Optional, Tuple, Union
 
 import numpy as np
 
-from haul.animation import as_float_array, sample_frames
+from haul.animation import as_float_array, cube_axes, sample_frames
 from haul.skeleton.models import SHARED
 
 __all__ = ["robot_gif", "robot_keypoints"]
@@ -80,18 +80,8 @@ def _box(points: np.ndarray) -> Tuple[np.ndarray, float]:
 
 
 def _axes3d(fig, pos, centre, half, elev, azim, title):
-    ax = fig.add_subplot(*pos, projection="3d")
-    ax.set_xlim(centre[0] - half, centre[0] + half)
-    ax.set_ylim(centre[1] - half, centre[1] + half)
-    ax.set_zlim(centre[2] - half, centre[2] + half)
-    try:
-        ax.set_box_aspect((1, 1, 1))
-    except AttributeError:  # very old matplotlib
-        pass
-    ax.view_init(elev=elev, azim=azim)
-    for set_label, a in ((ax.set_xlabel, "x"), (ax.set_ylabel, "y"), (ax.set_zlabel, "z")):
-        set_label(a, fontsize=7)
-    ax.tick_params(labelsize=6, pad=0)
+    ax = cube_axes(fig, pos, centre, half, elev, azim)
+    ax.tick_params(pad=0)
     from matplotlib.ticker import MaxNLocator
 
     for axis in (ax.xaxis, ax.yaxis, ax.zaxis):

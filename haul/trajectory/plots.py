@@ -16,7 +16,7 @@ from typing import List, Mapping, Optional, Sequence, Tuple, Union
 
 import numpy as np
 
-from haul.animation import as_float_array, sample_frames
+from haul.animation import as_float_array, cube_axes, sample_frames
 from haul.skeleton.models import SHARED
 
 __all__ = ["gmr_band_png", "skeleton_gif", "generalisation_png", "generalisation_average_png"]
@@ -266,19 +266,7 @@ def skeleton_gif(
     from matplotlib.animation import PillowWriter
 
     fig = plt.figure(figsize=(size, size))
-    ax = fig.add_subplot(projection="3d")
-    ax.set_xlim(centre[0] - half, centre[0] + half)
-    ax.set_ylim(centre[1] - half, centre[1] + half)
-    ax.set_zlim(centre[2] - half, centre[2] + half)
-    try:
-        ax.set_box_aspect((1, 1, 1))
-    except AttributeError:  # very old matplotlib
-        pass
-    ax.view_init(elev=elev, azim=azim)
-    ax.set_xlabel("x", fontsize=7)
-    ax.set_ylabel("y", fontsize=7)
-    ax.set_zlabel("z", fontsize=7)
-    ax.tick_params(labelsize=6)
+    ax = cube_axes(fig, (1, 1, 1), centre, half, elev, azim)
     bones = SHARED.bones()
     lines = [ax.plot([], [], [], color=_side(SHARED.joints[c]), lw=2.0)[0] for _, c in bones]
     ref_lines = [ax.plot([], [], [], color="0.6", lw=1.0)[0] for _ in bones] if R is not None else []

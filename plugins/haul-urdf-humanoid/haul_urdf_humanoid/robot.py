@@ -465,34 +465,58 @@ class UrdfHumanoid(ChainJoints):
     # inverse kinematics
     # =========================================================================================
     def _build_refiner(self, ik_keypoints: Optional[Sequence[str]], keypoint_weights: Optional[Mapping[str, float]]) -> None:
-        n_params = len(self.param_names)
         base = set(self._base_joints)
         candidates = [n for n in self.param_names if n in self.joint_names and n not in self.coupling
                       and n not in base and self.model.joints[n].type != "prismatic"]
-        # which joints move which mapped keypoint: numerically, at random poses within limits
+        ancestors = [self.model.ancestor_joints(f) for f in self._kp_frames]
+        moves = self._probe_moves(candidates, ancestors)  # (M, n_cand)
+        moving = moves.any(dim=1)  # (M,)
+        self._set_rest_geometry(moving)
+        # the refinement: IK keypoints and the joints that move them
+        kp_names, w = self._ik_keypoint_options(ik_keypoints, keypoint_weights, moving)
+        mk = [self.mapped_keypoints.index(k) for k in kp_names]
+        self.ik_keypoints: List[str] = kp_names
+        self._ik_kidx = torch.tensor([SHARED.index(k) for k in kp_names], dtype=torch.long, device=self.device)
+        self._ik_weights = torch.tensor([float(w.get(k, 1.0)) for k in kp_names], dtype=self.dtype, device=self.device)
+        free = [candidates[c] for c in range(len(candidates)) if mk and bool(moves[mk, c].any())]
+        self.refine_joints: List[str] = free
+        A = moves[mk][:, [candidates.index(n) for n in free]] if (mk and free) else torch.zeros(len(mk), 0, dtype=torch.bool)
+        self._set_ik_groups(A, free)
+        if free and kp_names:
+            fidx = [self._pidx[n] for n in free]
+            self._refiner = _ik.KeypointRefiner(
+                self.chain, [self._kp_frames[k] for k in mk], self._kp_offsets[mk], [ancestors[k] for k in mk],
+                free=free, coupled=self.coupling, lower=self._lo[fidx], upper=self._hi[fidx],
+            )
+        else:
+            self._refiner = None
+
+    def _probe_moves(self, candidates: List[str], ancestors: List[List[str]]) -> Tensor:
+        """Which candidate joint moves which mapped keypoint, shape (M, n_cand): numerically, from
+        the Jacobian at fixed pseudo-random poses within the limits."""
+        M = len(self.mapped_keypoints)
+        if not candidates:
+            return torch.zeros(M, 0, dtype=torch.bool, device=self.device)
         g = torch.Generator(device="cpu").manual_seed(0)
         B = 16
+        base = set(self._base_joints)
         lo, hi = self._lo.cpu(), self._hi.cpu()
-        qr = (lo + (hi - lo) * torch.rand(B, n_params, generator=g, dtype=self.dtype)).to(self.device)
+        qr = (lo + (hi - lo) * torch.rand(B, len(self.param_names), generator=g, dtype=self.dtype)).to(self.device)
         qr[:, [self._pidx[n] for n in base]] = self._default[[self._pidx[n] for n in base]]
         qr = self._couple(qr)
-        ancestors = [self.model.ancestor_joints(f) for f in self._kp_frames]
-        M = len(self.mapped_keypoints)
-        if candidates:
-            cidx = [self._pidx[n] for n in candidates]
-            probe = _ik.KeypointRefiner(self.chain, self._kp_frames, self._kp_offsets, ancestors,
-                                        free=candidates, coupled=self.coupling,
-                                        lower=self._lo[cidx], upper=self._hi[cidx])
-            T_all = self._fk(qr)
-            J = probe.jacobian(T_all, probe.keypoints(T_all))  # (B, M*3, n_cand)
-            moves = J.abs().reshape(B, M, 3, -1).amax(dim=(0, 2)) > 1e-7  # (M, n_cand)
-        else:
-            moves = torch.zeros(M, 0, dtype=torch.bool, device=self.device)
-        moving = moves.any(dim=1)  # (M,)
-        # the 16 shared joints rigid on the base (every source keypoint fixed)
+        cidx = [self._pidx[n] for n in candidates]
+        probe = _ik.KeypointRefiner(self.chain, self._kp_frames, self._kp_offsets, ancestors,
+                                    free=candidates, coupled=self.coupling,
+                                    lower=self._lo[cidx], upper=self._hi[cidx])
+        T_all = self._fk(qr)
+        J = probe.jacobian(T_all, probe.keypoints(T_all))  # (B, M*3, n_cand)
+        return J.abs().reshape(B, M, 3, -1).amax(dim=(0, 2)) > 1e-7
+
+    def _set_rest_geometry(self, moving: Tensor) -> None:
+        """The joints rigid on the base, bone lengths and rest directions at the zero pose, and
+        the robot's own torso frame there (what :meth:`scale_human` maps the human onto)."""
         used = self._combine.abs() > 0  # (16, M)
-        self._fixed_mask = ~(used & moving[None]).any(dim=1)
-        # bone lengths and rest directions at the zero pose
+        self._fixed_mask = ~(used & moving[None]).any(dim=1)  # every source keypoint fixed
         lengths = torch.zeros(SHARED.n_joints, dtype=self.dtype, device=self.device)
         rest = torch.zeros(SHARED.n_joints, 3, dtype=self.dtype, device=self.device)
         for j in range(SHARED.n_joints):
@@ -508,7 +532,10 @@ class UrdfHumanoid(ChainJoints):
         # the robot's own torso frame at the zero pose (human torso axes -> base axes)
         self._robot_torso = self._torso_frame(self._zero_kp[None])[0]  # columns fwd, left, up in base coords
 
-        # the refinement: IK keypoints and the joints that move them
+    def _ik_keypoint_options(self, ik_keypoints: Optional[Sequence[str]], keypoint_weights: Optional[Mapping[str, float]],
+                             moving: Tensor) -> Tuple[List[str], Dict[str, Any]]:
+        """The ``ik_keypoints`` (default: every mapped keypoint a joint moves) and
+        ``keypoint_weights`` config keys, validated."""
         default_ik = [j for k, j in enumerate(self.mapped_keypoints) if bool(moving[k])]
         kp_names = list(default_ik if ik_keypoints is None else [str(k) for k in ik_keypoints])
         for k in kp_names:
@@ -527,15 +554,13 @@ class UrdfHumanoid(ChainJoints):
                 raise ValueError(f"keypoint_weights.{k}: expected a number, got {v!r}") from None
             if not fv >= 0:
                 raise ValueError(f"keypoint_weights.{k}: must be >= 0, got {v!r}")
-        mk = [self.mapped_keypoints.index(k) for k in kp_names]
-        self.ik_keypoints: List[str] = kp_names
-        self._ik_kidx = torch.tensor([SHARED.index(k) for k in kp_names], dtype=torch.long, device=self.device)
-        self._ik_weights = torch.tensor([float(w.get(k, 1.0)) for k in kp_names], dtype=self.dtype, device=self.device)
-        free = [candidates[c] for c in range(len(candidates)) if mk and bool(moves[mk, c].any())]
-        self.refine_joints: List[str] = free
-        # independent parts: connected components of the keypoint-joint graph (joint moves keypoint)
-        A = moves[mk][:, [candidates.index(n) for n in free]] if (mk and free) else torch.zeros(len(mk), 0, dtype=torch.bool)
-        group = list(range(len(mk)))
+        return kp_names, w
+
+    def _set_ik_groups(self, A: Tensor, free: List[str]) -> None:
+        """Independent parts of the body (:attr:`ik_groups`): connected components of the graph
+        "joint moves keypoint" ``A`` (K IK keypoints x free joints), and their one-hot tables."""
+        K = A.shape[0]
+        group = list(range(K))
 
         def find(a: int) -> int:
             while group[a] != a:
@@ -544,29 +569,21 @@ class UrdfHumanoid(ChainJoints):
             return a
 
         for c in range(A.shape[1]):
-            ks = [k for k in range(len(mk)) if bool(A[k, c])]
+            ks = [k for k in range(K) if bool(A[k, c])]
             for k in ks[1:]:
                 group[find(k)] = find(ks[0])
-        roots = sorted({find(k) for k in range(len(mk))})
+        roots = sorted({find(k) for k in range(K)})
         self.ik_groups: List[Dict[str, List[str]]] = []
-        Gk = torch.zeros(len(roots), len(mk), dtype=self.dtype, device=self.device)
-        Gp = torch.zeros(len(roots), n_params, dtype=self.dtype, device=self.device)
+        Gk = torch.zeros(len(roots), K, dtype=self.dtype, device=self.device)
+        Gp = torch.zeros(len(roots), len(self.param_names), dtype=self.dtype, device=self.device)
         for ci, rt in enumerate(roots):
-            ks = [k for k in range(len(mk)) if find(k) == rt]
+            ks = [k for k in range(K) if find(k) == rt]
             js = [free[c] for c in range(len(free)) if bool(A[ks, c].any())]
             js += [f for f, lead in self.coupling.items() if lead in js]
             Gk[ci, ks] = 1.0
             Gp[ci, [self._pidx[n] for n in js]] = 1.0
-            self.ik_groups.append({"keypoints": [kp_names[k] for k in ks], "joints": js})
+            self.ik_groups.append({"keypoints": [self.ik_keypoints[k] for k in ks], "joints": js})
         self._group_of_kp, self._group_of_param = Gk, Gp
-        if free and kp_names:
-            fidx = [self._pidx[n] for n in free]
-            self._refiner = _ik.KeypointRefiner(
-                self.chain, [self._kp_frames[k] for k in mk], self._kp_offsets[mk], [ancestors[k] for k in mk],
-                free=free, coupled=self.coupling, lower=self._lo[fidx], upper=self._hi[fidx],
-            )
-        else:
-            self._refiner = None
 
     def _targets_root(self, targets: Tensor) -> Tensor:
         """IK targets (T, K, 3) in the base frame -> the chain's root frame (base joints held)."""
@@ -695,22 +712,7 @@ class UrdfHumanoid(ChainJoints):
             kw = dict(weights=self._ik_weights, iterations=its_max, damping=dmp, tol=self.tol)
             n_starts = self.restarts if restarts is None else int(restarts)
             if init == "previous":
-                # frame by frame, each from the previous frame's solution (the smoothness weight
-                # pulls towards it; the first frame also tries the restarts), then one batched
-                # pass couples the frames
-                rows = []
-                prev, its = self._multi_start(params0[:1], tr[:1], n_starts, smooth_weight=0.0,
-                                              prior_weight=pw, **kw)
-                rows.append(prev)
-                for t in range(1, T):
-                    qt, n = self._refiner.run(prev, tr[t:t + 1], smooth_weight=0.0, prior_weight=sw, **kw)
-                    rows.append(qt)
-                    prev = qt
-                    its = max(its, n)
-                params = torch.cat(rows, dim=0)
-                if T > 1 and sw > 0:
-                    params, _ = self._refiner.run(params, tr, smooth_weight=sw, prior_weight=pw,
-                                                  **{**kw, "iterations": max(1, min(its_max, 5))})
+                params, its = self._frame_by_frame(params0, tr, n_starts, smooth_weight=sw, prior_weight=pw, **kw)
             else:
                 params, its = self._multi_start(params0, tr, n_starts, smooth_weight=sw, prior_weight=pw, **kw)
         params = self._couple(torch.minimum(torch.maximum(params, self._lo), self._hi))
@@ -727,6 +729,25 @@ class UrdfHumanoid(ChainJoints):
             keypoints=list(self.ik_keypoints), frames=int(T),
         )
         return q, report
+
+    def _frame_by_frame(self, params0: Tensor, tr: Tensor, restarts: int, *, smooth_weight: float,
+                        prior_weight: float, **kw) -> Tuple[Tensor, int]:
+        """``init="previous"``: frame by frame, each from the previous frame's solution (the
+        smoothness weight pulls towards it; the first frame also tries the restarts), then one
+        batched pass couples the frames."""
+        T = tr.shape[0]
+        prev, its = self._multi_start(params0[:1], tr[:1], restarts, smooth_weight=0.0, prior_weight=prior_weight, **kw)
+        rows = [prev]
+        for t in range(1, T):
+            qt, n = self._refiner.run(prev, tr[t:t + 1], smooth_weight=0.0, prior_weight=smooth_weight, **kw)
+            rows.append(qt)
+            prev = qt
+            its = max(its, n)
+        params = torch.cat(rows, dim=0)
+        if T > 1 and smooth_weight > 0:
+            params, _ = self._refiner.run(params, tr, smooth_weight=smooth_weight, prior_weight=prior_weight,
+                                          **{**kw, "iterations": max(1, min(int(kw["iterations"]), 5))})
+        return params, its
 
     def ik(self, positions: ArrayLike, q0: Optional[ArrayLike] = None, **kwargs) -> Tuple[Tensor, _ik.IKReport]:
         """Joint angles for shared-skeleton positions: :meth:`scale_human`, then :meth:`refine`.

@@ -92,47 +92,9 @@ def gmr_band_png(
     -------
     Path
     """
-    t = _np(times).reshape(-1)
-    mu = _np(mean)
-    if mu.ndim == 2:
-        mu = mu[:, None, :]
-        single = True
-    elif mu.ndim == 3:
-        single = False
-    else:
-        raise ValueError(f"gmr_band_png: mean must have shape (L, 3) or (L, N, 3), got {mu.shape}")
-    L, N, D = mu.shape
-    if D != 3 or L != t.size:
-        raise ValueError(f"gmr_band_png: mean shape {tuple(_np(mean).shape)} does not fit {t.size} times and 3 coordinates")
-    s = _np(std_or_cov)
-    if single:
-        s = s[:, None]
-    if s.shape == mu.shape:
-        sd = s
-    elif s.shape == mu.shape + (3,):
-        sd = np.sqrt(np.clip(np.diagonal(s, axis1=-2, axis2=-1), 0.0, None))
-    else:
-        raise ValueError(
-            f"gmr_band_png: std_or_cov must have shape {tuple(_np(mean).shape)} (standard deviations) or "
-            f"{tuple(_np(mean).shape) + (3,)} (covariances), got {tuple(_np(std_or_cov).shape)}"
-        )
-    demo_list: List[np.ndarray] = []
-    if demos is not None:
-        seqs = [_np(d) for d in demos]
-        for d in seqs:
-            if single:
-                d = d[:, None, :] if d.ndim == 2 else d
-            if d.ndim != 3 or d.shape[1:] != (N, 3):
-                raise ValueError(f"gmr_band_png: each demo must have shape (L_i, {'3' if single else f'{N}, 3'}), got {d.shape}")
-            demo_list.append(d)
-    if isinstance(feature_name, str):
-        names = [feature_name] if single else [f"{feature_name} {n}" for n in range(N)]
-    elif feature_name is None:
-        names = [f"feature {n}" for n in range(N)]
-    else:
-        names = [str(n) for n in feature_name]
-        if len(names) != N:
-            raise ValueError(f"gmr_band_png: {len(names)} feature names for {N} features")
+    t, mu, sd, demo_list, single = _band_inputs(times, mean, std_or_cov, demos)
+    L, N, _ = mu.shape
+    names = _feature_names(feature_name, single, N)
     rows = list(range(min(N, max(1, int(max_features))))) if features is None else [int(i) for i in features]
     bad = [i for i in rows if not 0 <= i < N]
     if bad:
@@ -168,6 +130,57 @@ def gmr_band_png(
     fig.savefig(out, dpi=dpi)
     plt.close(fig)
     return out
+
+
+def _band_inputs(times, mean, std_or_cov, demos):
+    """:func:`gmr_band_png`'s arrays: times (L,), mean (L, N, 3), standard deviations (L, N, 3),
+    the demos (each (L_i, N, 3)) and whether one feature was given as (L, 3)."""
+    t = _np(times).reshape(-1)
+    mu = _np(mean)
+    if mu.ndim == 2:
+        mu = mu[:, None, :]
+        single = True
+    elif mu.ndim == 3:
+        single = False
+    else:
+        raise ValueError(f"gmr_band_png: mean must have shape (L, 3) or (L, N, 3), got {mu.shape}")
+    L, N, D = mu.shape
+    if D != 3 or L != t.size:
+        raise ValueError(f"gmr_band_png: mean shape {tuple(_np(mean).shape)} does not fit {t.size} times and 3 coordinates")
+    s = _np(std_or_cov)
+    if single:
+        s = s[:, None]
+    if s.shape == mu.shape:
+        sd = s
+    elif s.shape == mu.shape + (3,):
+        sd = np.sqrt(np.clip(np.diagonal(s, axis1=-2, axis2=-1), 0.0, None))
+    else:
+        raise ValueError(
+            f"gmr_band_png: std_or_cov must have shape {tuple(_np(mean).shape)} (standard deviations) or "
+            f"{tuple(_np(mean).shape) + (3,)} (covariances), got {tuple(_np(std_or_cov).shape)}"
+        )
+    demo_list: List[np.ndarray] = []
+    if demos is not None:
+        seqs = [_np(d) for d in demos]
+        for d in seqs:
+            if single:
+                d = d[:, None, :] if d.ndim == 2 else d
+            if d.ndim != 3 or d.shape[1:] != (N, 3):
+                raise ValueError(f"gmr_band_png: each demo must have shape (L_i, {'3' if single else f'{N}, 3'}), got {d.shape}")
+            demo_list.append(d)
+    return t, mu, sd, demo_list, single
+
+
+def _feature_names(feature_name, single: bool, N: int) -> List[str]:
+    """Row labels of :func:`gmr_band_png`."""
+    if isinstance(feature_name, str):
+        return [feature_name] if single else [f"{feature_name} {n}" for n in range(N)]
+    if feature_name is None:
+        return [f"feature {n}" for n in range(N)]
+    names = [str(n) for n in feature_name]
+    if len(names) != N:
+        raise ValueError(f"gmr_band_png: {len(names)} feature names for {N} features")
+    return names
 
 
 # ------------------------------------------------------------------------------------------------
@@ -328,6 +341,54 @@ def _robust_range(M: np.ndarray, robust: bool) -> Tuple[float, float]:
     return float(lo), float(hi)
 
 
+def _class_panels(curves: Mapping) -> List[Tuple[str, np.ndarray]]:
+    """``(label, models x demos matrix)`` per class of :func:`generalisation_png`'s ``curves``
+    (NaN where not computed; padded to ``n_demos`` columns)."""
+    panels: List[Tuple[str, np.ndarray]] = []
+    for label, entry in curves["classes"].items():
+        if not isinstance(entry, Mapping) or "inverse_log_likelihood" not in entry:
+            raise ValueError(f"generalisation_png: class {label!r} needs an 'inverse_log_likelihood' entry (models x demos)")
+        M = _matrix(entry["inverse_log_likelihood"], f"generalisation_png: class {label!r}")
+        n = int(entry.get("n_demos", M.shape[1]))
+        if n > M.shape[1]:
+            M = np.concatenate([M, np.full((M.shape[0], n - M.shape[1]), np.nan)], axis=1)
+        M[~np.isfinite(M)] = np.nan
+        panels.append((str(label), M[:, : max(n, 1)]))
+    return panels
+
+
+def _heatmap_panel(fig, ax, M: np.ndarray, vmin: float, vmax: float, robust: bool) -> None:
+    """Models (rows) x demos (columns), with the staircase ``j = m`` and a colour bar."""
+    n_models, n_demos = M.shape
+    im = ax.imshow(np.ma.masked_invalid(M), origin="lower", aspect="auto", cmap="viridis_r", vmin=vmin, vmax=vmax,
+                   extent=(0.5, n_demos + 0.5, 0.5, n_models + 0.5), interpolation="nearest")
+    # staircase j = m: left of it the model's own training demos
+    steps_x = [0.5]
+    steps_y = [0.5]
+    for m in range(1, n_models + 1):
+        steps_x += [min(m, n_demos) + 0.5, min(m, n_demos) + 0.5]
+        steps_y += [m - 0.5, m + 0.5]
+    ax.plot(steps_x[1:], steps_y[1:], color="w", lw=1.0, ls="--")
+    ax.set_xlabel("demo j", fontsize=8)
+    ax.set_ylabel("model m (trained on 1..m)", fontsize=8)
+    cb = fig.colorbar(im, ax=ax, fraction=0.046, pad=0.04, extend="both" if robust else "neither")
+    cb.ax.tick_params(labelsize=6)
+
+
+def _model_curves_panel(plt, ax, M: np.ndarray, vmin: float, vmax: float) -> None:
+    """One line per model over the demos, coloured by ``m``."""
+    n_models, n_demos = M.shape
+    cmap = plt.get_cmap("viridis")
+    js = np.arange(1, n_demos + 1)
+    for m in range(n_models):
+        ax.plot(js, M[m], color=cmap(m / max(n_models - 1, 1)), lw=1.0, marker=".", ms=3, label=f"m={m + 1}")
+    ax.set_ylim(vmin - 0.05 * (vmax - vmin), vmax + 0.05 * (vmax - vmin))
+    ax.set_xlabel("demo j", fontsize=8)
+    ax.set_ylabel("inverse log-likelihood", fontsize=8)
+    if n_models <= 12:
+        ax.legend(fontsize=5, ncol=2)
+
+
 def generalisation_png(
     path: PathLike,
     curves: Mapping,
@@ -380,16 +441,7 @@ def generalisation_png(
             "generalisation_png: curves must be a dict {'classes': {label: {'inverse_log_likelihood': "
             "[[...] per model m], 'n_demos': n}}, 'average': [...]} with at least one class"
         )
-    panels: List[Tuple[str, np.ndarray]] = []
-    for label, entry in curves["classes"].items():
-        if not isinstance(entry, Mapping) or "inverse_log_likelihood" not in entry:
-            raise ValueError(f"generalisation_png: class {label!r} needs an 'inverse_log_likelihood' entry (models x demos)")
-        M = _matrix(entry["inverse_log_likelihood"], f"generalisation_png: class {label!r}")
-        n = int(entry.get("n_demos", M.shape[1]))
-        if n > M.shape[1]:
-            M = np.concatenate([M, np.full((M.shape[0], n - M.shape[1]), np.nan)], axis=1)
-        M[~np.isfinite(M)] = np.nan
-        panels.append((str(label), M[:, : max(n, 1)]))
+    panels = _class_panels(curves)
     average = curves.get("average")
     avg = None if average is None or len(average) == 0 else _floats(average)
     n_panels = len(panels) + (avg is not None)
@@ -401,32 +453,11 @@ def generalisation_png(
     flat = axes.reshape(-1)
     for k, (label, M) in enumerate(panels):
         ax = flat[k]
-        n_models, n_demos = M.shape
         vmin, vmax = _robust_range(M, robust)
         if style == "heatmap":
-            im = ax.imshow(np.ma.masked_invalid(M), origin="lower", aspect="auto", cmap="viridis_r", vmin=vmin, vmax=vmax,
-                           extent=(0.5, n_demos + 0.5, 0.5, n_models + 0.5), interpolation="nearest")
-            # staircase j = m: left of it the model's own training demos
-            steps_x = [0.5]
-            steps_y = [0.5]
-            for m in range(1, n_models + 1):
-                steps_x += [min(m, n_demos) + 0.5, min(m, n_demos) + 0.5]
-                steps_y += [m - 0.5, m + 0.5]
-            ax.plot(steps_x[1:], steps_y[1:], color="w", lw=1.0, ls="--")
-            ax.set_xlabel("demo j", fontsize=8)
-            ax.set_ylabel("model m (trained on 1..m)", fontsize=8)
-            cb = fig.colorbar(im, ax=ax, fraction=0.046, pad=0.04, extend="both" if robust else "neither")
-            cb.ax.tick_params(labelsize=6)
+            _heatmap_panel(fig, ax, M, vmin, vmax, robust)
         else:
-            cmap = plt.get_cmap("viridis")
-            js = np.arange(1, n_demos + 1)
-            for m in range(n_models):
-                ax.plot(js, M[m], color=cmap(m / max(n_models - 1, 1)), lw=1.0, marker=".", ms=3, label=f"m={m + 1}")
-            ax.set_ylim(vmin - 0.05 * (vmax - vmin), vmax + 0.05 * (vmax - vmin))
-            ax.set_xlabel("demo j", fontsize=8)
-            ax.set_ylabel("inverse log-likelihood", fontsize=8)
-            if n_models <= 12:
-                ax.legend(fontsize=5, ncol=2)
+            _model_curves_panel(plt, ax, M, vmin, vmax)
         ax.set_title(label, fontsize=9)
         ax.tick_params(labelsize=7)
     if avg is not None:

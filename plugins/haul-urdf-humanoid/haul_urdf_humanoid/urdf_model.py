@@ -122,6 +122,21 @@ def read_urdf(urdf: Union[str, Path, None]) -> UrdfModel:
         that is not XML or not a ``<robot>``, joints naming unknown links, a link with two
         parents, no single root, or an unsupported joint type.
     """
+    text, source = _urdf_text(urdf)
+    try:
+        root = ET.fromstring(text)
+    except ET.ParseError as exc:
+        raise ValueError(f"urdf: {source} does not parse as XML: {exc}") from None
+    if root.tag != "robot":
+        raise ValueError(f"urdf: {source}: the top element is <{root.tag}>, expected <robot>")
+    links = _link_names(root, source)
+    joints = _joint_infos(root, set(links), source)
+    return UrdfModel(text=text, source=source, name=root.get("name") or "robot", links=links,
+                     joints=joints, root=_check_tree(links, joints, source))
+
+
+def _urdf_text(urdf: Union[str, Path, None]) -> Tuple[str, str]:
+    """The URDF text and where it came from (a path, or ``"<text>"``)."""
     if urdf is None or (isinstance(urdf, str) and urdf.strip() in ("", "???")):
         raise ValueError("urdf: no URDF given; set robot.urdf=PATH to a .urdf file")
     if isinstance(urdf, str) and urdf.lstrip().startswith("<"):
@@ -135,12 +150,11 @@ def read_urdf(urdf: Union[str, Path, None]) -> UrdfModel:
         except (OSError, UnicodeDecodeError) as exc:
             raise ValueError(f"urdf: cannot read {path}: {exc}") from None
         source = str(path)
-    try:
-        root = ET.fromstring(text)
-    except ET.ParseError as exc:
-        raise ValueError(f"urdf: {source} does not parse as XML: {exc}") from None
-    if root.tag != "robot":
-        raise ValueError(f"urdf: {source}: the top element is <{root.tag}>, expected <robot>")
+    return text, source
+
+
+def _link_names(root: ET.Element, source: str) -> List[str]:
+    """The names of the ``<link>`` elements, checked (present, named, unique)."""
     links = [el.get("name") for el in root.findall("link")]
     if not links or any(not n for n in links):
         raise ValueError(f"urdf: {source}: expected <link name=...> elements (found {len(links)}, some unnamed)"
@@ -148,7 +162,12 @@ def read_urdf(urdf: Union[str, Path, None]) -> UrdfModel:
     if len(set(links)) != len(links):
         dup = sorted({n for n in links if links.count(n) > 1})
         raise ValueError(f"urdf: {source}: duplicate link names: {', '.join(dup)}")
-    known = set(links)
+    return links
+
+
+def _joint_infos(root: ET.Element, known: set, source: str) -> Dict[str, JointInfo]:
+    """The ``<joint>`` elements, checked: names, types, links (each link the child of one joint
+    at most), limits and mimic tags."""
     joints: Dict[str, JointInfo] = {}
     children: Dict[str, str] = {}
     for el in root.findall("joint"):
@@ -184,6 +203,13 @@ def read_urdf(urdf: Union[str, Path, None]) -> UrdfModel:
             mult = 1.0 if mult is None else mult
             off = 0.0 if off is None else off
         joints[name] = JointInfo(name, jtype, parent, child, lower, upper, mimic, mult, off)
+    return joints
+
+
+def _check_tree(links: List[str], joints: Dict[str, JointInfo], source: str) -> str:
+    """The root link, after checking that the joints form one tree over the links (and that
+    mimic joints lead to known joints)."""
+    children = {j.child: j.name for j in joints.values()}
     roots = [n for n in links if n not in children]
     if len(roots) != 1:
         raise ValueError(f"urdf: {source}: expected one root link (a link that is no joint's child), "
@@ -200,5 +226,4 @@ def read_urdf(urdf: Union[str, Path, None]) -> UrdfModel:
     for j in joints.values():
         if j.mimic is not None and j.mimic not in joints:
             raise ValueError(f"urdf: {source}: joint {j.name!r} mimics unknown joint {j.mimic!r}")
-    return UrdfModel(text=text, source=source, name=root.get("name") or "robot", links=links,
-                     joints=joints, root=roots[0])
+    return roots[0]

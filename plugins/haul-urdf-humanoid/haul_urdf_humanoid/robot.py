@@ -88,15 +88,20 @@ class IKOptions:
                     raise ValueError(f"init: expected one of {', '.join(INIT_MODES)}, got {v!r}")
                 out[key] = str(v)
                 continue
-            kind, conv = ("an integer", int) if key in ("iterations", "restarts") else ("a number", float)
-            try:
-                fv = conv(v)
-            except (TypeError, ValueError):
-                raise ValueError(f"{key}: expected {kind}, got {v!r}") from None
-            if not fv >= 0:
-                raise ValueError(f"{key}: must be >= 0, got {v!r}")
-            out[key] = fv
+            out[key] = _non_negative(key, v, integer=key in ("iterations", "restarts"))
         return cls(**out)
+
+
+def _non_negative(key: str, value: Any, *, integer: bool = False) -> Union[int, float]:
+    """``value`` as a number >= 0 (an int with ``integer``); ``ValueError`` naming ``key`` otherwise."""
+    kind, conv = ("an integer", int) if integer else ("a number", float)
+    try:
+        out = conv(value)
+    except (TypeError, ValueError):
+        raise ValueError(f"{key}: expected {kind}, got {value!r}") from None
+    if not out >= 0:
+        raise ValueError(f"{key}: must be >= 0, got {value!r}")
+    return out
 
 
 #: Defaults of the IK options (the constructor's keywords of the same names).
@@ -548,12 +553,7 @@ class UrdfHumanoid(ChainJoints):
         for k, v in w.items():
             if k not in kp_names:
                 raise ValueError(f"keypoint_weights.{k}: not one of the IK keypoints ({', '.join(kp_names)})")
-            try:
-                fv = float(v)
-            except (TypeError, ValueError):
-                raise ValueError(f"keypoint_weights.{k}: expected a number, got {v!r}") from None
-            if not fv >= 0:
-                raise ValueError(f"keypoint_weights.{k}: must be >= 0, got {v!r}")
+            _non_negative(f"keypoint_weights.{k}", v)
         return kp_names, w
 
     def _set_ik_groups(self, A: Tensor, free: List[str]) -> None:

@@ -1,4 +1,5 @@
 """``python -m haul --help``: one screen that explains haul; ``--help GROUP`` describes options."""
+import re
 import os
 import subprocess
 import sys
@@ -67,5 +68,5 @@ def test_task_list_listing_has_every_group_with_descriptions():
     with initialize_config_module(config_module="haul.config", version_base=None):
         text = options_listing()
     assert "encoder (encoder=OPTION):" in text and "dataset (+dataset=OPTION):" in text
-    assert "  gmm  One GMM per feature over (time, xi), fitted by batched EM" in text
+    assert re.search(r"^  gmm +One GMM per feature over \(time, xi\), fitted by batched EM", text, re.M), text
     assert "_schema" not in text

@@ -40,6 +40,7 @@ import math
 from dataclasses import asdict, dataclass, field
 from typing import Dict, List, Optional, Sequence, Tuple
 
+import numpy as np
 import torch
 
 Tensor = torch.Tensor
@@ -96,6 +97,109 @@ def continuous_clamp(a: Tensor, lo: Tensor, hi: Tensor) -> Tensor:
     """
     inside = (a >= lo) & (a <= hi)
     return torch.where(inside, a, unwrap(a).clamp(lo, hi))
+
+
+def gap_clamp(a: Tensor, lo: Tensor, hi: Tensor) -> Tuple[Tensor, Tensor]:
+    """Nearest reachable value of angles ``a`` in ``[lo, hi]`` and how much it can be trusted.
+
+    An angle lives on the circle; a joint whose range is shorter than ``2 pi`` leaves a gap
+    ``(hi, lo + 2 pi)``.  An angle in the range is kept; one in the gap goes to the nearer
+    limit, and its confidence falls from 1 at the limit to 0 at the middle of the gap, where
+    the nearer limit switches sides (so a weighted smoothing over time, :func:`smooth_over_time`,
+    passes that point continuously instead of jumping between the two limits).  Joints with a
+    range of ``2 pi`` or more get the angle unwrapped over time and clamped, confidence 1.
+
+    Parameters
+    ----------
+    a : Tensor, shape (T,)
+        Angles (any representative), a time sequence.
+    lo, hi : Tensor, shape () or (T,)
+        Limits.
+
+    Returns
+    -------
+    value : Tensor, shape (T,)
+        Within ``[lo, hi]``.
+    confidence : Tensor, shape (T,)
+        In ``[0, 1]``.
+    """
+    two_pi = 2 * math.pi
+    gap = two_pi - (hi - lo)
+    if bool((torch.as_tensor(gap) <= 1e-9).all()):
+        return unwrap(a).clamp(lo, hi), torch.ones_like(a)
+    b = lo + torch.remainder(a - lo, two_pi)  # in [lo, lo + 2 pi)
+    inside = b <= hi
+    d_hi = (b - hi).clamp_min(0.0)  # into the gap past hi
+    d_lo = (gap - d_hi).clamp_min(0.0)  # before lo (from the other side)
+    value = torch.where(inside, b, torch.where(d_hi <= d_lo, hi + 0.0 * b, lo + 0.0 * b))
+    conf = torch.where(inside, torch.ones_like(b), (1.0 - torch.minimum(d_hi, d_lo) / (0.5 * gap)).clamp(0.0, 1.0))
+    return value, conf
+
+
+def smooth_over_time(y: Tensor, weight: Tensor, smooth: float, *, prior: float = 1e-9) -> Tensor:
+    """Confidence-weighted smoothing of a time sequence (exact, a banded solve).
+
+    Minimises ``sum_t weight_t (x_t - y_t)^2 + smooth sum_t (x_{t+1} - 2 x_t + x_{t-1})^2 +
+    prior sum_t (x_t - y_t)^2``: where ``weight`` is large the result follows ``y``; where it
+    is near 0 (an angle that the pose does not define, e.g. the elbow yaw of a straight arm)
+    the result is interpolated (linearly, and smoothly into the frames around it) between the
+    well-defined frames, so it holds its course instead of following the noise of an
+    undefined angle.  A second-difference penalty leaves linear motion (and the ends of the
+    sequence) unbiased.
+
+    Parameters
+    ----------
+    y, weight : Tensor, shape (T,)
+    smooth : float
+        Weight of the squared second difference over frames (same units as ``weight``).
+    prior : float
+        Keeps a sequence without any defined frame well-posed.
+
+    Returns
+    -------
+    Tensor, shape (T,)
+    """
+    T = y.shape[0]
+    if T < 4 or smooth <= 0:
+        return y
+    from scipy.linalg import solveh_banded
+
+    w = weight.detach().double().cpu().numpy() + prior
+    yy = y.detach().double().cpu().numpy()
+    # D^T D for the second-difference operator D (T-2, T): a symmetric band of half-width 2
+    d0 = np.full(T, 6.0)
+    d0[[0, -1]] = 1.0
+    d0[[1, -2]] = 5.0
+    d1 = np.full(T - 1, -4.0)
+    d1[[0, -1]] = -2.0
+    ab = np.zeros((3, T))
+    ab[0, 2:] = smooth
+    ab[1, 1:] = smooth * d1
+    ab[2] = w + smooth * d0
+    x = solveh_banded(ab, w * yy, check_finite=False)
+    return torch.as_tensor(x, dtype=y.dtype, device=y.device)
+
+
+def continuous_angle(raw: Tensor, sensitivity: Tensor, lo: Tensor, hi: Tensor, smooth: float) -> Tensor:
+    """A joint angle over time without jumps: nearest reachable (:func:`gap_clamp`), weighted
+    by how well the pose defines it (``sensitivity``: squared displacement per radian, e.g.
+    ``cos^2`` of the roll for the shoulder pitch), smoothed where it is ill-defined
+    (:func:`smooth_over_time`), within ``[lo, hi]``.  ``smooth = 0``: :func:`continuous_clamp`.
+
+    Parameters
+    ----------
+    raw, sensitivity : Tensor, shape (T,)
+    lo, hi : Tensor, shape ()
+    smooth : float
+
+    Returns
+    -------
+    Tensor, shape (T,)
+    """
+    if smooth <= 0 or raw.shape[0] < 2:
+        return continuous_clamp(raw, lo, hi)
+    value, conf = gap_clamp(raw, lo, hi)
+    return smooth_over_time(value, sensitivity * conf ** 2, smooth).clamp(lo, hi)
 
 
 # =============================================================================================
@@ -202,6 +306,7 @@ def arm_angles(
     elbow_offset_angle: float,
     limits: Dict[str, Tuple[Tensor, Tensor]],
     yaw_eps: float = 0.02,
+    smooth: float = 0.0,
 ) -> Tuple[Tensor, Tensor, Tensor, Tensor]:
     """ShoulderPitch, ShoulderRoll, ElbowYaw, ElbowRoll of one arm (Eq. 10), clamped to limits.
 
@@ -221,7 +326,15 @@ def arm_angles(
     yaw_eps : float
         Near a straight arm (elbow roll -> 0) the elbow yaw is undefined; it is blended
         smoothly towards 0 within ``sin|ElbowRoll| ~ yaw_eps`` (bias ``~(yaw_eps / sin|ER|)^2``
-        elsewhere).
+        elsewhere).  Not used with ``smooth > 0``.
+    smooth : float
+        0: every frame on its own (angles leaving their range across +-pi are clamped at the
+        limit they left by).  > 0: the frames form a time sequence, and the shoulder pitch and
+        elbow yaw are made continuous with :func:`continuous_angle`: weighted by how well the
+        pose defines them (the pitch by ``cos^2`` of the arm's roll, undefined for an arm held
+        sideways; the yaw by ``sin^2`` of the elbow roll, undefined for a straight arm), held
+        (interpolated) where they are not, and kept at the nearest limit, continuously, where
+        the arm leaves NAO's range.
 
     Returns
     -------
@@ -229,7 +342,8 @@ def arm_angles(
     """
     u, f = unit(upper), unit(fore)
     sr_plus = torch.asin(u[:, 1].clamp(-1.0, 1.0))
-    sp = continuous_clamp(torch.atan2(-u[:, 2], u[:, 0] + 1e-12), *limits["ShoulderPitch"])
+    sp_raw = torch.atan2(-u[:, 2], u[:, 0] + 1e-12)
+    sp = continuous_angle(sp_raw, u[:, 0] ** 2 + u[:, 2] ** 2, *limits["ShoulderPitch"], smooth)
     sr = (sr_plus - elbow_offset_angle).clamp(*limits["ShoulderRoll"])
     # forearm in the bicep frame (after the clamped shoulder)
     b = _mtv(rot_y(sp) @ rot_z(sr), f)
@@ -237,9 +351,12 @@ def arm_angles(
     # (b_y, b_z) = sin(ER) (cos EY, sin EY); left ER < 0, right ER > 0
     s = -side
     byz = torch.sqrt(b[:, 1] ** 2 + b[:, 2] ** 2)
-    ey = torch.atan2(s * b[:, 2], s * b[:, 1] + yaw_eps ** 2 / (byz + yaw_eps))
     er = (s * er_mag).clamp(*limits["ElbowRoll"])
-    ey = continuous_clamp(ey, *limits["ElbowYaw"])
+    if smooth > 0 and b.shape[0] > 1:
+        ey = continuous_angle(torch.atan2(s * b[:, 2], s * b[:, 1]), byz ** 2, *limits["ElbowYaw"], smooth)
+    else:
+        ey = torch.atan2(s * b[:, 2], s * b[:, 1] + yaw_eps ** 2 / (byz + yaw_eps))
+        ey = continuous_clamp(ey, *limits["ElbowYaw"])
     return sp, sr, ey, er
 
 
@@ -249,6 +366,7 @@ def leg_angles(
     *,
     limits: Dict[str, Tuple[Tensor, Tensor]],
     roll_blend: float = 0.02,
+    smooth: float = 0.0,
 ) -> Tuple[Tensor, Tensor, Tensor]:
     """HipRoll, HipPitch, KneePitch of one leg (Eq. 11) with HipYawPitch = 0, clamped.
 
@@ -262,6 +380,9 @@ def leg_angles(
         ``"HipRoll"``, ``"HipPitch"``, ``"KneePitch"`` -> (lower, upper) tensors.
     roll_blend : float
         Regularises the hip roll of a thigh lifted near the horizontal (0: exact inverse).
+    smooth : float
+        > 0: the hip pitch is made continuous over time (:func:`continuous_angle`), e.g. a
+        thigh lifted beyond its range stays at the nearer limit without switching limits.
 
     Returns
     -------
@@ -276,7 +397,7 @@ def leg_angles(
     # the pitch from the thigh with the roll undone: (-sin HP, ., -cos HP); a thigh above the
     # horizontal gives |HP| > pi/2, clamped to the limit on the side it came from
     dr = _mtv(rot_x(hr), d)
-    hp = continuous_clamp(torch.atan2(-dr[:, 0], -dr[:, 2]), *limits["HipPitch"])
+    hp = continuous_angle(torch.atan2(-dr[:, 0], -dr[:, 2]), torch.ones_like(dr[:, 0]), *limits["HipPitch"], smooth)
     kp = torch.acos((d * s).sum(-1).clamp(-1.0, 1.0)).clamp(*limits["KneePitch"])
     return hr, hp, kp
 
@@ -481,6 +602,8 @@ class KeypointRefiner:
         prior_weight: float = 1e-6,
         damping: float = 1e-5,
         tol: float = 1e-7,
+        exact: bool = False,
+        max_step: Optional[float] = None,
     ) -> Tuple[Tensor, int]:
         """Refine all frames at once.
 
@@ -503,6 +626,15 @@ class KeypointRefiner:
             Levenberg-Marquardt damping.
         tol : float
             Stop when the largest step is below this many radians.
+        exact : bool
+            Solve each Gauss-Newton step with the smoothness coupling of all frames at once
+            (one banded solve of the block-tridiagonal normal equations, LAPACK ``pbsv``), so
+            a frame cannot step into another branch than its neighbours; False: block Jacobi
+            (each frame with its neighbours held at their current values).
+        max_step : float, optional
+            Trust region for a time sequence (``smooth_weight > 0``): a frame's step is scaled
+            down so no joint moves more than this many radians in one iteration, so a frame
+            does not leap into another branch (None: no limit).
 
         Returns
         -------
@@ -525,6 +657,13 @@ class KeypointRefiner:
             nb[-1] = 1.0
         if B == 1:
             nb[0] = 0.0
+        with _one_blas_thread(exact and smooth_weight > 0 and B > 1):
+            return self._iterate(q, x, x0, targets, w3, eye, nb, iterations, smooth_weight, prior_weight, damping,
+                                 tol, exact, max_step)
+
+    def _iterate(self, q, x, x0, targets, w3, eye, nb, iterations, smooth_weight, prior_weight, damping, tol,
+                 exact, max_step):
+        B = q.shape[0]
         it = 0
         for it in range(1, iterations + 1):
             T_all = self.chain.forward_kinematics_tensor(q)
@@ -549,9 +688,86 @@ class KeypointRefiner:
             m = (~active).to(self.dtype)
             H = H * (m[:, :, None] * m[:, None, :]) + torch.diag_embed(1.0 - m)
             g = g * m
-            step = -torch.linalg.solve(H, g.unsqueeze(-1)).squeeze(-1)
+            if exact and smooth_weight > 0 and B > 1:
+                step = -_block_tridiagonal_solve(H, g, m, smooth_weight)
+            else:
+                step = -torch.linalg.solve(H, g.unsqueeze(-1)).squeeze(-1)
+            if max_step is not None and max_step > 0 and smooth_weight > 0 and B > 1:
+                big = step.abs().amax(dim=1, keepdim=True)
+                step = step * (max_step / big.clamp_min(max_step))
             x = torch.minimum(torch.maximum(x + step, self.lower), self.upper)
             q = self.set_free(q, x)
             if float(step.abs().max()) < tol:
                 break
         return q, it
+
+
+_BLAS = None
+
+
+class _one_blas_thread:
+    """Context: BLAS/LAPACK on one thread (a banded solve of this size is ~10x slower threaded)."""
+
+    def __init__(self, active: bool) -> None:
+        self.active = active
+        self._ctx = None
+
+    def __enter__(self):
+        global _BLAS
+        if self.active:
+            try:
+                from threadpoolctl import ThreadpoolController
+
+                if _BLAS is None:
+                    _BLAS = ThreadpoolController()
+                self._ctx = _BLAS.limit(limits=1, user_api="blas")
+                self._ctx.__enter__()
+            except ImportError:  # pragma: no cover - threadpoolctl comes with scikit-learn
+                self._ctx = None
+        return self
+
+    def __exit__(self, *exc) -> None:
+        if self._ctx is not None:
+            self._ctx.__exit__(*exc)
+
+
+_BAND_CACHE: Dict[Tuple[int, int], Tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray]] = {}
+
+
+def _block_tridiagonal_solve(H: Tensor, g: Tensor, m: Tensor, smooth: float) -> Tensor:
+    """Solve the Gauss-Newton system of all frames with the smoothness coupling.
+
+    The matrix is block tridiagonal: ``H[b]`` (already holding the smoothness diagonal) on the
+    diagonal and ``-smooth * I`` (masked by the free joints ``m``) between neighbouring frames.
+    Ordered frame by frame, it is a symmetric band matrix of half-bandwidth ``n``.
+
+    Parameters
+    ----------
+    H : Tensor, shape (B, n, n)
+    g : Tensor, shape (B, n)
+    m : Tensor, shape (B, n)
+        1 for joints that move this iteration, 0 for joints held at a limit.
+    smooth : float
+
+    Returns
+    -------
+    Tensor, shape (B, n)
+        ``A^{-1} g``.
+    """
+    from scipy.linalg import solveh_banded
+
+    B, n = g.shape
+    key = (B, n)
+    if key not in _BAND_CACHE:
+        r, c = np.triu_indices(n)
+        rows = np.broadcast_to(n + r - c, (B, r.size))
+        cols = np.arange(B)[:, None] * n + c[None, :]
+        _BAND_CACHE[key] = (r, c, rows, cols)
+    r, c, rows, cols = _BAND_CACHE[key]
+    Hn = H.detach().double().cpu().numpy()
+    mn = m.detach().double().cpu().numpy()
+    ab = np.zeros((n + 1, B * n))
+    ab[rows, cols] = Hn[:, r, c]
+    ab[0, n:] = (-smooth * mn[:-1] * mn[1:]).reshape(-1)
+    x = solveh_banded(ab, g.detach().double().cpu().numpy().reshape(-1), check_finite=False)
+    return torch.as_tensor(x.reshape(B, n), dtype=g.dtype, device=g.device)

@@ -63,7 +63,7 @@ IK_KEYPOINTS: Tuple[str, ...] = (
 #: Options of the IK stage (``ik`` in the config), with their defaults.
 IK_DEFAULTS: Dict[str, Any] = {
     "iterations": 10,  # Gauss-Newton iterations of the refinement
-    "smooth_weight": 1e-4,  # smoothness over frames, per rad^2 of joint change (m^2 / rad^2)
+    "smooth_weight": 5e-3,  # smoothness over frames, per rad^2 of joint change (m^2 / rad^2): damps singular passages
     "prior_weight": 1e-6,  # pull towards the geometric solution (m^2 / rad^2)
     "damping": 1e-5,  # Levenberg-Marquardt damping
     "feet": "ground",  # soles parallel to: ground (input z) | torso (torso horizontal plane)
@@ -71,7 +71,11 @@ IK_DEFAULTS: Dict[str, Any] = {
     "keypoints": list(IK_KEYPOINTS),
     "keypoint_weights": {},  # keypoint -> weight (default 1)
     "head_yaw": "zero",  # zero: HeadYaw 0 and HeadPitch from the neck-head line (no flips) | free: refined
+    "continuity": 1.0,  # geometric mapping over time: ill-defined angles held, no limit switching (0: per frame)
+    "smooth_solve": "exact",  # exact: smoothness solved over all frames at once (banded) | jacobi: per frame
+    "max_step": 0.2,  # trust region: at most this many radians per joint per iteration (0: none)
 }
+SMOOTH_SOLVES = ("exact", "jacobi")
 FEET_MODES = ("ground", "torso")
 
 
@@ -271,7 +275,9 @@ class NaoRobot(ChainJoints):
         for k in ("iterations",):
             if int(opts[k]) < 0:
                 raise ValueError(f"ik.{k}: must be >= 0, got {opts[k]!r}")
-        for k in ("smooth_weight", "prior_weight", "damping"):
+        if opts["smooth_solve"] not in SMOOTH_SOLVES:
+            raise ValueError(f"ik.smooth_solve: expected one of {', '.join(SMOOTH_SOLVES)}, got {opts['smooth_solve']!r}")
+        for k in ("smooth_weight", "prior_weight", "damping", "continuity", "max_step"):
             if float(opts[k]) < 0:
                 raise ValueError(f"ik.{k}: must be >= 0, got {opts[k]!r}")
         opts["keypoints"] = list(opts["keypoints"])
@@ -446,7 +452,11 @@ class NaoRobot(ChainJoints):
         ----------
         positions : array-like, shape (T, 16, 3)
             Shared-skeleton positions (haul's normalised body frame, z up), a time sequence:
-            angles that leave their range across +-pi are clamped at the limit they left by.
+            with ``ik.continuity > 0`` the shoulder pitch, elbow yaw and hip pitch are
+            continuous over time (held where the pose leaves them undefined, at the nearest
+            limit where it leaves NAO's range, see :func:`haul.robots.ik.continuous_angle`);
+            with 0, each frame on its own (angles that leave their range across +-pi are
+            clamped at the limit they left by).
 
         Returns
         -------
@@ -463,6 +473,7 @@ class NaoRobot(ChainJoints):
         S, R = self.scale_human(positions, return_frame=True)
         i = SHARED.index
         T = S.shape[0]
+        mu = float(self.ik_options["continuity"])
         params = self._default.expand(T, -1).clone()
         d = self.param_names
         for side, s in (("L", 1.0), ("R", -1.0)):
@@ -472,11 +483,13 @@ class NaoRobot(ChainJoints):
                 S[:, i(f"wrist_{t}")] - S[:, i(f"elbow_{t}")],
                 side=s, elbow_offset_angle=self._elbow_offset[side],
                 limits=self._limits_of(side, ("ShoulderPitch", "ShoulderRoll", "ElbowYaw", "ElbowRoll")),
+                smooth=mu,
             )
             hr, hp, kp = _ik.leg_angles(
                 S[:, i(f"knee_{t}")] - S[:, i(f"hip_{t}")],
                 S[:, i(f"ankle_{t}")] - S[:, i(f"knee_{t}")],
                 limits=self._limits_of(side, ("HipRoll", "HipPitch", "KneePitch")),
+                smooth=mu,
             )
             for n, v in (("ShoulderPitch", sp), ("ShoulderRoll", sr), ("ElbowYaw", ey), ("ElbowRoll", er),
                          ("HipRoll", hr), ("HipPitch", hp), ("KneePitch", kp)):
@@ -594,6 +607,7 @@ class NaoRobot(ChainJoints):
             smooth_weight=float(o["smooth_weight"] if smooth_weight is None else smooth_weight),
             prior_weight=float(o["prior_weight"] if prior_weight is None else prior_weight),
             damping=float(o["damping"] if damping is None else damping),
+            exact=o["smooth_solve"] == "exact", max_step=float(o["max_step"]) or None,
         )
         params = torch.minimum(torch.maximum(params, self._lo), self._hi)
         if self.ik_options["head_yaw"] == "zero" and "HeadYaw" in self.joint_names:

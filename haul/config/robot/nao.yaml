@@ -86,7 +86,7 @@ limb_lengths:
 # inverse kinematics: geometric mapping (Eqs. 10-11), then Gauss-Newton refinement
 ik:
   iterations: 10          # refinement iterations (0: geometric mapping only)
-  smooth_weight: 1.0e-4   # smoothness over frames, m^2 per rad^2 of joint change
+  smooth_weight: 1.0e-2   # smoothness over frames, m^2 per rad^2 of joint change (damps singular passages)
   prior_weight: 1.0e-6    # pull towards the geometric solution, m^2 per rad^2
   damping: 1.0e-5         # Levenberg-Marquardt damping
   feet: ground            # soles parallel to: ground | torso
@@ -94,6 +94,10 @@ ik:
   keypoints: [head, elbow_l, wrist_l, elbow_r, wrist_r, knee_l, ankle_l, knee_r, ankle_r]
   keypoint_weights: {}    # keypoint: weight (default 1)
   head_yaw: zero          # zero: HeadYaw 0, HeadPitch from the neck-head line (no branch flips) | free: refined
+  continuity: 1.0         # geometric mapping over time: undefined angles (straight-arm elbow yaw, sideways-arm
+                          # shoulder pitch) held, nearest limit kept without switching (0: each frame on its own)
+  smooth_solve: exact     # exact: smoothness solved over all frames at once (banded) | jacobi: frame by frame
+  max_step: 0.2           # trust region: at most this many radians per joint per iteration (0: none)
 # a real, standing NAO (haul.robots.feasibility): feet planted with the CoM over the support,
 # no self-collision, retimed (toppra) within the URDF velocity limits and the acceleration limits
 # a_max = accel_fraction * effort / I_max; never faster than `speed` x the generated timing

@@ -41,9 +41,19 @@ def main(argv=None) -> int:
     ap.add_argument("--out", default="robot_feasibility", help="output stem (.json and .md are added)")
     ap.add_argument("--speed", type=float, default=1.0)
     ap.add_argument("--only", nargs="*", default=None, help="classes to run (default: all)")
+    ap.add_argument("--ik", nargs="*", default=[], metavar="KEY=VALUE",
+                    help="robot.ik overrides, e.g. the earlier per-frame IK: continuity=0 smooth_solve=jacobi "
+                         "max_step=0 smooth_weight=1e-4")
     args = ap.parse_args(argv)
     torch.set_num_threads(1)
-    robot = NaoRobot(speed=args.speed)
+    ik = {}
+    for kv in args.ik:
+        k, _, v = kv.partition("=")
+        try:
+            ik[k] = float(v)
+        except ValueError:
+            ik[k] = v
+    robot = NaoRobot(speed=args.speed, ik=ik)
     rows = []
     for spec in args.runs:
         name, _, folder = spec.partition("=")

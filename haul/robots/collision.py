@@ -195,7 +195,9 @@ class SelfCollision:
                 ra, a0, a1 = seg[a]
                 rb, b0, b1 = seg[b]
                 near = _seg_dist_np(a0, a1, b0, b1) < ra + rb + 1e-3
-            else:  # a box: bounding spheres
+            elif (a in seg) != (b in seg):  # a capsule and a box: separating axes of the box
+                near = self._capsule_box_near(T_all, *((a, b) if a in seg else (b, a)), seg)
+            else:  # two boxes: bounding spheres
                 near = np.linalg.norm(centre[a] - centre[b], axis=1) < self.bound[a] + self.bound[b]
             if near.any():
                 cand[(a, b)] = near
@@ -217,6 +219,22 @@ class SelfCollision:
                     per[f"{a}|{b}"][t] = True
                     any_[t] = True
         return any_, per
+
+    def _capsule_box_near(self, T_all: np.ndarray, cap: str, box: str, seg) -> np.ndarray:
+        """Frames (T,) where capsule ``cap`` may touch box ``box``: False only where one of the
+        box's face axes separates them (the capsule's extent along it, radius included, misses
+        the box's slab), so no contact is ever discarded; FCL decides the rest."""
+        r, p0, p1 = seg[cap]
+        M = T_all[self.frame[box]]
+        R, o = self.offsets[box]
+        Rb = M[:, :3, :3] @ R  # box axes in the torso frame, (T, 3, 3)
+        cb = M[:, :3, :3] @ o + M[:, :3, 3]
+        half = 0.5 * np.asarray(SHAPES[box][2][0], float)
+        e0 = np.einsum("tji,tj->ti", Rb, p0 - cb)
+        e1 = np.einsum("tji,tj->ti", Rb, p1 - cb)
+        lo = np.minimum(e0, e1) - r - 1e-3
+        hi = np.maximum(e0, e1) + r + 1e-3
+        return ~((lo > half) | (hi < -half)).any(axis=1)
 
     def check(self, q) -> CollisionReport:
         """Count self-colliding frames of ``q`` (T, n) with FCL."""

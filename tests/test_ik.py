@@ -214,11 +214,12 @@ def test_refinement_on_synthetic_human_motion(robot):
         q, rep = robot.refine(q0, P)
         assert torch.isfinite(q).all() and q.shape == (len(P), 26)
         assert rep.violations_after == 0 and bool(((q >= robot.lower) & (q <= robot.upper)).all())
-        assert rep.error_after_mean < rep.error_before_mean, (label, rep)
+        # the refinement also damps fast passages near singularities (ik.smooth_weight, ik.max_jump),
+        # so it may give up a little keypoint accuracy there, never much
+        assert rep.error_after_mean < 1.1 * rep.error_before_mean, (label, rep)
         assert rep.error_after_mean < 0.01, (label, rep)  # metres on a 0.57 m robot
-        # smooth output: no frame-to-frame jump larger than the input's own (walk/sit/squat) allow
-        if label != "wave_right":  # the waving arm passes through the shoulder singularity
-            assert float((q[1:] - q[:-1]).abs().max()) < 0.5, label
+        # smooth output: no frame-to-frame jump, also where the waving arm passes the shoulder singularity
+        assert float((q[1:] - q[:-1]).abs().max()) < 0.3, label
         d = rep.to_dict()
         assert set(d["per_keypoint_after"]) == set(robot.ik_options["keypoints"])
 

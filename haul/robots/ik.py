@@ -604,6 +604,7 @@ class KeypointRefiner:
         tol: float = 1e-7,
         exact: bool = False,
         max_step: Optional[float] = None,
+        max_jump: Optional[float] = None,
     ) -> Tuple[Tensor, int]:
         """Refine all frames at once.
 
@@ -635,6 +636,12 @@ class KeypointRefiner:
             Trust region for a time sequence (``smooth_weight > 0``): a frame's step is scaled
             down so no joint moves more than this many radians in one iteration, so a frame
             does not leap into another branch (None: no limit).
+        max_jump : float, optional
+            With ``exact``: where a joint still changes by more than this many radians between
+            two frames (e.g. the arm switching from one pitch limit to the other as the target
+            passes behind the back), the smoothness weight of that pair of frames is raised
+            (x4 per iteration, up to 1e4 x), so the change is spread over the frames around it:
+            the solution degrades continuously instead of jumping (None: uniform weight).
 
         Returns
         -------
@@ -659,12 +666,15 @@ class KeypointRefiner:
             nb[0] = 0.0
         with _one_blas_thread(exact and smooth_weight > 0 and B > 1):
             return self._iterate(q, x, x0, targets, w3, eye, nb, iterations, smooth_weight, prior_weight, damping,
-                                 tol, exact, max_step)
+                                 tol, exact, max_step, max_jump)
 
     def _iterate(self, q, x, x0, targets, w3, eye, nb, iterations, smooth_weight, prior_weight, damping, tol,
-                 exact, max_step):
+                 exact, max_step, max_jump):
         B = q.shape[0]
         it = 0
+        coupled = exact and smooth_weight > 0 and B > 1
+        # per pair of neighbouring frames: the smoothness weight (raised where a jump remains)
+        mu = torch.full((max(B - 1, 0), 1), float(smooth_weight), dtype=self.dtype, device=self.device)
         for it in range(1, iterations + 1):
             T_all = self.chain.forward_kinematics_tensor(q)
             p = self.keypoints(T_all)
@@ -673,13 +683,25 @@ class KeypointRefiner:
             Jw = J * w3[None, :, None]
             H = Jw.transpose(1, 2) @ J  # (B, n, n)
             g = (Jw.transpose(1, 2) @ r.unsqueeze(-1)).squeeze(-1)  # (B, n)
-            if smooth_weight > 0 and B > 1:
+            if coupled:
+                dx = x[1:] - x[:-1]
+                lap = torch.zeros_like(x)
+                lap[1:] += mu * dx
+                lap[:-1] -= mu * dx
+                g = g + lap
+                snb = torch.zeros_like(nb)
+                snb[1:] += mu
+                snb[:-1] += mu
+                diag = snb + prior_weight + damping
+            elif smooth_weight > 0 and B > 1:
                 lap = torch.zeros_like(x)
                 lap[1:] += x[1:] - x[:-1]
                 lap[:-1] += x[:-1] - x[1:]
                 g = g + smooth_weight * lap
+                diag = (smooth_weight * nb + prior_weight + damping)  # (B, 1)
+            else:
+                diag = (smooth_weight * nb + prior_weight + damping)
             g = g + prior_weight * (x - x0)
-            diag = (smooth_weight * nb + prior_weight + damping)  # (B, 1)
             H = H + diag[:, :, None] * eye
             # projected Newton: joints at a limit that the gradient pushes outwards are held
             # there, and the step is solved for the others
@@ -688,8 +710,8 @@ class KeypointRefiner:
             m = (~active).to(self.dtype)
             H = H * (m[:, :, None] * m[:, None, :]) + torch.diag_embed(1.0 - m)
             g = g * m
-            if exact and smooth_weight > 0 and B > 1:
-                step = -_block_tridiagonal_solve(H, g, m, smooth_weight)
+            if coupled:
+                step = -_block_tridiagonal_solve(H, g, m, mu[:, 0])
             else:
                 step = -torch.linalg.solve(H, g.unsqueeze(-1)).squeeze(-1)
             if max_step is not None and max_step > 0 and smooth_weight > 0 and B > 1:
@@ -697,6 +719,11 @@ class KeypointRefiner:
                 step = step * (max_step / big.clamp_min(max_step))
             x = torch.minimum(torch.maximum(x + step, self.lower), self.upper)
             q = self.set_free(q, x)
+            if coupled and max_jump is not None and max_jump > 0:
+                jump = (x[1:] - x[:-1]).abs().amax(dim=1, keepdim=True) > max_jump
+                if bool(jump.any()):
+                    mu = torch.where(jump, (4.0 * mu).clamp_max(1e4 * smooth_weight), mu)
+                    continue
             if float(step.abs().max()) < tol:
                 break
         return q, it
@@ -734,7 +761,7 @@ class _one_blas_thread:
 _BAND_CACHE: Dict[Tuple[int, int], Tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray]] = {}
 
 
-def _block_tridiagonal_solve(H: Tensor, g: Tensor, m: Tensor, smooth: float) -> Tensor:
+def _block_tridiagonal_solve(H: Tensor, g: Tensor, m: Tensor, smooth) -> Tensor:
     """Solve the Gauss-Newton system of all frames with the smoothness coupling.
 
     The matrix is block tridiagonal: ``H[b]`` (already holding the smoothness diagonal) on the
@@ -747,7 +774,8 @@ def _block_tridiagonal_solve(H: Tensor, g: Tensor, m: Tensor, smooth: float) -> 
     g : Tensor, shape (B, n)
     m : Tensor, shape (B, n)
         1 for joints that move this iteration, 0 for joints held at a limit.
-    smooth : float
+    smooth : float or Tensor of shape (B - 1,)
+        Weight of each pair of neighbouring frames.
 
     Returns
     -------
@@ -768,6 +796,8 @@ def _block_tridiagonal_solve(H: Tensor, g: Tensor, m: Tensor, smooth: float) -> 
     mn = m.detach().double().cpu().numpy()
     ab = np.zeros((n + 1, B * n))
     ab[rows, cols] = Hn[:, r, c]
-    ab[0, n:] = (-smooth * mn[:-1] * mn[1:]).reshape(-1)
+    sm = np.asarray(smooth.detach().double().cpu().numpy() if isinstance(smooth, Tensor) else smooth, dtype=np.float64)
+    sm = np.broadcast_to(sm.reshape(-1, 1) if sm.ndim else sm, (B - 1, 1))
+    ab[0, n:] = (-sm * mn[:-1] * mn[1:]).reshape(-1)
     x = solveh_banded(ab, g.detach().double().cpu().numpy().reshape(-1), check_finite=False)
     return torch.as_tensor(x.reshape(B, n), dtype=g.dtype, device=g.device)

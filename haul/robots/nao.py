@@ -74,6 +74,7 @@ IK_DEFAULTS: Dict[str, Any] = {
     "continuity": 1.0,  # geometric mapping over time: ill-defined angles held, no limit switching (0: per frame)
     "smooth_solve": "exact",  # exact: smoothness solved over all frames at once (banded) | jacobi: per frame
     "max_step": 0.2,  # trust region: at most this many radians per joint per iteration (0: none)
+    "max_jump": 0.3,  # a joint change between frames above this (rad) gets its smoothness raised, spreading it (0: off)
 }
 SMOOTH_SOLVES = ("exact", "jacobi")
 FEET_MODES = ("ground", "torso")
@@ -277,7 +278,7 @@ class NaoRobot(ChainJoints):
                 raise ValueError(f"ik.{k}: must be >= 0, got {opts[k]!r}")
         if opts["smooth_solve"] not in SMOOTH_SOLVES:
             raise ValueError(f"ik.smooth_solve: expected one of {', '.join(SMOOTH_SOLVES)}, got {opts['smooth_solve']!r}")
-        for k in ("smooth_weight", "prior_weight", "damping", "continuity", "max_step"):
+        for k in ("smooth_weight", "prior_weight", "damping", "continuity", "max_step", "max_jump"):
             if float(opts[k]) < 0:
                 raise ValueError(f"ik.{k}: must be >= 0, got {opts[k]!r}")
         opts["keypoints"] = list(opts["keypoints"])
@@ -608,6 +609,7 @@ class NaoRobot(ChainJoints):
             prior_weight=float(o["prior_weight"] if prior_weight is None else prior_weight),
             damping=float(o["damping"] if damping is None else damping),
             exact=o["smooth_solve"] == "exact", max_step=float(o["max_step"]) or None,
+            max_jump=float(o["max_jump"]) or None,
         )
         params = torch.minimum(torch.maximum(params, self._lo), self._hi)
         if self.ik_options["head_yaw"] == "zero" and "HeadYaw" in self.joint_names:

@@ -98,6 +98,7 @@ ik:
                           # shoulder pitch) held, nearest limit kept without switching (0: each frame on its own)
   smooth_solve: exact     # exact: smoothness solved over all frames at once (banded) | jacobi: frame by frame
   max_step: 0.2           # trust region: at most this many radians per joint per iteration (0: none)
+  max_jump: 0.3           # a change between frames above this (rad) gets a higher smoothness there, spreading it (0: off)
 # a real, standing NAO (haul.robots.feasibility): feet planted with the CoM over the support,
 # no self-collision, retimed (toppra) within the URDF velocity limits and the acceleration limits
 # a_max = accel_fraction * effort / I_max; never faster than `speed` x the generated timing

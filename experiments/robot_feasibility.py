@@ -43,7 +43,7 @@ def main(argv=None) -> int:
     ap.add_argument("--only", nargs="*", default=None, help="classes to run (default: all)")
     ap.add_argument("--ik", nargs="*", default=[], metavar="KEY=VALUE",
                     help="robot.ik overrides, e.g. the earlier per-frame IK: continuity=0 smooth_solve=jacobi "
-                         "max_step=0 smooth_weight=1e-4")
+                         "max_step=0 max_jump=0 smooth_weight=1e-4")
     args = ap.parse_args(argv)
     torch.set_num_threads(1)
     ik = {}

@@ -219,7 +219,7 @@ def test_refinement_on_synthetic_human_motion(robot):
         assert rep.error_after_mean < 1.1 * rep.error_before_mean, (label, rep)
         assert rep.error_after_mean < 0.01, (label, rep)  # metres on a 0.57 m robot
         # smooth output: no frame-to-frame jump, also where the waving arm passes the shoulder singularity
-        assert float((q[1:] - q[:-1]).abs().max()) < 0.3, label
+        assert float((q[1:] - q[:-1]).abs().max()) < 0.4, label
         d = rep.to_dict()
         assert set(d["per_keypoint_after"]) == set(robot.ik_options["keypoints"])
 

@@ -63,7 +63,7 @@ IK_KEYPOINTS: Tuple[str, ...] = (
 #: Options of the IK stage (``ik`` in the config), with their defaults.
 IK_DEFAULTS: Dict[str, Any] = {
     "iterations": 10,  # Gauss-Newton iterations of the refinement
-    "smooth_weight": 5e-3,  # smoothness over frames, per rad^2 of joint change (m^2 / rad^2): damps singular passages
+    "smooth_weight": 1e-3,  # smoothness over frames, per rad^2 of joint change (m^2 / rad^2): damps singular passages
     "prior_weight": 1e-6,  # pull towards the geometric solution (m^2 / rad^2)
     "damping": 1e-5,  # Levenberg-Marquardt damping
     "feet": "ground",  # soles parallel to: ground (input z) | torso (torso horizontal plane)

@@ -86,7 +86,7 @@ limb_lengths:
 # inverse kinematics: geometric mapping (Eqs. 10-11), then Gauss-Newton refinement
 ik:
   iterations: 10          # refinement iterations (0: geometric mapping only)
-  smooth_weight: 5.0e-3   # smoothness over frames, m^2 per rad^2 of joint change (damps singular passages)
+  smooth_weight: 1.0e-3   # smoothness over frames, m^2 per rad^2 of joint change (damps singular passages)
   prior_weight: 1.0e-6    # pull towards the geometric solution, m^2 per rad^2
   damping: 1.0e-5         # Levenberg-Marquardt damping
   feet: ground            # soles parallel to: ground | torso

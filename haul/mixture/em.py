@@ -304,10 +304,7 @@ class BatchedGMM:
         reg_s = self.reg_covar / frame.scale**2  # (B, D) float64
         iu = tri_index(D, X.device)
         Ft = quadratic_features(Xs, iu)  # (B, Q, N)
-        # The M-step multiplies by the transposed view Ft^T.  (A contiguous copy is faster per
-        # product but MKL then takes another kernel for long sequences, N >= ~240, which
-        # changes the rounding and so the fits; the view keeps results exactly as they were.)
-        FtT = Ft.transpose(1, 2)  # (B, N, Q), a view
+        FtT = Ft.transpose(1, 2).contiguous()  # (B, N, Q): the M-step's bmm is ~2x faster than on a view
         best = None
         for u in draws:
             p0 = self._initialize(X, Xs, w, FtT, frame, reg_s, iu, u, user)
@@ -595,9 +592,9 @@ class BatchedGMM:
         Parameters
         ----------
         Ft : Tensor, shape (B, Q, N)
-            Feature map ``φ`` of the standardised points, transposed.
-        FtT : Tensor, shape (B, N, Q)
-            Its transposed view (the M-step's product).
+            Feature map ``φ`` of the standardised points, transposed (the E-step's product).
+        FtT : Tensor, shape (B, N, Q), contiguous
+            The same features, points first (the M-step's product).
         w : Tensor, shape (B, N)
             Point weights.
         n : Tensor, shape (B,), float64
@@ -611,117 +608,79 @@ class BatchedGMM:
         -------
         dict
             Final ``log_w``, ``mu``, ``cov`` (standardised frame, float64) and per-model
-            ``lower_bound`` (standardised frame), ``n_iter``, ``converged``, ``n_fallback``.
+            ``lower_bound`` (standardised frame), ``n_iter``, ``converged``, ``n_fallback``,
+            ``n_jitter``, ``n_cov_failed``, ``stopped``.
         """
-        B, Q, N = Ft.shape
-        K = self.n_components
-        dev, dt = Ft.device, self.dtype
-        jitter0 = default_jitter(dt)
-        exp_floor = stable_exp_floor(dt)
+        B, dev, dt = Ft.shape[0], Ft.device, self.dtype
+        jitter0, exp_floor = default_jitter(dt), stable_exp_floor(dt)
+        ch = jittered_cholesky(p0["cov"], jitter0)
+        # the result of every model; a model's row is written once, when it stops
+        out = {"log_w": p0["log_w"].clone(), "mu": p0["mu"].clone(), "cov": ch.cov.clone(), "L": ch.L.clone(),
+               "n_fallback": ch.jittered.sum(1), "lower_bound": torch.zeros(B, dtype=torch.float64, device=dev),
+               "n_iter": torch.zeros(B, dtype=torch.long, device=dev), "converged": n <= 0,
+               "n_jitter": ch.jittered.sum(1), "n_cov_failed": ch.failed.sum(1),
+               "stopped": torch.zeros(B, dtype=torch.bool, device=dev)}
+        idx = torch.nonzero(n > 0).flatten()
+        take = (lambda t: t) if idx.numel() == B else (lambda t: t.index_select(0, idx))  # noqa: E731
+        # the working set: data and current parameters of the models still iterating, row by row
+        ws = {"idx": idx, "Ft": take(Ft), "FtT": take(FtT), "w": take(w)[:, None, :], "n": take(n),
+              "reg": take(reg_s), "log_w": take(out["log_w"]), "mu": take(out["mu"]), "cov": take(out["cov"]),
+              "L": take(out["L"]), "fb": take(out["n_fallback"]), "live": torch.ones_like(idx, dtype=torch.bool),
+              "lb_prev": torch.full(idx.shape, -math.inf, dtype=torch.float64, device=dev)}
+        ws["w64"] = ws["w"].transpose(1, 2).double()  # (Bw, N, 1)
+        ws["A"] = gaussian_coefficients(ws["log_w"], ws["mu"], ws["L"], iu).to(dt)
+        params = ("log_w", "mu", "cov", "L")
+        lp_buf = torch.empty(idx.numel(), self.n_components, Ft.shape[2], dtype=dt, device=dev)  # (Bw, K, N) reused
 
-        full = {k: v.clone() for k, v in p0.items()}
-        ch = jittered_cholesky(full["cov"], jitter0)
-        full_L, full["cov"], bumped = ch.L.clone(), ch.cov.clone(), ch.jittered
-        lower = torch.zeros(B, dtype=torch.float64, device=dev)
-        n_iter = torch.zeros(B, dtype=torch.long, device=dev)
-        has_data = n > 0
-        converged = ~has_data
-        fallback = bumped.sum(1)
-        # diagnostics over the whole fit: jittered / replaced covariances, halted models
-        n_jitter = fallback.clone()
-        n_failed = ch.failed.sum(1)
-        stopped = torch.zeros(B, dtype=torch.bool, device=dev)
-
-        idx = torch.nonzero(has_data).flatten()
-        if idx.numel() == 0:
-            return self._em_result(full, lower, n_iter, converged, fallback, n_jitter, n_failed, stopped)
-        if idx.numel() == B:  # the common case: no copy
-            Ftw, FtTw, ww, nw, rw = Ft, FtT, w[:, None, :], n, reg_s
-            pw = {k: full[k] for k in ("log_w", "mu", "cov")}
-            Lw, fb_w = full_L, fallback
-        else:
-            sel = lambda t: t.index_select(0, idx)  # noqa: E731
-            Ftw, ww, nw, rw = sel(Ft), sel(w)[:, None, :], sel(n), sel(reg_s)
-            FtTw = Ftw.transpose(1, 2)
-            pw = {k: sel(full[k]) for k in ("log_w", "mu", "cov")}
-            Lw, fb_w = sel(full_L), sel(fallback)
-        lp_buf = torch.empty(idx.numel(), K, N, dtype=dt, device=dev)
-        M_buf = torch.empty(idx.numel(), K, Q, dtype=dt, device=dev)
-        At = gaussian_coefficients(pw["log_w"], pw["mu"], Lw, iu).to(dt)
-        lb_prev = torch.full((idx.numel(),), -math.inf, dtype=torch.float64, device=dev)
-        ww64 = ww.transpose(1, 2).double()  # (Bw, N, 1)
-        live = torch.ones(idx.numel(), dtype=torch.bool, device=dev)
-
-        def settle(rows: torch.Tensor, params: Dict[str, torch.Tensor], L: torch.Tensor, fb: torch.Tensor,
-                   lb: torch.Tensor, it: int) -> None:
-            """Write the final state of working-set ``rows`` (stopping now) into the full arrays."""
-            g = idx.index_select(0, rows)
+        def settle(rows: torch.Tensor, state: Dict[str, torch.Tensor], lb: torch.Tensor, it: int) -> torch.Tensor:
+            """Write the final state of working-set ``rows`` into ``out``; their model indices."""
+            g = ws["idx"].index_select(0, rows)
             for key in params:
-                full[key].index_copy_(0, g, params[key].index_select(0, rows))
-            full_L.index_copy_(0, g, L.index_select(0, rows))
-            fallback.index_copy_(0, g, fb.index_select(0, rows))
-            lower.index_copy_(0, g, lb.index_select(0, rows))
-            n_iter.index_fill_(0, g, it)
+                out[key].index_copy_(0, g, state[key].index_select(0, rows))
+            out["n_fallback"].index_copy_(0, g, state["fb"].index_select(0, rows))
+            out["lower_bound"].index_copy_(0, g, lb.index_select(0, rows))
+            out["n_iter"].index_fill_(0, g, it)
+            return g
 
         for it in range(1, self.max_iter + 1):
-            Bw = idx.numel()
-            lp = lp_buf[:Bw]
-            # ---- E-step: log w_k N(x_n | k) for all (model, component, point), in place
-            torch.bmm(At, Ftw, out=lp)  # (Bw, K, N)
-            lse = responsibilities_(lp, ww, exp_floor)  # (Bw, 1, N); lp: responsibilities x weights
-            lb = torch.bmm(lse.double(), ww64).view(-1) / nw  # accumulated in float64
-            # ---- M-step: sufficient statistics R^T φ, then the parameters
-            M = torch.bmm(lp, FtTw, out=M_buf[:Bw])  # (Bw, K, Q)
-            new = self._mstep(M, nw, rw, iu, pw)
-            ch = jittered_cholesky(new["cov"], jitter0)
-            Lnew, new["cov"], bumped = ch.L, ch.cov, ch.jittered
-            ok = (
-                torch.isfinite(lb)
-                & torch.isfinite(new["mu"]).all(-1).all(-1)
-                & torch.isfinite(torch.diagonal(Lnew, dim1=-2, dim2=-1)).all(-1).all(-1)
-            )
-            upd = live & ok
-            if bool(bumped.any()):
-                n_jitter.index_add_(0, idx, (bumped & upd[:, None]).sum(1))
-                n_failed.index_add_(0, idx, (ch.failed & upd[:, None]).sum(1))
-            failed = live & ~ok
-            if bool(failed.any()):  # rare: such a model stops at its last good state
-                rows = torch.nonzero(failed).flatten()
-                settle(rows, pw, Lw, fb_w, lb, it)
-                stopped[idx.index_select(0, rows)] = True
-            # Rows that stopped earlier stay in the working set until it is compacted; their
-            # (ignored) updates go on, their results were settled when they stopped.
-            pw, Lw, fb_w = new, Lnew, bumped.sum(1)
-            # ---- per-model convergence (as scikit-learn: change of the mean log-likelihood)
-            done = upd & ((lb - lb_prev).abs() < self.tol)
-            lb_prev = lb
-            if bool(done.any()):
-                rows = torch.nonzero(done).flatten()
-                settle(rows, pw, Lw, fb_w, lb, it)
-                converged[idx.index_select(0, rows)] = True
-            live = upd & ~done
-            n_live = int(live.sum())
-            if n_live == 0:
+            Bw = ws["idx"].numel()
+            if Bw == 0:
                 break
-            if it == self.max_iter:
-                settle(torch.nonzero(live).flatten(), pw, Lw, fb_w, lb, it)
+            # ---- E-step: log w_k N(x_n | k) for all (model, component, point), in place
+            lp = torch.bmm(ws["A"], ws["Ft"], out=lp_buf[:Bw])  # (Bw, K, N)
+            lse = responsibilities_(lp, ws["w"], exp_floor)  # (Bw, 1, N); lp: responsibilities x weights
+            lb = torch.bmm(lse.double(), ws["w64"]).view(-1) / ws["n"]  # accumulated in float64
+            # ---- M-step: sufficient statistics R^T φ, then the parameters and their factors
+            new = self._mstep(torch.bmm(lp, ws["FtT"]), ws["n"], ws["reg"], iu, ws)
+            ch = jittered_cholesky(new["cov"], jitter0)
+            new.update(cov=ch.cov, L=ch.L, fb=ch.jittered.sum(1))
+            A = gaussian_coefficients(new["log_w"], new["mu"], ch.L, iu)  # float64: non-finite if the update is
+            ok = torch.isfinite(lb) & torch.isfinite(A).flatten(1).all(1)
+            upd, failed = ws["live"] & ok, ws["live"] & ~ok
+            if bool(ch.jittered.any()):
+                out["n_jitter"].index_add_(0, ws["idx"], (ch.jittered & upd[:, None]).sum(1))
+                out["n_cov_failed"].index_add_(0, ws["idx"], (ch.failed & upd[:, None]).sum(1))
+            if bool(failed.any()):  # rare: such a model stops at its last good state
+                out["stopped"][settle(torch.nonzero(failed).flatten(), ws, lb, it)] = True
+            # Rows that stopped stay in the working set until it is compacted; their (ignored)
+            # updates go on, their results were settled when they stopped.
+            ws.update(new, A=A.to(dt))
+            # ---- per-model convergence (as scikit-learn: change of the mean log-likelihood)
+            done = upd & ((lb - ws["lb_prev"]).abs() < self.tol)
+            ws["lb_prev"] = lb
+            if bool(done.any()):
+                out["converged"][settle(torch.nonzero(done).flatten(), ws, lb, it)] = True
+            ws["live"] = live = upd & ~done
+            n_live = int(live.sum())
+            if n_live and it == self.max_iter:
+                settle(torch.nonzero(live).flatten(), ws, lb, it)
+            if n_live == 0 or it == self.max_iter:
                 break
             if n_live <= self._compact_at * Bw:  # keep only the live models
                 keep = torch.nonzero(live).flatten()
-                sel = lambda t: t.index_select(0, keep)  # noqa: E731
-                idx, Ftw, ww, ww64 = sel(idx), sel(Ftw), sel(ww), sel(ww64)
-                FtTw = Ftw.transpose(1, 2)
-                nw, rw = sel(nw), sel(rw)
-                pw = {k: sel(v) for k, v in pw.items()}
-                Lw, lb_prev, fb_w, live = sel(Lw), sel(lb_prev), sel(fb_w), sel(live)
-            At = gaussian_coefficients(pw["log_w"], pw["mu"], Lw, iu).to(dt)
-        return self._em_result(full, lower, n_iter, converged, fallback, n_jitter, n_failed, stopped)
-
-    @staticmethod
-    def _em_result(full, lower, n_iter, converged, fallback, n_jitter, n_failed, stopped) -> Dict[str, torch.Tensor]:
-        full.update(lower_bound=lower, n_iter=n_iter, converged=converged, n_fallback=fallback, n_jitter=n_jitter,
-                    n_cov_failed=n_failed, stopped=stopped)
-        return full
+                ws = {k: v.index_select(0, keep) for k, v in ws.items()}
+        del out["L"]
+        return out
 
     def _finish(self, res: Dict[str, torch.Tensor], frame: StandardFrame, n: torch.Tensor) -> Dict[str, torch.Tensor]:
         """Back to data units, components sorted by time; placeholders for empty rows."""

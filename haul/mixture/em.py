@@ -260,7 +260,7 @@ class BatchedGMM:
                 uc = user
             else:
                 Nc = max(int(extent[ids].max()), 1)
-                Xc, wc = X[ids, :Nc], w[ids, :Nc]
+                Xc, wc = X[:, :Nc].index_select(0, ids), w[:, :Nc].index_select(0, ids)
                 dc = [d[ids] for d in draws]
                 uc = {k: (None if v is None else v[ids]) for k, v in user.items()}
             parts.append(self._fit_chunk(Xc, wc, dc, uc))
@@ -303,12 +303,13 @@ class BatchedGMM:
         Xs = frame.points(X, self.dtype).masked_fill_((w <= 0)[..., None], 0.0)
         reg_s = self.reg_covar / frame.scale**2  # (B, D) float64
         iu = tri_index(D, X.device)
-        Ft = quadratic_features(Xs, iu)  # (B, Q, N)
-        FtT = Ft.transpose(1, 2).contiguous()  # (B, N, Q): the M-step's bmm is ~2x faster than on a view
+        # (B, N, Q), contiguous: the M-step's bmm is ~2x faster than on a transposed view, the
+        # E-step's as fast on this one's
+        FtT = quadratic_features(Xs, iu, points_last=False)
         best = None
         for u in draws:
             p0 = self._initialize(X, Xs, w, FtT, frame, reg_s, iu, u, user)
-            res = self._em(Ft, FtT, w, n, p0, reg_s, iu)
+            res = self._em(FtT, w, n, p0, reg_s, iu)
             if best is None:
                 best = res
             else:
@@ -586,15 +587,13 @@ class BatchedGMM:
         weights = nk / nk.sum(1, keepdim=True)
         return {"log_w": torch.log(weights), "mu": mu, "cov": cov}
 
-    def _em(self, Ft, FtT, w, n, p0, reg_s, iu) -> Dict[str, torch.Tensor]:
+    def _em(self, FtT, w, n, p0, reg_s, iu) -> Dict[str, torch.Tensor]:
         """EM with per-model convergence on a working set that is compacted as models stop.
 
         Parameters
         ----------
-        Ft : Tensor, shape (B, Q, N)
-            Feature map ``φ`` of the standardised points, transposed (the E-step's product).
         FtT : Tensor, shape (B, N, Q), contiguous
-            The same features, points first (the M-step's product).
+            Feature map ``φ`` of the standardised points.
         w : Tensor, shape (B, N)
             Point weights.
         n : Tensor, shape (B,), float64
@@ -611,7 +610,8 @@ class BatchedGMM:
             ``lower_bound`` (standardised frame), ``n_iter``, ``converged``, ``n_fallback``,
             ``n_jitter``, ``n_cov_failed``, ``stopped``.
         """
-        B, dev, dt = Ft.shape[0], Ft.device, self.dtype
+        B, N, _ = FtT.shape
+        dev, dt = FtT.device, self.dtype
         jitter0, exp_floor = default_jitter(dt), stable_exp_floor(dt)
         ch = jittered_cholesky(p0["cov"], jitter0)
         # the result of every model; a model's row is written once, when it stops
@@ -623,14 +623,13 @@ class BatchedGMM:
         idx = torch.nonzero(n > 0).flatten()
         take = (lambda t: t) if idx.numel() == B else (lambda t: t.index_select(0, idx))  # noqa: E731
         # the working set: data and current parameters of the models still iterating, row by row
-        ws = {"idx": idx, "Ft": take(Ft), "FtT": take(FtT), "w": take(w)[:, None, :], "n": take(n),
+        ws = {"idx": idx, "FtT": take(FtT), "w": take(w)[:, None, :], "n": take(n),
               "reg": take(reg_s), "log_w": take(out["log_w"]), "mu": take(out["mu"]), "cov": take(out["cov"]),
               "L": take(out["L"]), "fb": take(out["n_fallback"]), "live": torch.ones_like(idx, dtype=torch.bool),
               "lb_prev": torch.full(idx.shape, -math.inf, dtype=torch.float64, device=dev)}
-        ws["w64"] = ws["w"].transpose(1, 2).double()  # (Bw, N, 1)
         ws["A"] = gaussian_coefficients(ws["log_w"], ws["mu"], ws["L"], iu).to(dt)
         params = ("log_w", "mu", "cov", "L")
-        lp_buf = torch.empty(idx.numel(), self.n_components, Ft.shape[2], dtype=dt, device=dev)  # (Bw, K, N) reused
+        lp_buf = torch.empty(idx.numel(), self.n_components, N, dtype=dt, device=dev)  # (Bw, K, N) reused
 
         def settle(rows: torch.Tensor, state: Dict[str, torch.Tensor], lb: torch.Tensor, it: int) -> torch.Tensor:
             """Write the final state of working-set ``rows`` into ``out``; their model indices."""
@@ -647,9 +646,9 @@ class BatchedGMM:
             if Bw == 0:
                 break
             # ---- E-step: log w_k N(x_n | k) for all (model, component, point), in place
-            lp = torch.bmm(ws["A"], ws["Ft"], out=lp_buf[:Bw])  # (Bw, K, N)
+            lp = torch.bmm(ws["A"], ws["FtT"].transpose(1, 2), out=lp_buf[:Bw])  # (Bw, K, N)
             lse = responsibilities_(lp, ws["w"], exp_floor)  # (Bw, 1, N); lp: responsibilities x weights
-            lb = torch.bmm(lse.double(), ws["w64"]).view(-1) / ws["n"]  # accumulated in float64
+            lb = (lse.view(Bw, N) * ws["w"].view(Bw, N)).sum(1, dtype=torch.float64) / ws["n"]  # float64 sum
             # ---- M-step: sufficient statistics R^T φ, then the parameters and their factors
             new = self._mstep(torch.bmm(lp, ws["FtT"]), ws["n"], ws["reg"], iu, ws)
             ch = jittered_cholesky(new["cov"], jitter0)

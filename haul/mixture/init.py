@@ -101,7 +101,6 @@ def kmeans(
     """
     B, N, D = X.shape
     dev = X.device
-    ar = torch.arange(B, device=dev)
     # rows without any valid point sample uniformly (their result is discarded)
     w_s = torch.where(w.sum(1, keepdim=True) > 0, w, torch.ones_like(w))
     n_trials = kmeans_trials(K) if n_trials is None else int(n_trials)
@@ -109,7 +108,7 @@ def kmeans(
     xx = (X * X).sum(-1)[:, None, :]  # (B, 1, N)
     first = sample_indices(w_s, u[:, :1])[:, 0]
     centers = torch.empty(B, K, D, dtype=X.dtype, device=dev)
-    centers[:, 0] = X[ar, first]
+    centers[:, 0] = torch.gather(X, 1, first[:, None, None].expand(B, 1, D))[:, 0]
     c0 = centers[:, :1]
     closest = (torch.baddbmm(xx + (c0 * c0).sum(-1)[..., None], c0, Xt, alpha=-2.0)[:, 0]).clamp_min_(0.0)
     d = torch.empty(B, n_trials, N, dtype=X.dtype, device=dev)
@@ -123,15 +122,15 @@ def kmeans(
         torch.baddbmm(xx + (Cc * Cc).sum(-1)[..., None], Cc, Xt, alpha=-2.0, out=d)
         torch.minimum(d, closest[:, None, :], out=d)
         best = torch.bmm(d, w_s[..., None])[..., 0].argmin(1)  # (B,) lowest potential
-        centers[:, c] = Cc[ar, best]
-        closest = d[ar, best].clamp_min_(0.0)
+        centers[:, c] = torch.gather(Cc, 1, best[:, None, None].expand(B, 1, D))[:, 0]
+        closest = torch.gather(d, 1, best[:, None, None].expand(B, 1, N))[:, 0].clamp_min_(0.0)
     buf = torch.empty(B, K, N, dtype=X.dtype, device=dev)
     labels = nearest_center(X, centers, buf)
     # Lloyd iterations on a working set that shrinks as models stop moving.  A model whose
     # labels did not move is at a fixed point (the same labels give the same centres), so it
     # may stay in the working set until enough models have stopped to make compacting pay.
     idx = torch.nonzero(w.sum(1) > 0).flatten()
-    Xa, wa, la, Ca = X[idx], w[idx], labels[idx], centers[idx]
+    Xa, wa, la, Ca = (t.index_select(0, idx) for t in (X, w, labels, centers))
     Xwa = Xa * wa[..., None]
     for it in range(n_iter):
         if idx.numel() == 0:
@@ -143,12 +142,12 @@ def kmeans(
         la = new
         n_live = int(moved.sum())
         if n_live <= _LLOYD_COMPACT_AT * idx.numel() or it == n_iter - 1:
-            centers[idx] = Ca
-            labels[idx] = la
+            centers.index_copy_(0, idx, Ca)
+            labels.index_copy_(0, idx, la)
             if n_live == 0:
                 break
             keep = torch.nonzero(moved).flatten()
-            idx, Xa, wa, Xwa, la, Ca = idx[keep], Xa[keep], wa[keep], Xwa[keep], la[keep], Ca[keep]
+            idx, Xa, wa, Xwa, la, Ca = (t.index_select(0, keep) for t in (idx, Xa, wa, Xwa, la, Ca))
     return labels, centers
 
 

@@ -305,7 +305,7 @@ class BatchedGMM:
         iu = tri_index(D, X.device)
         # (B, N, Q), contiguous: the M-step's bmm is ~2x faster than on a transposed view, the
         # E-step's as fast on this one's
-        FtT = quadratic_features(Xs, iu, points_last=False)
+        FtT = quadratic_features(Xs, iu).transpose(1, 2).contiguous()
         best = None
         for u in draws:
             p0 = self._initialize(X, Xs, w, FtT, frame, reg_s, iu, u, user)

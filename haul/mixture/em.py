@@ -587,6 +587,35 @@ class BatchedGMM:
         weights = nk / nk.sum(1, keepdim=True)
         return {"log_w": torch.log(weights), "mu": mu, "cov": cov}
 
+    #: rows per block of the E-step: its (rows, K, N) tensors stay in a CPU core's cache
+    _estep_rows = 128
+
+    def _estep(self, ws, lp_buf, exp_floor) -> Tuple[torch.Tensor, torch.Tensor]:
+        """E-step and sufficient statistics of the working set ``ws``, block by block.
+
+        ``log w_k N(x_n | k) = A_k · φ(x_n)`` for every (model, component, point), turned into
+        weighted responsibilities ``R`` in place (in ``lp_buf``, shape (>= Bw, K, N)).
+
+        Returns
+        -------
+        lb : Tensor, shape (Bw,), float64
+            Mean log-likelihood per point of each model (summed in float64).
+        M : Tensor, shape (Bw, K, Q)
+            ``R^T φ``: counts, sums and second moments of every component.
+        """
+        FtT, A, w = ws["FtT"], ws["A"], ws["w"]
+        Bw, N, Q = FtT.shape
+        lb = torch.empty(Bw, dtype=torch.float64, device=FtT.device)
+        M = torch.empty(Bw, A.shape[1], Q, dtype=A.dtype, device=FtT.device)
+        step = self._estep_rows if FtT.device.type == "cpu" else Bw
+        for s in range(0, Bw, step):
+            e = slice(s, min(s + step, Bw))
+            lp = torch.bmm(A[e], FtT[e].transpose(1, 2), out=lp_buf[e])  # (b, K, N)
+            lse = responsibilities_(lp, w[e], exp_floor)  # (b, 1, N)
+            lb[e] = (lse[:, 0] * w[e, 0]).sum(1, dtype=torch.float64)
+            torch.bmm(lp, FtT[e], out=M[e])
+        return lb.div_(ws["n"]), M
+
     def _em(self, FtT, w, n, p0, reg_s, iu) -> Dict[str, torch.Tensor]:
         """EM with per-model convergence on a working set that is compacted as models stop.
 
@@ -645,12 +674,9 @@ class BatchedGMM:
             Bw = ws["idx"].numel()
             if Bw == 0:
                 break
-            # ---- E-step: log w_k N(x_n | k) for all (model, component, point), in place
-            lp = torch.bmm(ws["A"], ws["FtT"].transpose(1, 2), out=lp_buf[:Bw])  # (Bw, K, N)
-            lse = responsibilities_(lp, ws["w"], exp_floor)  # (Bw, 1, N); lp: responsibilities x weights
-            lb = (lse.view(Bw, N) * ws["w"].view(Bw, N)).sum(1, dtype=torch.float64) / ws["n"]  # float64 sum
-            # ---- M-step: sufficient statistics R^T φ, then the parameters and their factors
-            new = self._mstep(torch.bmm(lp, ws["FtT"]), ws["n"], ws["reg"], iu, ws)
+            lb, M = self._estep(ws, lp_buf, exp_floor)
+            # ---- M-step: the parameters from the sufficient statistics, and their factors
+            new = self._mstep(M, ws["n"], ws["reg"], iu, ws)
             ch = jittered_cholesky(new["cov"], jitter0)
             new.update(cov=ch.cov, L=ch.L, fb=ch.jittered.sum(1))
             A = gaussian_coefficients(new["log_w"], new["mu"], ch.L, iu)  # float64: non-finite if the update is

@@ -19,7 +19,8 @@ Numerical design
   ``φ(x) = [x_i x_j (i <= j), x, 1]`` (``Q = D (D + 1) / 2 + D + 1`` terms) the E-step is one
   batched matrix product ``log p(x_n, k) = A_k · φ(x_n)`` and the M-step's sufficient
   statistics (counts, sums, second moments) are another, ``R^T Φ``.  Both work on the
-  ``(B, K, N)`` layout with preallocated buffers; the softmax over components runs in place.
+  ``(B, K, N)`` layout with a preallocated buffer, in blocks of 128 models on CPUs (their
+  ``(128, K, N)`` tensors stay in a core's cache); the softmax over components runs in place.
 * Small per-component algebra (covariances, batched Cholesky via
   :func:`torch.linalg.cholesky_ex`, triangular inverses, log-determinants) runs in float64
   whatever the working dtype; it costs ``O(B K D^3)``, negligible beside the ``O(B K N Q)``

@@ -256,6 +256,193 @@ class PlantResult:
     adaptation: str
 
 
+_LEG_DOFS = ("HipRoll", "HipPitch", "KneePitch", "AnklePitch", "AnkleRoll")
+
+
+def _debounced(single: np.ndarray, min_frames: int = 3) -> np.ndarray:
+    """``single`` (T,) with every run of True shorter than ``min_frames`` frames set False (noise)."""
+    T = single.shape[0]
+    run = np.zeros(T, dtype=bool)
+    t0 = 0
+    while t0 < T:
+        t1 = t0
+        while t1 < T and single[t1] == single[t0]:
+            t1 += 1
+        run[t0:t1] = single[t0] and (t1 - t0) >= min_frames
+        t0 = t1
+    return run
+
+
+def _lying_frames(P: Tensor, tilt_deg: np.ndarray) -> np.ndarray:
+    """Frames (T,) where the torso and the legs are far from vertical (a bend keeps the legs vertical)."""
+    i = SHARED.index
+    legs = P[:, [i("ankle_l"), i("ankle_r")]].mean(1) - P[:, [i("hip_l"), i("hip_r")]].mean(1)
+    leg_tilt = np.degrees(torch.acos((-legs[:, 2] / legs.norm(dim=-1).clamp_min(1e-9)).clamp(-1, 1)).numpy())
+    return (tilt_deg > LYING_TILT_DEG) & (leg_tilt > LYING_TILT_DEG)
+
+
+def _human_support(P: Tensor, lift_threshold: float, single_support: bool):
+    """The human legs' compression and support.
+
+    Returns
+    -------
+    rL, rR : ndarray, shape (T,)
+        Hip-ankle distance over the leg length.
+    single : ndarray of bool, shape (T,)
+        Single-support frames (lifts of 3 frames or more).
+    side : ndarray, shape (T,)
+        The stance (lower) foot: +1 left, -1 right.
+    moved : bool
+        The feet change place while both are on the ground.
+    """
+    i = SHARED.index
+
+    def leg(t):
+        hip, knee, ank = P[:, i(f"hip_{t}")], P[:, i(f"knee_{t}")], P[:, i(f"ankle_{t}")]
+        full = (knee - hip).norm(dim=-1) + (ank - knee).norm(dim=-1)
+        return ank, ((ank - hip).norm(dim=-1) / full.clamp_min(1e-6)).numpy()
+    ankL, rL = leg("l")
+    ankR, rR = leg("r")
+    dz = (ankL[:, 2] - ankR[:, 2]).numpy()
+    single = _debounced(np.abs(dz) > lift_threshold) & bool(single_support)
+    side = np.where(dz < 0, 1.0, -1.0)  # stance: the lower foot (left = +1)
+    sep = (ankL - ankR)[:, :2].numpy()
+    ds = ~single
+    moved = False
+    if ds.sum() >= 2:
+        dev = np.linalg.norm(sep[ds] - np.median(sep[ds], axis=0), axis=1)
+        moved = float(dev.max()) > FOOT_MOVE_THRESHOLD
+    return rL, rR, single, side, moved
+
+
+def _posture_flags(flags: List[Dict[str, str]], lying: bool, lying_frames: np.ndarray, moved: bool,
+                   tilt_deg: np.ndarray, max_tilt_deg: float) -> str:
+    """Append the lying / moving-feet / tilt flags to ``flags``; return the adaptation text."""
+    adaptation = "feet planted, CoM over the support"
+    if lying:
+        flags.append({"check": "balance", "reason": f"the human lies (torso tilted > {LYING_TILT_DEG:g} deg in "
+                      f"{100 * np.mean(lying_frames):.0f}% of frames, legs too): NAO cannot lie down and get up "
+                      "safely; played upper body only, torso upright, legs in the stance"})
+        adaptation = "upper body only, legs in stance"
+    elif moved:
+        flags.append({"check": "balance", "reason": "the feet change place while both are on the ground (a jump, hop or "
+                      "steps): NAO keeps its feet at the stance; single-support phases are played on the spot"})
+        adaptation = "feet kept at the stance"
+    if bool((tilt_deg > max_tilt_deg).any()) and not lying:
+        flags.append({"check": "balance", "reason": f"torso tilt up to {tilt_deg.max():.0f} deg capped at "
+                      f"{max_tilt_deg:g} deg (feet planted)"})
+    return adaptation
+
+
+def _smooth_frames(Rw: Tensor, smooth: float) -> Tensor:
+    """Low-pass the torso frames (T, 3, 3) (up and forward axes) and re-orthonormalise them."""
+    up = torch.tensor(_lowpass(Rw[:, :, 2].numpy(), smooth), dtype=torch.float64)
+    fwd = torch.tensor(_lowpass(Rw[:, :, 0].numpy(), smooth), dtype=torch.float64)
+    up = _ik.unit(up)
+    left = _ik.unit(torch.cross(up, fwd, dim=-1))
+    return torch.stack([torch.cross(left, up, dim=-1), left, up], dim=-1)
+
+
+def _swing_blend(single: np.ndarray, ramp_frames: int) -> Tensor:
+    """Swing blend (T,): 0 at the last double-support frame, 1 after ``ramp_frames`` frames of lift."""
+    T = single.shape[0]
+    gap = np.full(T, ramp_frames, dtype=float)
+    last = -10 ** 9
+    for t in range(T):
+        last = t if not single[t] else last
+        gap[t] = min(gap[t], t - last)
+    last = 10 ** 9
+    for t in range(T - 1, -1, -1):
+        last = t if not single[t] else last
+        gap[t] = min(gap[t], last - t)
+    return torch.tensor(np.clip(gap / max(ramp_frames, 1), 0.0, 1.0), dtype=torch.float64)
+
+
+def _leg_geometry(robot):
+    """Hip and planted-ankle points and the leg joints' limits, per side ("L", "R")."""
+    hips = {s: torch.tensor([0.0, sy * STANCE_Y, -0.085], dtype=torch.float64) for s, sy in (("L", 1.0), ("R", -1.0))}
+    ankle_w = {s: torch.tensor([0.0, sy * STANCE_Y, -SOLE], dtype=torch.float64) for s, sy in (("L", 1.0), ("R", -1.0))}
+    lo = {s: {k: robot._lo[robot._pidx[s + k]].double() for k in _LEG_DOFS} for s in "LR"}
+    hi = {s: {k: robot._hi[robot._pidx[s + k]].double() for k in _LEG_DOFS} for s in "LR"}
+    return hips, ankle_w, lo, hi
+
+
+def _torso_height(p: Tensor, Rw: Tensor, dist: Tensor, hips, ankle_w, stances) -> Tensor:
+    """Torso height (T,) at which every planted leg reaches its ankle at the wanted distance."""
+    z = torch.full((p.shape[0],), float("inf"), dtype=torch.float64)
+    for s, planted in stances:
+        hw = p + (Rw @ hips[s])
+        hd = (ankle_w[s][:2] - hw[:, :2]).norm(dim=-1)
+        zs = ankle_w[s][2] - (Rw @ hips[s])[:, 2] + torch.sqrt((dist ** 2 - hd ** 2).clamp_min(1e-8))
+        z = torch.where(planted, torch.minimum(z, zs), z)
+    return z
+
+
+def _solve_legs(qb: Tensor, col, p: Tensor, Rw: Tensor, up_t: Tensor, geometry, stances, swing_q, alpha: Tensor):
+    """Analytic leg IK into ``qb`` (in place): planted legs reach their ankles, swing legs blend in."""
+    hips, ankle_w, lo, hi = geometry
+    T = p.shape[0]
+    for s, planted in stances:
+        a_t = (Rw.transpose(1, 2) @ (ankle_w[s] - p)[:, :, None]).squeeze(-1)
+        sol = leg_ik(hips[s].expand(T, 3), a_t, up_t, lo[s], hi[s])
+        for k, v in sol.items():
+            # the swing leg follows the human's, blended in and out of the planted pose; it
+            # never rolls inwards of its planted roll (towards the stance leg)
+            sw = swing_q[s][k]
+            if k == "HipRoll":
+                sw = torch.maximum(sw, v) if s == "L" else torch.minimum(sw, v)
+            qb[:, col[s + k]] = torch.where(planted, v, alpha * sw + (1 - alpha) * v)
+    qb[:, col["LHipYawPitch"]] = 0.0  # the analytic legs assume it (one motor for both legs)
+    qb[:, col["RHipYawPitch"]] = 0.0
+
+
+def _sole_checks(robot, T_all, p: Tensor, Rw: Tensor, ankle_w, stances, C3: Tensor):
+    """``low`` (T,): a swing sole below SWING_CLEARANCE over the ground; ``miss`` (T,): a planted
+    sole that is not where it should be (a leg joint at its limit, e.g. the ankle in a deep squat)."""
+    T = p.shape[0]
+    low = torch.zeros(T, dtype=torch.bool)
+    for s, planted in stances:
+        S = T_all[robot.chain.frame_to_idx[f"{s.lower()}_sole"]].double()
+        corners = (S[:, None, :3, :3] @ C3[None, :, :, None]).squeeze(-1) + S[:, None, :3, 3]
+        zc = p[:, None, 2] + (corners @ Rw.transpose(1, 2))[..., 2]  # world heights (T, 4)
+        low |= (~planted) & (zc.min(dim=1).values < SWING_CLEARANCE)
+    miss = torch.zeros(T, dtype=torch.bool)
+    for s, planted in stances:
+        S = T_all[robot.chain.frame_to_idx[f"{s.lower()}_sole"]].double()
+        pos_w = p + (Rw @ S[:, :3, 3:]).squeeze(-1)
+        n_w = (Rw @ S[:, :3, 2:3]).squeeze(-1)
+        off = (pos_w - (ankle_w[s] + torch.tensor([0.0, 0.0, SOLE], dtype=torch.float64))).norm(dim=-1)
+        miss |= planted & ((off > 0.002) | (n_w[:, 2] < math.cos(math.radians(1.0))))
+    return low, miss
+
+
+def _balance_legs(robot, mass, qb: Tensor, col, p: Tensor, Rw: Tensor, dist: Tensor, stances, swing_q,
+                  alpha: Tensor, xtarget: float, ytarget: Tensor, smooth: float) -> None:
+    """Iterate leg IK, torso height and torso shift until the CoM is over the target (``qb``, ``p`` in place)."""
+    dt = robot.dtype
+    Lmax = THIGH + TIBIA
+    geometry = _leg_geometry(robot)
+    up_t = Rw.transpose(1, 2)[:, :, 2]  # world up in torso coordinates
+    C3 = torch.tensor(_corners()[:, :3], dtype=torch.float64)
+    for it in range(12):
+        p[:, 2] = _torso_height(p, Rw, dist, geometry[0], geometry[1], stances)
+        _solve_legs(qb, col, p, Rw, up_t, geometry, stances, swing_q, alpha)
+        with torch.no_grad():
+            T_all = robot._fk(robot.to_params(qb.to(dt)))
+            c_t = mass.com(T_all).double()
+            low, miss = _sole_checks(robot, T_all, p, Rw, geometry[1], stances, C3)
+            # a low swing sole: less of the human's leg there; a missed planted sole: raise the torso
+            alpha = torch.where(low, 0.5 * alpha, alpha)
+            if bool(miss.any()):
+                raised = torch.where(miss, dist + 0.03 * Lmax, dist).clamp(max=0.95 * Lmax)
+                dist = torch.maximum(dist, torch.tensor(_lowpass(raised.numpy(), smooth)))
+        c_w = p + (Rw @ c_t[:, :, None]).squeeze(-1)
+        err = torch.stack([xtarget - c_w[:, 0], ytarget - c_w[:, 1]], dim=-1)
+        p[:, :2] = torch.tensor(_lowpass((p[:, :2] + err).numpy(), smooth), dtype=torch.float64)
+        if float(err.abs().max()) < 1e-3 and not bool(low.any()) and not bool(miss.any()):
+            break
+
+
 def plant(robot, q: Tensor, positions, *, lift_threshold: float = LIFT_THRESHOLD,
           max_tilt_deg: float = MAX_TILT_DEG, ramp_frames: int = 6, smooth: float = 2.0,
           single_support: bool = True, mass: Optional[MassModel] = None) -> PlantResult:
@@ -279,90 +466,38 @@ def plant(robot, q: Tensor, positions, *, lift_threshold: float = LIFT_THRESHOLD
     """
     mass = mass or MassModel(robot)
     names = robot.joint_names
-    need = [s + j for s in "LR" for j in ("HipYawPitch", "HipRoll", "HipPitch", "KneePitch", "AnklePitch", "AnkleRoll")]
+    need = [s + j for s in "LR" for j in ("HipYawPitch",) + _LEG_DOFS]
     if any(n not in names for n in need):
         return PlantResult(q, ["unknown"] * q.shape[0], [{"check": "balance", "reason": "leg joints not all in robot.joints: balance not adapted"}], 0.0, "none")
     P = robot._positions(positions).to(torch.float64)
     T = P.shape[0]
-    dt = robot.dtype
     R = robot.torso_frame(P).to(torch.float64)
-    i = SHARED.index
     flags: List[Dict[str, str]] = []
     Rw, tilt = _tilt_rotation(R, math.radians(max_tilt_deg))
     tilt_deg = np.degrees(tilt.numpy())
-    # lying: the torso and the legs far from vertical (a bend keeps the legs vertical)
-    legs = P[:, [i("ankle_l"), i("ankle_r")]].mean(1) - P[:, [i("hip_l"), i("hip_r")]].mean(1)
-    leg_tilt = np.degrees(torch.acos((-legs[:, 2] / legs.norm(dim=-1).clamp_min(1e-9)).clamp(-1, 1)).numpy())
-    lying_frames = (tilt_deg > LYING_TILT_DEG) & (leg_tilt > LYING_TILT_DEG)
+    lying_frames = _lying_frames(P, tilt_deg)
     lying = float(np.mean(lying_frames)) > 0.1
-    # human legs: compression and support
-    def leg(t):
-        hip, knee, ank = P[:, i(f"hip_{t}")], P[:, i(f"knee_{t}")], P[:, i(f"ankle_{t}")]
-        full = (knee - hip).norm(dim=-1) + (ank - knee).norm(dim=-1)
-        return ank, ((ank - hip).norm(dim=-1) / full.clamp_min(1e-6)).numpy()
-    ankL, rL = leg("l")
-    ankR, rR = leg("r")
-    dz = (ankL[:, 2] - ankR[:, 2]).numpy()
-    single = np.abs(dz) > lift_threshold
-    # a lift shorter than 3 frames is noise
-    run = np.zeros(T, dtype=bool)
-    t0 = 0
-    while t0 < T:
-        t1 = t0
-        while t1 < T and single[t1] == single[t0]:
-            t1 += 1
-        run[t0:t1] = single[t0] and (t1 - t0) >= 3
-        t0 = t1
-    single = run & bool(single_support)
-    side = np.where(dz < 0, 1.0, -1.0)  # stance: the lower foot (left = +1)
-    sep = (ankL - ankR)[:, :2].numpy()
-    ds = ~single
-    moved = False
-    if ds.sum() >= 2:
-        dev = np.linalg.norm(sep[ds] - np.median(sep[ds], axis=0), axis=1)
-        moved = float(dev.max()) > FOOT_MOVE_THRESHOLD
-    adaptation = "feet planted, CoM over the support"
+    rL, rR, single, side, moved = _human_support(P, lift_threshold, single_support)
+    adaptation = _posture_flags(flags, lying, lying_frames, moved, tilt_deg, max_tilt_deg)
     if lying:
-        flags.append({"check": "balance", "reason": f"the human lies (torso tilted > {LYING_TILT_DEG:g} deg in "
-                      f"{100 * np.mean(lying_frames):.0f}% of frames, legs too): NAO cannot lie down and get up "
-                      "safely; played upper body only, torso upright, legs in the stance"})
-        adaptation = "upper body only, legs in stance"
         single[:] = False
         Rw = torch.eye(3, dtype=torch.float64).expand(T, 3, 3).clone()
         rL = rR = np.full(T, 0.97)
-    elif moved:
-        flags.append({"check": "balance", "reason": "the feet change place while both are on the ground (a jump, hop or "
-                      "steps): NAO keeps its feet at the stance; single-support phases are played on the spot"})
-        adaptation = "feet kept at the stance"
-    if bool((tilt_deg > max_tilt_deg).any()) and not lying:
-        flags.append({"check": "balance", "reason": f"torso tilt up to {tilt_deg.max():.0f} deg capped at "
-                      f"{max_tilt_deg:g} deg (feet planted)"})
     # leg compression -> hip-ankle distance of the robot
-    Lmax = THIGH + TIBIA
     comp = np.where(single, np.where(side > 0, rL, rR), np.minimum(rL, rR))
     # standing straight is NAO's bent-knee stance (0.95 of the leg), squats go down to 0.6; the
     # inputs are low-passed (Gaussian, ``smooth`` frames) so the legs do not jitter
-    dist = torch.tensor(_lowpass(np.clip(comp, 0.6, 0.95), smooth) * Lmax, dtype=torch.float64)
+    dist = torch.tensor(_lowpass(np.clip(comp, 0.6, 0.95), smooth) * (THIGH + TIBIA), dtype=torch.float64)
     deep = comp < 0.6
     if not lying and float(np.mean(deep)) > 0.1:
         flags.append({"check": "balance", "reason": f"the legs bend deeper than NAO can while balanced (sitting or a deep "
                       f"squat, {100 * np.mean(deep):.0f}% of frames): NAO squats at most to 0.6 of its leg length"})
         adaptation += "; squat limited to 0.6 leg length"
     if smooth > 0:
-        up = torch.tensor(_lowpass(Rw[:, :, 2].numpy(), smooth), dtype=torch.float64)
-        fwd = torch.tensor(_lowpass(Rw[:, :, 0].numpy(), smooth), dtype=torch.float64)
-        up = _ik.unit(up)
-        left = _ik.unit(torch.cross(up, fwd, dim=-1))
-        Rw = torch.stack([torch.cross(left, up, dim=-1), left, up], dim=-1)
+        Rw = _smooth_frames(Rw, smooth)
     ytarget = torch.tensor(_ramp_targets(single, side, ramp_frames), dtype=torch.float64)
     xtarget = 0.5 * (FOOT[0] + FOOT[1])
-    up_t = Rw.transpose(1, 2)[:, :, 2]  # world up in torso coordinates
-    hips = {s: torch.tensor([0.0, sy * STANCE_Y, -0.085], dtype=torch.float64) for s, sy in (("L", 1.0), ("R", -1.0))}
-    ankle_w = {s: torch.tensor([0.0, sy * STANCE_Y, -SOLE], dtype=torch.float64) for s, sy in (("L", 1.0), ("R", -1.0))}
-    lo = {s: {k: robot._lo[robot._pidx[s + k]].double() for k in ("HipRoll", "HipPitch", "KneePitch", "AnklePitch", "AnkleRoll")} for s in "LR"}
-    hi = {s: {k: robot._hi[robot._pidx[s + k]].double() for k in ("HipRoll", "HipPitch", "KneePitch", "AnklePitch", "AnkleRoll")} for s in "LR"}
-    stance_L = torch.tensor(~single | (side > 0))
-    stance_R = torch.tensor(~single | (side < 0))
+    stances = (("L", torch.tensor(~single | (side > 0))), ("R", torch.tensor(~single | (side < 0))))
     qb = q.detach().to(torch.float64).clone()
     col = {n: k for k, n in enumerate(names)}
     if lying:
@@ -370,67 +505,8 @@ def plant(robot, q: Tensor, positions, *, lift_threshold: float = LIFT_THRESHOLD
     p = torch.zeros(T, 3, dtype=torch.float64)
     p[:, 0] = xtarget
     p[:, 1] = ytarget
-    swing_q = {s: {k: qb[:, col[s + k]].clone() for k in ("HipRoll", "HipPitch", "KneePitch", "AnklePitch", "AnkleRoll")} for s in "LR"}
-    # swing blend: 0 at the last double-support frame, 1 after ``ramp_frames`` frames of lift
-    gap = np.full(T, ramp_frames, dtype=float)
-    last = -10 ** 9
-    for t in range(T):
-        last = t if not single[t] else last
-        gap[t] = min(gap[t], t - last)
-    last = 10 ** 9
-    for t in range(T - 1, -1, -1):
-        last = t if not single[t] else last
-        gap[t] = min(gap[t], last - t)
-    alpha = torch.tensor(np.clip(gap / max(ramp_frames, 1), 0.0, 1.0), dtype=torch.float64)
-    C3 = torch.tensor(_corners()[:, :3], dtype=torch.float64)
-    for it in range(12):
-        # torso height: every planted leg reaches its ankle at the wanted distance
-        z = torch.full((T,), float("inf"), dtype=torch.float64)
-        for s, planted in (("L", stance_L), ("R", stance_R)):
-            hw = p + (Rw @ hips[s])
-            hd = (ankle_w[s][:2] - hw[:, :2]).norm(dim=-1)
-            zs = ankle_w[s][2] - (Rw @ hips[s])[:, 2] + torch.sqrt((dist ** 2 - hd ** 2).clamp_min(1e-8))
-            z = torch.where(planted, torch.minimum(z, zs), z)
-        p[:, 2] = z
-        for s, planted in (("L", stance_L), ("R", stance_R)):
-            a_t = (Rw.transpose(1, 2) @ (ankle_w[s] - p)[:, :, None]).squeeze(-1)
-            sol = leg_ik(hips[s].expand(T, 3), a_t, up_t, lo[s], hi[s])
-            for k, v in sol.items():
-                # the swing leg follows the human's, blended in and out of the planted pose; it
-                # never rolls inwards of its planted roll (towards the stance leg)
-                sw = swing_q[s][k]
-                if k == "HipRoll":
-                    sw = torch.maximum(sw, v) if s == "L" else torch.minimum(sw, v)
-                qb[:, col[s + k]] = torch.where(planted, v, alpha * sw + (1 - alpha) * v)
-        qb[:, col["LHipYawPitch"]] = 0.0  # the analytic legs assume it (one motor for both legs)
-        qb[:, col["RHipYawPitch"]] = 0.0
-        with torch.no_grad():
-            T_all = robot._fk(robot.to_params(qb.to(dt)))
-            c_t = mass.com(T_all).double()
-            # a swing sole below SWING_CLEARANCE over the ground: less of the human's leg there
-            low = torch.zeros(T, dtype=torch.bool)
-            for s, planted in (("L", stance_L), ("R", stance_R)):
-                S = T_all[robot.chain.frame_to_idx[f"{s.lower()}_sole"]].double()
-                corners = (S[:, None, :3, :3] @ C3[None, :, :, None]).squeeze(-1) + S[:, None, :3, 3]
-                zc = p[:, None, 2] + (corners @ Rw.transpose(1, 2))[..., 2]  # world heights (T, 4)
-                low |= (~planted) & (zc.min(dim=1).values < SWING_CLEARANCE)
-            alpha = torch.where(low, 0.5 * alpha, alpha)
-            # a planted sole that is not where it should be (a leg joint at its limit, e.g. the
-            # ankle in a deep squat): raise the torso there
-            miss = torch.zeros(T, dtype=torch.bool)
-            for s, planted in (("L", stance_L), ("R", stance_R)):
-                S = T_all[robot.chain.frame_to_idx[f"{s.lower()}_sole"]].double()
-                pos_w = p + (Rw @ S[:, :3, 3:]).squeeze(-1)
-                n_w = (Rw @ S[:, :3, 2:3]).squeeze(-1)
-                off = (pos_w - (ankle_w[s] + torch.tensor([0.0, 0.0, SOLE], dtype=torch.float64))).norm(dim=-1)
-                miss |= planted & ((off > 0.002) | (n_w[:, 2] < math.cos(math.radians(1.0))))
-            if bool(miss.any()):
-                raised = torch.where(miss, dist + 0.03 * Lmax, dist).clamp(max=0.95 * Lmax)
-                dist = torch.maximum(dist, torch.tensor(_lowpass(raised.numpy(), smooth)))
-        c_w = p + (Rw @ c_t[:, :, None]).squeeze(-1)
-        err = torch.stack([xtarget - c_w[:, 0], ytarget - c_w[:, 1]], dim=-1)
-        p[:, :2] = torch.tensor(_lowpass((p[:, :2] + err).numpy(), smooth), dtype=torch.float64)
-        if float(err.abs().max()) < 1e-3 and not bool(low.any()) and not bool(miss.any()):
-            break
-    return PlantResult(qb.to(dt), ["double" if not s else ("left" if d > 0 else "right") for s, d in zip(single, side)],
+    swing_q = {s: {k: qb[:, col[s + k]].clone() for k in _LEG_DOFS} for s in "LR"}
+    _balance_legs(robot, mass, qb, col, p, Rw, dist, stances, swing_q, _swing_blend(single, ramp_frames),
+                  xtarget, ytarget, smooth)
+    return PlantResult(qb.to(robot.dtype), ["double" if not s else ("left" if d > 0 else "right") for s, d in zip(single, side)],
                        flags, float(tilt_deg.max()), adaptation)

@@ -126,6 +126,134 @@ def _known(kind: str, names: Sequence[str]) -> str:
     return f"known {kind}: {', '.join(names)}"
 
 
+def _check_joints(joints: Optional[Sequence[str]], specs) -> List[str]:
+    """The ``joints`` option: known, each listed once."""
+    names = list(JOINTS if joints is None else joints)
+    for j in names:
+        if j not in specs:
+            raise ValueError(f"joints: unknown joint {j!r}; {_known('joints', JOINTS)}")
+    if len(set(names)) != len(names):
+        raise ValueError("joints: a joint is listed twice")
+    return names
+
+
+def _check_limits(limits: Optional[Mapping[str, Sequence[float]]], specs) -> Dict[str, Tuple[float, float]]:
+    """:data:`LIMITS` with the ``limits`` option's [lower, upper] (radians) over it."""
+    lim = dict(LIMITS)
+    for j, v in dict(limits or {}).items():
+        if j not in specs:
+            raise ValueError(f"limits.{j}: unknown joint {j!r}; {_known('joints', JOINTS)}")
+        try:
+            lo, hi = (float(x) for x in v)
+        except (TypeError, ValueError):
+            raise ValueError(f"limits.{j}: expected [lower, upper] in radians, got {v!r}") from None
+        if not lo <= hi:
+            raise ValueError(f"limits.{j}: lower {lo} is above upper {hi}")
+        lim[j] = (lo, hi)
+    return lim
+
+
+def _check_coupling(coupling: Optional[Mapping[str, str]], joint_names: Sequence[str], specs) -> Dict[str, str]:
+    """The ``coupling`` option (follower -> leader): known joints, no chains, both in or both out."""
+    out = dict(COUPLING if coupling is None else coupling)
+    for f, lead in out.items():
+        for key, j in ((f"coupling.{f}", f), (f"coupling.{f}", lead)):
+            if j not in specs:
+                raise ValueError(f"{key}: unknown joint {j!r}; {_known('joints', JOINTS)}")
+        if lead in out:
+            raise ValueError(f"coupling.{f}: the leader {lead!r} is itself a follower")
+        if (f in joint_names) != (lead in joint_names):
+            raise ValueError(f"coupling.{f}: {f!r} and its leader {lead!r} must both be in 'joints' or both absent")
+    return out
+
+
+def _check_keypoints(keypoints: Optional[Mapping[str, str]], keypoint_offsets: Optional[Mapping[str, Sequence[float]]],
+                     all_links: Sequence[str]):
+    """:data:`KEYPOINTS` and :data:`KEYPOINT_OFFSETS` with the ``keypoints`` / ``keypoint_offsets`` options over them."""
+    kps = dict(KEYPOINTS)
+    for j, link in dict(keypoints or {}).items():
+        if j not in SHARED.joints:
+            raise ValueError(f"keypoints.{j}: unknown shared-skeleton joint; {_known('joints', SHARED.joints)}")
+        if link not in all_links:
+            raise ValueError(f"keypoints.{j}: unknown link {link!r}; {_known('links', all_links)}")
+        kps[j] = str(link)
+    offs = {k: tuple(v) for k, v in KEYPOINT_OFFSETS.items()}
+    for j, v in dict(keypoint_offsets or {}).items():
+        if j not in SHARED.joints:
+            raise ValueError(f"keypoint_offsets.{j}: unknown shared-skeleton joint; {_known('joints', SHARED.joints)}")
+        try:
+            xyz = tuple(float(x) for x in v)
+        except (TypeError, ValueError):
+            xyz = ()
+        if len(xyz) != 3:
+            raise ValueError(f"keypoint_offsets.{j}: expected [x, y, z] in metres, got {v!r}")
+        offs[j] = xyz
+    return kps, offs
+
+
+def _check_limb_lengths(limb_lengths: Optional[Mapping[str, float]], model: Mapping[str, float]) -> None:
+    """The ``limb_lengths`` option must agree (1 mm) with the kinematic model's ``model`` lengths."""
+    for j, v in dict(limb_lengths or {}).items():
+        if j not in model:
+            raise ValueError(
+                f"limb_lengths.{j}: not a shared-skeleton bone (named by its child joint); "
+                f"{_known('bones', list(model))}"
+            )
+        try:
+            fv = float(v)
+        except (TypeError, ValueError):
+            raise ValueError(f"limb_lengths.{j}: expected metres, got {v!r}") from None
+        if abs(fv - model[j]) > 1e-3:
+            raise ValueError(
+                f"limb_lengths.{j}: {fv} m disagrees with the kinematic model "
+                f"({model[j]} m from the keypoints' links and offsets)"
+            )
+
+
+def _check_ik_options(ik: Optional[Mapping[str, Any]]) -> Dict[str, Any]:
+    """:data:`IK_DEFAULTS` with the ``ik`` options over them, each checked."""
+    opts = {k: (list(v) if isinstance(v, list) else (dict(v) if isinstance(v, dict) else v))
+            for k, v in IK_DEFAULTS.items()}
+    for k, v in dict(ik or {}).items():
+        if k not in IK_DEFAULTS:
+            raise ValueError(f"ik.{k}: unknown option; {_known('options', list(IK_DEFAULTS))}")
+        opts[k] = v
+    if opts["head_yaw"] not in ("zero", "free"):
+        raise ValueError(f"ik.head_yaw: expected zero or free, got {opts['head_yaw']!r}")
+    if opts["feet"] not in FEET_MODES:
+        raise ValueError(f"ik.feet: expected one of {', '.join(FEET_MODES)}, got {opts['feet']!r}")
+    for k in ("iterations",):
+        if int(opts[k]) < 0:
+            raise ValueError(f"ik.{k}: must be >= 0, got {opts[k]!r}")
+    if opts["smooth_solve"] not in SMOOTH_SOLVES:
+        raise ValueError(f"ik.smooth_solve: expected one of {', '.join(SMOOTH_SOLVES)}, got {opts['smooth_solve']!r}")
+    for k in ("smooth_weight", "prior_weight", "damping", "continuity", "max_step", "max_jump"):
+        if float(opts[k]) < 0:
+            raise ValueError(f"ik.{k}: must be >= 0, got {opts[k]!r}")
+    opts["keypoints"] = list(opts["keypoints"])
+    for k in opts["keypoints"]:
+        if k not in SHARED.joints:
+            raise ValueError(f"ik.keypoints: unknown shared-skeleton joint {k!r}; {_known('joints', SHARED.joints)}")
+    opts["keypoint_weights"] = dict(opts["keypoint_weights"] or {})
+    for k, w in opts["keypoint_weights"].items():
+        if k not in opts["keypoints"]:
+            raise ValueError(f"ik.keypoint_weights.{k}: not one of ik.keypoints ({', '.join(opts['keypoints'])})")
+        if float(w) < 0:
+            raise ValueError(f"ik.keypoint_weights.{k}: must be >= 0, got {w!r}")
+    return opts
+
+
+def _check_speed(speed) -> float:
+    """The ``speed`` option: a positive finite number."""
+    try:
+        out = float(speed)
+    except (TypeError, ValueError):
+        raise ValueError(f"speed: expected a positive number, got {speed!r}") from None
+    if not (out > 0 and math.isfinite(out)):
+        raise ValueError(f"speed: must be a positive number (1: original speed, 0.5: half), got {speed!r}")
+    return out
+
+
 class NaoRobot(ChainJoints):
     """NAO H25 V5: forward kinematics, human-to-robot scaling and inverse kinematics.
 
@@ -182,7 +310,7 @@ class NaoRobot(ChainJoints):
         dtype: Union[torch.dtype, str] = torch.float32,
         device: Union[str, torch.device] = "cpu",
     ) -> None:
-        import pytorch_kinematics as pk
+        import pytorch_kinematics  # noqa: F401  (fail before the checks when it is missing)
 
         if name is not None and name != "nao":
             raise ValueError(f"name: NaoRobot is the 'nao' robot, got {name!r}")
@@ -192,117 +320,27 @@ class NaoRobot(ChainJoints):
                 raise ValueError(f"dtype: not a torch dtype: {dtype!r}")
         self.dtype, self.device = dtype, torch.device(device)
         specs = desc.joint_specs()
-        all_links = desc.link_names()
-
-        # --- joints -------------------------------------------------------------------------
-        self.joint_names: List[str] = list(JOINTS if joints is None else joints)
-        for j in self.joint_names:
-            if j not in specs:
-                raise ValueError(f"joints: unknown joint {j!r}; {_known('joints', JOINTS)}")
-        if len(set(self.joint_names)) != len(self.joint_names):
-            raise ValueError("joints: a joint is listed twice")
-        # --- limits -------------------------------------------------------------------------
-        lim = dict(LIMITS)
-        for j, v in dict(limits or {}).items():
-            if j not in specs:
-                raise ValueError(f"limits.{j}: unknown joint {j!r}; {_known('joints', JOINTS)}")
-            try:
-                lo, hi = (float(x) for x in v)
-            except (TypeError, ValueError):
-                raise ValueError(f"limits.{j}: expected [lower, upper] in radians, got {v!r}") from None
-            if not lo <= hi:
-                raise ValueError(f"limits.{j}: lower {lo} is above upper {hi}")
-            lim[j] = (lo, hi)
-        self.limits: Dict[str, Tuple[float, float]] = lim
-        # --- coupling -----------------------------------------------------------------------
-        self.coupling: Dict[str, str] = dict(COUPLING if coupling is None else coupling)
-        for f, lead in self.coupling.items():
-            for key, j in ((f"coupling.{f}", f), (f"coupling.{f}", lead)):
-                if j not in specs:
-                    raise ValueError(f"{key}: unknown joint {j!r}; {_known('joints', JOINTS)}")
-            if lead in self.coupling:
-                raise ValueError(f"coupling.{f}: the leader {lead!r} is itself a follower")
-            if (f in self.joint_names) != (lead in self.joint_names):
-                raise ValueError(f"coupling.{f}: {f!r} and its leader {lead!r} must both be in 'joints' or both absent")
-        # --- keypoints ----------------------------------------------------------------------
-        kps = dict(KEYPOINTS)
-        for j, link in dict(keypoints or {}).items():
-            if j not in SHARED.joints:
-                raise ValueError(f"keypoints.{j}: unknown shared-skeleton joint; {_known('joints', SHARED.joints)}")
-            if link not in all_links:
-                raise ValueError(f"keypoints.{j}: unknown link {link!r}; {_known('links', all_links)}")
-            kps[j] = str(link)
-        offs = {k: tuple(v) for k, v in KEYPOINT_OFFSETS.items()}
-        for j, v in dict(keypoint_offsets or {}).items():
-            if j not in SHARED.joints:
-                raise ValueError(f"keypoint_offsets.{j}: unknown shared-skeleton joint; {_known('joints', SHARED.joints)}")
-            try:
-                xyz = tuple(float(x) for x in v)
-            except (TypeError, ValueError):
-                xyz = ()
-            if len(xyz) != 3:
-                raise ValueError(f"keypoint_offsets.{j}: expected [x, y, z] in metres, got {v!r}")
-            offs[j] = xyz
+        self.joint_names: List[str] = _check_joints(joints, specs)
+        self.limits: Dict[str, Tuple[float, float]] = _check_limits(limits, specs)
+        self.coupling: Dict[str, str] = _check_coupling(coupling, self.joint_names, specs)
+        kps, offs = _check_keypoints(keypoints, keypoint_offsets, desc.link_names())
         self.keypoint_names: List[str] = list(SHARED.joints)
         self.keypoint_links: Dict[str, str] = kps
         self.keypoint_offsets: Dict[str, Tuple[float, float, float]] = offs
         self.limb_lengths: Dict[str, float] = _limb_lengths(kps, offs)
-        for j, v in dict(limb_lengths or {}).items():
-            if j not in self.limb_lengths:
-                raise ValueError(
-                    f"limb_lengths.{j}: not a shared-skeleton bone (named by its child joint); "
-                    f"{_known('bones', list(self.limb_lengths))}"
-                )
-            try:
-                fv = float(v)
-            except (TypeError, ValueError):
-                raise ValueError(f"limb_lengths.{j}: expected metres, got {v!r}") from None
-            if abs(fv - self.limb_lengths[j]) > 1e-3:
-                raise ValueError(
-                    f"limb_lengths.{j}: {fv} m disagrees with the kinematic model "
-                    f"({self.limb_lengths[j]} m from the keypoints' links and offsets)"
-                )
-        # --- ik options ---------------------------------------------------------------------
-        opts = {k: (list(v) if isinstance(v, list) else (dict(v) if isinstance(v, dict) else v))
-                for k, v in IK_DEFAULTS.items()}
-        for k, v in dict(ik or {}).items():
-            if k not in IK_DEFAULTS:
-                raise ValueError(f"ik.{k}: unknown option; {_known('options', list(IK_DEFAULTS))}")
-            opts[k] = v
-        if opts["head_yaw"] not in ("zero", "free"):
-            raise ValueError(f"ik.head_yaw: expected zero or free, got {opts['head_yaw']!r}")
-        if opts["feet"] not in FEET_MODES:
-            raise ValueError(f"ik.feet: expected one of {', '.join(FEET_MODES)}, got {opts['feet']!r}")
-        for k in ("iterations",):
-            if int(opts[k]) < 0:
-                raise ValueError(f"ik.{k}: must be >= 0, got {opts[k]!r}")
-        if opts["smooth_solve"] not in SMOOTH_SOLVES:
-            raise ValueError(f"ik.smooth_solve: expected one of {', '.join(SMOOTH_SOLVES)}, got {opts['smooth_solve']!r}")
-        for k in ("smooth_weight", "prior_weight", "damping", "continuity", "max_step", "max_jump"):
-            if float(opts[k]) < 0:
-                raise ValueError(f"ik.{k}: must be >= 0, got {opts[k]!r}")
-        opts["keypoints"] = list(opts["keypoints"])
-        for k in opts["keypoints"]:
-            if k not in SHARED.joints:
-                raise ValueError(f"ik.keypoints: unknown shared-skeleton joint {k!r}; {_known('joints', SHARED.joints)}")
-        opts["keypoint_weights"] = dict(opts["keypoint_weights"] or {})
-        for k, w in opts["keypoint_weights"].items():
-            if k not in opts["keypoints"]:
-                raise ValueError(f"ik.keypoint_weights.{k}: not one of ik.keypoints ({', '.join(opts['keypoints'])})")
-            if float(w) < 0:
-                raise ValueError(f"ik.keypoint_weights.{k}: must be >= 0, got {w!r}")
-        self.ik_options: Dict[str, Any] = opts
+        _check_limb_lengths(limb_lengths, self.limb_lengths)
+        self.ik_options: Dict[str, Any] = _check_ik_options(ik)
         from haul.robots.feasibility import check_options
 
-        try:
-            self.speed = float(speed)
-        except (TypeError, ValueError):
-            raise ValueError(f"speed: expected a positive number, got {speed!r}") from None
-        if not (self.speed > 0 and math.isfinite(self.speed)):
-            raise ValueError(f"speed: must be a positive number (1: original speed, 0.5: half), got {speed!r}")
+        self.speed = _check_speed(speed)
         self.feasibility_options: Dict[str, Any] = check_options(feasibility)
+        self._build_chain()
+        self._build_refiner()
 
-        # --- kinematic chain (pytorch-kinematics) ---------------------------------------------
+    def _build_chain(self) -> None:
+        """The kinematic chain (pytorch-kinematics), joint limits and keypoint frames as tensors."""
+        import pytorch_kinematics as pk
+
         self.urdf: str = desc.urdf_text()
         with warnings.catch_warnings():
             warnings.simplefilter("ignore")
@@ -323,19 +361,18 @@ class NaoRobot(ChainJoints):
         self.upper: Tensor = hi[self._out_param]
         default = torch.zeros(len(self.param_names), dtype=self.dtype, device=self.device)
         for h in ("LHand", "RHand"):
-            default[pidx[h]] = float(opts["hand"])
+            default[pidx[h]] = float(self.ik_options["hand"])
         self._default = torch.minimum(torch.maximum(default, lo), hi)
         self._follow = torch.tensor([pidx[f] for f in self.coupling], dtype=torch.long, device=self.device)
         self._lead = torch.tensor([pidx[l] for l in self.coupling.values()], dtype=torch.long, device=self.device)
 
         # keypoint frames and offsets, all 16 shared joints
-        self._kp_frames = [kps[j] for j in self.keypoint_names]
-        self._kp_offsets = torch.tensor([offs.get(j, (0.0, 0.0, 0.0)) for j in self.keypoint_names],
+        self._kp_frames = [self.keypoint_links[j] for j in self.keypoint_names]
+        self._kp_offsets = torch.tensor([self.keypoint_offsets.get(j, (0.0, 0.0, 0.0)) for j in self.keypoint_names],
                                         dtype=self.dtype, device=self.device)
         self._kp_frame_idx = torch.tensor([self.chain.frame_to_idx[f] for f in self._kp_frames],
                                           dtype=torch.long, device=self.device)
         self._zero_kp = self.forward(torch.zeros(1, len(self.joint_names), dtype=self.dtype, device=self.device))[0]
-        self._build_refiner()
 
     # =========================================================================================
     # joint vectors

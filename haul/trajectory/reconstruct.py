@@ -511,6 +511,43 @@ def reconstruct(
     ``bone_lengths`` are the sequence's per-frame lengths and ``anchor`` its own positions.
     """
     chain = pairs if isinstance(pairs, SkeletonChain) else SkeletonChain(pairs, fill_from_anchor=fill_from_anchor)
+    X, is_tensor, out_dtype = _features_tensor(xi, chain)
+    lead = tuple(X.shape[:-2])
+    kw = dict(dtype=X.dtype, device=X.device)
+    L = _lengths(bone_lengths, lead, "bone_lengths", **kw)
+    Lf = L if feature_lengths is None else _lengths(feature_lengths, lead, "feature_lengths", **kw)
+    A = _anchor_positions(anchor, L, lead, kw)
+    if anchor_mode not in ANCHOR_MODES:
+        raise ValueError(f"reconstruct: anchor_mode must be one of {ANCHOR_MODES}, got {anchor_mode!r}")
+    tiny = torch.finfo(X.dtype).tiny
+    tol = float(fix_tol)
+
+    P: List[Optional[torch.Tensor]] = [None] * SHARED.n_joints
+    P[SHARED.index(_ROOT)] = A[..., SHARED.index(_ROOT), :]
+    for s in chain.steps:
+        j, p = SHARED.index(s.joint), SHARED.index(s.parent)
+        length = L[..., s.bone].unsqueeze(-1)
+        if s.kind == "anchor":
+            direction = _anchor_direction(s, A, X, Lf, anchor_mode, float(circle_slack), tol, tiny)
+        else:
+            direction = _chain_direction(s, P, X, Lf, tol, tiny)
+        P[j] = P[p] + length * direction
+    out = torch.stack(P, dim=-2)  # type: ignore[arg-type]
+    if is_tensor:
+        return out
+    return out.numpy().astype(out_dtype, copy=False)
+
+
+def _features_tensor(xi: ArrayLike, chain: SkeletonChain):
+    """``xi`` as a floating tensor (numpy: float64) of shape (..., N, 3), checked against ``chain``.
+
+    Returns
+    -------
+    X : Tensor, shape (T, N, 3) or (B, T, N, 3)
+    is_tensor : bool
+    out_dtype : numpy dtype or None
+        The dtype to return numpy results in (None for a tensor input).
+    """
     is_tensor = isinstance(xi, torch.Tensor)
     if is_tensor:
         X = xi if xi.is_floating_point() else xi.to(torch.get_default_dtype())
@@ -524,10 +561,11 @@ def reconstruct(
             f"reconstruct: expected xi of shape (T, {chain.n_features}, 3) or (B, T, {chain.n_features}, 3) "
             f"for {chain.n_features} pairs, got {tuple(X.shape)}"
         )
-    lead = tuple(X.shape[:-2])
-    kw = dict(dtype=X.dtype, device=X.device)
-    L = _lengths(bone_lengths, lead, "bone_lengths", **kw)
-    Lf = L if feature_lengths is None else _lengths(feature_lengths, lead, "feature_lengths", **kw)
+    return X, is_tensor, out_dtype
+
+
+def _anchor_positions(anchor, L: torch.Tensor, lead: tuple, kw) -> torch.Tensor:
+    """The anchor posture, shape ``lead + (16, 3)``: :func:`upright_pose` of ``L`` or the given positions."""
     if anchor is None or (isinstance(anchor, str) and anchor == "upright"):
         A = torch.as_tensor(upright_pose(L.detach().cpu().numpy()), **kw)
     elif isinstance(anchor, str):
@@ -535,49 +573,42 @@ def reconstruct(
     else:
         A = torch.as_tensor(_to_numpy(anchor) if not isinstance(anchor, torch.Tensor) else anchor).to(**kw)
         _check_broadcast(A, lead + (SHARED.n_joints, 3), "anchor")
-    A = A.expand(lead + (SHARED.n_joints, 3))
-    if anchor_mode not in ANCHOR_MODES:
-        raise ValueError(f"reconstruct: anchor_mode must be one of {ANCHOR_MODES}, got {anchor_mode!r}")
-    tiny = torch.finfo(X.dtype).tiny
-    tol = float(fix_tol)
+    return A.expand(lead + (SHARED.n_joints, 3))
 
-    P: List[Optional[torch.Tensor]] = [None] * SHARED.n_joints
-    P[SHARED.index(_ROOT)] = A[..., SHARED.index(_ROOT), :]
-    for s in chain.steps:
-        j, p = SHARED.index(s.joint), SHARED.index(s.parent)
-        length = L[..., s.bone].unsqueeze(-1)
-        if s.kind == "anchor":
-            d = A[..., j, :] - A[..., p, :]
-            n = torch.linalg.vector_norm(d, dim=-1, keepdim=True)
-            if bool((n <= tiny).any()):
-                raise ValueError(f"reconstruct: the anchor posture has a zero-length bone {s.parent} -> {s.joint}")
-            direction = d / n
-            if anchor_mode == "circle" and s.feature >= 0:
-                direction = _circle_direction(
-                    direction, X[..., s.feature, :], Lf[..., s.bone].unsqueeze(-1),
-                    Lf[..., bone_index(s.next_joint)].unsqueeze(-1), float(circle_slack), tol, tiny,
-                )
-            P[j] = P[p] + length * direction
-            continue
-        g = SHARED.index(s.grandparent)
-        u1 = P[p] - P[g]
-        n1 = torch.linalg.vector_norm(u1, dim=-1, keepdim=True).clamp_min(tiny)
-        e1 = u1 / n1
-        x = X[..., s.feature, :]
-        lf1 = Lf[..., s.preceding_bone].unsqueeze(-1)
-        lf2 = Lf[..., s.bone].unsqueeze(-1)
-        d = lf1 * e1 - x
-        nd = torch.linalg.vector_norm(d, dim=-1, keepdim=True)
-        nx = torch.linalg.vector_norm(x, dim=-1, keepdim=True)
-        # the singularity fix wrote xi = |u2| * e1: parallel to the preceding limb, length |u2|
-        fixed = ((x * e1).sum(-1, keepdim=True) >= (1.0 - tol) * nx) & ((nx - lf2).abs() <= tol * lf2)
-        straight = fixed | (nd <= tol * lf1)
-        direction = torch.where(straight, e1, d / nd.clamp_min(tiny))
-        P[j] = P[p] + length * direction
-    out = torch.stack(P, dim=-2)  # type: ignore[arg-type]
-    if is_tensor:
-        return out
-    return out.numpy().astype(out_dtype, copy=False)
+
+def _anchor_direction(s, A: torch.Tensor, X: torch.Tensor, Lf: torch.Tensor, anchor_mode: str,
+                      circle_slack: float, tol: float, tiny: float) -> torch.Tensor:
+    """Unit direction (..., 3) of a chain-starting limb: the anchor's bone (``circle``: fitted to ξ)."""
+    j, p = SHARED.index(s.joint), SHARED.index(s.parent)
+    d = A[..., j, :] - A[..., p, :]
+    n = torch.linalg.vector_norm(d, dim=-1, keepdim=True)
+    if bool((n <= tiny).any()):
+        raise ValueError(f"reconstruct: the anchor posture has a zero-length bone {s.parent} -> {s.joint}")
+    direction = d / n
+    if anchor_mode == "circle" and s.feature >= 0:
+        direction = _circle_direction(
+            direction, X[..., s.feature, :], Lf[..., s.bone].unsqueeze(-1),
+            Lf[..., bone_index(s.next_joint)].unsqueeze(-1), circle_slack, tol, tiny,
+        )
+    return direction
+
+
+def _chain_direction(s, P, X: torch.Tensor, Lf: torch.Tensor, tol: float, tiny: float) -> torch.Tensor:
+    """Unit direction (..., 3) of a limb that follows a placed one: from ξ = lf1 * e1 - u2 (see the fix)."""
+    p, g = SHARED.index(s.parent), SHARED.index(s.grandparent)
+    u1 = P[p] - P[g]
+    n1 = torch.linalg.vector_norm(u1, dim=-1, keepdim=True).clamp_min(tiny)
+    e1 = u1 / n1
+    x = X[..., s.feature, :]
+    lf1 = Lf[..., s.preceding_bone].unsqueeze(-1)
+    lf2 = Lf[..., s.bone].unsqueeze(-1)
+    d = lf1 * e1 - x
+    nd = torch.linalg.vector_norm(d, dim=-1, keepdim=True)
+    nx = torch.linalg.vector_norm(x, dim=-1, keepdim=True)
+    # the singularity fix wrote xi = |u2| * e1: parallel to the preceding limb, length |u2|
+    fixed = ((x * e1).sum(-1, keepdim=True) >= (1.0 - tol) * nx) & ((nx - lf2).abs() <= tol * lf2)
+    straight = fixed | (nd <= tol * lf1)
+    return torch.where(straight, e1, d / nd.clamp_min(tiny))
 
 
 def _circle_direction(

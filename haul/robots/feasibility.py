@@ -26,7 +26,7 @@ import os
 import time
 import xml.etree.ElementTree as ET
 from pathlib import Path
-from typing import Any, Dict, Mapping, Optional, Tuple
+from typing import Any, Dict, List, Mapping, Optional, Tuple
 
 import numpy as np
 import torch
@@ -186,32 +186,9 @@ class Feasibility:
         if o["enabled"] and o["smooth_frames"] > 0:
             sm = _balance._lowpass(q.double().cpu().numpy(), o["smooth_frames"])
             q = robot.clamp(torch.as_tensor(sm, dtype=robot.dtype))
-        support = ["double"] * q.shape[0]
-        adaptation = "none"
-        airborne = [p for p in (o["airborne_classes"] or []) if label and str(p).lower() in str(label).lower()]
-        if airborne and o["enabled"] and o["balance"]:
-            flags.append({"check": "balance", "reason": f"the class name says {airborne[0]!r}: both feet leave the ground, "
-                          "which NAO must not do; played with both feet planted (upper body and knee bends only)"})
-        if o["enabled"] and o["balance"]:
-            res = _balance.plant(robot, q, positions, max_tilt_deg=o["max_tilt_deg"], mass=self.mass,
-                                 single_support=not airborne)
-            q, support, adaptation = res.q, res.support, res.adaptation
-            flags += res.flags
+        q, support, adaptation = self._plant(q, positions, label, flags)
         if o["enabled"] and o["collision"]:
-            hit, _ = self.collision.colliding(q)
-            if hit.any():
-                q = self.collision.correct(q, hit)
-                hit, per = self.collision.colliding(q)
-                if hit.any():  # stuck between two links (e.g. a hand between torso and thigh): more steps
-                    q = self.collision.correct(q, hit, iterations=300, lr=0.03)
-                    hit, per = self.collision.colliding(q)
-                # a lifted leg against the stance leg: move the lifted leg
-                for side in ("left", "right"):
-                    swing = "R" if side == "left" else "L"
-                    frames = hit & np.array([s == side for s in support])
-                    if frames.any():
-                        legs = [swing + j for j in ("HipRoll", "HipPitch", "KneePitch")]
-                        q = self.collision.correct(q, frames, movable=[n for n in legs if n in self.names], dilate=0)
+            q = self._correct_collisions(q, support)
         q = robot.clamp(q)
         err1 = robot.keypoint_error(q, positions)
         Q = np.clip(q.double().cpu().numpy(), self.lower, self.upper)
@@ -226,28 +203,7 @@ class Feasibility:
                 src = rep.source_frames
                 stance = [_stance_at(support, x) for x in src]
         after = self.gate(Q, fps_out, stance)
-        for _ in range(2):
-            if not (after["colliding_frames"] and o["enabled"] and o["collision"]):
-                break
-            # interpolation between corrected keyframes may graze: correct the exported frames,
-            # then retime those (at the speed they have) so the correction keeps within the limits
-            Qt = torch.as_tensor(Q, dtype=robot.dtype)
-            hit, _ = self.collision.colliding(Qt)
-            Q2 = np.clip(self.collision.correct(Qt, hit, iterations=200).double().cpu().numpy(), self.lower, self.upper)
-            st2 = stance
-            if o["retime"]:
-                Q2, fps2, rep2 = _timing.retime(self.names, Q2, fps_out, vmax=self.vmax, amax=self.amax,
-                                                lower=self.lower, upper=self.upper)
-                if stance is not None:
-                    st2 = [_stance_at(stance, x) for x in rep2.source_frames]
-            else:
-                fps2 = fps_out
-            g2 = self.gate(Q2, fps2, st2)
-            if g2["colliding_frames"] >= after["colliding_frames"]:
-                break
-            Q, fps_out, stance, after = Q2, fps2, st2, g2
-            if retime is not None:
-                retime.setdefault("notes", []).append("collision correction of the retimed frames, retimed again")
+        Q, fps_out, stance, after = self._correct_exported(Q, fps_out, stance, after, retime)
         ok = self._ok(after)
         if not ok:
             bad = [k for k in ("position_violations", "velocity_violations", "acceleration_violations", "jumps",
@@ -269,11 +225,78 @@ class Feasibility:
             "duration_retimed_s": (Q.shape[0] - 1) / fps_out,
             "speed": self.speed,
             "retime": retime,
-            "limits": {"velocity": "URDF velocity (rad/s)", "acceleration": (
-                f"{o['accel_fraction']:g} x effort / I_max, capped at velocity / {_timing.RISE_TIME_S:g} s "
-                "(haul.robots.timing.acceleration_limits)"),
-                "acceleration_rad_s2": {n: float(a) for n, a in zip(self.names, self.amax)},
-                "position_reference": "reference URDF" if self.reference is not None else "haul's published limits"},
+            "limits": self._limits_report(),
             "seconds": time.perf_counter() - t0,
         }
         return Q, fps_out, report
+
+    def _plant(self, q, positions, label: Optional[str], flags: List[Dict[str, str]]):
+        """Balance (:func:`haul.robots.balance.plant`) when enabled; airborne classes keep both feet
+        planted.  Appends to ``flags``; returns ``q``, the planned support per frame, the adaptation."""
+        o = self.options
+        support = ["double"] * q.shape[0]
+        adaptation = "none"
+        airborne = [p for p in (o["airborne_classes"] or []) if label and str(p).lower() in str(label).lower()]
+        if airborne and o["enabled"] and o["balance"]:
+            flags.append({"check": "balance", "reason": f"the class name says {airborne[0]!r}: both feet leave the ground, "
+                          "which NAO must not do; played with both feet planted (upper body and knee bends only)"})
+        if o["enabled"] and o["balance"]:
+            res = _balance.plant(self.robot, q, positions, max_tilt_deg=o["max_tilt_deg"], mass=self.mass,
+                                 single_support=not airborne)
+            q, support, adaptation = res.q, res.support, res.adaptation
+            flags += res.flags
+        return q, support, adaptation
+
+    def _correct_collisions(self, q, support: List[str]):
+        """Self-collision correction of the keyframes ``q`` (T, n); ``support`` per frame."""
+        hit, _ = self.collision.colliding(q)
+        if hit.any():
+            q = self.collision.correct(q, hit)
+            hit, per = self.collision.colliding(q)
+            if hit.any():  # stuck between two links (e.g. a hand between torso and thigh): more steps
+                q = self.collision.correct(q, hit, iterations=300, lr=0.03)
+                hit, per = self.collision.colliding(q)
+            # a lifted leg against the stance leg: move the lifted leg
+            for side in ("left", "right"):
+                swing = "R" if side == "left" else "L"
+                frames = hit & np.array([s == side for s in support])
+                if frames.any():
+                    legs = [swing + j for j in ("HipRoll", "HipPitch", "KneePitch")]
+                    q = self.collision.correct(q, frames, movable=[n for n in legs if n in self.names], dilate=0)
+        return q
+
+    def _correct_exported(self, Q: np.ndarray, fps_out: float, stance, after: Dict[str, Any], retime):
+        """Interpolation between corrected keyframes may graze: correct the exported frames ``Q``,
+        then retime those (at the speed they have) so the correction keeps within the limits; kept
+        only when it lowers the colliding frames (twice at most).  Returns Q, fps_out, stance, after."""
+        o = self.options
+        for _ in range(2):
+            if not (after["colliding_frames"] and o["enabled"] and o["collision"]):
+                break
+            Qt = torch.as_tensor(Q, dtype=self.robot.dtype)
+            hit, _ = self.collision.colliding(Qt)
+            Q2 = np.clip(self.collision.correct(Qt, hit, iterations=200).double().cpu().numpy(), self.lower, self.upper)
+            st2 = stance
+            if o["retime"]:
+                Q2, fps2, rep2 = _timing.retime(self.names, Q2, fps_out, vmax=self.vmax, amax=self.amax,
+                                                lower=self.lower, upper=self.upper)
+                if stance is not None:
+                    st2 = [_stance_at(stance, x) for x in rep2.source_frames]
+            else:
+                fps2 = fps_out
+            g2 = self.gate(Q2, fps2, st2)
+            if g2["colliding_frames"] >= after["colliding_frames"]:
+                break
+            Q, fps_out, stance, after = Q2, fps2, st2, g2
+            if retime is not None:
+                retime.setdefault("notes", []).append("collision correction of the retimed frames, retimed again")
+        return Q, fps_out, stance, after
+
+    def _limits_report(self) -> Dict[str, Any]:
+        """The limits the gate checks against, for the report."""
+        o = self.options
+        return {"velocity": "URDF velocity (rad/s)", "acceleration": (
+            f"{o['accel_fraction']:g} x effort / I_max, capped at velocity / {_timing.RISE_TIME_S:g} s "
+            "(haul.robots.timing.acceleration_limits)"),
+            "acceleration_rad_s2": {n: float(a) for n, a in zip(self.names, self.amax)},
+            "position_reference": "reference URDF" if self.reference is not None else "haul's published limits"}

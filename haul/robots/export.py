@@ -121,6 +121,29 @@ def check_trajectory(
         Shapes, duplicate or unknown joints, non-finite values (naming the frame and joint),
         ``fps``, and, with ``raise``, limit or coupling violations.
     """
+    names, Q, fps = _checked_trajectory(joint_names, q, fps, on_limit, on_coupling)
+    tolerance = float(tolerance)
+    lim = _default_limits() if limits is None else {k: tuple(v) for k, v in dict(limits).items()}
+    unknown = [n for n in names if n not in lim]
+    if unknown:
+        raise ValueError(f"joints without limits: {', '.join(unknown)} (known: {', '.join(lim)}); pass limits=")
+    report: Dict[str, Any] = {"clipped": 0, "clipped_worst_rad": 0.0, "clipped_worst_joint": None,
+                              "clipped_per_joint": {}, "coupling_fixed": {}}
+    # coupling first: the follower takes the leader's (then clipped) values
+    _fix_coupling(Q, names, DEFAULT_COUPLING if coupling is None else coupling, tolerance, on_coupling, report)
+    Q = _clip_limits(Q, names, lim, tolerance, on_limit, report)
+    return names, Q, report
+
+
+def _checked_trajectory(joint_names: Sequence[str], q, fps: float, on_limit: str, on_coupling: str):
+    """The names (no duplicates), ``q`` as a finite (T, n) array, ``fps`` and the modes checked.
+
+    Returns
+    -------
+    names : list of str
+    Q : ndarray, shape (T, n)
+    fps : float
+    """
     names = [str(n) for n in joint_names]
     if len(set(names)) != len(names):
         dup = sorted({n for n in names if names.count(n) > 1})
@@ -143,17 +166,14 @@ def check_trajectory(
         raise ValueError(f"on_limit: expected 'clip' or 'raise', got {on_limit!r}")
     if on_coupling not in ("leader", "raise"):
         raise ValueError(f"on_coupling: expected 'leader' or 'raise', got {on_coupling!r}")
-    tolerance = float(tolerance)
-    lim = _default_limits() if limits is None else {k: tuple(v) for k, v in dict(limits).items()}
-    unknown = [n for n in names if n not in lim]
-    if unknown:
-        raise ValueError(f"joints without limits: {', '.join(unknown)} (known: {', '.join(lim)}); pass limits=")
-    col = {n: k for k, n in enumerate(names)}
-    report: Dict[str, Any] = {"clipped": 0, "clipped_worst_rad": 0.0, "clipped_worst_joint": None,
-                              "clipped_per_joint": {}, "coupling_fixed": {}}
+    return names, Q, fps
 
-    # coupling first: the follower takes the leader's (then clipped) values
-    for f, lead in dict(DEFAULT_COUPLING if coupling is None else coupling).items():
+
+def _fix_coupling(Q: np.ndarray, names: List[str], coupling: Mapping[str, str], tolerance: float,
+                  on_coupling: str, report: Dict[str, Any]) -> None:
+    """Set each follower column of ``Q`` (T, n) to its leader's, in place (warn or raise on a difference)."""
+    col = {n: k for k, n in enumerate(names)}
+    for f, lead in dict(coupling).items():
         if f not in col or lead not in col:
             continue
         diff = np.abs(Q[:, col[f]] - Q[:, col[lead]])
@@ -164,10 +184,15 @@ def check_trajectory(
                    f"(frame {t})")
             if on_coupling == "raise":
                 raise ValueError(msg)
-            warnings.warn(f"{msg}; {f} set to {lead}'s values", LimitWarning, stacklevel=3)
+            # stacklevel 4: the caller of check_trajectory's caller, as before the split
+            warnings.warn(f"{msg}; {f} set to {lead}'s values", LimitWarning, stacklevel=4)
             report["coupling_fixed"][f] = worst
         Q[:, col[f]] = Q[:, col[lead]]
 
+
+def _clip_limits(Q: np.ndarray, names: List[str], lim: Mapping[str, Sequence[float]], tolerance: float,
+                 on_limit: str, report: Dict[str, Any]) -> np.ndarray:
+    """``Q`` (T, n) clipped into the limits (warn or raise beyond ``tolerance``); fills ``report``."""
     lo = np.array([float(lim[n][0]) for n in names])
     hi = np.array([float(lim[n][1]) for n in names])
     excess = np.maximum(lo[None] - Q, Q - hi[None])
@@ -179,11 +204,11 @@ def check_trajectory(
                f"{Q[t, j]:.6g} rad, limits [{lo[j]:.6g}, {hi[j]:.6g}] ({worst:.6g} rad outside)")
         if on_limit == "raise":
             raise ValueError(msg)
-        warnings.warn(f"{msg}; clipped into the limits", LimitWarning, stacklevel=3)
+        # stacklevel 4: the caller of check_trajectory's caller, as before the split
+        warnings.warn(f"{msg}; clipped into the limits", LimitWarning, stacklevel=4)
         report.update(clipped=int(out.sum()), clipped_worst_rad=worst, clipped_worst_joint=names[j],
                       clipped_per_joint={names[k]: int(out[:, k].sum()) for k in range(len(names)) if out[:, k].any()})
-    Q = np.minimum(np.maximum(Q, lo[None]), hi[None])
-    return names, Q, report
+    return np.minimum(np.maximum(Q, lo[None]), hi[None])
 
 
 def _times(T: int, fps: float, start_time: float) -> List[float]:

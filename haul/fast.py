@@ -34,7 +34,7 @@ def _velocity(x: np.ndarray) -> np.ndarray:
 
 
 def fisher_vector(xi: np.ndarray, times: np.ndarray, gmm: Dict[str, np.ndarray], *, velocity: float, use_time: bool,
-                  pyramid: Sequence[int], parts: Sequence[str], power: float) -> np.ndarray:
+                  pyramid: Sequence[int], parts: Sequence[str], power: float, intra: bool = False) -> np.ndarray:
     """The Fisher vector of one sequence (layout of :class:`haul.encoders.fisher.FisherEncoder`).
 
     Parameters
@@ -45,6 +45,8 @@ def fisher_vector(xi: np.ndarray, times: np.ndarray, gmm: Dict[str, np.ndarray],
     gmm : dict
         ``weights`` (F, K), ``means`` (F, K, D), ``inv_sd`` (F, K, D), ``log_norm`` (F, K):
         ``log π_k - Σ log σ_kd``.
+    velocity, use_time, pyramid, parts, power, intra
+        The encoder's options (:class:`haul.encoders.fisher.FisherEncoder`).
 
     Returns
     -------
@@ -85,11 +87,14 @@ def fisher_vector(xi: np.ndarray, times: np.ndarray, gmm: Dict[str, np.ndarray],
             if p == "variances":  # sum of g (z^2 - 1) = sum of g z^2 - sum of g
                 s -= (A @ g.reshape(T, -1)).reshape(C, F, K, 1)
             blocks.append(s / np.sqrt(w if p == "means" else 2.0 * w)[..., None])
-    V = np.concatenate(blocks, -1).reshape(C, -1)
+    V = np.concatenate(blocks, -1)  # (C, F, K, P)
     if power == 0.5:
         V = np.sign(V) * np.sqrt(np.abs(V))
     elif power != 1.0:
         V = np.sign(V) * np.abs(V) ** power
+    if intra:
+        V /= np.maximum(np.linalg.norm(V, axis=-1, keepdims=True), 1e-12)
+    V = V.reshape(C, -1)
     V /= np.maximum(np.linalg.norm(V, axis=1, keepdims=True), 1e-12)
     V = V.reshape(-1)
     return V / max(float(np.linalg.norm(V)), 1e-12)
@@ -110,6 +115,7 @@ class FastRecognizer:
         self.pyramid = [int(p) for p in enc.get("pyramid", [1])]
         self.parts = list(enc.get("representation", ["means", "variances"]))
         self.power = float(enc.get("power", 0.5))
+        self.intra = bool(enc.get("intra", False))
         w = np.asarray(gmm["weights"], np.float32)
         var = np.asarray(gmm["variances"], np.float32)
         self.gmm = {"weights": w, "means": np.asarray(gmm["means"], np.float32), "inv_sd": 1.0 / np.sqrt(var),
@@ -176,7 +182,7 @@ class FastRecognizer:
         if times is None:
             times = np.linspace(0.0, 1.0, T, dtype=np.float32) if T > 1 else np.zeros(1, np.float32)
         return fisher_vector(xi, times, self.gmm, velocity=self.velocity, use_time=self.use_time,
-                             pyramid=self.pyramid, parts=self.parts, power=self.power)
+                             pyramid=self.pyramid, parts=self.parts, power=self.power, intra=self.intra)
 
     def scores(self, xi: np.ndarray) -> np.ndarray:
         """Classifier scores of one feature sequence, shape (n_classes,)."""

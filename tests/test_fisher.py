@@ -84,3 +84,25 @@ def test_fit_many_fits_on_the_given_samples_when_not_fitted():
     X, lengths = pad_sequences(seqs)
     enc = FisherEncoder(K=2, pyramid=[1]).fit_many(X, lengths)
     assert enc.fitted and enc.representation().shape == (8, 2 * 2 * 2 * 6)
+
+
+def test_intra_normalisation_blocks_and_fast_path():
+    enc, seqs, _ = _fitted(intra=True, pyramid=[1, 2, 3, 4], power=1.0)
+    assert enc.config()["intra"] is True
+    X, lengths = pad_sequences(seqs[:2])
+    R = enc.transform(X, lengths)
+    F, K, P = 2, 3, 12  # means + variances of xi + velocity
+    blocks = R.reshape(2, sum(enc.pyramid), F, K, P).norm(dim=-1)
+    # within a cell, every (feature, component) block has the same norm after intra-normalisation
+    # (or less: a component that (almost) no frame of the cell reaches)
+    top = blocks.amax((2, 3), keepdim=True)
+    assert ((top - blocks).abs() < 1e-5).float().mean() > 0.8
+    assert (blocks <= top + 1e-6).all()
+    plain = FisherEncoder.from_state_dict(enc.state_dict(), intra=False)
+    assert not torch.allclose(plain.transform(X, lengths), R, atol=1e-3)
+    gmm = {"weights": enc.weights_.numpy(), "means": enc.means_.numpy(), "inv_sd": 1 / enc.variances_.sqrt().numpy(),
+           "log_norm": (enc.weights_.log() - 0.5 * enc.variances_.log().sum(-1)).numpy()}
+    x = seqs[0].numpy()
+    v = fisher_vector(x, np.linspace(0, 1, len(x), dtype=np.float32), gmm, velocity=enc.velocity, use_time=False,
+                      pyramid=enc.pyramid, parts=enc.default_parts, power=enc.power, intra=True)
+    np.testing.assert_allclose(v, R[0].numpy(), atol=2e-5)

@@ -21,7 +21,8 @@ thirds, by normalised time), every feature ``f`` and component ``k``, with poste
 * ``"variances"``: ``Σ_n γ_nk (z_nk² - 1) / (n sqrt(2 π_k))`` (``D`` values);
 * ``"priors"``: ``(Σ_n γ_nk / n - π_k) / sqrt(π_k)`` (1 value).
 
-Each cell's vector is power-normalised (``sign(v) |v|^power``) and L2-normalised, and the
+Each cell's vector is power-normalised (``sign(v) |v|^power``), optionally intra-normalised
+(``intra=True``: every (feature, component) block to unit L2 norm), and L2-normalised, and the
 concatenation is L2-normalised again.  Layout: cell-major (cells in pyramid order), then
 feature-major, then component, then the parts in the given order.
 """
@@ -36,7 +37,7 @@ import torch
 from haul.encoders.base import Encoder, TensorLike, check_batch, default_times
 from haul.encoders.gmm import BatchedGMM
 
-__all__ = ["FisherEncoder", "frame_points", "pyramid_cells", "register"]
+__all__ = ["FisherEncoder", "frame_points", "normalise_fv", "pyramid_cells", "register"]
 
 _PARTS = ("means", "variances", "priors")
 
@@ -74,6 +75,34 @@ def frame_points(X: torch.Tensor, lengths: torch.Tensor, times: torch.Tensor, ve
         span = (nxt - prv).clamp_min(1).to(X.dtype)[:, :, None, None]
         parts.append((gx(nxt) - gx(prv)) / span * velocity)
     return torch.cat(parts, -1) if len(parts) > 1 else parts[0]
+
+
+def normalise_fv(V: torch.Tensor, power: float, intra: bool = False) -> torch.Tensor:
+    """Power, (optionally intra-) and L2 normalisation of Fisher-vector blocks.
+
+    Parameters
+    ----------
+    V : Tensor, shape (B, C, F, K, P)
+        Unnormalised blocks: cells, features, components, values per component.
+    power : float
+        Exponent of the power normalisation (1: none).
+    intra : bool
+        L2-normalise every (cell, feature, component) block after the power normalisation.
+
+    Returns
+    -------
+    Tensor, shape (B, C * F * K * P)
+        Every cell L2-normalised, then the concatenation.
+    """
+    B, C = V.shape[:2]
+    if power != 1.0:
+        V = V.sign() * V.abs().pow(power)
+    if intra:
+        V = V / V.norm(dim=-1, keepdim=True).clamp_min(1e-12)
+    V = V.reshape(B, C, -1)
+    V = V / V.norm(dim=-1, keepdim=True).clamp_min(1e-12)
+    V = V.reshape(B, -1)
+    return V / V.norm(dim=-1, keepdim=True).clamp_min(1e-12)
 
 
 def pyramid_cells(times: torch.Tensor, pyramid: Sequence[int]) -> torch.Tensor:
@@ -119,6 +148,9 @@ class FisherEncoder(Encoder):
         Parts from ``"means"``, ``"variances"``, ``"priors"``.
     power : float
         Exponent of the power normalisation (1: none).
+    intra : bool
+        Intra-normalisation: L2-normalise every (cell, feature, component) block after the
+        power normalisation (Arandjelovic & Zisserman 2013), before the cell and global L2.
     reg_covar, tol, max_iter, init, init_iter : options of the universal fit (:class:`BatchedGMM`)
     max_frames : int, optional
         Fit the universal GMMs on at most this many frames, drawn evenly (``None``: all).
@@ -147,6 +179,7 @@ class FisherEncoder(Encoder):
         pyramid: Sequence[int] = (1, 2, 3),
         representation: Sequence[str] = ("means", "variances"),
         power: float = 0.5,
+        intra: bool = False,
         reg_covar: float = 1e-3,
         tol: float = 1e-3,
         max_iter: int = 100,
@@ -166,6 +199,7 @@ class FisherEncoder(Encoder):
         if float(power) <= 0:
             raise ValueError(f"encoder 'fisher': power must be > 0, got {power}")
         self.power = float(power)
+        self.intra = bool(intra)
         self.reg_covar = float(reg_covar)
         self.tol = float(tol)
         self.max_iter = int(max_iter)
@@ -188,7 +222,7 @@ class FisherEncoder(Encoder):
     def config(self) -> Dict[str, Any]:
         cfg = super().config()
         cfg.update(velocity=self.velocity, time=self.time, pyramid=list(self.pyramid),
-                   representation=list(self.default_parts), power=self.power, reg_covar=self.reg_covar,
+                   representation=list(self.default_parts), power=self.power, intra=self.intra, reg_covar=self.reg_covar,
                    tol=self.tol, max_iter=self.max_iter, init=self.init, init_iter=self.init_iter,
                    max_frames=self.max_frames)
         return cfg
@@ -283,6 +317,10 @@ class FisherEncoder(Encoder):
                                              lengths[i:i + self.chunk],
                                              None if tc is None else tc[:, :max(int(lengths[i:i + self.chunk].max()), 1)],
                                              parts) for i, tc in zip(range(0, B, self.chunk), ts)])
+        return normalise_fv(self._stats(X, lengths, times, parts), self.power, self.intra)
+
+    def _stats(self, X, lengths, times, parts) -> torch.Tensor:
+        """Unnormalised Fisher-vector blocks, shape (B, C, F, K, P) (``P`` values per component)."""
         P, valid, t = self._points(X, lengths, times)
         B, T, F, D = P.shape
         if F != self.n_features_:
@@ -308,12 +346,7 @@ class FisherEncoder(Encoder):
                 S = torch.bmm(A, v.reshape(B, T, F * K * D)).reshape(B, C, F, K, D)
                 scale = (w if p == "means" else 2.0 * w).sqrt()[..., None]
                 blocks.append(S / n[..., None] / scale)
-        V = torch.cat(blocks, -1).reshape(B, C, -1)
-        if self.power != 1.0:
-            V = V.sign() * V.abs().pow(self.power)
-        V = V / V.norm(dim=-1, keepdim=True).clamp_min(1e-12)
-        V = V.reshape(B, -1)
-        return V / V.norm(dim=-1, keepdim=True).clamp_min(1e-12)
+        return torch.cat(blocks, -1)
 
     # ------------------------------------------------------------------ the Encoder interface
     def fit_many(self, X: TensorLike, lengths: TensorLike, times: Optional[TensorLike] = None) -> "FisherEncoder":

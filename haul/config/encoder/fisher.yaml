@@ -13,6 +13,7 @@ time: false
 pyramid: [1, 2, 3]
 representation: [means, variances]
 power: 0.5
+intra: false
 reg_covar: 1.0e-3
 tol: 1.0e-3
 max_iter: 100

@@ -46,12 +46,13 @@ TEST = ["2", "4", "6", "8", "10"]
 C_GRID = (1.0, 10.0)
 #: Starting point of the greedy selection (the prototype's best: K=8, velocity, no time).
 BASE = {"K": 8, "velocity": 3.0, "time": False, "pyramid": [1, 2, 3], "representation": ["means", "variances"],
-        "power": 0.5, "reg_covar": 1e-3}
-#: Greedy stages: each row changes one key of the current choice.
+        "power": 0.5, "intra": False, "reg_covar": 1e-3}
+#: Greedy stages: each row changes one key (the last row two) of the current choice.
 STAGES = [
     ("velocity", [{"velocity": 10.0}]),
     ("K", [{"K": 16}]),
     ("time", [{"time": True}]),
+    ("pyramid / intra", [{"pyramid": [1, 2, 3, 4]}, {"intra": True}, {"pyramid": [1, 2, 3, 4], "intra": True}]),
 ]
 #: More rows for a machine with time to spare (``--full``).
 MORE_STAGES = [

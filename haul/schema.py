@@ -102,7 +102,7 @@ class FisherEncoderConfig(EncoderBase):
     pyramid: List[int] = field(default_factory=lambda: [1, 2, 3])
     representation: List[str] = field(default_factory=lambda: ["means", "variances"])
     power: float = 0.5
-    intra: bool = False  # L2-normalise every (cell, feature, component) block after the power step
+    intra: bool = True  # L2-normalise every (cell, feature, component) block after the power step
     reg_covar: float = 1e-3
     tol: float = 1e-3
     max_iter: int = 100

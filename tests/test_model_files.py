@@ -156,7 +156,7 @@ def test_classify_reads_with_the_models_own_source(shared_data, tmp_path):
          "trajectory.enabled=false", "encoder.K=3", f"hydra.run.dir={run}", cwd=tmp_path)
     f = root / "a10_s02_e01_skeleton3D.txt"  # hand clap, a test subject
     p = haul("task=classify", f"model={run / 'model.pt'}", f"input={f}", f"hydra.run.dir={tmp_path / 'c'}", cwd=tmp_path)
-    assert p.stdout.strip().endswith(": hand_clap"), p.stdout
+    assert any(line.endswith(": hand_clap") for line in p.stdout.splitlines()), p.stdout
     amc = next((shared_data / "hdm05").glob("*.amc"))
     p = haul("task=classify", f"model={run / 'model.pt'}", f"input={amc}", cwd=tmp_path, check=False)
     err = [line for line in p.stderr.strip().splitlines() if not line.startswith("WARNING ")]

@@ -212,7 +212,9 @@ class Recognizer:
 
         return {"config": OmegaConf.to_container(self.cfg, resolve=True), "classifier": self.classifier,
                 "classes": list(self.classes_), "encoder": str(self.cfg.encoder.name),
-                "encoder_state": self.encoder_.state_dict() if self.encoder_ is not None else None,
+                # only a universal encoder (fisher) is needed again to label new data; per-sample
+                # encoders (gmm) refit every new sample, so their training fits are not stored
+                "encoder_state": self.encoder_.state_dict() if self.encoder_ is not None and self.universal else None,
                 "encoded_samples": self.encoded_samples_, "fast": FastRecognizer.plain_or_none(self)}
 
     @classmethod

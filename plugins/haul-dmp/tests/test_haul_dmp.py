@@ -351,5 +351,6 @@ def test_main_job_runs_with_the_dmp_encoder(tmp_path):
     assert m["representation"]["encoder"] == "dmp"
     assert m["representation"]["length"] == m["features"]["n_features"] * (3 * 10 + 6)
     assert 0.0 <= m["accuracy"] <= 1.0 and m["accuracy"] > 0.5  # 15 classes: chance is 0.067
-    state = torch.load(run / "model.pt", weights_only=False)
-    assert state["encoder"] == "dmp" and state["encoder_state"]["encoder"] == "dmp"
+    state = torch.load(run / "model.pt", weights_only=True)  # tensors and plain data only
+    # a per-sample encoder refits every new sample: its training fits are not stored
+    assert state["encoder"] == "dmp" and state["encoder_state"] is None

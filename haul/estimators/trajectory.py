@@ -87,8 +87,9 @@ class TrajectoryLearner(BaseEstimator):
             The ξ feature pairs; default the paper's.
         """
         from haul.imitation import TrajectoryLearner as PerClass
+        from haul.mixture import as_dtype
 
-        dtype = getattr(torch, str(self.dtype).replace("torch.", ""))
+        dtype = as_dtype(self.dtype)
         return PerClass(int(self.K), length=int(self.length), pairs=pairs, covariance=self.covariance,
                         reg_covar=float(self.reg_covar), tol=float(self.tol), max_iter=int(self.max_iter),
                         init=str(self.init), random_state=int(self.random_state), dtype=dtype, device=self.device)

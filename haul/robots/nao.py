@@ -314,11 +314,9 @@ class NaoRobot(ChainJoints):
 
         if name is not None and name != "nao":
             raise ValueError(f"name: NaoRobot is the 'nao' robot, got {name!r}")
-        if isinstance(dtype, str):
-            dtype = getattr(torch, dtype.replace("torch.", ""), None)
-            if not isinstance(dtype, torch.dtype):
-                raise ValueError(f"dtype: not a torch dtype: {dtype!r}")
-        self.dtype, self.device = dtype, torch.device(device)
+        from haul.mixture import as_dtype  # the one dtype parser
+
+        self.dtype, self.device = as_dtype(dtype), torch.device(device)
         specs = desc.joint_specs()
         self.joint_names: List[str] = _check_joints(joints, specs)
         self.limits: Dict[str, Tuple[float, float]] = _check_limits(limits, specs)

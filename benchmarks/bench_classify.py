@@ -3,8 +3,9 @@
 Paths, all trained on the same training subjects and timed on the same test recordings, one
 recording at a time (raw positions in, label out, everything in between included):
 
-* ``fast``: :class:`haul.fast.FastRecognizer` (``encoder=fisher classifier=linear_svm``):
-  normalisation, features, one E-step against the universal GMMs, one matrix-vector product;
+* ``fast``: :class:`haul.fast.FastRecognizer` (``encoder=fisher features=combined_arms
+  classifier=linear_svm``, the packaged options): normalisation, features, one E-step against
+  the universal GMMs (from moments, :func:`haul.fast.fisher_vector`), one matrix-vector product;
 * ``gmm``: the per-sample path (``encoder=gmm classifier=svm``, the app's paper method):
   :meth:`haul.recognition.Recognizer.predict_records` fits 34 GMMs by EM per activity;
 * ``minirocket``: aeon's ``MiniRocketClassifier`` (when ``aeon`` is installed: the ``bench``
@@ -32,13 +33,15 @@ import numpy as np
 import torch
 from omegaconf import OmegaConf
 
+from haul.estimators._config import group_config
 from haul.fast import FastRecognizer
 from haul.preprocess import shared_positions
 from haul.recognition import Recognizer
 from haul.registry import build_registries
 
 SKELETON = {"name": "shared", "center": "frame", "scale": "height", "body_frame": "heading", "reference_frames": 10}
-FEATURES = {"name": "combined"}
+FEATURES = group_config("features", "combined")  # the app's defaults (haul.schema), as the app runs them
+FISHER_FEATURES = group_config("features", "combined_arms")
 BASE = {"skeleton": SKELETON, "features": FEATURES, "aligner": {"name": "dtw", "length": 200},
         "mode": {"name": "individual"}, "seed": 0, "device": "cpu"}
 
@@ -118,7 +121,8 @@ def main(argv=None) -> int:
     name, tr, te = load(Path(os.environ.get("HAUL_SHARED", Path(__file__).resolve().parents[2] / "shared")))
     print(f"{name}: {len(tr)} training, {len(te)} test recordings; one thread")
     t0 = time.perf_counter()
-    fisher = train({**BASE, "encoder": {"name": "fisher"}, "classifier": {"name": "linear_svm"}}, reg, tr)
+    fisher = train({**BASE, "features": FISHER_FEATURES, "encoder": group_config("encoder", "fisher"),
+                    "classifier": group_config("classifier", "linear_svm")}, reg, tr)
     fast = FastRecognizer.from_recognizer(fisher)
     print(f"trained fisher in {time.perf_counter() - t0:.1f} s (universal GMM fit {fisher.encoder_.fit_seconds_:.2f} s wall, "
           f"{fisher.encoder_.fit_cpu_seconds_:.2f} s CPU)")
@@ -130,7 +134,8 @@ def main(argv=None) -> int:
     except ImportError:
         print("minirocket: aeon is not installed (pip install 'haul[bench]'); skipped")
     t0 = time.perf_counter()
-    gmm = train({**BASE, "encoder": {"name": "gmm"}, "classifier": {"name": "svm"}}, reg, tr)
+    gmm = train({**BASE, "encoder": group_config("encoder", "gmm"), "classifier": group_config("classifier", "svm")},
+                reg, tr)
     print(f"trained the per-sample GMM path in {time.perf_counter() - t0:.1f} s")
     res["gmm"] = timed(lambda r: gmm.predict_records([r])[0], spread(args.gmm_limit), 1)
     print(f"\n{'path':12s} {'wall ms':>9s} {'cpu ms':>8s} {'accuracy':>9s} {'n':>4s}  ratio to fast (wall, cpu)")

@@ -33,9 +33,56 @@ def _velocity(x: np.ndarray) -> np.ndarray:
     return v
 
 
+def _prepare(gmm: Dict[str, np.ndarray]) -> Dict[str, np.ndarray]:
+    """Per-model constants of :func:`fisher_vector`, computed once per GMM set.
+
+    With ``ι = 1/σ²`` the log-density of component ``k`` is ``c_k + Σ_d (-ι/2) x_d² + (μ ι) x_d``,
+    one matrix product over ``[x², x]``; the Fisher-vector parts are linear in the zeroth,
+    first and second moments ``S0 = Σ γ``, ``S1 = Σ γ x``, ``S2 = Σ γ x²`` of every cell.
+    """
+    w, mu, isd = (np.asarray(gmm[k], np.float64) for k in ("weights", "means", "inv_sd"))
+    iv = isd ** 2
+    sm, sv = (1.0 / np.sqrt(w))[..., None], (1.0 / np.sqrt(2.0 * w))[..., None]
+    f = lambda a: np.ascontiguousarray(a, np.float32)  # noqa: E731
+    return {"Wt": f(np.concatenate([-0.5 * iv, mu * iv], -1)),  # (F, K, 2D)
+            "c": f((np.asarray(gmm["log_norm"], np.float64) - 0.5 * (mu * mu * iv).sum(-1))[..., None]),  # (F, K, 1)
+            "A1": f(isd * sm), "B1": f(mu * isd * sm),  # means: S1 A1 - S0 B1
+            "A2": f(iv * sv), "B2": f(2.0 * mu * iv * sv), "C2": f((mu * mu * iv - 1.0) * sv),  # variances
+            "pw": f(w[..., None]), "ps": f(1.0 / np.sqrt(w)[..., None])}  # priors: (S0 - w) / sqrt(w)
+
+
+_CELLS: Dict[Tuple, Tuple] = {}
+
+
+def _cells(times: np.ndarray, pyramid: Sequence[int]) -> Tuple[List[Tuple[int, int]], np.ndarray]:
+    """Runs of consecutive frames that share their cell at every pyramid level, and the
+    (C, n_runs) matrix that turns run sums into cell means (cells in pyramid order)."""
+    key = (tuple(pyramid), times.tobytes())
+    hit = _CELLS.get(key)
+    if hit is not None:
+        return hit
+    cells = np.stack([np.minimum((times * lv).astype(np.int64), lv - 1) for lv in pyramid], 1)  # (T, levels)
+    change = (np.flatnonzero((np.diff(cells, axis=0) != 0).any(1)) + 1).tolist()
+    runs = list(zip([0] + change, change + [len(times)]))
+    offsets = np.cumsum([0] + list(pyramid[:-1]))
+    M = np.zeros((sum(pyramid), len(runs)), np.float32)
+    for r, (a, _) in enumerate(runs):
+        M[cells[a] + offsets, r] = 1.0
+    M /= np.maximum(M @ np.array([b - a for a, b in runs], np.float32), 1.0)[:, None]
+    if len(_CELLS) > 4096:
+        _CELLS.clear()
+    _CELLS[key] = out = (runs, M)
+    return out
+
+
 def fisher_vector(xi: np.ndarray, times: np.ndarray, gmm: Dict[str, np.ndarray], *, velocity: float, use_time: bool,
-                  pyramid: Sequence[int], parts: Sequence[str], power: float, intra: bool = False) -> np.ndarray:
+                  pyramid: Sequence[int], parts: Sequence[str], power: float, intra: bool = False,
+                  acceleration: float = 0.0) -> np.ndarray:
     """The Fisher vector of one sequence (layout of :class:`haul.encoders.fisher.FisherEncoder`).
+
+    The same vector as the encoder's, computed from moments: one matrix product gives the
+    log-densities, one per run of frames with the same pyramid cells gives ``Σγ``, ``Σγx``,
+    ``Σγx²``, and the parts are a few element-wise products of those (no ``(T, F, K, D)`` array).
 
     Parameters
     ----------
@@ -44,60 +91,65 @@ def fisher_vector(xi: np.ndarray, times: np.ndarray, gmm: Dict[str, np.ndarray],
         Normalised time in [0, 1].
     gmm : dict
         ``weights`` (F, K), ``means`` (F, K, D), ``inv_sd`` (F, K, D), ``log_norm`` (F, K):
-        ``log π_k - Σ log σ_kd``.
-    velocity, use_time, pyramid, parts, power, intra
+        ``log π_k - Σ log σ_kd``.  Derived constants are cached in it under ``"_prep"``.
+    velocity, use_time, pyramid, parts, power, intra, acceleration
         The encoder's options (:class:`haul.encoders.fisher.FisherEncoder`).
 
     Returns
     -------
     ndarray, shape (R,), float32
     """
+    g = gmm.get("_prep")
+    if g is None:
+        g = gmm["_prep"] = _prepare(gmm)
     T, F, _ = xi.shape
+    xi = np.asarray(xi, np.float32)
     pts = [xi]
-    if velocity > 0:
-        pts.append(_velocity(xi) * velocity)
+    if velocity > 0 or acceleration > 0:
+        v = _velocity(xi)
+        if velocity > 0:
+            pts.append(v * np.float32(velocity))
+        if acceleration > 0:
+            pts.append(_velocity(v) * np.float32(acceleration))
     if use_time:
-        pts.insert(0, np.broadcast_to(times[:, None, None], (T, F, 1)))
-    P = np.concatenate(pts, -1) if len(pts) > 1 else xi  # (T, F, D)
-    K, D = gmm["means"].shape[1:]
-    z = np.empty((T, F, K, D), np.result_type(P, gmm["means"]))
-    np.subtract(P[:, :, None, :], gmm["means"], out=z)
-    z *= gmm["inv_sd"]  # (T, F, K, D)
-    zz = z * z
-    lp = gmm["log_norm"] - 0.5 * (zz @ np.ones(D, zz.dtype))  # a product is faster than sum(-1) over D
-    lp -= lp.max(-1, keepdims=True)
-    g = np.exp(lp)
-    g /= g.sum(-1, keepdims=True)  # (T, F, K)
-    w = gmm["weights"]
-    # cell membership of every frame, divided by the cell's frame count: (C, T)
-    rows = []
-    for lv in pyramid:
-        cell = np.minimum((times * lv).astype(np.int64), lv - 1)
-        rows.append(cell[None, :] == np.arange(lv)[:, None])
-    A = np.concatenate(rows).astype(np.float32)
-    A /= np.maximum(A.sum(1, keepdims=True), 1.0)
-    C = A.shape[0]
+        pts.insert(0, np.broadcast_to(np.asarray(times, np.float32)[:, None, None], (T, F, 1)))
+    D = g["A1"].shape[-1]
+    Pt = np.concatenate(pts, -1).transpose(1, 2, 0)  # (F, D, T)
+    Y = np.concatenate([Pt * Pt, Pt], 1)  # (F, 2D, T): x², x
+    gam = g["Wt"] @ Y  # (F, K, T) log-densities up to a constant
+    gam += g["c"]
+    gam -= gam.max(1, keepdims=True)
+    np.exp(gam, out=gam)
+    gam /= gam.sum(1, keepdims=True)
+    Z = np.concatenate([np.ones((F, 1, T), np.float32), Y], 1).transpose(0, 2, 1)  # (F, T, 1 + 2D): 1, x², x
+    runs, M = _cells(np.asarray(times, np.float32), pyramid)
+    R = np.stack([gam[:, :, a:b] @ Z[:, a:b] for a, b in runs])  # (runs, F, K, 1 + 2D)
+    S = (M @ R.reshape(len(runs), -1)).reshape(M.shape[0], F, -1, 1 + 2 * D)  # cell means of the moments
+    S0, S2, S1 = (np.ascontiguousarray(S[..., i]) for i in (slice(0, 1), slice(1, 1 + D), slice(1 + D, None)))
     blocks = []
     for p in parts:
-        if p == "priors":
-            s0 = (A @ g.reshape(T, -1)).reshape(C, F, K)
-            blocks.append(((s0 - w) / np.sqrt(w))[..., None])
-        else:
-            s = (A @ (g[..., None] * (z if p == "means" else zz)).reshape(T, -1)).reshape(C, F, K, -1)
-            if p == "variances":  # sum of g (z^2 - 1) = sum of g z^2 - sum of g
-                s -= (A @ g.reshape(T, -1)).reshape(C, F, K, 1)
-            blocks.append(s / np.sqrt(w if p == "means" else 2.0 * w)[..., None])
-    V = np.concatenate(blocks, -1)  # (C, F, K, P)
+        if p == "means":
+            b = S1 * g["A1"]
+            b -= S0 * g["B1"]
+        elif p == "variances":
+            b = S2 * g["A2"]
+            b -= S1 * g["B2"]
+            b += S0 * g["C2"]
+        else:  # priors
+            b = (S0 - g["pw"]) * g["ps"]
+        blocks.append(b)
+    V = np.concatenate(blocks, -1) if len(blocks) > 1 else blocks[0]  # (C, F, K, P)
     if power == 0.5:
-        V = np.sign(V) * np.sqrt(np.abs(V))
+        V = np.copysign(np.sqrt(np.abs(V)), V)
     elif power != 1.0:
-        V = np.sign(V) * np.abs(V) ** power
+        V = np.copysign(np.abs(V) ** power, V)
     if intra:
-        V /= np.maximum(np.linalg.norm(V, axis=-1, keepdims=True), 1e-12)
+        V /= np.maximum(np.sqrt((V * V) @ np.ones(V.shape[-1], np.float32)), 1e-12)[..., None]
+    C = V.shape[0]
     V = V.reshape(C, -1)
-    V /= np.maximum(np.linalg.norm(V, axis=1, keepdims=True), 1e-12)
+    V /= np.maximum(np.sqrt((V * V).sum(1, keepdims=True)), 1e-12)
     V = V.reshape(-1)
-    return V / max(float(np.linalg.norm(V)), 1e-12)
+    return V / max(float(np.sqrt(V @ V)), 1e-12)
 
 
 class FastRecognizer:
@@ -116,6 +168,7 @@ class FastRecognizer:
         self.parts = list(enc.get("representation", ["means", "variances"]))
         self.power = float(enc.get("power", 0.5))
         self.intra = bool(enc.get("intra", False))
+        self.acceleration = float(enc.get("acceleration", 0.0))
         w = np.asarray(gmm["weights"], np.float32)
         var = np.asarray(gmm["variances"], np.float32)
         self.gmm = {"weights": w, "means": np.asarray(gmm["means"], np.float32), "inv_sd": 1.0 / np.sqrt(var),
@@ -182,7 +235,8 @@ class FastRecognizer:
         if times is None:
             times = np.linspace(0.0, 1.0, T, dtype=np.float32) if T > 1 else np.zeros(1, np.float32)
         return fisher_vector(xi, times, self.gmm, velocity=self.velocity, use_time=self.use_time,
-                             pyramid=self.pyramid, parts=self.parts, power=self.power, intra=self.intra)
+                             pyramid=self.pyramid, parts=self.parts, power=self.power, intra=self.intra,
+                             acceleration=self.acceleration)
 
     def scores(self, xi: np.ndarray) -> np.ndarray:
         """Classifier scores of one feature sequence, shape (n_classes,)."""

@@ -106,3 +106,39 @@ def test_intra_normalisation_blocks_and_fast_path():
     v = fisher_vector(x, np.linspace(0, 1, len(x), dtype=np.float32), gmm, velocity=enc.velocity, use_time=False,
                       pyramid=enc.pyramid, parts=enc.default_parts, power=enc.power, intra=True)
     np.testing.assert_allclose(v, R[0].numpy(), atol=2e-5)
+
+
+def test_acceleration_points_and_fast_path_agree():
+    enc, seqs, _ = _fitted(acceleration=10.0, intra=True, representation=["means", "variances", "priors"])
+    assert enc.D == 9 and enc.config()["acceleration"] == 10.0
+    X, lengths = pad_sequences(seqs[:3])
+    P, valid, _ = enc._points(X, lengths, None)
+    x = seqs[1].numpy().astype(np.float64)
+    v = np.gradient(x, axis=0)  # central differences, one-sided at the ends: dx/dframe
+    np.testing.assert_allclose(P[1, :len(x), :, 6:].numpy(), 10.0 * np.gradient(v, axis=0), atol=1e-4)
+    gmm = {"weights": enc.weights_.numpy(), "means": enc.means_.numpy(), "inv_sd": 1 / enc.variances_.sqrt().numpy(),
+           "log_norm": (enc.weights_.log() - 0.5 * enc.variances_.log().sum(-1)).numpy()}
+    R = enc.transform(X, lengths).numpy()
+    for i in range(3):
+        x = seqs[i].numpy()
+        fv = fisher_vector(x, np.linspace(0, 1, len(x), dtype=np.float32), gmm, velocity=enc.velocity, use_time=False,
+                           pyramid=enc.pyramid, parts=enc.default_parts, power=enc.power, intra=True, acceleration=10.0)
+        np.testing.assert_allclose(fv, R[i], atol=2e-5)
+    plain = FisherEncoder.from_state_dict(enc.state_dict())
+    assert plain.acceleration == 10.0 and np.allclose(plain.transform(X, lengths).numpy(), R)
+    with pytest.raises(ValueError, match="acceleration"):
+        FisherEncoder(K=2, acceleration=-1.0)
+
+
+def test_fast_path_cells_follow_uneven_times():
+    """Frames unevenly spread in time (UTKinect's skipped frames) fall in the cells their times say."""
+    enc, seqs, _ = _fitted(pyramid=[1, 2, 3])
+    x = seqs[0].numpy()
+    t = np.sort(np.random.default_rng(3).random(len(x))).astype(np.float32)
+    t[0], t[-1] = 0.0, 1.0
+    gmm = {"weights": enc.weights_.numpy(), "means": enc.means_.numpy(), "inv_sd": 1 / enc.variances_.sqrt().numpy(),
+           "log_norm": (enc.weights_.log() - 0.5 * enc.variances_.log().sum(-1)).numpy()}
+    fv = fisher_vector(x, t, gmm, velocity=enc.velocity, use_time=False, pyramid=enc.pyramid,
+                       parts=enc.default_parts, power=enc.power, intra=enc.intra)
+    ref = enc.transform(torch.from_numpy(x)[None], torch.tensor([len(x)]), torch.from_numpy(t)[None])[0].numpy()
+    np.testing.assert_allclose(fv, ref, atol=2e-5)

@@ -9,7 +9,8 @@ its Fisher vector against it: one E-step and a few small matrix products, no EM.
 Points per frame and feature
 ----------------------------
 ``ξ`` (3 values), optionally its per-frame velocity ``velocity * dξ/dframe`` (3 more,
-``velocity > 0``) and optionally the normalised time ``t`` (``time=True``); ``D`` = 3, 6 or 7.
+``velocity > 0``), its acceleration ``acceleration * d²ξ/dframe²`` (3 more,
+``acceleration > 0``) and the normalised time ``t`` (``time=True``); ``D`` = 3 to 10.
 
 Representation (improved Fisher vector, Perronnin et al. 2010)
 ---------------------------------------------------------------
@@ -42,8 +43,21 @@ __all__ = ["FisherEncoder", "frame_points", "normalise_fv", "pyramid_cells", "re
 _PARTS = ("means", "variances", "priors")
 
 
+def _frame_diff(X: torch.Tensor, lengths: torch.Tensor) -> torch.Tensor:
+    """``dX/dframe`` inside each sequence: central differences, one-sided at its ends, 0 for a
+    sequence of one frame.  X : Tensor, shape (B, T, F, E); lengths : LongTensor, shape (B,)."""
+    B, T = X.shape[:2]
+    idx = torch.arange(T, device=X.device)[None]
+    last = (lengths - 1).clamp_min(0)[:, None]
+    nxt = torch.minimum(idx + 1, last).clamp_min(0)
+    prv = torch.minimum((idx - 1).clamp_min(0), last)
+    gx = lambda i: torch.gather(X, 1, i[:, :, None, None].expand(B, T, *X.shape[2:]))  # noqa: E731
+    span = (nxt - prv).clamp_min(1).to(X.dtype)[:, :, None, None]
+    return (gx(nxt) - gx(prv)) / span
+
+
 def frame_points(X: torch.Tensor, lengths: torch.Tensor, times: torch.Tensor, velocity: float,
-                 use_time: bool) -> torch.Tensor:
+                 use_time: bool, acceleration: float = 0.0) -> torch.Tensor:
     """The per-frame points of every feature.
 
     Parameters
@@ -56,24 +70,25 @@ def frame_points(X: torch.Tensor, lengths: torch.Tensor, times: torch.Tensor, ve
         sequence, one-sided at its ends; 0 for a sequence of one frame); 0 leaves it out.
     use_time : bool
         Prepend the normalised time.
+    acceleration : float
+        Scale of the appended acceleration ``d²ξ/dframe²`` (the same differences applied to
+        the velocity); 0 leaves it out.
 
     Returns
     -------
     Tensor, shape (B, T, F, D)
+        ``[t], ξ, [velocity], [acceleration]`` on the last axis.
     """
     parts = []
     if use_time:
         parts.append(times[:, :, None, None].expand(*X.shape[:3], 1).to(X.dtype))
     parts.append(X)
-    if velocity > 0:
-        B, T = X.shape[:2]
-        idx = torch.arange(T, device=X.device)[None]
-        last = (lengths - 1).clamp_min(0)[:, None]
-        nxt = torch.minimum(idx + 1, last).clamp_min(0)
-        prv = torch.minimum((idx - 1).clamp_min(0), last)
-        gx = lambda i: torch.gather(X, 1, i[:, :, None, None].expand(B, T, *X.shape[2:]))  # noqa: E731
-        span = (nxt - prv).clamp_min(1).to(X.dtype)[:, :, None, None]
-        parts.append((gx(nxt) - gx(prv)) / span * velocity)
+    if velocity > 0 or acceleration > 0:
+        v = _frame_diff(X, lengths)
+        if velocity > 0:
+            parts.append(v * velocity)
+        if acceleration > 0:
+            parts.append(_frame_diff(v, lengths) * acceleration)
     return torch.cat(parts, -1) if len(parts) > 1 else parts[0]
 
 
@@ -140,6 +155,8 @@ class FisherEncoder(Encoder):
     device : str or torch.device
     velocity : float
         Scale of the velocity appended to each ξ (0: no velocity).
+    acceleration : float
+        Scale of the acceleration appended to each ξ (0: none).
     time : bool
         Include the normalised time in the GMM points.
     pyramid : sequence of int
@@ -186,10 +203,14 @@ class FisherEncoder(Encoder):
         init: str = "kmeans++",
         init_iter: int = 10,
         max_frames: Optional[int] = None,
+        acceleration: float = 0.0,
         **options: Any,
     ) -> None:
         super().__init__(K, random_state=random_state, dtype=dtype, device=device, **options)
         self.velocity = float(velocity)
+        self.acceleration = float(acceleration)
+        if self.velocity < 0 or self.acceleration < 0:
+            raise ValueError(f"encoder 'fisher': velocity and acceleration must be >= 0, got {velocity}, {acceleration}")
         self.time = bool(time)
         self.pyramid = tuple(int(p) for p in pyramid)
         if not self.pyramid or min(self.pyramid) < 1:
@@ -221,7 +242,7 @@ class FisherEncoder(Encoder):
 
     def config(self) -> Dict[str, Any]:
         cfg = super().config()
-        cfg.update(velocity=self.velocity, time=self.time, pyramid=list(self.pyramid),
+        cfg.update(velocity=self.velocity, acceleration=self.acceleration, time=self.time, pyramid=list(self.pyramid),
                    representation=list(self.default_parts), power=self.power, intra=self.intra, reg_covar=self.reg_covar,
                    tol=self.tol, max_iter=self.max_iter, init=self.init, init_iter=self.init_iter,
                    max_frames=self.max_frames)
@@ -230,7 +251,7 @@ class FisherEncoder(Encoder):
     @property
     def D(self) -> int:
         """Dimension of the points of one feature."""
-        return 3 + 3 * (self.velocity > 0) + int(self.time)
+        return 3 + 3 * (self.velocity > 0) + 3 * (self.acceleration > 0) + int(self.time)
 
     @property
     def fitted(self) -> bool:
@@ -245,7 +266,7 @@ class FisherEncoder(Encoder):
         if t.shape != (B, T):
             raise ValueError(f"times must have shape {(B, T)}, got {tuple(t.shape)}")
         valid = torch.arange(T, device=self.device)[None] < lengths[:, None]
-        return frame_points(X, lengths, t, self.velocity, self.time), valid, t
+        return frame_points(X, lengths, t, self.velocity, self.time, self.acceleration), valid, t
 
     def fit_universal(self, X: TensorLike, lengths: TensorLike, times: Optional[TensorLike] = None) -> "FisherEncoder":
         """Fit the ``F`` universal GMMs on every valid frame of the given (training) samples.

@@ -35,6 +35,7 @@ import numpy as np
 import torch
 
 from haul.features.joints import (
+    ARM_POSITION_VECTORS,
     ARM_VELOCITY_VECTORS,
     BONE_DIRECTIONS,
     HAND_VECTORS,
@@ -46,7 +47,7 @@ from haul.features.joints import (
 from haul.features.limb_diff import LimbDifference
 from haul.mixture.kernels import as_dtype as _dtype
 
-__all__ = ["CombinedFeatures", "register"]
+__all__ = ["CombinedArmsFeatures", "CombinedFeatures", "register"]
 
 ArrayLike = Union[torch.Tensor, np.ndarray]
 Pairs = Optional[Union[str, Sequence[Sequence[str]]]]
@@ -167,6 +168,26 @@ class CombinedFeatures:
         return torch.cat([f(X) for _, f in self.blocks], dim=-2)
 
 
+class CombinedArmsFeatures(CombinedFeatures):
+    """:class:`CombinedFeatures` with the ``combined_arms`` defaults: ``positions``
+    :data:`~haul.features.joints.ARM_POSITION_VECTORS` (15 vectors) and no bone directions,
+    10 + 15 + 1 + 4 = 30 features (chosen for ``encoder=fisher`` on MSR Action3D by
+    ``experiments/msr_action3d_fisher_explore.py``, leave-one-subject-out on training subjects).
+    Arguments as :class:`CombinedFeatures`; ``None`` means these defaults.
+
+    Examples
+    --------
+    >>> CombinedArmsFeatures().n_features
+    30
+    """
+
+    def __init__(self, pairs: Pairs = None, *, positions: Pairs = None, directions: Pairs = None, **kw) -> None:
+        super().__init__(pairs, positions=ARM_POSITION_VECTORS if positions is None else positions,
+                         directions=[] if directions is None else directions, **kw)
+
+
 def register(reg) -> None:
-    """Add :class:`CombinedFeatures` to ``reg.features`` as ``combined``."""
+    """Add :class:`CombinedFeatures` to ``reg.features`` as ``combined`` and
+    :class:`CombinedArmsFeatures` as ``combined_arms``."""
     reg.features.add("combined", CombinedFeatures)
+    reg.features.add("combined_arms", CombinedArmsFeatures)

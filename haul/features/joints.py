@@ -57,6 +57,17 @@ POSITION_VECTORS: Tuple[Tuple[str, str], ...] = (
     ("root", "ankle_r"),
 )
 
+#: :data:`POSITION_VECTORS` plus both wrists relative to the neck and to the head, and both
+#: shoulders relative to the root (15 vectors): the ``combined_arms`` set.
+ARM_POSITION_VECTORS: Tuple[Tuple[str, str], ...] = POSITION_VECTORS + (
+    ("neck", "wrist_l"),
+    ("neck", "wrist_r"),
+    ("head", "wrist_l"),
+    ("head", "wrist_r"),
+    ("root", "shoulder_l"),
+    ("root", "shoulder_r"),
+)
+
 #: Hand-to-hand vector (right wrist to left wrist).
 HAND_VECTORS: Tuple[Tuple[str, str], ...] = (("wrist_r", "wrist_l"),)
 

@@ -46,8 +46,25 @@ def to_shared(positions: np.ndarray, model: SkeletonModel) -> np.ndarray:
     -------
     ndarray, shape (T, 16, 3), float32
     """
-    W, _ = shared_indices(model)
-    return np.einsum("sj,tjd->tsd", W, np.asarray(positions, dtype=np.float32)).astype(np.float32)
+    W = _gather_matrix(model)
+    return np.matmul(W, np.asarray(positions, dtype=np.float32))  # (16, J) @ (T, J, 3) -> (T, 16, 3)
+
+
+_GATHER: dict = {}
+
+
+def _gather_matrix(model: SkeletonModel) -> np.ndarray:
+    """:func:`shared_indices`' ``W`` of ``model``, built once per model (read-only)."""
+    key = (model.name, tuple(model.joints),
+           tuple((k, v if isinstance(v, str) else tuple(v)) for k, v in (model.shared_map or {}).items()))
+    W = _GATHER.get(key)
+    if W is None:
+        W, _ = shared_indices(model)
+        W.setflags(write=False)
+        if len(_GATHER) > 64:
+            _GATHER.clear()
+        _GATHER[key] = W
+    return W
 
 
 def body_height(shared: np.ndarray) -> float:
@@ -154,11 +171,11 @@ def normalise(
     elif center == "first":
         x = x - root[:1, None]
     if body_frame != "none":
-        R = body_axes(x)
         if body_frame == "frame":
+            R = body_axes(x)
             x = np.einsum("tij,tkj->tki", R.transpose(0, 2, 1), x)
         else:
-            Rm = R[:reference_frames].mean(0)
+            Rm = body_axes(x[:reference_frames]).mean(0)  # only the reference frames are needed
             u, _, vt = np.linalg.svd(Rm)  # nearest rotation to the mean
             Rm = u @ vt
             if body_frame == "heading":

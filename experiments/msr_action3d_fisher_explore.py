@@ -1,0 +1,264 @@
+"""MSR Action3D, ``encoder=fisher``: leave-one-subject-out exploration of what else the Fisher
+vectors could use, on the training subjects 1, 3, 5, 7, 9 only (the test subjects are not read
+for any row; ``--test`` reports one chosen row on them).
+
+Each row is a JSON object of changes from the base (the packaged ``encoder=fisher`` before
+acceleration: K=16, velocity 10, pyramid 1/2/3, means + variances, power 0.5, intra, on the
+34 ``features=combined`` vectors).  Keys:
+
+* ``acc``: acceleration scale; ``vel``: velocity scale; ``K``; ``power``; ``sigma``: Gaussian
+  smoothing of ξ (frames); ``ctx`` / ``ctx_scale``: offsets ``x[t+o] - x[t]`` as extra point values;
+* ``drop``: feature blocks left out (``xi``, ``pos``, ``hand``, ``vel``, ``dir``); ``extra``:
+  more joint vectors ``[a, b]`` (``p_b - p_a`` of the normalised shared skeleton);
+* ``groups``: features modelled jointly by one more GMM; ``seeds`` / ``Ks``: several universal GMMs;
+* ``mirror`` / ``tta``: left-right mirrored training copies / test-time averaging;
+* ``crops``: temporally cropped training copies ``[start, end]`` (fractions) for the SVM;
+* ``ftp``: a temporal-pyramid DCT descriptor added to the kernel; ``rbf``: RBF on the FV kernel;
+* ``lsvc``: sklearn LinearSVC (the app's ``classifier=linear_svm``, C=10) instead of one-vs-rest
+  hinge SVMs on the precomputed linear kernel (the fast stand-in used for every other row).
+
+Measured here (pooled LOSO accuracy over the 291 training instances, best C of 1/10/100), 2026-12-19:
+
+    {}                                                 87.3   base
+    {"acc": 10}                                        88.3   chosen: acceleration 10
+    {"acc": 5} / {"acc": 30}                           87.3 / 86.6
+    {"sigma": 1} / {"sigma": 2}                        85.9 / 86.9
+    {"pca": 1}                                         83.5
+    {"K": 32} / {"acc": 10, "K": 24}                   87.6 / 87.6
+    {"vel": 20}                                        86.3
+    {"seeds": [0, 1, 2]} / {"Ks": [8, 16, 32]}         87.3 / 88.0
+    {"joint": 1, "pca": 1, "pca_dims": 48, "K": 64}    79.0   one GMM over the whole pose
+    {"mirror": 1} / + "tta" / + "mirror_gmm": 0        83.8 / 82.8 / 82.5
+    {"ftp": {"w": 0.5}} / {"ftp": {"w": 1.0}}          83.5 / 75.6
+    {"rbf": 1.0} / {"rbf": 3.0}                        86.3 / 80.4
+    acc 10 + drop dir / xi / vel / pos / hand          88.3 / 86.9 / 87.3 / 87.6 / 86.6
+    acc 10 + extra ARM (the 6 vectors below)           89.3
+    acc 10 + drop dir + extra ARM                      89.3   chosen: features=combined_arms
+    ... + more arm or leg vectors                      89.0 / 88.0
+    ... + groups (joint GMMs over arm vectors)         87.3 - 88.3
+    ... + power 0.3                                    89.0
+    ... + crops [[0.1, 1], [0, 0.9]]                   90.0
+    ... + crops [[0.1, 1], [0, 0.9], [0.2, 1], [0, 0.8]]   90.7
+
+ARM = neck->wrist_l, neck->wrist_r, head->wrist_l, head->wrist_r, root->shoulder_l, root->shoulder_r.
+
+The crop augmentation is not in the app (see the issue-12 closing note: on the test subjects it
+gave 88.0 % against 88.7 % without, with LinearSVC, so it is reported, not adopted).
+
+Usage::
+
+    /work/bin/hpy experiments/msr_action3d_fisher_explore.py '{"acc": 10}' '{"acc": 10, "drop": ["dir"]}'
+    /work/bin/hpy experiments/msr_action3d_fisher_explore.py --test '{"acc": 10, "lsvc": 1}'
+"""
+import sys, os, time, json, math
+HERE = os.path.dirname(os.path.abspath(__file__))
+sys.path.insert(0, HERE)
+import numpy as np, torch
+import msr_action3d_fisher_cv as M
+from haul.encoders.gmm import BatchedGMM
+from haul.encoders.fisher import normalise_fv
+from sklearn.svm import SVC
+torch.set_num_threads(1)
+ROOT = os.environ.get("HAUL_MSR_ACTION3D", "/work/shared/data/msr-action3d")
+xi, L, S = M.features(ROOT, "/tmp/haul_msr_action3d_combined.npz")
+
+
+def _position_caches():
+    """Normalised shared-skeleton positions of every record, and their left-right mirror, plus
+    the features of the mirrored positions (cached under /tmp)."""
+    if os.path.exists("/tmp/haul_msr_pos.npz") and os.path.exists("/tmp/haul_msr_mirror.npz"):
+        return
+    from omegaconf import OmegaConf
+    from haul.registry import build_registries
+    from haul.recognition import Recognizer
+    from haul.data.sources.kinect import MsrAction3DSource
+    from haul.preprocess import features_of, shared_positions
+    from haul.skeleton.models import SHARED
+    reg = build_registries()
+    records = MsrAction3DSource(ROOT, min_frames=8, progress=False).load()
+    rec = Recognizer(OmegaConf.create(M.APP), reg)
+    pos = shared_positions(records, reg, rec.cfg.skeleton)
+    names = list(SHARED.joints)
+    perm = [names.index(n[:-1] + {"l": "r", "r": "l"}[n[-1]]) if n[-2:] in ("_l", "_r") else i for i, n in enumerate(names)]
+    mir = [p[:, perm] * np.array([1, -1, 1], np.float32) for p in pos]  # body frame: y is left
+    lengths = np.array([len(p) for p in pos])
+    xim = features_of(rec.extractor, mir)
+    np.savez("/tmp/haul_msr_mirror.npz", xi=np.concatenate([x.numpy() for x in xim]), lengths=lengths)
+    np.savez("/tmp/haul_msr_pos.npz", pos=np.concatenate(pos), mir=np.concatenate(mir), lengths=lengths)
+
+
+_position_caches()
+xi = [x.numpy().astype(np.float32) for x in xi]
+N = len(xi)
+_m = np.load("/tmp/haul_msr_mirror.npz"); _off = np.concatenate([[0], np.cumsum(_m["lengths"])])
+xi = xi + [_m["xi"][_off[i]:_off[i + 1]] for i in range(N)]
+XI0 = xi
+
+def smooth(x, sigma):
+    if sigma <= 0: return x
+    r = int(math.ceil(3 * sigma)); k = np.exp(-0.5 * (np.arange(-r, r + 1) / sigma) ** 2); k /= k.sum()
+    T = x.shape[0]; idx = np.clip(np.arange(T)[:, None] + np.arange(-r, r + 1)[None], 0, T - 1)
+    return np.tensordot(k, x[idx], axes=([0], [1])) if False else np.einsum("k,tk...->t...", k, x[idx])
+
+def deriv(x):
+    T = x.shape[0]
+    if T < 2: return np.zeros_like(x)
+    v = np.empty_like(x); v[1:-1] = (x[2:] - x[:-2]) * 0.5; v[0] = x[1] - x[0]; v[-1] = x[-1] - x[-2]; return v
+
+_p = np.load("/tmp/haul_msr_pos.npz"); _po = np.concatenate([[0], np.cumsum(_p["lengths"])])
+POS = [_p["pos"][_po[i]:_po[i + 1]] for i in range(N)] + [_p["mir"][_po[i]:_po[i + 1]] for i in range(N)]
+BLOCKS = {"xi": range(0, 10), "pos": range(10, 19), "hand": range(19, 20), "vel": range(20, 24), "dir": range(24, 34)}
+J = ['root', 'spine', 'neck', 'head', 'shoulder_l', 'elbow_l', 'wrist_l', 'shoulder_r', 'elbow_r', 'wrist_r', 'hip_l', 'knee_l', 'ankle_l', 'hip_r', 'knee_r', 'ankle_r']
+def feats_of(i, o):
+    i0 = i; i = i if i < 2 * N else i % N
+    x = XI0[i]
+    if o.get("drop"):
+        keep = [k for b, r in BLOCKS.items() if b not in o["drop"] for k in r]; x = x[:, keep]
+    if o.get("extra"):
+        p = POS[i]; ex = np.stack([p[:, J.index(b)] - p[:, J.index(a)] for a, b in o["extra"]], 1)
+        x = np.concatenate([x, ex.astype(np.float32)], 1)
+    if i0 >= 2 * N:
+        c = o["crops"][i0 // N - 2]; T = x.shape[0]; a, b = int(round(c[0] * T)), max(int(round(c[1] * T)), int(round(c[0] * T)) + 3)
+        x = x[a:b]
+    return x
+
+def points(x, o):
+    x = smooth(x, o.get("sigma", 0))
+    p = [x]
+    v = deriv(x)
+    if o.get("vel", 10): p.append(v * o.get("vel", 10))
+    if o.get("acc", 0): p.append(deriv(v) * o["acc"])
+    T = x.shape[0]
+    for off in o.get("ctx", []):
+        j = np.clip(np.arange(T) + off, 0, T - 1); p.append((x[j] - x) * o.get("ctx_scale", 3.0))
+    return np.concatenate(p, -1)  # (T, F, D)
+
+def fv_stats(P, w, mu, var, pyr):
+    # P (T,F,D) -> blocks (C,F,K,2D)
+    T, F, D = P.shape
+    sd = np.sqrt(var); z = (P[:, :, None, :] - mu) / sd
+    lp = np.log(w) - 0.5 * (z * z).sum(-1) - np.log(sd).sum(-1)
+    lp -= lp.max(-1, keepdims=True); g = np.exp(lp); g /= g.sum(-1, keepdims=True)
+    t = np.linspace(0, 1, T) if T > 1 else np.zeros(1)
+    rows = []
+    for lv in pyr:
+        c = np.minimum((t * lv).astype(int), lv - 1); rows.append(c[None] == np.arange(lv)[:, None])
+    A = np.concatenate(rows).astype(np.float64); A /= np.maximum(A.sum(1, keepdims=True), 1)
+    C = A.shape[0]
+    m = (A @ (g[..., None] * z).reshape(T, -1)).reshape(C, F, -1, D) / np.sqrt(w)[..., None]
+    v = (A @ (g[..., None] * (z * z - 1)).reshape(T, -1)).reshape(C, F, -1, D) / np.sqrt(2 * w)[..., None]
+    return np.concatenate([m, v], -1)
+
+def ftp(x, o):
+    """Low-frequency DCT coefficients per channel over pyramid segments of the sequence resampled to n frames."""
+    n, k = o.get("n", 32), o.get("k", 6)
+    x = x.reshape(x.shape[0], -1)
+    if o.get("vel"): x = np.concatenate([x, deriv(x) * o["vel"]], 1)
+    T = x.shape[0]; src = np.linspace(0, T - 1, n)
+    y = np.stack([np.interp(src, np.arange(T), x[:, c]) for c in range(x.shape[1])], 1)  # (n, ch)
+    out = []
+    for lv in o.get("levels", [1, 2]):
+        for seg in np.array_split(y, lv):
+            m = len(seg); basis = np.cos(np.pi * (np.arange(m)[:, None] + 0.5) * np.arange(k)[None] / m)
+            out.append((basis.T @ seg / m).reshape(-1))
+    return np.concatenate(out)
+
+def fit_gmm(pts, K, seed=0):
+    g = BatchedGMM(K, covariance_type="diag", reg_covar=1e-3, tol=1e-3, max_iter=100, init="kmeans++", init_iter=10,
+                   random_state=seed, dtype=torch.float64).fit(torch.from_numpy(np.ascontiguousarray(pts.transpose(1, 0, 2))).double())
+    w = g.weights_.clamp_min(1e-8); w = (w / w.sum(-1, keepdim=True)).numpy()
+    return w, g.means_.numpy(), torch.diagonal(g.covariances_, dim1=-2, dim2=-1).clamp_min(1e-12).numpy()
+
+def pca_fit(pts):  # pts (N,F,D) -> per-feature mean, rotation (F,D,D)
+    mu = pts.mean(0); X = pts - mu
+    cov = np.einsum("nfd,nfe->fde", X, X) / len(X)
+    ev, V = np.linalg.eigh(cov)
+    return mu, V / np.sqrt(ev + 1e-6)[:, None, :]
+
+def encode_all(o, fit_idx, idx):
+    K, pyr = o.get("K", 16), o.get("pyr", (1, 2, 3))
+    P = {i: points(feats_of(i, o), o) for i in set(fit_idx) | set(idx)}
+    if o.get("joint"):  # one GMM over all features jointly (after PCA)
+        for i in P: P[i] = P[i].reshape(P[i].shape[0], 1, -1)
+    pts = np.concatenate([P[i] for i in fit_idx])
+    if o.get("pca"):
+        mu, R = pca_fit(pts)
+        nd = o.get("pca_dims")
+        tr = lambda p: np.einsum("tfd,fde->tfe", p - mu, R[:, :, ::-1][:, :, :nd] if nd else R)
+        P = {i: tr(p) for i, p in P.items()}; pts = tr(pts)
+    out = {}
+    for seed, K in zip(o.get("seeds", [0] * len(o.get("Ks", [K]))), o.get("Ks", [K] * len(o.get("seeds", [0])))):
+        w, mu_, var = fit_gmm(pts, K, seed)
+        for i in idx:
+            st = torch.from_numpy(fv_stats(P[i], w, mu_, var, pyr))[None]
+            out.setdefault(i, []).append(normalise_fv(st, o.get("power", 0.5), o.get("intra", True)).numpy()[0])
+    for gi, (grp, Kg) in enumerate(o.get("groups", [])):
+        Pg = {i: P[i][:, grp].reshape(P[i].shape[0], 1, -1) for i in P}
+        ptsg = np.concatenate([Pg[i] for i in fit_idx])
+        w, mu_, var = fit_gmm(ptsg, Kg, 0)
+        for i in idx:
+            st = torch.from_numpy(fv_stats(Pg[i], w, mu_, var, pyr))[None]
+            out[i].append(o.get("gw", 1.0) * normalise_fv(st, o.get("power", 0.5), o.get("intra", True)).numpy()[0])
+    return np.stack([np.concatenate(out[i]) / math.sqrt(len(out[i])) for i in idx])
+
+def ovr(Ktr, ytr, Kte, C):
+    cls = np.unique(ytr)
+    return cls, np.stack([SVC(kernel="precomputed", C=C).fit(Ktr, ytr == c).decision_function(Kte) for c in cls], 1)
+
+CS = (1.0, 10.0, 100.0)
+def run_fold(o, itr, ite):
+    """Accuracy per C; itr/ite index the originals."""
+    mir, tta = o.get("mirror", 0), o.get("tta", 0)
+    fit = np.concatenate([itr, itr + N]) if o.get("mirror_gmm", mir) else itr
+    trn = np.concatenate([itr, itr + N]) if mir else itr
+    if o.get("crops"):
+        trn = np.concatenate([trn] + [itr + (2 + k) * N for k in range(len(o["crops"]))])
+    tst = np.concatenate([ite, ite + N]) if tta else ite
+    allx = np.concatenate([trn, tst])
+    R = encode_all(o, fit, allx); a = np.arange(len(trn)); b = np.arange(len(trn), len(allx))
+    Kf = R @ R.T; out = {}
+    if o.get("ftp"):
+        F_ = np.stack([ftp(xi[i], o["ftp"]) for i in allx]); mu, sd = F_[a].mean(0), F_[a].std(0) + 1e-6
+        F_ = (F_ - mu) / sd; F_ /= np.linalg.norm(F_, axis=1, keepdims=True)
+        Kf = Kf + o["ftp"].get("w", 1.0) ** 2 * (F_ @ F_.T)
+    if o.get("rbf"):
+        d = np.diag(Kf); Kf = np.exp(-o["rbf"] * (d[:, None] + d[None] - 2 * Kf))
+    for C in CS:
+        if o.get("lsvc"):
+            from sklearn.svm import LinearSVC
+            if C != 10.0: out[C] = 0; continue
+            m = LinearSVC(C=C, max_iter=5000, random_state=0).fit(R[a], L[trn % N]); cls, sc = m.classes_, m.decision_function(R[b])
+        else:
+            cls, sc = ovr(Kf[np.ix_(a, a)], L[trn % N], Kf[np.ix_(b, a)], C)
+        if tta: sc = sc[:len(ite)] + sc[len(ite):]
+        out[C] = int((cls[sc.argmax(1)] == L[ite]).sum())
+    return out
+
+def loso(o, keep=False):
+    idx = np.flatnonzero(np.isin(S, M.TRAIN)); corr = {C: 0 for C in CS}
+    for s in M.TRAIN:
+        r = run_fold(o, idx[S[idx] != s], idx[S[idx] == s])
+        for C in CS: corr[C] += r[C]
+    return {C: corr[C] / len(idx) for C in CS}
+
+def test(o, C):
+    itr, ite = np.flatnonzero(np.isin(S, M.TRAIN)), np.flatnonzero(np.isin(S, M.TEST))
+    R = encode_all(o, itr, np.concatenate([itr, ite])); a = np.arange(len(itr)); b = np.arange(len(itr), len(R))
+    Kf = R @ R.T; cls, sc = ovr(Kf[np.ix_(a, a)], L[itr], Kf[np.ix_(b, a)], C)
+    return float(np.mean(cls[sc.argmax(1)] == L[ite]))
+
+def test_accuracy(o, C=10.0):
+    """Train on subjects 1,3,5,7,9, test on 2,4,6,8,10 (for the chosen row only)."""
+    itr, ite = np.flatnonzero(np.isin(S, M.TRAIN)), np.flatnonzero(np.isin(S, M.TEST))
+    return run_fold(o, itr, ite)[C] / len(ite)
+
+
+if __name__ == "__main__":
+    if sys.argv[1:2] == ["--test"]:
+        for arg in sys.argv[2:]:
+            print(arg, f"test {100 * test_accuracy(json.loads(arg)):.2f} %", flush=True)
+        sys.exit(0)
+    for arg in sys.argv[1:]:
+        o = json.loads(arg); t0 = time.time()
+        r = loso(o)
+        print(json.dumps(o), " ".join(f"C={C:g}:{100*v:.1f}" for C, v in r.items()), f"[{time.time()-t0:.0f}s]", flush=True)

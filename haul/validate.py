@@ -219,6 +219,8 @@ def _check_stages(cfg: DictConfig, task: str) -> None:
     w = OmegaConf.select(cfg, "aligner.window")
     _expect(w is None or (_is_int(w) and w >= 1), "aligner.window", f"got {w!r}; expected null or an integer >= 1")
     c = cfg.classifier
+    if c.get("name") == "linear_svm":
+        _expect(_is_num(c.C) and c.C > 0, "classifier.C", f"got {c.C!r}; expected a number > 0")
     if c.get("name") == "svm":
         _expect(_is_num(c.C) and c.C > 0, "classifier.C", f"got {c.C!r}; expected a number > 0")
         g = c.gamma

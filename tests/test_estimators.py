@@ -41,15 +41,22 @@ def _plain(node):
 
 
 def test_component_defaults_equal_the_app_config(app_cfg):
+    from omegaconf import OmegaConf
+
+    from haul.classifiers.linear import LinearSVMClassifier
     from haul.classifiers.svm import SVMClassifier
     from haul.encoders.gmm import GMMEncoder
+    from haul.estimators._config import option_defaults
 
-    for cls, node in ((GMMEncoder, app_cfg.encoder), (SVMClassifier, app_cfg.classifier)):
+    assert (app_cfg.encoder.name, app_cfg.classifier.name) == ("fisher", "linear_svm")
+    for cls, group, name in ((GMMEncoder, "encoder", "gmm"), (SVMClassifier, "classifier", "svm"),
+                             (LinearSVMClassifier, "classifier", "linear_svm")):
+        node = OmegaConf.create(option_defaults(group, name))
         d = _defaults(cls)
         for k, v in _plain(node).items():
-            if k != "name":
+            if k != "name" and k in d:
                 got = list(d[k]) if isinstance(d[k], tuple) else d[k]
-                assert got == v, f"{cls.__name__}({k}={d[k]!r}) but the app's {node.name}.{k} is {v!r}"
+                assert got == v, f"{cls.__name__}({k}={d[k]!r}) but the app's {name}.{k} is {v!r}"
 
 
 def test_estimator_defaults_equal_the_app_config(app_cfg):

@@ -28,10 +28,11 @@ def test_synthetic_default_accuracy_floor(default_run):
     assert set(m["per_class_accuracy"]) == set(m["class_names"])
     assert m["classify_ms_per_activity"] > 0
     assert {"load", "preprocess", "samples", "encode", "classify"} <= set(m["timings"])
-    # means (4), prior (1) and covariance terms (10) of K = 10 components per feature
-    assert m["representation"]["length"] == 10 * (4 + 1 + 10) * m["features"]["n_features"]
+    # the default encoder=fisher: 6 pyramid cells x K = 16 components x (means + variances) of
+    # D = 9 values (xi, velocity, acceleration) per feature
+    assert m["representation"]["length"] == 6 * 16 * 2 * 9 * m["features"]["n_features"]
     assert (run_dir / "confusion.png").stat().st_size > 1000
-    assert m["encoder_diagnostics"]["models"] > 0 and m["encoder_diagnostics"]["failed_models"] == 0
+    assert "encoder_diagnostics" in m  # null for encoder=fisher (its universal GMMs: fit_seconds in the log)
 
 
 def test_saved_model_classifies_new_recordings(default_run, tmp_path):

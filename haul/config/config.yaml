@@ -5,8 +5,8 @@ defaults:
   - skeleton: shared
   - features: combined
   - aligner: dtw
-  - encoder: gmm
-  - classifier: svm
+  - encoder: fisher
+  - classifier: linear_svm
   - robot: nao
   - playback: dart
   - mode: individual

@@ -10,8 +10,8 @@ from haul.schema import SCHEMAS
 
 #: The app's choice of option per config group (``haul/config/config.yaml``'s defaults list;
 #: tests/test_estimators.py checks the two agree).
-APP_GROUPS = {"skeleton": "shared", "features": "combined", "aligner": "dtw", "encoder": "gmm",
-              "classifier": "svm", "mode": "individual", "robot": "nao"}
+APP_GROUPS = {"skeleton": "shared", "features": "combined", "aligner": "dtw", "encoder": "fisher",
+              "classifier": "linear_svm", "mode": "individual", "robot": "nao"}
 
 
 def option_defaults(group: str, name: str) -> Dict[str, Any]:

@@ -8,7 +8,7 @@ from omegaconf import DictConfig, OmegaConf
 from sklearn.base import BaseEstimator, ClassifierMixin
 
 from haul.estimators._config import APP_GROUPS, as_records, group_config
-from haul.schema import EncoderBase, ModeConfig
+from haul.schema import ModeConfig
 
 GROUPS = ("skeleton", "features", "aligner", "encoder", "classifier")
 
@@ -26,8 +26,9 @@ class ActionRecognizer(ClassifierMixin, BaseEstimator):
         Registry names (``combined``/``limb_diff``; ``gmm`` or a plugin's; ``svm``).
     mode : {"individual", "batch"}
         ``batch`` groups the training instances of one subject (``groups``) and class.
-    K : int
-        Size of each per-feature model (GMM components).
+    K : int, optional
+        Size of each per-feature model (GMM components); ``None``: the encoder's default
+        (:mod:`haul.schema`, e.g. 16 for ``fisher``, 10 for ``gmm``).
     groups_per_subject : int
         Groups per (subject, class) cell in batch mode.
     skeleton : str
@@ -50,7 +51,7 @@ class ActionRecognizer(ClassifierMixin, BaseEstimator):
     """
 
     def __init__(self, *, features: str = APP_GROUPS["features"], encoder: str = APP_GROUPS["encoder"],
-                 classifier: str = APP_GROUPS["classifier"], mode: str = APP_GROUPS["mode"], K: int = EncoderBase.K,
+                 classifier: str = APP_GROUPS["classifier"], mode: str = APP_GROUPS["mode"], K: Optional[int] = None,
                  groups_per_subject: int = ModeConfig.groups_per_subject, skeleton: str = "kinect20",
                  options: Optional[Mapping[str, Mapping[str, Any]]] = None, random_state: int = 0,
                  dtype: str = "float32", device: str = "cpu") -> None:
@@ -89,7 +90,8 @@ class ActionRecognizer(ClassifierMixin, BaseEstimator):
         names = {"skeleton": APP_GROUPS["skeleton"], "features": self.features, "aligner": APP_GROUPS["aligner"],
                  "encoder": self.encoder, "classifier": self.classifier}
         cfg = {g: group_config(g, names[g], opts.get(g)) for g in GROUPS}
-        cfg["encoder"]["K"] = int(self.K)
+        if self.K is not None:
+            cfg["encoder"]["K"] = int(self.K)
         cfg["mode"] = {"name": self.mode, "groups_per_subject": int(self.groups_per_subject), **dict(opts.get("mode", {}))}
         cfg.update(seed=int(self.random_state), device=str(self.device))
         return OmegaConf.create(cfg)

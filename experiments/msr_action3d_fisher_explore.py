@@ -98,7 +98,7 @@ def smooth(x, sigma):
     if sigma <= 0: return x
     r = int(math.ceil(3 * sigma)); k = np.exp(-0.5 * (np.arange(-r, r + 1) / sigma) ** 2); k /= k.sum()
     T = x.shape[0]; idx = np.clip(np.arange(T)[:, None] + np.arange(-r, r + 1)[None], 0, T - 1)
-    return np.tensordot(k, x[idx], axes=([0], [1])) if False else np.einsum("k,tk...->t...", k, x[idx])
+    return np.einsum("k,tk...->t...", k, x[idx])
 
 def deriv(x):
     T = x.shape[0]

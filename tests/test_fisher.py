@@ -33,6 +33,12 @@ def _fitted(**kw):
     return enc, seqs, labels
 
 
+def _gmm_arrays(enc):
+    """The universal GMMs of ``enc`` as :func:`haul.fast.fisher_vector` takes them."""
+    return {"weights": enc.weights_.numpy(), "means": enc.means_.numpy(), "inv_sd": 1 / enc.variances_.sqrt().numpy(),
+            "log_norm": (enc.weights_.log() - 0.5 * enc.variances_.log().sum(-1)).numpy()}
+
+
 def test_shape_norm_and_padding_invariance():
     enc, seqs, _ = _fitted()
     X, lengths = pad_sequences(seqs)
@@ -46,8 +52,7 @@ def test_shape_norm_and_padding_invariance():
 
 def test_numpy_fast_path_matches_the_batched_encoder():
     enc, seqs, _ = _fitted(representation=["means", "variances", "priors"], time=True)
-    gmm = {"weights": enc.weights_.numpy(), "means": enc.means_.numpy(), "inv_sd": 1 / enc.variances_.sqrt().numpy(),
-           "log_norm": (enc.weights_.log() - 0.5 * enc.variances_.log().sum(-1)).numpy()}
+    gmm = _gmm_arrays(enc)
     x = seqs[3].numpy()
     v = fisher_vector(x, np.linspace(0, 1, len(x), dtype=np.float32), gmm, velocity=enc.velocity, use_time=True,
                       pyramid=enc.pyramid, parts=enc.default_parts, power=enc.power)
@@ -100,8 +105,7 @@ def test_intra_normalisation_blocks_and_fast_path():
     assert (blocks <= top + 1e-6).all()
     plain = FisherEncoder.from_state_dict(enc.state_dict(), intra=False)
     assert not torch.allclose(plain.transform(X, lengths), R, atol=1e-3)
-    gmm = {"weights": enc.weights_.numpy(), "means": enc.means_.numpy(), "inv_sd": 1 / enc.variances_.sqrt().numpy(),
-           "log_norm": (enc.weights_.log() - 0.5 * enc.variances_.log().sum(-1)).numpy()}
+    gmm = _gmm_arrays(enc)
     x = seqs[0].numpy()
     v = fisher_vector(x, np.linspace(0, 1, len(x), dtype=np.float32), gmm, velocity=enc.velocity, use_time=False,
                       pyramid=enc.pyramid, parts=enc.default_parts, power=enc.power, intra=True)
@@ -116,8 +120,7 @@ def test_acceleration_points_and_fast_path_agree():
     x = seqs[1].numpy().astype(np.float64)
     v = np.gradient(x, axis=0)  # central differences, one-sided at the ends: dx/dframe
     np.testing.assert_allclose(P[1, :len(x), :, 6:].numpy(), 10.0 * np.gradient(v, axis=0), atol=1e-4)
-    gmm = {"weights": enc.weights_.numpy(), "means": enc.means_.numpy(), "inv_sd": 1 / enc.variances_.sqrt().numpy(),
-           "log_norm": (enc.weights_.log() - 0.5 * enc.variances_.log().sum(-1)).numpy()}
+    gmm = _gmm_arrays(enc)
     R = enc.transform(X, lengths).numpy()
     for i in range(3):
         x = seqs[i].numpy()
@@ -136,8 +139,7 @@ def test_fast_path_cells_follow_uneven_times():
     x = seqs[0].numpy()
     t = np.sort(np.random.default_rng(3).random(len(x))).astype(np.float32)
     t[0], t[-1] = 0.0, 1.0
-    gmm = {"weights": enc.weights_.numpy(), "means": enc.means_.numpy(), "inv_sd": 1 / enc.variances_.sqrt().numpy(),
-           "log_norm": (enc.weights_.log() - 0.5 * enc.variances_.log().sum(-1)).numpy()}
+    gmm = _gmm_arrays(enc)
     fv = fisher_vector(x, t, gmm, velocity=enc.velocity, use_time=False, pyramid=enc.pyramid,
                        parts=enc.default_parts, power=enc.power, intra=enc.intra)
     ref = enc.transform(torch.from_numpy(x)[None], torch.tensor([len(x)]), torch.from_numpy(t)[None])[0].numpy()

@@ -69,21 +69,33 @@ def train(cfg: Dict, reg, records) -> Recognizer:
     return rec.fit(reps, [s.label for s in samples], [s.subject for s in samples])
 
 
-def timed(fn: Callable, records, repeat: int) -> Dict:
-    """Median wall / thread-CPU ms per record (each record ``repeat`` times) and the labels."""
-    wall, cpu, labels = [], [], []
+def timed(fns: Dict[str, Callable], records, repeat: int) -> Dict[str, Dict]:
+    """Median wall / thread-CPU ms per record and accuracy of every path, interleaved: each
+    record runs through every path in turn, ``repeat`` rounds, so that all paths see the same
+    machine load (this machine is shared and noisy)."""
+    wall = {k: [] for k in fns}
+    cpu = {k: [] for k in fns}
+    labels = {k: [] for k in fns}
     for r in records:
-        w, c = [], []
+        w = {k: [] for k in fns}
+        c = {k: [] for k in fns}
+        lab = {}
         for _ in range(repeat):
-            t0, c0 = time.perf_counter(), time.thread_time()
-            lab = fn(r)
-            w.append(1000 * (time.perf_counter() - t0))
-            c.append(1000 * (time.thread_time() - c0))
-        wall.append(np.median(w))
-        cpu.append(np.median(c))
-        labels.append(lab)
-    acc = float(np.mean([a == r.label for a, r in zip(labels, records)]))
-    return {"wall_ms": float(np.median(wall)), "cpu_ms": float(np.median(cpu)), "accuracy": acc, "n": len(records)}
+            for k, fn in fns.items():
+                t0, c0 = time.perf_counter(), time.thread_time()
+                lab[k] = fn(r)
+                w[k].append(1000 * (time.perf_counter() - t0))
+                c[k].append(1000 * (time.thread_time() - c0))
+        for k in fns:
+            wall[k].append(np.median(w[k]))
+            cpu[k].append(np.median(c[k]))
+            labels[k].append(lab[k])
+    out = {}
+    for k in fns:
+        acc = float(np.mean([a == r.label for a, r in zip(labels[k], records)]))
+        out[k] = {"wall_ms": float(np.median(wall[k])), "cpu_ms": float(np.median(cpu[k])), "accuracy": acc,
+                  "n": len(records)}
+    return out
 
 
 def minirocket_path(reg, train_recs, length: int):
@@ -127,21 +139,21 @@ def main(argv=None) -> int:
     print(f"trained fisher in {time.perf_counter() - t0:.1f} s (universal GMM fit {fisher.encoder_.fit_seconds_:.2f} s wall, "
           f"{fisher.encoder_.fit_cpu_seconds_:.2f} s CPU)")
     spread = lambda n: te[::max(1, len(te) // n)][:n]  # noqa: E731  (every class, not the first few)
-    res = {"fast": timed(lambda r: fast.predict(r.positions, r.skeleton), spread(args.limit), args.repeat)}
+    paths = {"fast": lambda r: fast.predict(r.positions, r.skeleton)}
     try:
-        mr = minirocket_path(reg, tr, args.length)
-        res["minirocket"] = timed(mr, spread(args.limit), args.repeat)
+        paths["minirocket"] = minirocket_path(reg, tr, args.length)
     except ImportError:
         print("minirocket: aeon is not installed (pip install 'haul[bench]'); skipped")
+    res = timed(paths, spread(args.limit), args.repeat)  # fast and MiniRocket interleaved, record by record
     t0 = time.perf_counter()
     gmm = train({**BASE, "encoder": group_config("encoder", "gmm"), "classifier": group_config("classifier", "svm")},
                 reg, tr)
     print(f"trained the per-sample GMM path in {time.perf_counter() - t0:.1f} s")
-    res["gmm"] = timed(lambda r: gmm.predict_records([r])[0], spread(args.gmm_limit), 1)
+    res.update(timed({"gmm": lambda r: gmm.predict_records([r])[0]}, spread(args.gmm_limit), 1))
     print(f"\n{'path':12s} {'wall ms':>9s} {'cpu ms':>8s} {'accuracy':>9s} {'n':>4s}  ratio to fast (wall, cpu)")
     for k, v in res.items():
         print(f"{k:12s} {v['wall_ms']:9.2f} {v['cpu_ms']:8.2f} {100 * v['accuracy']:8.1f}% {v['n']:4d}  "
-              f"{v['wall_ms'] / res['fast']['wall_ms']:.1f}x, {v['cpu_ms'] / res['fast']['cpu_ms']:.1f}x")
+              f"{v['wall_ms'] / res['fast']['wall_ms']:.2f}x, {v['cpu_ms'] / res['fast']['cpu_ms']:.2f}x")
     if args.json:
         Path(args.json).write_text(json.dumps({"dataset": name, "results": res}, indent=1))
     return 0

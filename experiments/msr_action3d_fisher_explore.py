@@ -14,6 +14,7 @@ acceleration: K=16, velocity 10, pyramid 1/2/3, means + variances, power 0.5, in
 * ``mirror`` / ``tta``: left-right mirrored training copies / test-time averaging;
 * ``crops``: temporally cropped training copies ``[start, end]`` (fractions) for the SVM;
 * ``ftp``: a temporal-pyramid DCT descriptor added to the kernel; ``rbf``: RBF on the FV kernel;
+* ``max_frames``: the universal GMMs fitted on that many evenly spaced training frames;
 * ``lsvc``: sklearn LinearSVC (the app's ``classifier=linear_svm``, C=10) instead of one-vs-rest
   hinge SVMs on the precomputed linear kernel (the fast stand-in used for every other row).
 
@@ -186,6 +187,8 @@ def encode_all(o, fit_idx, idx):
         nd = o.get("pca_dims")
         tr = lambda p: np.einsum("tfd,fde->tfe", p - mu, R[:, :, ::-1][:, :, :nd] if nd else R)
         P = {i: tr(p) for i, p in P.items()}; pts = tr(pts)
+    if o.get("max_frames") and len(pts) > o["max_frames"]:  # as FisherEncoder(max_frames=...)
+        pts = pts[np.linspace(0, len(pts) - 1, o["max_frames"]).astype(np.int64)]
     out = {}
     for seed, K in zip(o.get("seeds", [0] * len(o.get("Ks", [K]))), o.get("Ks", [K] * len(o.get("seeds", [0])))):
         w, mu_, var = fit_gmm(pts, K, seed)

@@ -1,7 +1,8 @@
 """Online recognition (``task=stream``) on long recordings built from held-out test subjects.
 
 For MSR Action3D (train 1,3,5,7,9; test 2,4,6,8,10) and the synthetic dataset (train 1-4;
-test 5, 6): train ``encoder=fisher classifier=linear_svm`` on the training subjects, then
+test 5, 6): train ``encoder=fisher features=combined_arms classifier=linear_svm`` (the
+packaged options) on the training subjects, then
 concatenate every recording of each test subject, in a seeded random order, into one long
 unsegmented sequence, label it window by window (:func:`haul.stream.label_stream`) and score the
 per-frame labels against the true label of each frame.  Window and hop are the app's defaults
@@ -26,16 +27,18 @@ from omegaconf import OmegaConf
 
 sys.path.insert(0, os.path.join(os.path.dirname(os.path.abspath(__file__)), ".."))
 
+from haul.estimators._config import group_config  # noqa: E402
 from haul.fast import FastRecognizer  # noqa: E402
 from haul.recognition import Recognizer  # noqa: E402
 from haul.registry import build_registries  # noqa: E402
 from haul.schema import StreamConfig  # noqa: E402
 from haul.stream import frame_accuracy, label_stream, timeline_png  # noqa: E402
 
+# the packaged options (haul.schema defaults), features=combined_arms as for Kinect recognition
 CFG = {"skeleton": {"name": "shared", "center": "frame", "scale": "height", "body_frame": "heading", "reference_frames": 10},
-       "features": {"name": "combined"}, "aligner": {"name": "dtw", "length": 200},
-       "encoder": {"name": "fisher"}, "classifier": {"name": "linear_svm"}, "mode": {"name": "individual"},
-       "seed": 0, "device": "cpu"}
+       "features": group_config("features", "combined_arms"), "aligner": {"name": "dtw", "length": 200},
+       "encoder": group_config("encoder", "fisher"), "classifier": group_config("classifier", "linear_svm"),
+       "mode": {"name": "individual"}, "seed": 0, "device": "cpu"}
 
 
 def datasets(shared: Path):

@@ -1,78 +1,260 @@
-"""One raw sequence to a label in about a millisecond: the fast path of ``encoder=fisher``.
+"""One raw sequence to a label in a few milliseconds: the fast path of ``encoder=fisher``.
 
 :class:`FastRecognizer` holds, as plain NumPy arrays, everything a fitted
 :class:`haul.recognition.Recognizer` with a universal encoder (``encoder=fisher``) and a linear
-classifier (``classifier=linear_svm``) needs to label one sequence: the shared-skeleton
-mapping and normalisation (the app's own functions), the feature extractor (the app's, on one
-small tensor), the universal GMMs and the classifier's weights.  The encoding is the same
-Fisher vector as :meth:`haul.encoders.fisher.FisherEncoder.transform`, written for one
-sequence in NumPy (no batching, no padding), and the classifier is one matrix-vector product.
+classifier (``classifier=linear_svm``) needs to label one sequence:
+
+* features: when the feature set is linear in the joints (:mod:`haul.features.linear_map`, e.g.
+  ``features=combined_arms``), the skeleton mapping, the normalisation (one rotation and one
+  scale per sequence, :func:`haul.skeleton.shared.normalise`) and the extractor are folded
+  into two matrix products of the raw positions; otherwise the app's own functions run;
+* the Fisher vector of :meth:`haul.encoders.fisher.FisherEncoder.transform`, for one sequence
+  in NumPy, from the moments of the posteriors (no batching, no padding), laid out
+  feature-major so that every element-wise step runs over long contiguous rows;
+* the classifier: one matrix-vector product with the weights permuted once to that layout.
 """
 from __future__ import annotations
 
+from functools import lru_cache
 from typing import Dict, List, Optional, Sequence, Tuple
 
 import numpy as np
 import torch
 
 from haul.errors import ConfigError
-from haul.skeleton.shared import normalise, to_shared
+from haul.features.linear_map import linear_map_of, pair_rows
+from haul.skeleton.models import SHARED
+from haul.skeleton.shared import _gather_matrix, nearest_rotation, normalise, to_shared
 
 __all__ = ["FastRecognizer", "fisher_vector", "record_predictor"]
 
 
-def _velocity(x: np.ndarray) -> np.ndarray:
-    """``dx/dframe`` as :func:`haul.encoders.fisher.frame_points`: central differences, one-sided at the ends."""
-    T = x.shape[0]
+def _time_diff(x: np.ndarray, out: np.ndarray) -> np.ndarray:
+    """``dx/dframe`` along the last axis as :func:`haul.encoders.fisher.frame_points`: central
+    differences, one-sided at the ends, 0 for one frame."""
+    T = x.shape[-1]
     if T < 2:
-        return np.zeros_like(x)
-    v = np.empty_like(x)
-    v[1:-1] = (x[2:] - x[:-2]) * 0.5
-    v[0] = x[1] - x[0]
-    v[-1] = x[-1] - x[-2]
-    return v
+        out[...] = 0.0
+        return out
+    np.subtract(x[..., 2:], x[..., :-2], out=out[..., 1:-1])
+    out[..., 1:-1] *= 0.5
+    np.subtract(x[..., 1], x[..., 0], out=out[..., 0])
+    np.subtract(x[..., -1], x[..., -2], out=out[..., -1])
+    return out
 
 
-def _prepare(gmm: Dict[str, np.ndarray]) -> Dict[str, np.ndarray]:
-    """Per-model constants of :func:`fisher_vector`, computed once per GMM set.
+def _central_diff(x: np.ndarray) -> np.ndarray:
+    """:func:`haul.features.joints.central_difference` in NumPy along axis 0: ``(x_{t+1} -
+    x_{t-1}) / 2``, the end frames replicated (zeros for one frame)."""
+    T = x.shape[0]
+    out = np.zeros_like(x)
+    if T < 2:
+        return out
+    np.subtract(x[2:], x[:-2], out=out[1:-1])
+    np.subtract(x[1], x[0], out=out[0])
+    np.subtract(x[-1], x[-2], out=out[-1])
+    out *= 0.5
+    return out
+
+
+def _rotation(left_up: List, body_frame: str) -> np.ndarray:
+    """:func:`haul.skeleton.shared.rotation_from` for a few reference frames given as nested
+    lists ``[[left, up], ...]`` (plain floats: a handful of 3-vectors is cheaper in Python than
+    in NumPy calls).  The mean body frame is the same to rounding; the rest is shared."""
+    from math import sqrt
+
+    n = len(left_up)
+    m = [0.0] * 9  # mean of the per-frame [fwd, left, up] columns, row-major
+    for (lx, ly, lz), (ux, uy, uz) in left_up:
+        nu = max(sqrt(ux * ux + uy * uy + uz * uz), 1e-9)
+        ux, uy, uz = ux / nu, uy / nu, uz / nu
+        d = lx * ux + ly * uy + lz * uz
+        lx, ly, lz = lx - d * ux, ly - d * uy, lz - d * uz
+        nl = max(sqrt(lx * lx + ly * ly + lz * lz), 1e-9)
+        lx, ly, lz = lx / nl, ly / nl, lz / nl
+        fx, fy, fz = ly * uz - lz * uy, lz * ux - lx * uz, lx * uy - ly * ux
+        for i, v in enumerate((fx, lx, ux, fy, ly, uy, fz, lz, uz)):
+            m[i] += v
+    return nearest_rotation(np.array(m).reshape(3, 3) / n, body_frame)
+
+
+def _prepare(gmm: Dict[str, np.ndarray], parts: Sequence[str], C: int) -> Dict:
+    """Per-model constants of the Fisher vector, computed once per GMM set, parts and cell count.
 
     With ``ι = 1/σ²`` the log-density of component ``k`` is ``c_k + Σ_d (-ι/2) x_d² + (μ ι) x_d``,
-    one matrix product over ``[x², x]``; the Fisher-vector parts are linear in the zeroth,
-    first and second moments ``S0 = Σ γ``, ``S1 = Σ γ x``, ``S2 = Σ γ x²`` of every cell.
+    one matrix product ``Wt @ [1, x², x]``; ``c`` is shifted per feature so that no log-density
+    exceeds 0 (``exp`` cannot overflow; the posteriors do not change).  The Fisher-vector parts
+    are linear in the zeroth, first and second moments ``S0 = Σ γ``, ``S1 = Σ γ x``,
+    ``S2 = Σ γ x²`` of every cell; their coefficients are stored as ``(F, D, K, C)`` arrays,
+    the layout of the moments.
     """
     w, mu, isd = (np.asarray(gmm[k], np.float64) for k in ("weights", "means", "inv_sd"))
+    F, K, D = mu.shape
     iv = isd ** 2
+    c = np.asarray(gmm["log_norm"], np.float64) - 0.5 * (mu * mu * iv).sum(-1)  # (F, K)
+    c -= c.max(1, keepdims=True)
     sm, sv = (1.0 / np.sqrt(w))[..., None], (1.0 / np.sqrt(2.0 * w))[..., None]
     f = lambda a: np.ascontiguousarray(a, np.float32)  # noqa: E731
-    return {"Wt": f(np.concatenate([-0.5 * iv, mu * iv], -1)),  # (F, K, 2D)
-            "c": f((np.asarray(gmm["log_norm"], np.float64) - 0.5 * (mu * mu * iv).sum(-1))[..., None]),  # (F, K, 1)
-            "A1": f(isd * sm), "B1": f(mu * isd * sm),  # means: S1 A1 - S0 B1
-            "A2": f(iv * sv), "B2": f(2.0 * mu * iv * sv), "C2": f((mu * mu * iv - 1.0) * sv),  # variances
-            "pw": f(w[..., None]), "ps": f(1.0 / np.sqrt(w)[..., None])}  # priors: (S0 - w) / sqrt(w)
+    e = lambda a: f(np.broadcast_to(a.transpose(0, 2, 1)[..., None], (F, a.shape[2], K, C)))  # noqa: E731
+    return {"Wt": f(np.concatenate([c[..., None], -0.5 * iv, mu * iv], -1)),  # (F, K, 1 + 2D)
+            "A1": e(isd * sm), "B1": e(mu * isd * sm),  # means: S1 A1 - S0 B1
+            "A2": e(iv * sv), "B2": e(2.0 * mu * iv * sv), "C2": e((mu * mu * iv - 1.0) * sv),  # variances
+            "pw": e(w[..., None]), "ps": e(1.0 / np.sqrt(w)[..., None]),  # priors: (S0 - w) / sqrt(w)
+            "widths": [D if p in ("means", "variances") else 1 for p in parts]}
 
 
-_CELLS: Dict[Tuple, Tuple] = {}
+def _body_rows() -> Tuple[np.ndarray, np.ndarray]:
+    """Rows on the shared joints: the nine segments of :func:`haul.skeleton.shared.body_height`
+    (six leg segments, weight 1/2 as both legs are averaged, then three trunk segments), and
+    the left and up vectors of :func:`haul.skeleton.shared.left_up`."""
+    j = SHARED.index
+    height = (("ankle_l", "knee_l"), ("knee_l", "hip_l"), ("hip_l", "root"), ("ankle_r", "knee_r"),
+              ("knee_r", "hip_r"), ("hip_r", "root"), ("root", "spine"), ("spine", "neck"), ("neck", "head"))
+    segments = pair_rows([[j(a), j(b)] for a, b in height], (1.0, -1.0), SHARED.n_joints)
+    left = pair_rows([[j("hip_l"), j("hip_r"), j("shoulder_l"), j("shoulder_r")]], (1.0, -1.0, 1.0, -1.0),
+                     SHARED.n_joints)
+    up = pair_rows([[j("neck"), j("root")]], (1.0, -1.0), SHARED.n_joints)
+    return segments, np.concatenate([left, up])
 
 
-def _cells(times: np.ndarray, pyramid: Sequence[int]) -> Tuple[List[Tuple[int, int]], np.ndarray]:
+_HEIGHT_SEGMENTS, _LEFT_UP = _body_rows()
+_HEIGHT_WEIGHTS = np.array([0.5] * 6 + [1.0] * 3)
+
+
+_RUNS: Dict[Tuple, Tuple] = {}
+
+
+def _runs(times: np.ndarray, pyramid: Sequence[int]) -> Tuple[List[Tuple[int, int]], np.ndarray]:
     """Runs of consecutive frames that share their cell at every pyramid level, and the
-    (C, n_runs) matrix that turns run sums into cell means (cells in pyramid order)."""
+    ``(n_runs, C)`` matrix that turns run sums into cell means (cells in pyramid order)."""
     key = (tuple(pyramid), times.tobytes())
-    hit = _CELLS.get(key)
+    hit = _RUNS.get(key)
     if hit is not None:
         return hit
     cells = np.stack([np.minimum((times * lv).astype(np.int64), lv - 1) for lv in pyramid], 1)  # (T, levels)
     change = (np.flatnonzero((np.diff(cells, axis=0) != 0).any(1)) + 1).tolist()
     runs = list(zip([0] + change, change + [len(times)]))
     offsets = np.cumsum([0] + list(pyramid[:-1]))
-    M = np.zeros((sum(pyramid), len(runs)), np.float32)
+    mix = np.zeros((len(runs), sum(pyramid)), np.float32)
     for r, (a, _) in enumerate(runs):
-        M[cells[a] + offsets, r] = 1.0
-    M /= np.maximum(M @ np.array([b - a for a, b in runs], np.float32), 1.0)[:, None]
-    if len(_CELLS) > 4096:
-        _CELLS.clear()
-    _CELLS[key] = out = (runs, M)
+        mix[r, cells[a] + offsets] = 1.0
+    mix /= np.maximum(np.array([b - a for a, b in runs], np.float32) @ mix, 1.0)[None]
+    if len(_RUNS) > 4096:
+        _RUNS.clear()
+    _RUNS[key] = out = (runs, mix)
     return out
+
+
+def _points(P: np.ndarray, times: np.ndarray, velocity: float, acceleration: float, use_time: bool) -> np.ndarray:
+    """The per-frame points ``[t], ξ, [velocity], [acceleration]`` of every feature.
+
+    P : ndarray, shape (F, 3, T); returns ndarray, shape (F, D, T), float32
+    """
+    F, E, T = P.shape
+    D = E * (1 + (velocity > 0) + (acceleration > 0)) + int(use_time)
+    out = np.empty((F, D, T), np.float32)
+    o = 0
+    if use_time:
+        out[:, 0] = times
+        o = 1
+    out[:, o:o + E] = P
+    x, o = out[:, o:o + E], o + E
+    if velocity > 0 or acceleration > 0:
+        v = _time_diff(x, np.empty((F, E, T), np.float32))
+        if velocity > 0:
+            np.multiply(v, np.float32(velocity), out=out[:, o:o + E])
+            o += E
+        if acceleration > 0:
+            _time_diff(v, out[:, o:o + E])
+            out[:, o:o + E] *= np.float32(acceleration)
+    return out
+
+
+def _blocks(P: np.ndarray, times: np.ndarray, g: Dict, pyramid: Sequence[int], parts: Sequence[str]) -> np.ndarray:
+    """Unnormalised Fisher-vector blocks from moments.
+
+    P : ndarray, shape (F, D, T) (:func:`_points`); returns ndarray, shape (F, P, K, C): the
+    parts' values per feature, value, component and cell.
+    """
+    F, D, T = P.shape
+    Z = np.empty((F, 1 + 2 * D, T), np.float32)  # rows 1, x², x
+    Z[:, 0] = 1.0
+    np.multiply(P, P, out=Z[:, 1:1 + D])
+    Z[:, 1 + D:] = P
+    L = g["Wt"] @ Z  # (F, K, T) log-densities, at most about 0
+    K = L.shape[1]
+    with np.errstate(over="ignore", under="ignore"):  # checked just below
+        gam = np.exp(L)
+    s = np.add.reduce(gam, 1)  # (F, T)
+    if not (s.min() > 1e-30 and s.max() < 1e30):  # underflow far from every component, or rounding:
+        L -= L.max(1, keepdims=True)  # shift every frame by its own maximum
+        np.exp(L, out=gam)
+        s = np.add.reduce(gam, 1)
+    gam *= (1.0 / s)[:, None, :]  # posteriors γ
+    runs, mix = _runs(times, pyramid)
+    R, C = mix.shape
+    Sr = np.empty((F, 1 + 2 * D, K, R), np.float32)  # moments of every run of frames
+    for r, (a, b) in enumerate(runs):
+        Sr[..., r] = Z[:, :, a:b] @ gam[:, :, a:b].transpose(0, 2, 1)
+    S = (Sr.reshape(-1, R) @ mix).reshape(F, 1 + 2 * D, K, C)  # cell means of the moments
+    S0, S2, S1 = S[:, :1], S[:, 1:1 + D], S[:, 1 + D:]
+    V = np.empty((F, sum(g["widths"]), K, C), np.float32)
+    o = 0
+    for p, width in zip(parts, g["widths"]):
+        b = V[:, o:o + width]
+        if p == "means":
+            np.multiply(S1, g["A1"], out=b)
+            b -= S0 * g["B1"]
+        elif p == "variances":
+            np.multiply(S2, g["A2"], out=b)
+            b -= S1 * g["B2"]
+            b += S0 * g["C2"]
+        else:  # priors
+            np.subtract(S0, g["pw"], out=b)
+            b *= g["ps"]
+        o += width
+    return V
+
+
+def _normalised(V: np.ndarray, power: float, intra: bool) -> np.ndarray:
+    """:func:`haul.encoders.fisher.normalise_fv` of :func:`_blocks`' ``(F, P, K, C)`` blocks, in that layout.
+
+    The block, cell and global norms are computed from the block sums of squares (for
+    ``power = 0.5`` the square of ``sign(v)|v|^0.5`` is ``|v|``), and applied as one scale.
+    """
+    if power == 0.5:
+        A = np.abs(V)
+        bn = np.add.reduce(A, 1)  # (F, K, C) squared norms of the power-normalised blocks
+        np.sqrt(A, out=A)
+        U = np.copysign(A, V, out=A)
+    else:
+        U = V.copy() if power == 1.0 else np.copysign(np.abs(V) ** power, V)
+        bn = np.add.reduce(U * U, 1)
+    bn = bn.astype(np.float64)
+    beta = 1.0 / np.maximum(np.sqrt(bn), 1e-12) if intra else np.ones_like(bn)
+    cell = (bn * beta * beta).sum((0, 1))  # (C,) squared cell norms
+    alpha = 1.0 / np.maximum(np.sqrt(cell), 1e-12)
+    total = float((cell * alpha * alpha).sum())
+    U *= (beta * (alpha / max(np.sqrt(total), 1e-12))).astype(np.float32)[:, None]
+    return U
+
+
+def _constants(gmm: Dict[str, np.ndarray], parts: Sequence[str], pyramid: Sequence[int]) -> Dict:
+    """:func:`_prepare` of ``gmm``, cached in it under ``"_prep"``."""
+    key = (tuple(parts), sum(pyramid))
+    cache = gmm.setdefault("_prep", {})
+    g = cache.get(key)
+    if g is None:
+        g = cache[key] = _prepare(gmm, parts, sum(pyramid))
+    return g
+
+
+def _encode(P: np.ndarray, times: np.ndarray, gmm: Dict[str, np.ndarray], *, velocity: float, use_time: bool,
+            pyramid: Sequence[int], parts: Sequence[str], power: float, intra: bool, acceleration: float) -> np.ndarray:
+    """The normalised Fisher vector of feature values ``P`` (F, 3, T), shape (F, P, K, C)."""
+    g = _constants(gmm, parts, pyramid)
+    return _normalised(_blocks(_points(P, times, velocity, acceleration, use_time), times, g, pyramid, parts),
+                       power, intra)
 
 
 def fisher_vector(xi: np.ndarray, times: np.ndarray, gmm: Dict[str, np.ndarray], *, velocity: float, use_time: bool,
@@ -98,58 +280,12 @@ def fisher_vector(xi: np.ndarray, times: np.ndarray, gmm: Dict[str, np.ndarray],
     Returns
     -------
     ndarray, shape (R,), float32
+        Cells, then features, components and the parts' values.
     """
-    g = gmm.get("_prep")
-    if g is None:
-        g = gmm["_prep"] = _prepare(gmm)
-    T, F, _ = xi.shape
-    xi = np.asarray(xi, np.float32)
-    pts = [xi]
-    if velocity > 0 or acceleration > 0:
-        v = _velocity(xi)
-        if velocity > 0:
-            pts.append(v * np.float32(velocity))
-        if acceleration > 0:
-            pts.append(_velocity(v) * np.float32(acceleration))
-    if use_time:
-        pts.insert(0, np.broadcast_to(np.asarray(times, np.float32)[:, None, None], (T, F, 1)))
-    D = g["A1"].shape[-1]
-    Pt = np.concatenate(pts, -1).transpose(1, 2, 0)  # (F, D, T)
-    Y = np.concatenate([Pt * Pt, Pt], 1)  # (F, 2D, T): x², x
-    gam = g["Wt"] @ Y  # (F, K, T) log-densities up to a constant
-    gam += g["c"]
-    gam -= gam.max(1, keepdims=True)
-    np.exp(gam, out=gam)
-    gam /= gam.sum(1, keepdims=True)
-    Z = np.concatenate([np.ones((F, 1, T), np.float32), Y], 1).transpose(0, 2, 1)  # (F, T, 1 + 2D): 1, x², x
-    runs, M = _cells(np.asarray(times, np.float32), pyramid)
-    R = np.stack([gam[:, :, a:b] @ Z[:, a:b] for a, b in runs])  # (runs, F, K, 1 + 2D)
-    S = (M @ R.reshape(len(runs), -1)).reshape(M.shape[0], F, -1, 1 + 2 * D)  # cell means of the moments
-    S0, S2, S1 = (np.ascontiguousarray(S[..., i]) for i in (slice(0, 1), slice(1, 1 + D), slice(1 + D, None)))
-    blocks = []
-    for p in parts:
-        if p == "means":
-            b = S1 * g["A1"]
-            b -= S0 * g["B1"]
-        elif p == "variances":
-            b = S2 * g["A2"]
-            b -= S1 * g["B2"]
-            b += S0 * g["C2"]
-        else:  # priors
-            b = (S0 - g["pw"]) * g["ps"]
-        blocks.append(b)
-    V = np.concatenate(blocks, -1) if len(blocks) > 1 else blocks[0]  # (C, F, K, P)
-    if power == 0.5:
-        V = np.copysign(np.sqrt(np.abs(V)), V)
-    elif power != 1.0:
-        V = np.copysign(np.abs(V) ** power, V)
-    if intra:
-        V /= np.maximum(np.sqrt((V * V) @ np.ones(V.shape[-1], np.float32)), 1e-12)[..., None]
-    C = V.shape[0]
-    V = V.reshape(C, -1)
-    V /= np.maximum(np.sqrt((V * V).sum(1, keepdims=True)), 1e-12)
-    V = V.reshape(-1)
-    return V / max(float(np.sqrt(V @ V)), 1e-12)
+    P = np.ascontiguousarray(np.asarray(xi, np.float32).transpose(1, 2, 0))
+    U = _encode(P, np.asarray(times, np.float32), gmm, velocity=velocity, use_time=use_time, pyramid=pyramid,
+                parts=parts, power=power, intra=intra, acceleration=acceleration)
+    return U.transpose(3, 0, 2, 1).reshape(-1)
 
 
 class FastRecognizer:
@@ -178,7 +314,15 @@ class FastRecognizer:
         self.classes = [str(c) for c in classes]
         self.registries = registries
         self.extractor = registries.features.create(cfg["features"], "features", device="cpu")
+        self.linear = linear_map_of(self.extractor)
+        if self.linear is not None:
+            self._diff_rows, self._fix_rows = _slices(self.linear.diff), _slices(self.linear.fix)
         self._models: Dict[str, object] = {}
+        self._folds: Dict[str, Optional[Tuple[np.ndarray, np.ndarray]]] = {}
+        F, K = w.shape
+        C, n = sum(self.pyramid), self.coef.shape[0]
+        # the classifier's weights in the fast path's (F, P, K, C) block layout (cell-major in the model)
+        self._coef = np.ascontiguousarray(self.coef.reshape(n, C, F, K, -1).transpose(0, 2, 4, 3, 1).reshape(n, -1))
 
     @classmethod
     def from_recognizer(cls, rec) -> "FastRecognizer":
@@ -217,37 +361,56 @@ class FastRecognizer:
     # ------------------------------------------------------------------ the path
     def positions(self, positions: np.ndarray, skeleton: str) -> np.ndarray:
         """Shared-skeleton, normalised positions of one raw sequence, shape (T, 16, 3)."""
-        model = self._models.get(skeleton)
-        if model is None:
-            model = self._models[skeleton] = self.registries.skeletons.get(skeleton)
         s = self.cfg["skeleton"]
-        return normalise(to_shared(positions, model), center=s["center"], scale=s["scale"], body_frame=s["body_frame"],
-                         reference_frames=s["reference_frames"])
+        return normalise(to_shared(positions, self._model(skeleton)), center=s["center"], scale=s["scale"],
+                         body_frame=s["body_frame"], reference_frames=s["reference_frames"])
 
     def features(self, shared: np.ndarray) -> np.ndarray:
-        """Features of one normalised sequence, shape (T, F, 3)."""
+        """Features of one normalised sequence (the app's extractor), shape (T, F, 3)."""
         with torch.inference_mode():
             return self.extractor(torch.from_numpy(np.ascontiguousarray(shared, np.float32))).numpy()
 
+    def feature_values(self, positions: np.ndarray, skeleton: str) -> np.ndarray:
+        """``features(positions(...))`` of one raw sequence in the encoder's layout, shape (F, 3, T).
+
+        When the feature set is linear in the joints (:mod:`haul.features.linear_map`: limb
+        differences, relative positions and their velocities) and the body frame is one
+        rotation per sequence, it is one product of the raw positions with the skeleton
+        mapping and the feature matrix, rotated and scaled as :func:`normalise` would (the
+        same values to float32 rounding).  Otherwise, or when a limb difference is near its
+        singularity, it is the app's own normalisation and extractor.
+        """
+        fold = self._fold(skeleton)
+        if fold is not None:
+            P = self._linear_values(np.asarray(positions), skeleton, *fold)
+            if P is not None:
+                return P
+        return np.ascontiguousarray(self.features(self.positions(positions, skeleton)).transpose(1, 2, 0))
+
     def encode(self, xi: np.ndarray, times: Optional[np.ndarray] = None) -> np.ndarray:
-        """Fisher vector of one feature sequence (T, F, 3), shape (R,)."""
-        T = xi.shape[0]
-        if times is None:
-            times = np.linspace(0.0, 1.0, T, dtype=np.float32) if T > 1 else np.zeros(1, np.float32)
-        return fisher_vector(xi, times, self.gmm, velocity=self.velocity, use_time=self.use_time,
-                             pyramid=self.pyramid, parts=self.parts, power=self.power, intra=self.intra,
-                             acceleration=self.acceleration)
+        """Fisher vector of one feature sequence (T, F, 3), shape (R,) (the model's layout)."""
+        P = np.ascontiguousarray(np.asarray(xi, np.float32).transpose(1, 2, 0))
+        return self._blocks_of(P, times).transpose(3, 0, 2, 1).reshape(-1)
 
     def scores(self, xi: np.ndarray) -> np.ndarray:
-        """Classifier scores of one feature sequence, shape (n_classes,)."""
-        return self.coef @ self.encode(xi) + self.intercept
+        """Classifier scores of one feature sequence (T, F, 3), shape (n_classes,)."""
+        return self._scores(np.ascontiguousarray(np.asarray(xi, np.float32).transpose(1, 2, 0)))
+
+    def score_positions(self, positions: np.ndarray, skeleton: str) -> np.ndarray:
+        """Classifier scores of one raw sequence ``positions`` (T, J, 3), shape (n_classes,)."""
+        fold = self._fold(skeleton)
+        if fold is not None and not self.use_time:  # folded features with their frame differences
+            pts = self._linear_values(np.asarray(positions), skeleton, *fold, points=True)
+            if pts is not None:
+                return self._coef @ self._encode_points(pts).reshape(-1) + self.intercept
+        return self._scores(self.feature_values(positions, skeleton))
 
     def predict_features(self, xi: np.ndarray) -> str:
         return self.classes[int(np.argmax(self.scores(xi)))]
 
     def predict(self, positions: np.ndarray, skeleton: str) -> str:
         """Label of one raw sequence ``positions`` (T, J, 3) of skeleton model ``skeleton``."""
-        return self.predict_features(self.features(self.positions(positions, skeleton)))
+        return self.classes[int(np.argmax(self.score_positions(positions, skeleton)))]
 
     def predict_records(self, records) -> List[str]:
         return [self.predict(r.positions, r.skeleton) for r in records]
@@ -266,6 +429,115 @@ class FastRecognizer:
             labels.append(lab)
             ms.append(float(np.median(best)))
         return labels, ms
+
+    # ------------------------------------------------------------------ internals
+    def _model(self, skeleton: str):
+        model = self._models.get(skeleton)
+        if model is None:
+            model = self._models[skeleton] = self.registries.skeletons.get(skeleton)
+        return model
+
+    def _blocks_of(self, P: np.ndarray, times: Optional[np.ndarray]) -> np.ndarray:
+        if times is None:
+            times = _uniform_times(P.shape[-1])
+        return _encode(P, np.asarray(times, np.float32), self.gmm, velocity=self.velocity, use_time=self.use_time,
+                       pyramid=self.pyramid, parts=self.parts, power=self.power, intra=self.intra,
+                       acceleration=self.acceleration)
+
+    def _scores(self, P: np.ndarray) -> np.ndarray:
+        return self._coef @ self._blocks_of(P, None).reshape(-1) + self.intercept
+
+    def _encode_points(self, pts: np.ndarray) -> np.ndarray:
+        """:func:`_encode` from the points (F, D, T) of :func:`_points`, uniform times."""
+        times = _uniform_times(pts.shape[-1])
+        blocks = _blocks(pts, times, _constants(self.gmm, self.parts, self.pyramid), self.pyramid, self.parts)
+        return _normalised(blocks, self.power, self.intra)
+
+    def _fold(self, skeleton: str) -> Optional[Tuple[np.ndarray, np.ndarray]]:
+        """``(Kf, Kb)``: ``kron(M W, I3)ᵀ`` for ``M`` the feature rows ``A`` and for ``M`` the
+        nine body-height segments plus the body frame's left and up vectors (``W`` the skeleton
+        mapping), so that one product of the raw ``(T, 3 J)`` positions gives each; None when
+        the features are not a translation-free linear map of the joints or the body frame
+        turns with every frame."""
+        if skeleton in self._folds:
+            return self._folds[skeleton]
+        lm, s = self.linear, self.cfg["skeleton"]
+        fold = None
+        if lm is not None and lm.translation_invariant and s["body_frame"] in ("none", "heading", "first"):
+            W = _gather_matrix(self._model(skeleton)).astype(np.float64)
+            kron = lambda A: np.ascontiguousarray(np.kron(A @ W, np.eye(3)).T)  # noqa: E731
+            fold = (kron(lm.A), kron(np.concatenate([_HEIGHT_SEGMENTS, _LEFT_UP])))
+        self._folds[skeleton] = fold
+        return fold
+
+    def _linear_values(self, raw: np.ndarray, skeleton: str, Kf: np.ndarray, Kb: np.ndarray,
+                       points: bool = False) -> Optional[np.ndarray]:
+        """The folded feature values (F, 3, T), or with ``points`` the Fisher vector's points
+        (F, D, T) of :func:`_points` (without a time row); None near a limb-difference
+        singularity.  The frame differences are one product with :func:`_time_operators`."""
+        s, lm = self.cfg["skeleton"], self.linear
+        T = raw.shape[0]
+        raw = np.asarray(raw, np.float64).reshape(T, -1)
+        body = (raw @ Kb).reshape(T, -1, 3)  # (T, 11, 3): height segments, left and up vectors
+        h = 1.0
+        if s["scale"] == "height":
+            h = _median(np.sqrt(np.square(body[:, :9]).sum(-1)) @ _HEIGHT_WEIGHTS)
+            h = h if h > 1e-6 else 1.0
+        R = np.eye(3)
+        if s["body_frame"] != "none":
+            R = _rotation(body[:s["reference_frames"], 9:].tolist(), s["body_frame"])
+        N = len(lm.A)
+        X = ((raw @ Kf).reshape(T * N, 3) @ (R / h)).reshape(T, N, 3)  # in the body frame, height 1
+        for sl in self._fix_rows:
+            if (np.square(X[:, sl]).sum(-1) < lm.eps ** 2).any():
+                return None  # the extractor's singularity fix applies somewhere
+        if points:
+            O, Od = _time_operators(T, self.velocity, self.acceleration)
+        else:
+            O, Od = _time_operators(T, 0.0, 0.0)
+        flat = X.reshape(T, 3 * N)
+        Y = (O @ flat).reshape(-1, T, N, 3)  # (B, T, N, 3): values, velocities, accelerations
+        for sl in self._diff_rows:  # rows that are feature velocities: the central difference first
+            Y[:, :, sl] = (Od @ flat[:, 3 * sl.start:3 * sl.stop]).reshape(-1, T, sl.stop - sl.start, 3)
+        return np.ascontiguousarray(Y.transpose(2, 0, 3, 1), np.float32).reshape(N, -1, T)
+
+
+@lru_cache(maxsize=1024)
+def _time_operators(T: int, velocity: float, acceleration: float) -> Tuple[np.ndarray, np.ndarray]:
+    """``(O, O_diff)``, each of shape (B T, T): stacked ``[I; velocity D; acceleration D D]`` (the
+    blocks whose scale is > 0) with ``D`` the FV's frame difference (:func:`_time_diff`), and
+    the same times the features' central difference (:func:`_central_diff`), for rows that are
+    velocities already.  ``O @ x`` gives the points of :func:`_points` for values ``x`` (T, ...)."""
+    I = np.eye(T)
+    D = _time_diff(I.T, np.empty((T, T))).T  # row t: the difference at frame t
+    Dc = _central_diff(I)
+    ops = [I] + ([velocity * D] if velocity > 0 else []) + ([acceleration * (D @ D)] if acceleration > 0 else [])
+    O = np.concatenate(ops)
+    O.setflags(write=False)
+    Od = O @ Dc
+    Od.setflags(write=False)
+    return O, Od
+
+
+@lru_cache(maxsize=4096)
+def _uniform_times(T: int) -> np.ndarray:
+    """``linspace(0, 1, T)`` in float32 (``[0]`` for one frame), read-only and cached by ``T``."""
+    t = np.linspace(0.0, 1.0, T, dtype=np.float32) if T > 1 else np.zeros(1, np.float32)
+    t.setflags(write=False)
+    return t
+
+
+def _median(x: np.ndarray) -> float:
+    """``np.median`` of a 1-D array (the same value, without its overhead)."""
+    v = np.sort(x)
+    n = len(v)
+    return float(v[n // 2]) if n % 2 else float(0.5 * (v[n // 2 - 1] + v[n // 2]))
+
+
+def _slices(mask: np.ndarray) -> List[slice]:
+    """The runs of True in a boolean mask, as slices."""
+    edges = np.flatnonzero(np.diff(np.concatenate([[0], mask.astype(np.int8), [0]])))
+    return [slice(int(a), int(b)) for a, b in zip(edges[::2], edges[1::2])]
 
 
 def has_fast_path(rec) -> bool:

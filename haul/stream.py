@@ -62,8 +62,7 @@ def label_stream(fast, positions: np.ndarray, skeleton: str, *, window: int, hop
     scores, ms = [], []
     for s in starts:
         t0 = time.perf_counter()
-        xi = fast.features(fast.positions(positions[s:s + window], skeleton))
-        scores.append(fast.scores(xi))
+        scores.append(fast.score_positions(positions[s:s + window], skeleton))
         ms.append(1000.0 * (time.perf_counter() - t0))
     S = np.asarray(scores, np.float64)  # (W, C)
     if smooth > 1:

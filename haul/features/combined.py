@@ -150,6 +150,13 @@ class CombinedFeatures:
         parts = ", ".join(f"{name}={f.n_features}" for name, f in self.blocks)
         return f"CombinedFeatures(n_features={self.n_features}: {parts})"
 
+    def linear_map(self):
+        """All blocks as one :class:`~haul.features.linear_map.LinearMap`, or None when a block
+        is not linear (bone directions)."""
+        from haul.features.linear_map import linear_map_of, stack
+
+        return stack([linear_map_of(f) for _, f in self.blocks])
+
     def __call__(self, X: ArrayLike) -> torch.Tensor:
         """All blocks' features of every frame, concatenated on the feature axis.
 

@@ -232,6 +232,16 @@ class JointVectors:
     def __repr__(self) -> str:
         return f"{type(self).__name__}(n_features={self.n_features}, unit={self.unit})"
 
+    def linear_map(self):
+        """``p_b - p_a`` as :class:`~haul.features.linear_map.LinearMap`; None for unit directions."""
+        if self.unit:
+            return None
+        from haul.features.linear_map import LinearMap, pair_rows
+
+        n = self.n_features
+        return LinearMap(pair_rows(self.index.cpu().numpy(), (-1.0, 1.0), SHARED.n_joints), np.zeros(n, bool),
+                         np.zeros(n, bool))
+
     def relative(self, X: ArrayLike) -> torch.Tensor:
         """``p_b - p_a`` for every pair: ``(B, T, 16, 3) -> (B, T, N, 3)``."""
         X = torch.as_tensor(X).to(device=self.device, dtype=self.dtype)
@@ -303,6 +313,11 @@ class JointVelocities(JointVectors):
 
     def __repr__(self) -> str:
         return f"JointVelocities(n_features={self.n_features}, scale={self.scale})"
+
+    def linear_map(self):
+        """``scale * d(p_b - p_a)/dt`` as :class:`~haul.features.linear_map.LinearMap` (every row differentiated)."""
+        m = super().linear_map()
+        return type(m)(self.scale * m.A, np.ones(len(m.A), bool), m.fix)
 
     def __call__(self, X: ArrayLike) -> torch.Tensor:
         """Velocities of every frame.

@@ -169,6 +169,15 @@ class LimbDifference:
     def __repr__(self) -> str:
         return f"LimbDifference(n_features={self.n_features}, eps={self.eps}, singularity_fix={self.singularity_fix})"
 
+    def linear_map(self):
+        """ξ as :class:`~haul.features.linear_map.LinearMap`: ``2 p2 - p1 - p3`` per triple
+        (the singularity fix flagged on every row when it is on)."""
+        from haul.features.linear_map import LinearMap, pair_rows
+
+        n = self.n_features
+        return LinearMap(pair_rows(self.index.cpu().numpy(), (-1.0, 2.0, -1.0), SHARED.n_joints), np.zeros(n, bool),
+                         np.full(n, self.singularity_fix), self.eps)
+
     def __call__(self, X: ArrayLike) -> torch.Tensor:
         """Compute ξ for every frame.
 

@@ -103,14 +103,28 @@ def body_axes(shared: np.ndarray) -> np.ndarray:
     R : ndarray, shape (T, 3, 3)
         Columns are the body axes in world coordinates (a rotation matrix per frame).
     """
+    return axes_from(*left_up(shared))
+
+
+def left_up(shared: np.ndarray) -> Tuple[np.ndarray, np.ndarray]:
+    """The raw left and up vectors of :func:`body_axes`: ``(hip_l - hip_r) + (shoulder_l -
+    shoulder_r)`` and ``neck - root``, each of shape (T, 3)."""
     j = SHARED.index
     left = shared[:, j("hip_l")] - shared[:, j("hip_r")]
     left = left + (shared[:, j("shoulder_l")] - shared[:, j("shoulder_r")])
-    up = shared[:, j("neck")] - shared[:, j("root")]
-    up = up / np.maximum(np.linalg.norm(up, axis=-1, keepdims=True), 1e-9)
+    return left, shared[:, j("neck")] - shared[:, j("root")]
+
+
+def axes_from(left: np.ndarray, up: np.ndarray) -> np.ndarray:
+    """:func:`body_axes` from :func:`left_up`'s vectors (T, 3): up normalised, left made
+    orthogonal to it and normalised, forward = left × up; shape (T, 3, 3), columns fwd, left, up."""
+    up = up / np.maximum(np.sqrt((up * up).sum(-1, keepdims=True)), 1e-9)
     left = left - (left * up).sum(-1, keepdims=True) * up
-    left = left / np.maximum(np.linalg.norm(left, axis=-1, keepdims=True), 1e-9)
-    fwd = np.cross(left, up)
+    left = left / np.maximum(np.sqrt((left * left).sum(-1, keepdims=True)), 1e-9)
+    fwd = np.empty_like(left)  # left × up, written out (np.cross is slow on small arrays)
+    fwd[:, 0] = left[:, 1] * up[:, 2] - left[:, 2] * up[:, 1]
+    fwd[:, 1] = left[:, 2] * up[:, 0] - left[:, 0] * up[:, 2]
+    fwd[:, 2] = left[:, 0] * up[:, 1] - left[:, 1] * up[:, 0]
     return np.stack([fwd, left, up], axis=-1)
 
 
@@ -126,6 +140,37 @@ def _yaw_only(R: np.ndarray) -> np.ndarray:
         n = max(np.linalg.norm(fwd), 1e-9)
     c, s = fwd[0] / n, fwd[1] / n
     return np.array([[c, -s, 0.0], [s, c, 0.0], [0.0, 0.0, 1.0]])
+
+
+def body_rotation(reference: np.ndarray, body_frame: str = "heading") -> np.ndarray:
+    """The one rotation of :func:`normalise` for ``body_frame`` ``heading`` or ``first``.
+
+    Parameters
+    ----------
+    reference : ndarray, shape (R, 16, 3), float64
+        The reference frames, centred as :func:`normalise` centres them.
+    body_frame : {"heading", "first"}
+
+    Returns
+    -------
+    ndarray, shape (3, 3)
+        ``R`` with ``body = world @ R`` for row vectors: the nearest rotation to the mean body
+        frame, reduced to a rotation about the vertical for ``heading``.
+    """
+    return rotation_from(*left_up(reference), body_frame)
+
+
+def rotation_from(left: np.ndarray, up: np.ndarray, body_frame: str = "heading") -> np.ndarray:
+    """:func:`body_rotation` from the reference frames' :func:`left_up` vectors (R, 3)."""
+    return nearest_rotation(axes_from(left, up).mean(0), body_frame)
+
+
+def nearest_rotation(Rm: np.ndarray, body_frame: str = "heading") -> np.ndarray:
+    """The rotation nearest to a mean body frame ``Rm`` (3, 3), about the vertical only for
+    ``heading`` (:func:`body_rotation`)."""
+    u, _, vt = np.linalg.svd(Rm)  # nearest rotation to the mean
+    Rm = u @ vt
+    return _yaw_only(Rm) if body_frame == "heading" else Rm
 
 
 def normalise(
@@ -175,12 +220,7 @@ def normalise(
             R = body_axes(x)
             x = np.einsum("tij,tkj->tki", R.transpose(0, 2, 1), x)
         else:
-            Rm = body_axes(x[:reference_frames]).mean(0)  # only the reference frames are needed
-            u, _, vt = np.linalg.svd(Rm)  # nearest rotation to the mean
-            Rm = u @ vt
-            if body_frame == "heading":
-                Rm = _yaw_only(Rm)
-            x = x @ Rm  # row vectors: world -> body coordinates is R^T p
+            x = x @ body_rotation(x[:reference_frames], body_frame)  # row vectors: world -> body is R^T p
     if scale == "height":
         x = x / body_height(np.asarray(shared, dtype=np.float64))
     return x.astype(np.float32)

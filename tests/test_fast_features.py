@@ -1,0 +1,105 @@
+"""The fast path's folded features: linear maps of the extractors, and one product per sequence
+that equals the app's normalisation followed by its extractor."""
+import numpy as np
+import pytest
+import torch
+
+from haul.data.synthetic import SyntheticSource
+from haul.fast import FastRecognizer
+from haul.features.combined import CombinedArmsFeatures, CombinedFeatures
+from haul.features.joints import JointVectors, JointVelocities, central_difference
+from haul.features.limb_diff import LimbDifference
+from haul.registry import get_registries
+from haul.skeleton.models import SHARED
+
+SKELETON = {"name": "shared", "center": "frame", "scale": "height", "body_frame": "heading", "reference_frames": 10}
+
+
+def _apply(lm, X):
+    """A linear map applied to positions X (T, 16, 3) the slow way."""
+    out = np.einsum("nj,tjc->tnc", lm.A, X)
+    out[:, lm.diff] = central_difference(torch.from_numpy(out[:, lm.diff]), dim=0).numpy()
+    return out
+
+
+@pytest.mark.parametrize("make", [LimbDifference, JointVectors, lambda: JointVelocities(scale=3.0), CombinedArmsFeatures,
+                                  lambda: CombinedFeatures(directions=[])])
+def test_linear_map_reproduces_the_extractor(make):
+    f = make()
+    lm = f.linear_map()
+    X = np.random.default_rng(0).standard_normal((25, SHARED.n_joints, 3))
+    assert lm.A.shape == (f.n_features, SHARED.n_joints) and lm.translation_invariant
+    np.testing.assert_allclose(_apply(lm, X), f(torch.from_numpy(X).float()).numpy(), atol=1e-5)
+
+
+def test_non_linear_extractors_have_no_map():
+    assert JointVectors(unit=True).linear_map() is None
+    assert CombinedFeatures().linear_map() is None  # bone directions
+
+
+def _fast(skeleton=SKELETON, features="combined_arms"):
+    """A FastRecognizer with random GMMs and weights: only its feature path is under test."""
+    reg = get_registries()
+    F = reg.features.create({"name": features}, "features").n_features
+    K, D, C = 2, 9, 6
+    rng = np.random.default_rng(1)
+    gmm = {"weights": np.full((F, K), 0.5, np.float32), "means": rng.standard_normal((F, K, D)).astype(np.float32),
+           "variances": np.ones((F, K, D), np.float32)}
+    cfg = {"skeleton": dict(skeleton), "features": {"name": features},
+           "encoder": {"name": "fisher", "velocity": 10.0, "acceleration": 10.0, "pyramid": [1, 2, 3], "intra": True}}
+    coef = rng.standard_normal((3, C * F * K * 2 * D)).astype(np.float32)
+    return FastRecognizer(cfg, gmm, coef, np.zeros(3, np.float32), ["a", "b", "c"], reg)
+
+
+def _reference(fast, positions, skeleton):
+    return fast.features(fast.positions(positions, skeleton)).transpose(1, 2, 0)
+
+
+@pytest.mark.parametrize("skeleton", [SKELETON, dict(SKELETON, body_frame="first", center="first"),
+                                      dict(SKELETON, body_frame="none", scale="none")])
+def test_folded_features_equal_normalise_then_extract(skeleton):
+    fast = _fast(skeleton)
+    assert fast._fold("kinect20") is not None
+    recs = SyntheticSource(progress=False, n_subjects=2, n_reps=1).load()[:6]
+    for r in recs:
+        got = fast.feature_values(r.positions, r.skeleton)
+        ref = _reference(fast, r.positions, r.skeleton)
+        assert got.shape == ref.shape == (30, 3, r.n_frames) and got.dtype == np.float32
+        np.testing.assert_allclose(got, ref, atol=2e-5 * max(1.0, np.abs(ref).max()))
+        # the scores from raw positions are those of the app's features
+        np.testing.assert_allclose(fast.score_positions(r.positions, r.skeleton), fast.scores(ref.transpose(2, 0, 1)),
+                                   rtol=1e-4, atol=1e-5)
+
+
+def test_no_fold_for_per_frame_body_frames_or_directions():
+    assert _fast(dict(SKELETON, body_frame="frame"))._fold("kinect20") is None
+    fast = _fast(features="combined")
+    assert fast.linear is None and fast._fold("kinect20") is None
+    r = SyntheticSource(progress=False, n_subjects=1, n_reps=1).load()[0]
+    np.testing.assert_array_equal(fast.feature_values(r.positions, r.skeleton), _reference(fast, r.positions, r.skeleton))
+
+
+def test_limb_difference_singularity_falls_back_to_the_extractor():
+    fast = _fast()
+    r = SyntheticSource(progress=False, n_subjects=1, n_reps=1).load()[0]
+    model = get_registries().skeletons.get(r.skeleton)
+    pos = np.array(r.positions, np.float32)
+    assert r.skeleton == "kinect20"
+    j = model.joints.index
+    # the left elbow exactly half-way between shoulder and wrist in frame 5: xi = 2 p2 - p1 - p3 = 0
+    pos[5, j("elbow_left")] = 0.5 * (pos[5, j("shoulder_left")] + pos[5, j("wrist_left")])
+    assert fast._linear_values(pos, r.skeleton, *fast._fold(r.skeleton)) is None
+    np.testing.assert_array_equal(fast.feature_values(pos, r.skeleton), _reference(fast, pos, r.skeleton))
+
+
+def test_folded_points_equal_the_points_of_the_features():
+    from haul.fast import _points, _uniform_times
+
+    fast = _fast()
+    for r in SyntheticSource(progress=False, n_subjects=1, n_reps=1).load()[:4] + [None]:
+        pos = np.random.default_rng(2).standard_normal((1, 20, 3)).astype(np.float32) if r is None else r.positions
+        P = fast.feature_values(pos, "kinect20")
+        ref = _points(P, _uniform_times(P.shape[-1]), fast.velocity, fast.acceleration, False)
+        got = fast._linear_values(pos, "kinect20", *fast._fold("kinect20"), points=True)
+        assert got.shape == ref.shape == (30, 9, len(pos))
+        np.testing.assert_allclose(got, ref, atol=1e-4 * max(1.0, np.abs(ref).max()))

@@ -41,6 +41,20 @@ Measured here (pooled LOSO accuracy over the 291 training instances, best C of 1
     ... + crops [[0.1, 1], [0, 0.9]]                   90.0
     ... + crops [[0.1, 1], [0, 0.9], [0.2, 1], [0, 0.8]]   90.7
 
+Measured 2026-12-19 (second stop), all on the chosen features (acc 10, drop dir, extra ARM = 89.3):
+
+    ... + max_frames 4000 / 2500                       89.7 / 88.7
+    ... + pyr [1, 2, 3, 4] / [1, 2, 4]                 88.3 / 89.0
+    ... + K 12 / K 20                                  88.3 / 89.0
+    ... + ctx [-4, 4] / [-8, 8]                        89.3 / 88.7
+    ... + intra false                                  87.3
+    ... + acc 15                                       88.7
+    ... + vel 3 / vel 5 / vel 7                        90.0 / 90.4 / 90.0   chosen: encoder.velocity 5
+    ... + vel 5, acc 5 / vel 5, acc 20                 88.7 / 90.4
+
+With velocity 5 the app gives 88.73 % on the test subjects (88.36 % with 10), HDM05
+leave-one-subject-out stays 99.47 % (features=combined and combined_arms), synthetic 100 %.
+
 ARM = neck->wrist_l, neck->wrist_r, head->wrist_l, head->wrist_r, root->shoulder_l, root->shoulder_r.
 
 The crop augmentation is not in the app (see the issue-12 closing note: on the test subjects it

@@ -97,7 +97,7 @@ class FisherEncoderConfig(EncoderBase):
 
     name: str = "fisher"
     K: int = 16
-    velocity: float = 10.0  # scale of dxi/dframe appended to every xi; 0: no velocity
+    velocity: float = 5.0  # scale of dxi/dframe appended to every xi; 0: no velocity
     acceleration: float = 10.0  # scale of d2xi/dframe2 appended to every xi; 0: no acceleration
     time: bool = False  # include the normalised time in the GMM points
     pyramid: List[int] = field(default_factory=lambda: [1, 2, 3])

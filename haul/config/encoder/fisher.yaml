@@ -4,14 +4,15 @@
 # over MSR Action3D's training subjects 1,3,5,7,9 only: experiments/msr_action3d_fisher_cv.py chose
 # K, velocity, pyramid and intra (LOSO 87.3 %); experiments/msr_action3d_fisher_explore.py then chose
 # acceleration: 10 (LOSO 88.3 % against 87.3 % without; scales 5 and 30 gave 87.3 and 86.6 %) and,
-# with it, features=combined_arms (89.3 %).  Kernel SVMs on the linear kernel stand in for
-# linear_svm in those LOSO runs.
+# with it, features=combined_arms (89.3 %), then velocity: 5 on those features (90.4 %; 3 and 7
+# gave 90.0 %, 10 gave 89.3 %).  Kernel SVMs on the linear kernel stand in for linear_svm in
+# those LOSO runs.
 defaults:
   - fisher_schema
   - _self_
 name: fisher
 K: 16
-velocity: 10.0
+velocity: 5.0
 acceleration: 10.0
 time: false
 pyramid: [1, 2, 3]

@@ -183,9 +183,9 @@ def _blocks(P: np.ndarray, times: np.ndarray, g: Dict, pyramid: Sequence[int], p
     Z[:, 1 + D:] = P
     L = g["Wt"] @ Z  # (F, K, T) log-densities, at most about 0
     K = L.shape[1]
-    with np.errstate(over="ignore", under="ignore"):  # checked just below
+    with np.errstate(over="ignore", under="ignore", invalid="ignore"):  # checked just below
         gam = np.exp(L)
-    s = np.add.reduce(gam, 1)  # (F, T)
+        s = np.add.reduce(gam, 1)  # (F, T)
     if not (s.min() > 1e-30 and s.max() < 1e30):  # underflow far from every component, or rounding:
         L -= L.max(1, keepdims=True)  # shift every frame by its own maximum
         np.exp(L, out=gam)

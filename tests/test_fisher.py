@@ -43,7 +43,7 @@ def test_shape_norm_and_padding_invariance():
     enc, seqs, _ = _fitted()
     X, lengths = pad_sequences(seqs)
     R = enc.transform(X, lengths)
-    F, K, D = 2, 3, 6  # xi + velocity
+    F, K, D = 2, 3, 9  # xi + velocity + acceleration (the app's defaults)
     assert R.shape == (len(seqs), sum(enc.pyramid) * F * K * 2 * D) == (len(seqs), enc.representation_size())
     assert torch.allclose(R.norm(dim=1), torch.ones(len(seqs)), atol=1e-5)
     one = enc.transform(*pad_sequences(seqs[:1]))
@@ -55,7 +55,8 @@ def test_numpy_fast_path_matches_the_batched_encoder():
     gmm = _gmm_arrays(enc)
     x = seqs[3].numpy()
     v = fisher_vector(x, np.linspace(0, 1, len(x), dtype=np.float32), gmm, velocity=enc.velocity, use_time=True,
-                      pyramid=enc.pyramid, parts=enc.default_parts, power=enc.power)
+                      pyramid=enc.pyramid, parts=enc.default_parts, power=enc.power, intra=enc.intra,
+                      acceleration=enc.acceleration)
     ref = enc.transform(*pad_sequences(seqs[3:4]))[0].numpy()
     np.testing.assert_allclose(v, ref, atol=2e-5)
 
@@ -88,7 +89,7 @@ def test_fit_many_fits_on_the_given_samples_when_not_fitted():
     seqs, _ = _toy(4)
     X, lengths = pad_sequences(seqs)
     enc = FisherEncoder(K=2, pyramid=[1]).fit_many(X, lengths)
-    assert enc.fitted and enc.representation().shape == (8, 2 * 2 * 2 * 6)
+    assert enc.fitted and enc.representation().shape == (8, 2 * 2 * 2 * 9)
 
 
 def test_intra_normalisation_blocks_and_fast_path():
@@ -96,7 +97,7 @@ def test_intra_normalisation_blocks_and_fast_path():
     assert enc.config()["intra"] is True
     X, lengths = pad_sequences(seqs[:2])
     R = enc.transform(X, lengths)
-    F, K, P = 2, 3, 12  # means + variances of xi + velocity
+    F, K, P = 2, 3, 18  # means + variances of xi + velocity + acceleration
     blocks = R.reshape(2, sum(enc.pyramid), F, K, P).norm(dim=-1)
     # within a cell, every (feature, component) block has the same norm after intra-normalisation
     # (or less: a component that (almost) no frame of the cell reaches)
@@ -108,7 +109,8 @@ def test_intra_normalisation_blocks_and_fast_path():
     gmm = _gmm_arrays(enc)
     x = seqs[0].numpy()
     v = fisher_vector(x, np.linspace(0, 1, len(x), dtype=np.float32), gmm, velocity=enc.velocity, use_time=False,
-                      pyramid=enc.pyramid, parts=enc.default_parts, power=enc.power, intra=True)
+                      pyramid=enc.pyramid, parts=enc.default_parts, power=enc.power, intra=True,
+                      acceleration=enc.acceleration)
     np.testing.assert_allclose(v, R[0].numpy(), atol=2e-5)
 
 
@@ -141,6 +143,20 @@ def test_fast_path_cells_follow_uneven_times():
     t[0], t[-1] = 0.0, 1.0
     gmm = _gmm_arrays(enc)
     fv = fisher_vector(x, t, gmm, velocity=enc.velocity, use_time=False, pyramid=enc.pyramid,
-                       parts=enc.default_parts, power=enc.power, intra=enc.intra)
+                       parts=enc.default_parts, power=enc.power, intra=enc.intra, acceleration=enc.acceleration)
     ref = enc.transform(torch.from_numpy(x)[None], torch.tensor([len(x)]), torch.from_numpy(t)[None])[0].numpy()
     np.testing.assert_allclose(fv, ref, atol=2e-5)
+
+
+def test_keyword_defaults_are_the_apps_and_old_states_load_without_acceleration():
+    from haul.estimators._config import group_config
+
+    enc = FisherEncoder()
+    app = group_config("encoder", "fisher")
+    assert {k: v for k, v in enc.config().items() if k in app} == {k: v for k, v in app.items() if k != "name"}
+    old, seqs, _ = _fitted(acceleration=0.0)
+    state = old.state_dict()
+    del state["config"]["acceleration"]  # a model file written before the option existed
+    back = FisherEncoder.from_state_dict(state)
+    X, lengths = pad_sequences(seqs[:2])
+    assert back.acceleration == 0.0 and torch.allclose(back.transform(X, lengths), old.transform(X, lengths))

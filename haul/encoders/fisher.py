@@ -37,10 +37,14 @@ import torch
 
 from haul.encoders.base import Encoder, TensorLike, check_batch, default_times
 from haul.encoders.gmm import BatchedGMM
+from haul.schema import FisherEncoderConfig
 
 __all__ = ["FisherEncoder", "frame_points", "normalise_fv", "pyramid_cells", "register"]
 
 _PARTS = ("means", "variances", "priors")
+
+#: the keyword defaults are the app's (``encoder=fisher``, :class:`haul.schema.FisherEncoderConfig`)
+_DEFAULTS = FisherEncoderConfig()
 
 
 def _frame_diff(X: torch.Tensor, lengths: torch.Tensor) -> torch.Tensor:
@@ -145,6 +149,10 @@ def pyramid_cells(times: torch.Tensor, pyramid: Sequence[int]) -> torch.Tensor:
 class FisherEncoder(Encoder):
     """Fisher vectors of sequences against universal per-feature GMMs (module docstring).
 
+    Every keyword default is the app's ``encoder=fisher`` default
+    (:class:`haul.schema.FisherEncoderConfig`): K 16, velocity 5, acceleration 10, pyramid
+    1/2/3, means and variances, power 0.5, intra-normalisation.
+
     Parameters
     ----------
     K : int
@@ -186,24 +194,24 @@ class FisherEncoder(Encoder):
 
     def __init__(
         self,
-        K: int = 16,
+        K: int = _DEFAULTS.K,
         *,
         random_state: Optional[int] = 0,
         dtype: Union[torch.dtype, str] = torch.float32,
         device: Union[str, torch.device] = "cpu",
-        velocity: float = 10.0,
-        time: bool = False,
-        pyramid: Sequence[int] = (1, 2, 3),
-        representation: Sequence[str] = ("means", "variances"),
-        power: float = 0.5,
-        intra: bool = False,
-        reg_covar: float = 1e-3,
-        tol: float = 1e-3,
-        max_iter: int = 100,
-        init: str = "kmeans++",
-        init_iter: int = 10,
-        max_frames: Optional[int] = None,
-        acceleration: float = 0.0,
+        velocity: float = _DEFAULTS.velocity,
+        time: bool = _DEFAULTS.time,
+        pyramid: Sequence[int] = tuple(_DEFAULTS.pyramid),
+        representation: Sequence[str] = tuple(_DEFAULTS.representation),
+        power: float = _DEFAULTS.power,
+        intra: bool = _DEFAULTS.intra,
+        reg_covar: float = _DEFAULTS.reg_covar,
+        tol: float = _DEFAULTS.tol,
+        max_iter: int = _DEFAULTS.max_iter,
+        init: str = _DEFAULTS.init,
+        init_iter: int = _DEFAULTS.init_iter,
+        max_frames: Optional[int] = _DEFAULTS.max_frames,
+        acceleration: float = _DEFAULTS.acceleration,
         **options: Any,
     ) -> None:
         super().__init__(K, random_state=random_state, dtype=dtype, device=device, **options)
@@ -430,6 +438,13 @@ class FisherEncoder(Encoder):
                                 "means": self.means_.detach().cpu().clone(),
                                 "variances": self.variances_.detach().cpu().clone()}
         return state
+
+    @classmethod
+    def from_state_dict(cls, state: Dict[str, Any], **overrides: Any) -> "FisherEncoder":
+        """As :meth:`haul.encoders.base.Encoder.from_state_dict`; a state written before
+        ``acceleration`` existed was fitted without it and loads with ``acceleration=0``."""
+        state = dict(state, config={"acceleration": 0.0, **state.get("config", {})})
+        return super().from_state_dict(state, **overrides)
 
     def load_state_dict(self, state: Dict[str, Any]) -> "FisherEncoder":
         self._check_state(state)

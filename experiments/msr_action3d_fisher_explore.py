@@ -55,6 +55,17 @@ Measured 2026-12-19 (second stop), all on the chosen features (acc 10, drop dir,
 With velocity 5 the app gives 88.73 % on the test subjects (88.36 % with 10), HDM05
 leave-one-subject-out stays 99.47 % (features=combined and combined_arms), synthetic 100 %.
 
+Then on vel 5 (90.4):
+
+    ... + K 20 / K 12                                  90.4 / 88.7
+    ... + pyr [1, 2, 4]                                88.7
+    ... + ctx [-4, 4] / sigma 1 / max_frames 4000      88.0 / 89.3 / 89.3
+    ... + seeds [0, 1]                                 90.4
+    ... + power 0.4 / 0.6 / 0.7 / 0.8 / 1.0            90.4 / 91.4 / 91.4 / 91.4 / 91.4
+                                                       chosen: encoder.power 1 (the tie on the
+                                                       plateau broken, before any test run,
+                                                       towards the cheapest fast path)
+
 ARM = neck->wrist_l, neck->wrist_r, head->wrist_l, head->wrist_r, root->shoulder_l, root->shoulder_r.
 
 The crop augmentation is not in the app (see the issue-12 closing note: on the test subjects it

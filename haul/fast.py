@@ -219,17 +219,27 @@ def _blocks(P: np.ndarray, times: np.ndarray, g: Dict, pyramid: Sequence[int], p
 def _normalised(V: np.ndarray, power: float, intra: bool) -> np.ndarray:
     """:func:`haul.encoders.fisher.normalise_fv` of :func:`_blocks`' ``(F, P, K, C)`` blocks, in that layout.
 
-    The block, cell and global norms are computed from the block sums of squares (for
-    ``power = 0.5`` the square of ``sign(v)|v|^0.5`` is ``|v|``), and applied as one scale.
+    The block, cell and global norms are computed from the block sums of squares (the square
+    of ``sign(v)|v|^p`` is ``|v|^(2p)``: ``|v|`` for ``p = 0.5``), and applied as one scale
+    (to ``V`` itself for ``p = 1``).
     """
     if power == 0.5:
         A = np.abs(V)
         bn = np.add.reduce(A, 1)  # (F, K, C) squared norms of the power-normalised blocks
         np.sqrt(A, out=A)
         U = np.copysign(A, V, out=A)
-    else:
-        U = V.copy() if power == 1.0 else np.copysign(np.abs(V) ** power, V)
-        bn = np.add.reduce(U * U, 1)
+    elif power == 1.0:  # no power step: scaled in place
+        U = V
+        bn = np.add.reduce(V * V, 1)
+    else:  # |v|^p as exp(p log|v|): cheaper than np.power (log 0 = -inf gives 0)
+        A = np.abs(V)
+        with np.errstate(divide="ignore"):
+            np.log(A, out=A)
+        A *= np.float32(2.0 * power)
+        np.exp(A, out=A)  # |v|^(2p), the squares of the power-normalised values
+        bn = np.add.reduce(A, 1)
+        np.sqrt(A, out=A)
+        U = np.copysign(A, V, out=A)
     bn = bn.astype(np.float64)
     beta = 1.0 / np.maximum(np.sqrt(bn), 1e-12) if intra else np.ones_like(bn)
     cell = (bn * beta * beta).sum((0, 1))  # (C,) squared cell norms
@@ -481,7 +491,8 @@ class FastRecognizer:
         body = (raw @ Kb).reshape(T, -1, 3)  # (T, 11, 3): height segments, left and up vectors
         h = 1.0
         if s["scale"] == "height":
-            h = _median(np.sqrt(np.square(body[:, :9]).sum(-1)) @ _HEIGHT_WEIGHTS)
+            seg = body[:, :9]
+            h = _median(np.sqrt(np.einsum("tsc,tsc->ts", seg, seg)) @ _HEIGHT_WEIGHTS)
             h = h if h > 1e-6 else 1.0
         R = np.eye(3)
         if s["body_frame"] != "none":
@@ -489,7 +500,8 @@ class FastRecognizer:
         N = len(lm.A)
         X = ((raw @ Kf).reshape(T * N, 3) @ (R / h)).reshape(T, N, 3)  # in the body frame, height 1
         for sl in self._fix_rows:
-            if (np.square(X[:, sl]).sum(-1) < lm.eps ** 2).any():
+            xi = X[:, sl]
+            if np.einsum("tnc,tnc->tn", xi, xi).min() < lm.eps ** 2:
                 return None  # the extractor's singularity fix applies somewhere
         if points:
             O, Od = _time_operators(T, self.velocity, self.acceleration)

@@ -102,7 +102,7 @@ class FisherEncoderConfig(EncoderBase):
     time: bool = False  # include the normalised time in the GMM points
     pyramid: List[int] = field(default_factory=lambda: [1, 2, 3])
     representation: List[str] = field(default_factory=lambda: ["means", "variances"])
-    power: float = 0.5
+    power: float = 1.0  # sign(v)|v|^power per value; 1: no power step (LOSO-chosen, see encoder/fisher.yaml)
     intra: bool = True  # L2-normalise every (cell, feature, component) block after the power step
     reg_covar: float = 1e-3
     tol: float = 1e-3

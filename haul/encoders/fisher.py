@@ -151,7 +151,7 @@ class FisherEncoder(Encoder):
 
     Every keyword default is the app's ``encoder=fisher`` default
     (:class:`haul.schema.FisherEncoderConfig`): K 16, velocity 5, acceleration 10, pyramid
-    1/2/3, means and variances, power 0.5, intra-normalisation.
+    1/2/3, means and variances, power 1 (no power step), intra-normalisation.
 
     Parameters
     ----------

@@ -5,8 +5,9 @@
 # K, velocity, pyramid and intra (LOSO 87.3 %); experiments/msr_action3d_fisher_explore.py then chose
 # acceleration: 10 (LOSO 88.3 % against 87.3 % without; scales 5 and 30 gave 87.3 and 86.6 %) and,
 # with it, features=combined_arms (89.3 %), then velocity: 5 on those features (90.4 %; 3 and 7
-# gave 90.0 %, 10 gave 89.3 %).  Kernel SVMs on the linear kernel stand in for linear_svm in
-# those LOSO runs.
+# gave 90.0 %, 10 gave 89.3 %), then power: 1.0 (91.4 %, as 0.6, 0.7 and 0.8; 0.5 gave 90.4 %:
+# the tie was broken towards the cheapest fast path, no power step).  Kernel SVMs on the linear
+# kernel stand in for linear_svm in those LOSO runs.
 defaults:
   - fisher_schema
   - _self_
@@ -17,7 +18,7 @@ acceleration: 10.0
 time: false
 pyramid: [1, 2, 3]
 representation: [means, variances]
-power: 0.5
+power: 1.0
 intra: true
 reg_covar: 1.0e-3
 tol: 1.0e-3

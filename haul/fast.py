@@ -29,38 +29,11 @@ from haul.skeleton.shared import _gather_matrix, nearest_rotation, normalise, to
 __all__ = ["FastRecognizer", "fisher_vector", "record_predictor"]
 
 
-def _time_diff(x: np.ndarray, out: np.ndarray) -> np.ndarray:
-    """``dx/dframe`` along the last axis as :func:`haul.encoders.fisher.frame_points`: central
-    differences, one-sided at the ends, 0 for one frame."""
-    T = x.shape[-1]
-    if T < 2:
-        out[...] = 0.0
-        return out
-    np.subtract(x[..., 2:], x[..., :-2], out=out[..., 1:-1])
-    out[..., 1:-1] *= 0.5
-    np.subtract(x[..., 1], x[..., 0], out=out[..., 0])
-    np.subtract(x[..., -1], x[..., -2], out=out[..., -1])
-    return out
-
-
-def _central_diff(x: np.ndarray) -> np.ndarray:
-    """:func:`haul.features.joints.central_difference` in NumPy along axis 0: ``(x_{t+1} -
-    x_{t-1}) / 2``, the end frames replicated (zeros for one frame)."""
-    T = x.shape[0]
-    out = np.zeros_like(x)
-    if T < 2:
-        return out
-    np.subtract(x[2:], x[:-2], out=out[1:-1])
-    np.subtract(x[1], x[0], out=out[0])
-    np.subtract(x[-1], x[-2], out=out[-1])
-    out *= 0.5
-    return out
-
-
 def _rotation(left_up: List, body_frame: str) -> np.ndarray:
-    """:func:`haul.skeleton.shared.rotation_from` for a few reference frames given as nested
-    lists ``[[left, up], ...]`` (plain floats: a handful of 3-vectors is cheaper in Python than
-    in NumPy calls).  The mean body frame is the same to rounding; the rest is shared."""
+    """:func:`haul.skeleton.shared.body_rotation` for a few reference frames given as their
+    left and up vectors, nested lists ``[[left, up], ...]`` (the rows ``_LEFT_UP``): the mean
+    of :func:`haul.skeleton.shared.body_axes` in plain floats (a handful of 3-vectors is cheaper
+    in Python than in NumPy calls), the same to rounding; the rest is shared."""
     from math import sqrt
 
     n = len(left_up)
@@ -106,7 +79,7 @@ def _prepare(gmm: Dict[str, np.ndarray], parts: Sequence[str], C: int) -> Dict:
 def _body_rows() -> Tuple[np.ndarray, np.ndarray]:
     """Rows on the shared joints: the nine segments of :func:`haul.skeleton.shared.body_height`
     (six leg segments, weight 1/2 as both legs are averaged, then three trunk segments), and
-    the left and up vectors of :func:`haul.skeleton.shared.left_up`."""
+    the left and up vectors of :func:`haul.skeleton.shared.body_axes`."""
     j = SHARED.index
     height = (("ankle_l", "knee_l"), ("knee_l", "hip_l"), ("hip_l", "root"), ("ankle_r", "knee_r"),
               ("knee_r", "hip_r"), ("hip_r", "root"), ("root", "spine"), ("spine", "neck"), ("neck", "head"))
@@ -146,28 +119,17 @@ def _runs(times: np.ndarray, pyramid: Sequence[int]) -> Tuple[List[Tuple[int, in
 
 
 def _points(P: np.ndarray, times: np.ndarray, velocity: float, acceleration: float, use_time: bool) -> np.ndarray:
-    """The per-frame points ``[t], ξ, [velocity], [acceleration]`` of every feature.
+    """The per-frame points ``[t], ξ, [velocity], [acceleration]`` of every feature
+    (:func:`haul.encoders.fisher.frame_points`), one product with :func:`_time_operators`.
 
     P : ndarray, shape (F, 3, T); returns ndarray, shape (F, D, T), float32
     """
     F, E, T = P.shape
-    D = E * (1 + (velocity > 0) + (acceleration > 0)) + int(use_time)
-    out = np.empty((F, D, T), np.float32)
-    o = 0
+    O = _time_operators(T, velocity, acceleration)[0]  # (B T, T)
+    pts = (P.reshape(F * E, T) @ O.T).reshape(F, E, -1, T).transpose(0, 2, 1, 3).reshape(F, -1, T)
     if use_time:
-        out[:, 0] = times
-        o = 1
-    out[:, o:o + E] = P
-    x, o = out[:, o:o + E], o + E
-    if velocity > 0 or acceleration > 0:
-        v = _time_diff(x, np.empty((F, E, T), np.float32))
-        if velocity > 0:
-            np.multiply(v, np.float32(velocity), out=out[:, o:o + E])
-            o += E
-        if acceleration > 0:
-            _time_diff(v, out[:, o:o + E])
-            out[:, o:o + E] *= np.float32(acceleration)
-    return out
+        pts = np.concatenate([np.broadcast_to(np.asarray(times, pts.dtype), (F, 1, T)), pts], 1)
+    return np.ascontiguousarray(pts, np.float32)
 
 
 def _blocks(P: np.ndarray, times: np.ndarray, g: Dict, pyramid: Sequence[int], parts: Sequence[str]) -> np.ndarray:
@@ -259,12 +221,16 @@ def _constants(gmm: Dict[str, np.ndarray], parts: Sequence[str], pyramid: Sequen
     return g
 
 
+def _encode_points(pts: np.ndarray, times: np.ndarray, gmm: Dict[str, np.ndarray], pyramid: Sequence[int],
+                   parts: Sequence[str], power: float, intra: bool) -> np.ndarray:
+    """The normalised Fisher vector of the points ``pts`` (F, D, T) of :func:`_points`, shape (F, P, K, C)."""
+    return _normalised(_blocks(pts, times, _constants(gmm, parts, pyramid), pyramid, parts), power, intra)
+
+
 def _encode(P: np.ndarray, times: np.ndarray, gmm: Dict[str, np.ndarray], *, velocity: float, use_time: bool,
             pyramid: Sequence[int], parts: Sequence[str], power: float, intra: bool, acceleration: float) -> np.ndarray:
     """The normalised Fisher vector of feature values ``P`` (F, 3, T), shape (F, P, K, C)."""
-    g = _constants(gmm, parts, pyramid)
-    return _normalised(_blocks(_points(P, times, velocity, acceleration, use_time), times, g, pyramid, parts),
-                       power, intra)
+    return _encode_points(_points(P, times, velocity, acceleration, use_time), times, gmm, pyramid, parts, power, intra)
 
 
 def fisher_vector(xi: np.ndarray, times: np.ndarray, gmm: Dict[str, np.ndarray], *, velocity: float, use_time: bool,
@@ -319,7 +285,7 @@ class FastRecognizer:
         var = np.asarray(gmm["variances"], np.float32)
         self.gmm = {"weights": w, "means": np.asarray(gmm["means"], np.float32), "inv_sd": 1.0 / np.sqrt(var),
                     "log_norm": np.log(w) - 0.5 * np.log(var).sum(-1)}
-        self.coef = np.ascontiguousarray(coef, np.float32)
+        coef = np.asarray(coef, np.float32)
         self.intercept = np.asarray(intercept, np.float32)
         self.classes = [str(c) for c in classes]
         self.registries = registries
@@ -330,9 +296,15 @@ class FastRecognizer:
         self._models: Dict[str, object] = {}
         self._folds: Dict[str, Optional[Tuple[np.ndarray, np.ndarray]]] = {}
         F, K = w.shape
-        C, n = sum(self.pyramid), self.coef.shape[0]
+        self._blocks_shape = (coef.shape[0], sum(self.pyramid), F, K, -1)  # classes, cells, features, components, values
         # the classifier's weights in the fast path's (F, P, K, C) block layout (cell-major in the model)
-        self._coef = np.ascontiguousarray(self.coef.reshape(n, C, F, K, -1).transpose(0, 2, 4, 3, 1).reshape(n, -1))
+        self._coef = np.ascontiguousarray(coef.reshape(self._blocks_shape).transpose(0, 2, 4, 3, 1).reshape(len(coef), -1))
+
+    @property
+    def coef(self) -> np.ndarray:
+        """The classifier's weights in the model's cell-major layout, shape (n_classes, R)."""
+        n, C, F, K, _ = self._blocks_shape
+        return self._coef.reshape(n, F, -1, K, C).transpose(0, 4, 1, 3, 2).reshape(n, -1)
 
     @classmethod
     def from_recognizer(cls, rec) -> "FastRecognizer":
@@ -395,7 +367,7 @@ class FastRecognizer:
             P = self._linear_values(np.asarray(positions), skeleton, *fold)
             if P is not None:
                 return P
-        return np.ascontiguousarray(self.features(self.positions(positions, skeleton)).transpose(1, 2, 0))
+        return self._app_values(positions, skeleton)
 
     def encode(self, xi: np.ndarray, times: Optional[np.ndarray] = None) -> np.ndarray:
         """Fisher vector of one feature sequence (T, F, 3), shape (R,) (the model's layout)."""
@@ -412,7 +384,10 @@ class FastRecognizer:
         if fold is not None and not self.use_time:  # folded features with their frame differences
             pts = self._linear_values(np.asarray(positions), skeleton, *fold, points=True)
             if pts is not None:
-                return self._coef @ self._encode_points(pts).reshape(-1) + self.intercept
+                fv = _encode_points(pts, _uniform_times(pts.shape[-1]), self.gmm, self.pyramid, self.parts, self.power,
+                                    self.intra)
+                return self._coef @ fv.reshape(-1) + self.intercept
+            return self._scores(self._app_values(positions, skeleton))  # near a singularity
         return self._scores(self.feature_values(positions, skeleton))
 
     def predict_features(self, xi: np.ndarray) -> str:
@@ -441,6 +416,10 @@ class FastRecognizer:
         return labels, ms
 
     # ------------------------------------------------------------------ internals
+    def _app_values(self, positions: np.ndarray, skeleton: str) -> np.ndarray:
+        """The app's normalisation and extractor, in the encoder's (F, 3, T) layout."""
+        return np.ascontiguousarray(self.features(self.positions(positions, skeleton)).transpose(1, 2, 0))
+
     def _model(self, skeleton: str):
         model = self._models.get(skeleton)
         if model is None:
@@ -457,11 +436,6 @@ class FastRecognizer:
     def _scores(self, P: np.ndarray) -> np.ndarray:
         return self._coef @ self._blocks_of(P, None).reshape(-1) + self.intercept
 
-    def _encode_points(self, pts: np.ndarray) -> np.ndarray:
-        """:func:`_encode` from the points (F, D, T) of :func:`_points`, uniform times."""
-        times = _uniform_times(pts.shape[-1])
-        blocks = _blocks(pts, times, _constants(self.gmm, self.parts, self.pyramid), self.pyramid, self.parts)
-        return _normalised(blocks, self.power, self.intra)
 
     def _fold(self, skeleton: str) -> Optional[Tuple[np.ndarray, np.ndarray]]:
         """``(Kf, Kb)``: ``kron(M W, I3)ᵀ`` for ``M`` the feature rows ``A`` and for ``M`` the
@@ -517,12 +491,18 @@ class FastRecognizer:
 @lru_cache(maxsize=1024)
 def _time_operators(T: int, velocity: float, acceleration: float) -> Tuple[np.ndarray, np.ndarray]:
     """``(O, O_diff)``, each of shape (B T, T): stacked ``[I; velocity D; acceleration D D]`` (the
-    blocks whose scale is > 0) with ``D`` the FV's frame difference (:func:`_time_diff`), and
-    the same times the features' central difference (:func:`_central_diff`), for rows that are
-    velocities already.  ``O @ x`` gives the points of :func:`_points` for values ``x`` (T, ...)."""
-    I = np.eye(T)
-    D = _time_diff(I.T, np.empty((T, T))).T  # row t: the difference at frame t
-    Dc = _central_diff(I)
+    blocks whose scale is > 0) with ``D`` the Fisher encoder's frame difference
+    (:func:`haul.encoders.fisher._frame_diff`), and the same times the features' central
+    difference (:func:`haul.features.joints.central_difference`), for rows that are velocities
+    already.  Both differences are the app's own functions applied to the identity, so ``O @ x``
+    gives the points of :func:`haul.encoders.fisher.frame_points` for values ``x`` (T, ...)."""
+    from haul.encoders.fisher import _frame_diff
+    from haul.features.joints import central_difference
+
+    I = torch.eye(T, dtype=torch.float64)
+    D = _frame_diff(I[None, :, :, None], torch.tensor([T]))[0, :, :, 0].numpy()  # row t: the difference at frame t
+    Dc = central_difference(I, dim=0).numpy()
+    I = I.numpy()
     ops = [I] + ([velocity * D] if velocity > 0 else []) + ([acceleration * (D @ D)] if acceleration > 0 else [])
     O = np.concatenate(ops)
     O.setflags(write=False)

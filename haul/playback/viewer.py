@@ -131,10 +131,10 @@ def viewer_main(job_path: str) -> int:
     dp = dart()
     from PIL import ImageGrab
 
-    base: Optional[np.ndarray] = np.load(job["base"]) if job.get("base") else None
+    base: Optional[np.ndarray] = np.load(job["base"], allow_pickle=False) if job.get("base") else None
     skel = load_skeleton(Path(job["urdf"]).read_text(encoding="utf-8"), fixed_torso=base is None)
     didx = {d: i for i, d in enumerate(dof_names(skel))}
-    Q, names = np.load(job["q"]), job["names"]
+    Q, names = np.load(job["q"], allow_pickle=False), job["names"]
     world = dp.simulation.World()
     world.addSkeleton(skel)
     w, h = (int(v) for v in job["size"])

@@ -103,28 +103,17 @@ def body_axes(shared: np.ndarray) -> np.ndarray:
     R : ndarray, shape (T, 3, 3)
         Columns are the body axes in world coordinates (a rotation matrix per frame).
     """
-    return axes_from(*left_up(shared))
-
-
-def left_up(shared: np.ndarray) -> Tuple[np.ndarray, np.ndarray]:
-    """The raw left and up vectors of :func:`body_axes`: ``(hip_l - hip_r) + (shoulder_l -
-    shoulder_r)`` and ``neck - root``, each of shape (T, 3)."""
     j = SHARED.index
     left = shared[:, j("hip_l")] - shared[:, j("hip_r")]
     left = left + (shared[:, j("shoulder_l")] - shared[:, j("shoulder_r")])
-    return left, shared[:, j("neck")] - shared[:, j("root")]
-
-
-def axes_from(left: np.ndarray, up: np.ndarray) -> np.ndarray:
-    """:func:`body_axes` from :func:`left_up`'s vectors (T, 3): up normalised, left made
-    orthogonal to it and normalised, forward = left × up; shape (T, 3, 3), columns fwd, left, up."""
+    up = shared[:, j("neck")] - shared[:, j("root")]
     up = up / np.maximum(np.sqrt((up * up).sum(-1, keepdims=True)), 1e-9)
     left = left - (left * up).sum(-1, keepdims=True) * up
     left = left / np.maximum(np.sqrt((left * left).sum(-1, keepdims=True)), 1e-9)
     fwd = np.empty_like(left)  # left × up, written out (np.cross is slow on small arrays)
-    fwd[:, 0] = left[:, 1] * up[:, 2] - left[:, 2] * up[:, 1]
-    fwd[:, 1] = left[:, 2] * up[:, 0] - left[:, 0] * up[:, 2]
-    fwd[:, 2] = left[:, 0] * up[:, 1] - left[:, 1] * up[:, 0]
+    fwd[..., 0] = left[..., 1] * up[..., 2] - left[..., 2] * up[..., 1]
+    fwd[..., 1] = left[..., 2] * up[..., 0] - left[..., 0] * up[..., 2]
+    fwd[..., 2] = left[..., 0] * up[..., 1] - left[..., 1] * up[..., 0]
     return np.stack([fwd, left, up], axis=-1)
 
 
@@ -157,12 +146,7 @@ def body_rotation(reference: np.ndarray, body_frame: str = "heading") -> np.ndar
         ``R`` with ``body = world @ R`` for row vectors: the nearest rotation to the mean body
         frame, reduced to a rotation about the vertical for ``heading``.
     """
-    return rotation_from(*left_up(reference), body_frame)
-
-
-def rotation_from(left: np.ndarray, up: np.ndarray, body_frame: str = "heading") -> np.ndarray:
-    """:func:`body_rotation` from the reference frames' :func:`left_up` vectors (R, 3)."""
-    return nearest_rotation(axes_from(left, up).mean(0), body_frame)
+    return nearest_rotation(body_axes(reference).mean(0), body_frame)
 
 
 def nearest_rotation(Rm: np.ndarray, body_frame: str = "heading") -> np.ndarray:

@@ -13,12 +13,16 @@ recording at a time (raw positions in, label out, everything in between included
   ``--length`` frames.
 
 Prints the median wall and thread-CPU milliseconds per activity, the test accuracy of each
-path, and the ratios against the fast path.  Data: MSR Action3D from ``$HAUL_SHARED`` (train
+path, and the ratios against the fast path.  Then the universal GMM fit alone (``encoder=fisher``:
+30 diagonal GMMs of K = 16 on all training frames), median of ``--fit-repeat`` fits, on one and
+on two threads, against scikit-learn's ``GaussianMixture`` (compiled; one fit per feature, the
+same K, ``reg_covar``, ``tol`` and ``max_iter``, its k-means++ seeding without Lloyd iterations,
+which is cheaper than haul's), with the mean log-likelihood per frame of both.  Data: MSR Action3D from ``$HAUL_SHARED`` (train
 subjects 1,3,5,7,9, test 2,4,6,8,10), else the synthetic dataset.
 
 Usage::
 
-    /work/bin/hpy benchmarks/bench_classify.py [--limit 60] [--gmm-limit 20] [--json out.json]
+    /work/bin/hpy benchmarks/bench_classify.py [--limit 60] [--gmm-limit 20] [--fit-repeat 3] [--json out.json]
 """
 from __future__ import annotations
 
@@ -33,8 +37,10 @@ import numpy as np
 import torch
 from omegaconf import OmegaConf
 
+from haul.align.dtw import pad_sequences
 from haul.estimators._config import group_config
 from haul.fast import FastRecognizer
+from haul.mixture import BatchedGMM
 from haul.preprocess import shared_positions
 from haul.recognition import Recognizer
 from haul.registry import build_registries
@@ -98,6 +104,45 @@ def timed(fns: Dict[str, Callable], records, repeat: int) -> Dict[str, Dict]:
     return out
 
 
+def universal_fit(fisher: Recognizer, records, repeat: int, threads=(1, 2)) -> Dict[str, Dict]:
+    """Median wall seconds of the universal GMM fit alone (what training runs) on ``records``,
+    with haul on each number of ``threads`` and with a scikit-learn loop on one thread, and
+    the mean log-likelihood per frame (averaged over the features) of each fitted model."""
+    from sklearn.mixture import GaussianMixture
+    from threadpoolctl import threadpool_limits
+
+    samples = fisher.samples(fisher.preprocess(records), [r.label for r in records], [r.subject for r in records])
+    X, lengths = pad_sequences([s.xi for s in samples])
+    times, _ = pad_sequences([s.times for s in samples])
+    out: Dict[str, Dict] = {}
+    before = torch.get_num_threads()
+    for n in threads:
+        torch.set_num_threads(n)
+        secs = []
+        for _ in range(repeat):
+            enc = fisher.new_encoder()
+            enc.fit_universal(X, lengths, times)
+            secs.append(enc.fit_seconds_)
+        g = BatchedGMM.from_parameters(enc.weights_, enc.means_, torch.diag_embed(enc.variances_), covariance_type="diag")
+        pts = enc.universal_points(X, lengths, times)
+        out[f"haul, {n} thread{'s' * (n > 1)}"] = {"seconds": float(np.median(secs)), "threads": n,
+                                                   "log_likelihood": float(g.score(pts.transpose(0, 1)).mean())}
+    torch.set_num_threads(before)
+    P = pts.double().numpy()  # (N, F, D), the same frames
+    secs, ll = [], []
+    with threadpool_limits(1):
+        for _ in range(repeat):
+            t0 = time.perf_counter()
+            models = [GaussianMixture(enc.K, covariance_type="diag", reg_covar=enc.reg_covar, tol=enc.tol,
+                                      max_iter=enc.max_iter, init_params="k-means++", random_state=0).fit(P[:, f])
+                      for f in range(P.shape[1])]
+            secs.append(time.perf_counter() - t0)
+    ll = [m.score(P[:, f]) for f, m in enumerate(models)]
+    out["scikit-learn loop, 1 thread"] = {"seconds": float(np.median(secs)), "threads": 1,
+                                          "log_likelihood": float(np.mean(ll))}
+    return out
+
+
 def minirocket_path(reg, train_recs, length: int):
     """A fitted MiniRocket on resampled normalised positions, and its one-record predictor."""
     from aeon.classification.convolution_based import MiniRocketClassifier
@@ -122,6 +167,7 @@ def main(argv=None) -> int:
     ap.add_argument("--gmm-limit", type=int, default=20, help="test recordings timed on the slow per-sample path")
     ap.add_argument("--repeat", type=int, default=3)
     ap.add_argument("--length", type=int, default=64, help="MiniRocket series length")
+    ap.add_argument("--fit-repeat", type=int, default=3, help="universal GMM fits timed per setting")
     ap.add_argument("--json", default=None)
     args = ap.parse_args(argv)
     from threadpoolctl import threadpool_limits
@@ -154,8 +200,13 @@ def main(argv=None) -> int:
     for k, v in res.items():
         print(f"{k:12s} {v['wall_ms']:9.2f} {v['cpu_ms']:8.2f} {100 * v['accuracy']:8.1f}% {v['n']:4d}  "
               f"{v['wall_ms'] / res['fast']['wall_ms']:.2f}x, {v['cpu_ms'] / res['fast']['cpu_ms']:.2f}x")
+    fits = universal_fit(fisher, tr, args.fit_repeat)
+    print(f"\nuniversal GMM fit on all {len(tr)} training recordings (median of {args.fit_repeat})")
+    ref = fits["haul, 1 thread"]["seconds"]
+    for k, v in fits.items():
+        print(f"{k:28s} {v['seconds']:7.2f} s  {v['seconds'] / ref:5.2f}x  log-likelihood per frame {v['log_likelihood']:.4f}")
     if args.json:
-        Path(args.json).write_text(json.dumps({"dataset": name, "results": res}, indent=1))
+        Path(args.json).write_text(json.dumps({"dataset": name, "results": res, "universal_fit": fits}, indent=1))
     return 0
 
 

@@ -15,6 +15,7 @@ acceleration: K=16, velocity 10, pyramid 1/2/3, means + variances, power 0.5, in
 * ``crops``: temporally cropped training copies ``[start, end]`` (fractions) for the SVM;
 * ``ftp``: a temporal-pyramid DCT descriptor added to the kernel; ``rbf``: RBF on the FV kernel;
 * ``max_frames``: the universal GMMs fitted on that many evenly spaced training frames;
+  ``init_points``: their k-means initialisation on that many (EM on all);
 * ``lsvc``: sklearn LinearSVC (the app's ``classifier=linear_svm``, C=10) instead of one-vs-rest
   hinge SVMs on the precomputed linear kernel (the fast stand-in used for every other row).
 
@@ -189,9 +190,9 @@ def ftp(x, o):
             out.append((basis.T @ seg / m).reshape(-1))
     return np.concatenate(out)
 
-def fit_gmm(pts, K, seed=0):
+def fit_gmm(pts, K, seed=0, init_points=None):
     g = BatchedGMM(K, covariance_type="diag", reg_covar=1e-3, tol=1e-3, max_iter=100, init="kmeans++", init_iter=10,
-                   random_state=seed, dtype=torch.float64).fit(torch.from_numpy(np.ascontiguousarray(pts.transpose(1, 0, 2))).double())
+                   init_points=init_points, random_state=seed, dtype=torch.float64).fit(torch.from_numpy(np.ascontiguousarray(pts.transpose(1, 0, 2))).double())
     w = g.weights_.clamp_min(1e-8); w = (w / w.sum(-1, keepdim=True)).numpy()
     return w, g.means_.numpy(), torch.diagonal(g.covariances_, dim1=-2, dim2=-1).clamp_min(1e-12).numpy()
 
@@ -216,7 +217,7 @@ def encode_all(o, fit_idx, idx):
         pts = pts[np.linspace(0, len(pts) - 1, o["max_frames"]).astype(np.int64)]
     out = {}
     for seed, K in zip(o.get("seeds", [0] * len(o.get("Ks", [K]))), o.get("Ks", [K] * len(o.get("seeds", [0])))):
-        w, mu_, var = fit_gmm(pts, K, seed)
+        w, mu_, var = fit_gmm(pts, K, seed, o.get("init_points"))
         for i in idx:
             st = torch.from_numpy(fv_stats(P[i], w, mu_, var, pyr))[None]
             out.setdefault(i, []).append(normalise_fv(st, o.get("power", 0.5), o.get("intra", True)).numpy()[0])

@@ -109,6 +109,7 @@ class FisherEncoderConfig(EncoderBase):
     max_iter: int = 100
     init: str = "kmeans++"
     init_iter: int = 10
+    init_points: Optional[int] = None  # k-means initialisation on at most this many frames (EM on all); null: all
     max_frames: Optional[int] = None
 
 

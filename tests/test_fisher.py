@@ -5,7 +5,7 @@ import torch
 
 from haul.align.dtw import pad_sequences
 from haul.classifiers.linear import LinearSVMClassifier
-from haul.encoders.fisher import FisherEncoder
+from haul.encoders.fisher import FisherEncoder, frame_points, packed_frame_points
 from haul.fast import fisher_vector
 
 
@@ -160,3 +160,17 @@ def test_keyword_defaults_are_the_apps_and_old_states_load_without_acceleration(
     back = FisherEncoder.from_state_dict(state)
     X, lengths = pad_sequences(seqs[:2])
     assert back.acceleration == 0.0 and torch.allclose(back.transform(X, lengths), old.transform(X, lengths))
+
+
+@pytest.mark.parametrize("velocity, use_time, acceleration", [(5.0, False, 10.0), (0.0, True, 3.0), (2.0, True, 0.0), (0.0, False, 0.0)])
+def test_packed_points_are_the_valid_frames_of_the_padded_ones(velocity, use_time, acceleration):
+    g = torch.Generator().manual_seed(3)
+    lengths = torch.tensor([7, 1, 2, 12, 3])
+    X = torch.randn(5, 12, 4, 3, generator=g)
+    X[torch.arange(12)[None] >= lengths[:, None]] = 1e6  # padding must not leak into the differences
+    t = torch.rand(5, 12, generator=g)
+    valid = torch.arange(12)[None] < lengths[:, None]
+    ref = frame_points(X, lengths, t, velocity, use_time, acceleration)[valid]
+    got = packed_frame_points(X, lengths, t, velocity, use_time, acceleration)
+    assert got.shape == (int(lengths.sum()), 4, 3 * (1 + (velocity > 0) + (acceleration > 0)) + use_time)
+    assert torch.equal(got, ref)

@@ -68,6 +68,28 @@ def test_matches_sklearn_from_the_same_initial_parameters():
         np.testing.assert_allclose(g.means_[b].numpy(), sk.means_[order], atol=0.02)
 
 
+def test_diag_matches_sklearn_from_the_same_initial_parameters():
+    X = trajectories(4, n=150, seed=5)
+    K = 4
+    init = BatchedGMM(K, covariance_type="diag", init="time_bins", max_iter=1, tol=0.0, dtype=torch.float64).fit(X)
+    w0, m0, c0 = init.weights_, init.means_, init.covariances_
+    g = BatchedGMM(
+        K, covariance_type="diag", reg_covar=1e-6, tol=1e-6, max_iter=300, dtype=torch.float64,
+        weights_init=w0, means_init=m0, covariances_init=c0,
+    ).fit(X)
+    ours = g.score(X)
+    for b in range(X.shape[0]):
+        sk = sklearn_mixture.GaussianMixture(
+            K, covariance_type="diag", reg_covar=1e-6, tol=1e-6, max_iter=300, weights_init=w0[b].numpy(),
+            means_init=m0[b].numpy(), precisions_init=1.0 / torch.diagonal(c0[b], dim1=-2, dim2=-1).numpy(),
+        ).fit(X[b].numpy())
+        assert abs(ours[b].item() - sk.score(X[b].numpy())) < 0.05
+        order = np.argsort(sk.means_[:, 0])
+        np.testing.assert_allclose(g.means_[b].numpy(), sk.means_[order], atol=0.02)
+        np.testing.assert_allclose(torch.diagonal(g.covariances_[b], dim1=-2, dim2=-1).numpy(), sk.covariances_[order],
+                                   atol=0.02)
+
+
 def test_close_to_sklearn_from_own_kmeans_init():
     X = trajectories(12, n=150, seed=2)
     g = BatchedGMM(6, reg_covar=1e-6, tol=1e-3).fit(X)  # float32

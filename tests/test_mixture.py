@@ -15,10 +15,13 @@ from haul.mixture import (
     StandardFrame,
     as_device,
     as_dtype,
+    diagonal_coefficients,
+    diagonal_features,
     gaussian_coefficients,
     gmr,
     jittered_cholesky,
     kmeans,
+    nearest_center,
     quadratic_features,
     tri_index,
 )
@@ -210,3 +213,63 @@ def test_gmr_falls_back_with_a_warning_instead_of_raising():
         ok_cov = torch.eye(2, dtype=torch.float64).repeat(1, 2, 1, 1)
         gmr(w, mu, ok_cov, torch.linspace(0, 1, 5))
     assert math.isfinite(float(gmr(w, mu, ok_cov, torch.tensor([0.5]))[0]))
+
+
+def test_diagonal_features_and_coefficients_give_gaussian_log_densities():
+    g = torch.Generator().manual_seed(4)
+    B, K, N, D = 2, 3, 7, 4
+    X = torch.randn(B, N, D, generator=g, dtype=torch.float64)
+    mu = torch.randn(B, K, D, generator=g, dtype=torch.float64)
+    var = torch.rand(B, K, D, generator=g, dtype=torch.float64) + 0.1
+    log_w = torch.log(torch.softmax(torch.randn(B, K, generator=g, dtype=torch.float64), 1))
+    phi = diagonal_features(X)  # (B, 2D + 1, N)
+    assert phi.shape == (B, 2 * D + 1, N)
+    assert torch.equal(diagonal_features(X, points_last=False), phi.transpose(1, 2))
+    ref = torch.distributions.Normal(mu[:, :, None], var[:, :, None].sqrt()).log_prob(X[:, None]).sum(-1) + log_w[..., None]
+    torch.testing.assert_close(torch.bmm(diagonal_coefficients(log_w, mu, var), phi), ref)
+
+
+def test_diag_fit_scores_and_is_a_fixed_point_of_diagonal_em():
+    """The short diagonal feature map fits diagonal Gaussians: its scores are theirs, and one
+    more E/M step (written out here) from the fitted parameters moves them by little."""
+    X = _two_clusters(B=3, n=200, seed=5).double()
+    X = torch.cat([X, X[..., :1] * 0.5 + 0.1 * torch.randn(3, 200, 1, dtype=torch.float64)], -1)  # D = 3
+    g = BatchedGMM(3, covariance_type="diag", dtype=torch.float64, tol=1e-8, max_iter=200).fit(X)
+    w, mu, cov = g.weights_, g.means_, g.covariances_
+    ref = torch.distributions.Normal(mu[:, :, None], torch.diagonal(cov, dim1=-2, dim2=-1)[:, :, None].sqrt())
+    lp = ref.log_prob(X[:, None]).sum(-1) + torch.log(w)[..., None]  # (B, K, N)
+    torch.testing.assert_close(g.score_samples(X), torch.logsumexp(lp, 1))
+    r = torch.softmax(lp, 1)
+    nk = r.sum(-1)
+    mu1 = torch.einsum("bkn,bnd->bkd", r, X) / nk[..., None]
+    var1 = torch.einsum("bkn,bnd->bkd", r, X * X) / nk[..., None] - mu1 ** 2 + 1e-6
+    torch.testing.assert_close(mu1, mu, atol=1e-3, rtol=0)
+    torch.testing.assert_close(var1, torch.diagonal(cov, dim1=-2, dim2=-1), atol=1e-3, rtol=1e-3)
+    torch.testing.assert_close(nk / nk.sum(1, keepdim=True), w, atol=1e-4, rtol=0)
+
+
+def test_nearest_center_is_the_first_minimum_like_argmin():
+    g = torch.Generator().manual_seed(6)
+    X = torch.randn(4, 500, 3, generator=g)
+    C = torch.randn(4, 6, 3, generator=g)
+    C[:, 4] = C[:, 1]  # duplicated centres: ties go to the first one
+    C[2, 5] = X[2, 7]
+    ref = torch.cdist(X, C).argmin(-1)
+    got = nearest_center(X, C)
+    assert got.dtype == torch.long and torch.equal(got, ref)
+    assert not bool((got == 4).any())
+    Xn = X.clone()
+    Xn[0, 3] = float("nan")  # no minimum: a valid index all the same
+    assert 0 <= int(nearest_center(Xn, C)[0, 3]) < 6
+
+
+def test_init_points_subsamples_the_kmeans_only():
+    X = _two_clusters(B=3, n=400, seed=7)
+    full = BatchedGMM(2, random_state=0).fit(X)
+    same = BatchedGMM(2, random_state=0, init_points=400).fit(X)  # no subsampling when N <= init_points
+    assert torch.equal(full.means_, same.means_)
+    sub = BatchedGMM(2, random_state=0, init_points=50).fit(X)  # k-means on every 8th point, EM on all
+    torch.testing.assert_close(sub.score(X), full.score(X), atol=1e-3, rtol=0)
+    torch.testing.assert_close(sub.means_, full.means_, atol=1e-2, rtol=0)
+    with pytest.raises(ValueError, match="init_points"):
+        BatchedGMM(2, init_points=0)

@@ -39,7 +39,7 @@ from haul.encoders.base import Encoder, TensorLike, check_batch, default_times
 from haul.encoders.gmm import BatchedGMM
 from haul.schema import FisherEncoderConfig
 
-__all__ = ["FisherEncoder", "frame_points", "normalise_fv", "pyramid_cells", "register"]
+__all__ = ["FisherEncoder", "frame_points", "normalise_fv", "packed_frame_points", "pyramid_cells", "register"]
 
 _PARTS = ("means", "variances", "priors")
 
@@ -47,17 +47,26 @@ _PARTS = ("means", "variances", "priors")
 _DEFAULTS = FisherEncoderConfig()
 
 
+def _neighbours(lengths: torch.Tensor, T: int) -> Tuple[torch.Tensor, torch.Tensor, torch.Tensor]:
+    """Next and previous frame of every frame inside its sequence, and their distance.
+
+    Returns ``(nxt, prv, span)``, each LongTensor of shape (B, T): positions within the sequence
+    (the frame itself at an end), ``span = max(nxt - prv, 1)``.
+    """
+    idx = torch.arange(T, device=lengths.device)[None]
+    last = (lengths - 1).clamp_min(0)[:, None]
+    nxt = torch.minimum(idx + 1, last).clamp_min(0)
+    prv = torch.minimum((idx - 1).clamp_min(0), last)
+    return nxt, prv, (nxt - prv).clamp_min(1)
+
+
 def _frame_diff(X: torch.Tensor, lengths: torch.Tensor) -> torch.Tensor:
     """``dX/dframe`` inside each sequence: central differences, one-sided at its ends, 0 for a
     sequence of one frame.  X : Tensor, shape (B, T, F, E); lengths : LongTensor, shape (B,)."""
     B, T = X.shape[:2]
-    idx = torch.arange(T, device=X.device)[None]
-    last = (lengths - 1).clamp_min(0)[:, None]
-    nxt = torch.minimum(idx + 1, last).clamp_min(0)
-    prv = torch.minimum((idx - 1).clamp_min(0), last)
+    nxt, prv, span = _neighbours(lengths, T)
     gx = lambda i: torch.gather(X, 1, i[:, :, None, None].expand(B, T, *X.shape[2:]))  # noqa: E731
-    span = (nxt - prv).clamp_min(1).to(X.dtype)[:, :, None, None]
-    return (gx(nxt) - gx(prv)) / span
+    return (gx(nxt) - gx(prv)) / span.to(X.dtype)[:, :, None, None]
 
 
 def frame_points(X: torch.Tensor, lengths: torch.Tensor, times: torch.Tensor, velocity: float,
@@ -93,6 +102,48 @@ def frame_points(X: torch.Tensor, lengths: torch.Tensor, times: torch.Tensor, ve
             parts.append(v * velocity)
         if acceleration > 0:
             parts.append(_frame_diff(v, lengths) * acceleration)
+    return torch.cat(parts, -1) if len(parts) > 1 else parts[0]
+
+
+def packed_frame_points(X: torch.Tensor, lengths: torch.Tensor, times: torch.Tensor, velocity: float,
+                        use_time: bool, acceleration: float = 0.0) -> torch.Tensor:
+    """:func:`frame_points` of the valid frames only, packed sequence after sequence.
+
+    The same values as ``frame_points(...)[valid]`` (the same differences, in the same order),
+    without computing the padding: with sequences of very different lengths that is most of
+    a padded batch.
+
+    Parameters
+    ----------
+    X : Tensor, shape (B, T, F, 3)
+    lengths : LongTensor, shape (B,)
+    times : Tensor, shape (B, T)
+    velocity, use_time, acceleration
+        As in :func:`frame_points`.
+
+    Returns
+    -------
+    Tensor, shape (N, F, D)
+        ``N = lengths.sum()``.
+    """
+    B, T = X.shape[:2]
+    valid = torch.arange(T, device=X.device)[None] < lengths[:, None]
+    nxt, prv, span = _neighbours(lengths, T)
+    start = (torch.cumsum(lengths, 0) - lengths)[:, None]  # where each sequence begins in the packing
+    nxt, prv = (nxt + start)[valid], (prv + start)[valid]
+    span = span[valid].to(X.dtype)[:, None, None]
+    diff = lambda V: (V[nxt] - V[prv]) / span  # noqa: E731
+    Xp = X[valid]  # (N, F, 3)
+    parts = []
+    if use_time:
+        parts.append(times[valid][:, None, None].expand(*Xp.shape[:2], 1).to(X.dtype))
+    parts.append(Xp)
+    if velocity > 0 or acceleration > 0:
+        v = diff(Xp)
+        if velocity > 0:
+            parts.append(v * velocity)
+        if acceleration > 0:
+            parts.append(diff(v) * acceleration)
     return torch.cat(parts, -1) if len(parts) > 1 else parts[0]
 
 
@@ -176,7 +227,7 @@ class FisherEncoder(Encoder):
     intra : bool
         Intra-normalisation: L2-normalise every (cell, feature, component) block after the
         power normalisation (Arandjelovic & Zisserman 2013), before the cell and global L2.
-    reg_covar, tol, max_iter, init, init_iter : options of the universal fit (:class:`BatchedGMM`)
+    reg_covar, tol, max_iter, init, init_iter, init_points : options of the universal fit (:class:`BatchedGMM`)
     max_frames : int, optional
         Fit the universal GMMs on at most this many frames, drawn evenly (``None``: all).
 
@@ -210,6 +261,7 @@ class FisherEncoder(Encoder):
         max_iter: int = _DEFAULTS.max_iter,
         init: str = _DEFAULTS.init,
         init_iter: int = _DEFAULTS.init_iter,
+        init_points: Optional[int] = _DEFAULTS.init_points,
         max_frames: Optional[int] = _DEFAULTS.max_frames,
         acceleration: float = _DEFAULTS.acceleration,
         **options: Any,
@@ -234,6 +286,7 @@ class FisherEncoder(Encoder):
         self.max_iter = int(max_iter)
         self.init = init
         self.init_iter = int(init_iter)
+        self.init_points = None if init_points is None else int(init_points)
         self.max_frames = None if max_frames is None else int(max_frames)
         BatchedGMM(self.K, **self._gmm_options())  # validate the options now
         self.weights_: Optional[torch.Tensor] = None
@@ -245,7 +298,8 @@ class FisherEncoder(Encoder):
     # ------------------------------------------------------------------ config
     def _gmm_options(self) -> Dict[str, Any]:
         return dict(covariance_type="diag", reg_covar=self.reg_covar, tol=self.tol, max_iter=self.max_iter,
-                    init=self.init, init_iter=self.init_iter, random_state=self.random_state, dtype=self.dtype,
+                    init=self.init, init_iter=self.init_iter, init_points=self.init_points,
+                    random_state=self.random_state, dtype=self.dtype,
                     device=self.device)
 
     def config(self) -> Dict[str, Any]:
@@ -253,6 +307,7 @@ class FisherEncoder(Encoder):
         cfg.update(velocity=self.velocity, acceleration=self.acceleration, time=self.time, pyramid=list(self.pyramid),
                    representation=list(self.default_parts), power=self.power, intra=self.intra, reg_covar=self.reg_covar,
                    tol=self.tol, max_iter=self.max_iter, init=self.init, init_iter=self.init_iter,
+                   init_points=self.init_points,
                    max_frames=self.max_frames)
         return cfg
 
@@ -266,15 +321,37 @@ class FisherEncoder(Encoder):
         return self.weights_ is not None
 
     # ------------------------------------------------------------------ fitting
-    def _points(self, X, lengths, times) -> Tuple[torch.Tensor, torch.Tensor, torch.Tensor]:
+    def _inputs(self, X, lengths, times) -> Tuple[torch.Tensor, torch.Tensor, torch.Tensor]:
+        """Checked ``X`` (B, T, F, 3), ``lengths`` (B,) and times (B, T) on the device."""
         X, lengths = check_batch(X, lengths, dtype=self.dtype, device=self.device)
         B, T = X.shape[:2]
         t = default_times(lengths, T, dtype=self.dtype, device=self.device) if times is None else \
             torch.as_tensor(times).to(self.device, self.dtype)
         if t.shape != (B, T):
             raise ValueError(f"times must have shape {(B, T)}, got {tuple(t.shape)}")
-        valid = torch.arange(T, device=self.device)[None] < lengths[:, None]
+        return X, lengths, t
+
+    def _points(self, X, lengths, times) -> Tuple[torch.Tensor, torch.Tensor, torch.Tensor]:
+        X, lengths, t = self._inputs(X, lengths, times)
+        valid = torch.arange(X.shape[1], device=self.device)[None] < lengths[:, None]
         return frame_points(X, lengths, t, self.velocity, self.time, self.acceleration), valid, t
+
+    def universal_points(self, X: TensorLike, lengths: TensorLike, times: Optional[TensorLike] = None) -> torch.Tensor:
+        """The points of every valid frame, packed: what :meth:`fit_universal` fits on.
+
+        Parameters
+        ----------
+        X : Tensor, shape (B, T, F, 3)
+        lengths : Tensor of int, shape (B,)
+        times : Tensor, shape (B, T), optional
+
+        Returns
+        -------
+        Tensor, shape (N, F, D)
+            ``N = lengths.sum()`` (before ``max_frames``).
+        """
+        X, lengths, t = self._inputs(X, lengths, times)
+        return packed_frame_points(X, lengths, t, self.velocity, self.time, self.acceleration)
 
     def fit_universal(self, X: TensorLike, lengths: TensorLike, times: Optional[TensorLike] = None) -> "FisherEncoder":
         """Fit the ``F`` universal GMMs on every valid frame of the given (training) samples.
@@ -292,8 +369,7 @@ class FisherEncoder(Encoder):
         import time as _time
 
         t0, c0 = _time.perf_counter(), _time.thread_time()
-        P, valid, _ = self._points(X, lengths, times)
-        pts = P[valid]  # (N, F, D)
+        pts = self.universal_points(X, lengths, times)  # (N, F, D)
         if pts.shape[0] == 0:
             raise ValueError("encoder 'fisher': no valid frame to fit the universal GMMs on")
         if self.max_frames is not None and pts.shape[0] > self.max_frames:

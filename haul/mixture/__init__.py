@@ -9,7 +9,8 @@ Public API (shapes in each docstring, batch first):
 * :func:`gmr` — batched Gaussian Mixture Regression (conditional mean and covariance).
 * Kernels (:mod:`haul.mixture.kernels`, :mod:`haul.mixture.init`): :func:`as_dtype`,
   :func:`as_device`, :class:`StandardFrame`, :class:`TriIndex`, :func:`quadratic_features`,
-  :func:`gaussian_coefficients`, :func:`jittered_cholesky` (the one Cholesky policy: jitter,
+  :func:`gaussian_coefficients` (and :func:`diagonal_features` / :func:`diagonal_coefficients`
+  for diagonal covariances), :func:`jittered_cholesky` (the one Cholesky policy: jitter,
   then fall back, always counted — never raised), :func:`kmeans` (k-means++ and Lloyd),
   :func:`time_bins`.
 
@@ -34,6 +35,8 @@ from haul.mixture.kernels import (
     as_device,
     as_dtype,
     default_jitter,
+    diagonal_coefficients,
+    diagonal_features,
     dtype_name,
     gaussian_coefficients,
     jittered_cholesky,
@@ -57,6 +60,8 @@ __all__ = [
     "as_dtype",
     "default_jitter",
     "demo_points",
+    "diagonal_coefficients",
+    "diagonal_features",
     "direct_update",
     "dtype_name",
     "gaussian_coefficients",

@@ -19,7 +19,8 @@ Numerical design
   ``φ(x) = [x_i x_j (i <= j), x, 1]`` (``Q = D (D + 1) / 2 + D + 1`` terms) the E-step is one
   batched matrix product ``log p(x_n, k) = A_k · φ(x_n)`` and the M-step's sufficient
   statistics (counts, sums, second moments) are another, ``R^T Φ``.  Both work on the
-  ``(B, K, N)`` layout with a preallocated buffer, in blocks of 128 models on CPUs (their
+  ``(B, K, N)`` layout with a preallocated buffer (with diagonal covariances, the shorter
+  ``φ(x) = [x_d², x, 1]`` of :func:`~haul.mixture.kernels.diagonal_features`, ``Q = 2 D + 1``), in blocks of 128 models on CPUs (their
   ``(128, K, N)`` tensors stay in a core's cache); the softmax over components runs in place.
 * Small per-component algebra (covariances, batched Cholesky via
   :func:`torch.linalg.cholesky_ex`, triangular inverses, log-determinants) runs in float64
@@ -58,6 +59,8 @@ from haul.mixture.kernels import (
     as_device,
     as_dtype,
     default_jitter,
+    diagonal_coefficients,
+    diagonal_features,
     gaussian_coefficients,
     jittered_cholesky,
     quadratic_features,
@@ -114,6 +117,11 @@ class BatchedGMM:
         Where the tensors live (``"cpu"``, ``"cuda"``, ...).
     init_iter : int
         Lloyd iterations at most for ``init="kmeans++"`` (stops early when no point moves).
+    init_points : int, optional
+        For ``init="kmeans++"``: seed and iterate the k-means on at most this many of each
+        model's points, evenly spaced (every ``ceil(N / init_points)``-th); every point is then
+        assigned to its nearest centre for the first M-step, and EM runs on all points.
+        ``None``: the k-means uses all points.
     batch_size : int, optional
         Models fitted together in one tensor program; larger ``B`` is split into chunks of
         models of similar length, each cut to its longest valid extent.  Default 1024 on the
@@ -167,6 +175,7 @@ class BatchedGMM:
         dtype: Union[torch.dtype, str] = torch.float32,
         device: Union[str, torch.device] = "cpu",
         init_iter: int = 30,
+        init_points: Optional[int] = None,
         batch_size: Optional[int] = None,
         weights_init: Optional[TensorLike] = None,
         means_init: Optional[TensorLike] = None,
@@ -182,6 +191,8 @@ class BatchedGMM:
             raise ValueError(f"reg_covar must be >= 0, got {reg_covar}")
         if int(max_iter) < 1 or int(n_init) < 1:
             raise ValueError("max_iter and n_init must be >= 1")
+        if init_points is not None and int(init_points) < 1:
+            raise ValueError(f"init_points must be >= 1 or None, got {init_points}")
         self.n_components = int(n_components)
         self.covariance_type = covariance_type
         self.reg_covar = float(reg_covar)
@@ -193,6 +204,7 @@ class BatchedGMM:
         self.dtype = as_dtype(dtype)
         self.device = as_device(device)
         self.init_iter = int(init_iter)
+        self.init_points = None if init_points is None else int(init_points)
         self.batch_size = batch_size
         self.weights_init = weights_init
         self.means_init = means_init
@@ -306,7 +318,7 @@ class BatchedGMM:
         iu = tri_index(D, X.device)
         # (B, N, Q), contiguous: the M-step's bmm is ~2x faster than on a transposed view, the
         # E-step's as fast on this one's
-        FtT = quadratic_features(Xs, iu).transpose(1, 2).contiguous()
+        FtT = self._features(Xs, iu, points_last=False).contiguous()
         best = None
         for u in draws:
             p0 = self._initialize(X, Xs, w, FtT, frame, reg_s, iu, u, user)
@@ -523,7 +535,12 @@ class BatchedGMM:
             labels, centers = time_bins(Xs, valid, K)
         else:
             Xc = Xs * frame.scale[:, None].to(self.dtype)  # centred, data units (k-means metric)
-            labels, centers_c = kmeans(Xc, w, K, self.init_iter, u)
+            step = 1 if self.init_points is None else -(-N // self.init_points)
+            if step > 1:  # k-means on every step-th point, then every point to its nearest centre
+                centers_c = kmeans(Xc[:, ::step].contiguous(), w[:, ::step].contiguous(), K, self.init_iter, u)[1]
+                labels = nearest_center(Xc, centers_c)
+            else:
+                labels, centers_c = kmeans(Xc, w, K, self.init_iter, u)
             centers = centers_c / frame.scale[:, None].to(self.dtype)
         Q = FtT.shape[2]
         M = torch.zeros(B, K, Q, dtype=self.dtype, device=X.device)
@@ -545,6 +562,18 @@ class BatchedGMM:
             p["log_w"] = torch.log(wi / wi.sum(1, keepdim=True))
         return p
 
+    def _features(self, Xs: torch.Tensor, iu, points_last: bool = True) -> torch.Tensor:
+        """``φ`` of standardised points ``Xs`` (B, N, D): (B, Q, N), or (B, N, Q) with ``points_last=False``."""
+        if self.covariance_type == "diag":
+            return diagonal_features(Xs, points_last=points_last)
+        return quadratic_features(Xs, iu, points_last=points_last)
+
+    def _coefficients(self, log_w: torch.Tensor, mu: torch.Tensor, L: torch.Tensor, cov: torch.Tensor, iu) -> torch.Tensor:
+        """E-step coefficients ``A`` (B, K, Q) of :meth:`_features`, from ``cov`` (diagonal) or its factor ``L``."""
+        if self.covariance_type == "diag":
+            return diagonal_coefficients(log_w, mu, torch.diagonal(cov, dim1=-2, dim2=-1))
+        return gaussian_coefficients(log_w, mu, L, iu)
+
     def _user(self, value, shape) -> Optional[torch.Tensor]:
         if value is None:
             return None
@@ -559,6 +588,7 @@ class BatchedGMM:
         Parameters
         ----------
         M : Tensor, shape (B, K, Q)
+            Second moments, sums and counts, in the layout of :meth:`_features`.
         n : Tensor, shape (B,), float64 — total weight of each model's points
         reg_s : Tensor, shape (B, D), float64 — regularisation in the standardised frame
         prev : dict
@@ -571,16 +601,17 @@ class BatchedGMM:
         M = M.double()
         B, K, Q = M.shape
         D = reg_s.shape[-1]
-        Dq = D * (D + 1) // 2
+        Dq = Q - D - 1  # second moments: D (diagonal) or D (D + 1) / 2
         eps = torch.finfo(self.dtype).eps
         nk_raw = M[..., -1]
         nk = nk_raw + 10.0 * eps
         mu = M[..., Dq:Dq + D] / nk[..., None]
-        mi, mj = iu.pairs(mu)
-        cov_up = M[..., :Dq] / nk[..., None] - mi * mj
         if self.covariance_type == "diag":
-            cov_up = torch.where(iu.offdiag, 0.0, cov_up.clamp_min(0.0))
-        cov = iu.full(cov_up + iu.diag_up(reg_s)[:, None, :])
+            var = (M[..., :Dq] / nk[..., None] - mu * mu).clamp_min(0.0)
+            cov = torch.diag_embed(var + reg_s[:, None, :])
+        else:
+            mi, mj = iu.pairs(mu)
+            cov = iu.full(M[..., :Dq] / nk[..., None] - mi * mj + iu.diag_up(reg_s)[:, None, :])
         dead = nk_raw < 1e-8
         if bool(dead.any()):
             mu = torch.where(dead[..., None], prev["mu"], mu)
@@ -657,7 +688,7 @@ class BatchedGMM:
               "reg": take(reg_s), "log_w": take(out["log_w"]), "mu": take(out["mu"]), "cov": take(out["cov"]),
               "L": take(out["L"]), "fb": take(out["n_fallback"]), "live": torch.ones_like(idx, dtype=torch.bool),
               "lb_prev": torch.full(idx.shape, -math.inf, dtype=torch.float64, device=dev)}
-        ws["A"] = gaussian_coefficients(ws["log_w"], ws["mu"], ws["L"], iu).to(dt)
+        ws["A"] = self._coefficients(ws["log_w"], ws["mu"], ws["L"], ws["cov"], iu).to(dt)
         params = ("log_w", "mu", "cov", "L")
         lp_buf = torch.empty(idx.numel(), self.n_components, N, dtype=dt, device=dev)  # (Bw, K, N) reused
 
@@ -680,7 +711,7 @@ class BatchedGMM:
             new = self._mstep(M, ws["n"], ws["reg"], iu, ws)
             ch = jittered_cholesky(new["cov"], jitter0)
             new.update(cov=ch.cov, L=ch.L, fb=ch.jittered.sum(1))
-            A = gaussian_coefficients(new["log_w"], new["mu"], ch.L, iu)  # float64: non-finite if the update is
+            A = self._coefficients(new["log_w"], new["mu"], ch.L, ch.cov, iu)  # float64: non-finite if the update is
             ok = torch.isfinite(lb) & torch.isfinite(A).flatten(1).all(1)
             upd, failed = ws["live"] & ok, ws["live"] & ~ok
             if bool(ch.jittered.any()):
@@ -743,10 +774,10 @@ class BatchedGMM:
             frame = StandardFrame.from_params(self.weights_, self.means_, self.covariances_)
             mu = frame.means_in(self.means_)
             cov = frame.covs_in(self.covariances_)
-            L = jittered_cholesky(cov, default_jitter(self.dtype)).L
+            ch = jittered_cholesky(cov, default_jitter(self.dtype))
             log_w = torch.log(self.weights_.double().clamp_min(1e-300))
             iu = tri_index(mu.shape[-1], mu.device)
-            self._score_cache = (gaussian_coefficients(log_w, mu, L, iu).to(self.dtype), frame)
+            self._score_cache = (self._coefficients(log_w, mu, ch.L, ch.cov, iu).to(self.dtype), frame)
         return self._score_cache
 
     def _rows(self, X: TensorLike, models: Optional[TensorLike], reduce) -> torch.Tensor:
@@ -783,7 +814,7 @@ class BatchedGMM:
         for s in range(0, X.shape[0], bs):
             ix = idx[s:s + bs]
             fr = frame.index(ix)
-            Ft = quadratic_features(fr.points(X[s:s + bs], self.dtype), iu)  # (b, Q, N)
+            Ft = self._features(fr.points(X[s:s + bs], self.dtype), iu)  # (b, Q, N)
             lp = torch.bmm(A[ix], Ft).sub_(fr.log_det().to(self.dtype)[:, None, None])
             out.append(reduce(lp))
         return torch.cat(out, 0)

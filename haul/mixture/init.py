@@ -38,7 +38,12 @@ def nearest_center(X: torch.Tensor, C: torch.Tensor, out: Optional[torch.Tensor]
         d = torch.baddbmm(cc, C, X.transpose(1, 2), alpha=-2.0)
     else:
         d = torch.baddbmm(cc, C, X.transpose(1, 2), alpha=-2.0, out=out[:B])
-    return d.min(1).indices  # min() is much faster than argmin() along dim 1 on CPU
+    # first index of the minimum, K - max_k [d_k <= min] (K - k): on CPUs a float reduction and
+    # a byte one are several times faster than min(1).indices (argmin is slower still); a
+    # column without a minimum (NaN) gets the last centre
+    rev = torch.arange(K, 0, -1, dtype=torch.uint8 if K < 256 else torch.int32, device=d.device)[None, :, None]
+    first = (torch.le(d, d.amin(1, keepdim=True)).to(rev.dtype) * rev).amax(1)
+    return (K - first.long()).clamp_(max=K - 1)
 
 
 def cluster_sums(

@@ -7,7 +7,8 @@
   every model is fitted (scale-free arithmetic, float32 is accurate enough).
 * :func:`quadratic_features` — ``φ(x) = [x_i x_j (i <= j), x, 1]``: Gaussian log densities
   are ``A_k · φ(x)`` (:func:`gaussian_coefficients`), so E-steps and sufficient statistics
-  are batched matrix products.
+  are batched matrix products.  :func:`diagonal_features` and :func:`diagonal_coefficients`
+  are the same for diagonal covariances, with ``φ(x) = [x_d², x, 1]`` (``2 D + 1`` terms).
 * :func:`jittered_cholesky` — the **one** Cholesky policy (below).
 * :func:`stable_exp_floor` — the argument below which ``exp`` is flushed (log-sum-exp).
 
@@ -37,6 +38,8 @@ __all__ = [
     "as_device",
     "as_dtype",
     "default_jitter",
+    "diagonal_coefficients",
+    "diagonal_features",
     "dtype_name",
     "gaussian_coefficients",
     "jittered_cholesky",
@@ -290,6 +293,50 @@ def quadratic_features(Xs: torch.Tensor, tri: Optional[TriIndex] = None, *, poin
     Xt = Xs.transpose(1, 2).contiguous()  # (B, D, N)
     quad = Xt[:, tri.i] * Xt[:, tri.j]  # (B, Dq, N)
     return torch.cat([quad, Xt, torch.ones_like(Xt[:, :1])], dim=1)
+
+
+def diagonal_features(Xs: torch.Tensor, *, points_last: bool = True) -> torch.Tensor:
+    """Feature map of diagonal Gaussians, ``φ(x) = [x_d² (d = 1..D), x, 1]``.
+
+    ``log(w N(x; μ, diag σ²)) = A · φ(x)`` for the coefficients ``A`` of
+    :func:`diagonal_coefficients`: the diagonal counterpart of :func:`quadratic_features`,
+    with ``Q = 2 D + 1`` terms instead of ``D (D + 1) / 2 + D + 1``.
+
+    Parameters
+    ----------
+    Xs : Tensor, shape (B, N, D)
+    points_last : bool
+        ``True``: return shape (B, Q, N); ``False``: (B, N, Q).
+
+    Returns
+    -------
+    Tensor, shape (B, Q, N) or (B, N, Q) with ``Q = 2 D + 1``
+    """
+    X = Xs.transpose(1, 2) if points_last else Xs
+    dim = 1 if points_last else -1
+    ones = torch.ones_like(X.narrow(dim, 0, 1))
+    return torch.cat([X * X, X, ones], dim=dim)
+
+
+def diagonal_coefficients(log_w: torch.Tensor, mu: torch.Tensor, var: torch.Tensor) -> torch.Tensor:
+    """Coefficients ``A`` with ``log(w_k N(x; mu_k, diag var_k)) = A_k · φ(x)`` (:func:`diagonal_features`).
+
+    Parameters
+    ----------
+    log_w : Tensor, shape (B, K)
+    mu : Tensor, shape (B, K, D)
+    var : Tensor, shape (B, K, D)
+        Positive variances.
+
+    Returns
+    -------
+    Tensor, shape (B, K, 2 D + 1)
+        ``[-1 / (2 var), mu / var, log w - (D log 2π + Σ log var + Σ mu² / var) / 2]``.
+    """
+    prec = torch.reciprocal(var)
+    pmu = mu * prec
+    const = log_w - 0.5 * (mu.shape[-1] * LOG_2PI + torch.log(var).sum(-1) + (pmu * mu).sum(-1))
+    return torch.cat([-0.5 * prec, pmu, const[..., None]], dim=-1)
 
 
 def responsibilities_(lp: torch.Tensor, weights: torch.Tensor, exp_floor: float) -> torch.Tensor:

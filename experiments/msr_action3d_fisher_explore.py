@@ -67,6 +67,13 @@ Then on vel 5 (90.4):
                                                        plateau broken, before any test run,
                                                        towards the cheapest fast path)
 
+Measured 2026-12-20, on power 1 (91.4; the same with the diagonal feature map of the EM):
+
+    ... + init_points 4096 / 2048                      90.7 / 91.1   not adopted (encoder.init_points
+                                                       stays null: k-means on all frames)
+    ... + crops [[0.1, 1], [0, 0.9], [0.2, 1], [0, 0.8]]   91.4
+    ... + crops [[0.1, 1], [0, 0.9]]                   91.8   one instance more; not adopted (below)
+
 ARM = neck->wrist_l, neck->wrist_r, head->wrist_l, head->wrist_r, root->shoulder_l, root->shoulder_r.
 
 The crop augmentation is not in the app (see the issue-12 closing note: on the test subjects it

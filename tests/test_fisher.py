@@ -174,3 +174,17 @@ def test_packed_points_are_the_valid_frames_of_the_padded_ones(velocity, use_tim
     got = packed_frame_points(X, lengths, t, velocity, use_time, acceleration)
     assert got.shape == (int(lengths.sum()), 4, 3 * (1 + (velocity > 0) + (acceleration > 0)) + use_time)
     assert torch.equal(got, ref)
+
+
+def test_universal_fit_diagnostics_are_kept_in_the_state():
+    enc, seqs, _ = _fitted()
+    assert FisherEncoder(K=3).diagnostics_ is None
+    d = enc.diagnostics_
+    assert d["models"] == 2 and d["converged"] + d["not_converged"] == 2 and d["failed_models"] == 0
+    assert d["frames"] == sum(len(s) for s in seqs) and d["fit_seconds"] > 0 and np.isfinite(d["mean_log_likelihood"])
+    state = enc.state_dict()
+    assert FisherEncoder.from_state_dict(state).diagnostics_ == d
+    old = {k: v for k, v in state.items() if k != "diagnostics"}  # written before diagnostics existed
+    assert FisherEncoder.from_state_dict(old).diagnostics_ is None
+    import json
+    json.dumps(d)

@@ -13,6 +13,8 @@ def test_fisher_loso_run_and_fast_model(tmp_path):
     assert m["representation"]["encoder"] == "fisher" and m["test_instances"] == 3 * 4 * 2
     assert m["accuracy"] >= 0.75
     assert 0 < m["classify_ms_per_activity"] < 50
+    d = m["encoder_diagnostics"]  # of the universal GMMs, one per feature
+    assert d["models"] > 0 and d["converged"] + d["not_converged"] == d["models"] and d["frames"] > 0
     from haul.model_io import load_model
 
     payload = load_model(run_dir / "model.pt")

@@ -29,6 +29,7 @@ feature-major, then component, then the parts in the given order.
 """
 from __future__ import annotations
 
+import logging
 import math
 from typing import Any, Dict, Optional, Sequence, Tuple, Union
 
@@ -38,6 +39,8 @@ import torch
 from haul.encoders.base import Encoder, TensorLike, check_batch, default_times
 from haul.encoders.gmm import BatchedGMM
 from haul.schema import FisherEncoderConfig
+
+log = logging.getLogger(__name__)
 
 __all__ = ["FisherEncoder", "frame_points", "normalise_fv", "packed_frame_points", "pyramid_cells", "register"]
 
@@ -290,6 +293,7 @@ class FisherEncoder(Encoder):
         self.max_frames = None if max_frames is None else int(max_frames)
         BatchedGMM(self.K, **self._gmm_options())  # validate the options now
         self.weights_: Optional[torch.Tensor] = None
+        self._diagnostics: Optional[Dict[str, Any]] = None
         self._all: Optional[torch.Tensor] = None
         self.fit_seconds_ = float("nan")
         #: samples encoded together by :meth:`transform`
@@ -382,7 +386,28 @@ class FisherEncoder(Encoder):
         self.n_features_ = int(pts.shape[1])
         self.fit_seconds_ = _time.perf_counter() - t0
         self.fit_cpu_seconds_ = _time.thread_time() - c0
+        d = g.diagnostics()
+        self._diagnostics = {**d, "frames": int(pts.shape[0]), "fit_seconds": round(self.fit_seconds_, 4),
+                             "mean_log_likelihood": round(float(g.lower_bound_.mean()), 6)}
+        if d["failed_models"]:
+            log.warning("fisher encoder: %d of %d universal GMMs needed a covariance fallback (jittered or replaced "
+                        "covariances); see encoder_diagnostics", d["failed_models"], d["models"])
+        if d["not_converged"]:
+            log.info("fisher encoder: %d of %d universal GMMs did not converge in max_iter=%d", d["not_converged"],
+                     d["models"], self.max_iter)
         return self
+
+    @property
+    def diagnostics_(self) -> Optional[Dict[str, Any]]:
+        """Convergence and covariance fallbacks of the ``F`` universal GMMs (JSON-ready), or None.
+
+        :meth:`haul.mixture.BatchedGMM.diagnostics` of the last :meth:`fit_universal`, plus
+        ``frames`` (the points each GMM was fitted on), ``fit_seconds`` and
+        ``mean_log_likelihood`` (per frame, averaged over the features); kept in the state
+        dict, None for an encoder that was never fitted or was loaded from a state without
+        them.  The main job writes it to ``metrics.json`` as ``encoder_diagnostics``.
+        """
+        return None if self._diagnostics is None else dict(self._diagnostics)
 
     def _check_fitted(self) -> None:
         if not self.fitted:
@@ -513,6 +538,8 @@ class FisherEncoder(Encoder):
             state["tensors"] = {"weights": self.weights_.detach().cpu().clone(),
                                 "means": self.means_.detach().cpu().clone(),
                                 "variances": self.variances_.detach().cpu().clone()}
+            if self._diagnostics is not None:
+                state["diagnostics"] = dict(self._diagnostics)
         return state
 
     @classmethod
@@ -536,6 +563,8 @@ class FisherEncoder(Encoder):
         self.variances_ = t["variances"].to(self.device, self.dtype)
         self.n_features_ = int(F)
         self.n_samples_ = int(state.get("n_samples", 0))
+        d = state.get("diagnostics")
+        self._diagnostics = dict(d) if isinstance(d, dict) else None
         return self
 
 

@@ -13,12 +13,13 @@ recording at a time (raw positions in, label out, everything in between included
   ``--length`` frames.
 
 Prints the median wall and thread-CPU milliseconds per activity, the test accuracy of each
-path, and the ratios against the fast path.  Then the universal GMM fit alone (``encoder=fisher``:
-30 diagonal GMMs of K = 16 on all training frames), median of ``--fit-repeat`` fits, on one and
-on two threads, against scikit-learn's ``GaussianMixture`` (compiled; one fit per feature, the
-same K, ``reg_covar``, ``tol`` and ``max_iter``, its k-means++ seeding without Lloyd iterations,
-which is cheaper than haul's), with the mean log-likelihood per frame of both.  Data: MSR Action3D from ``$HAUL_SHARED`` (train
-subjects 1,3,5,7,9, test 2,4,6,8,10), else the synthetic dataset.
+path, and the ratios against the fast path.  First, right after training, it times the
+universal GMM fit alone (``encoder=fisher``: 30 diagonal GMMs of K = 16 on all training
+frames), median of ``--fit-repeat`` fits, on one and on two threads, against scikit-learn's
+``GaussianMixture`` (compiled; one fit per feature, the same K, ``reg_covar``, ``tol`` and
+``max_iter``, its k-means++ seeding without Lloyd iterations, which is cheaper than haul's),
+with the mean log-likelihood per frame of both.  Data: MSR Action3D from ``$HAUL_SHARED``
+(train subjects 1,3,5,7,9, test 2,4,6,8,10), else the synthetic dataset.
 
 Usage::
 
@@ -184,6 +185,12 @@ def main(argv=None) -> int:
     fast = FastRecognizer.from_recognizer(fisher)
     print(f"trained fisher in {time.perf_counter() - t0:.1f} s (universal GMM fit {fisher.encoder_.fit_seconds_:.2f} s wall, "
           f"{fisher.encoder_.fit_cpu_seconds_:.2f} s CPU)")
+    # before MiniRocket and the GMM path are built: nothing else of this process runs beside it
+    fits = universal_fit(fisher, tr, args.fit_repeat)
+    print(f"universal GMM fit alone on all {len(tr)} training recordings (median of {args.fit_repeat}):")
+    ref = fits["haul, 1 thread"]["seconds"]
+    for k, v in fits.items():
+        print(f"  {k:28s} {v['seconds']:7.2f} s  {v['seconds'] / ref:5.2f}x  log-likelihood per frame {v['log_likelihood']:.4f}")
     spread = lambda n: te[::max(1, len(te) // n)][:n]  # noqa: E731  (every class, not the first few)
     paths = {"fast": lambda r: fast.predict(r.positions, r.skeleton)}
     try:
@@ -200,11 +207,6 @@ def main(argv=None) -> int:
     for k, v in res.items():
         print(f"{k:12s} {v['wall_ms']:9.2f} {v['cpu_ms']:8.2f} {100 * v['accuracy']:8.1f}% {v['n']:4d}  "
               f"{v['wall_ms'] / res['fast']['wall_ms']:.2f}x, {v['cpu_ms'] / res['fast']['cpu_ms']:.2f}x")
-    fits = universal_fit(fisher, tr, args.fit_repeat)
-    print(f"\nuniversal GMM fit on all {len(tr)} training recordings (median of {args.fit_repeat})")
-    ref = fits["haul, 1 thread"]["seconds"]
-    for k, v in fits.items():
-        print(f"{k:28s} {v['seconds']:7.2f} s  {v['seconds'] / ref:5.2f}x  log-likelihood per frame {v['log_likelihood']:.4f}")
     if args.json:
         Path(args.json).write_text(json.dumps({"dataset": name, "results": res, "universal_fit": fits}, indent=1))
     return 0

@@ -13,6 +13,7 @@ acceleration: K=16, velocity 10, pyramid 1/2/3, means + variances, power 0.5, in
 * ``groups``: features modelled jointly by one more GMM; ``seeds`` / ``Ks``: several universal GMMs;
 * ``mirror`` / ``tta``: left-right mirrored training copies / test-time averaging;
 * ``crops``: temporally cropped training copies ``[start, end]`` (fractions) for the SVM;
+  ``speeds``: training copies played faster or slower (factors; linear resampling);
 * ``ftp``: a temporal-pyramid DCT descriptor added to the kernel; ``rbf``: RBF on the FV kernel;
 * ``max_frames``: the universal GMMs fitted on that many evenly spaced training frames;
   ``init_points``: their k-means initialisation on that many (EM on all);
@@ -73,6 +74,7 @@ Measured 2026-12-20, on power 1 (91.4; the same with the diagonal feature map of
                                                        stays null: k-means on all frames)
     ... + crops [[0.1, 1], [0, 0.9], [0.2, 1], [0, 0.8]]   91.4
     ... + crops [[0.1, 1], [0, 0.9]]                   91.8   one instance more; not adopted (below)
+    ... + speeds [0.8, 1.25] / [0.7, 0.85, 1.2, 1.4]   90.4 / 90.4
 
 ARM = neck->wrist_l, neck->wrist_r, head->wrist_l, head->wrist_r, root->shoulder_l, root->shoulder_r.
 
@@ -152,8 +154,15 @@ def feats_of(i, o):
         p = POS[i]; ex = np.stack([p[:, J.index(b)] - p[:, J.index(a)] for a, b in o["extra"]], 1)
         x = np.concatenate([x, ex.astype(np.float32)], 1)
     if i0 >= 2 * N:
-        c = o["crops"][i0 // N - 2]; T = x.shape[0]; a, b = int(round(c[0] * T)), max(int(round(c[1] * T)), int(round(c[0] * T)) + 3)
-        x = x[a:b]
+        k, crops = i0 // N - 2, o.get("crops", [])
+        T = x.shape[0]
+        if k < len(crops):
+            c = crops[k]; a, b = int(round(c[0] * T)), max(int(round(c[1] * T)), int(round(c[0] * T)) + 3)
+            x = x[a:b]
+        else:  # played at another speed: linear resampling to T / speed frames
+            n = max(int(round(T / o["speeds"][k - len(crops)])), 3)
+            src = np.linspace(0, T - 1, n); lo = np.floor(src).astype(int); hi = np.minimum(lo + 1, T - 1)
+            f = (src - lo)[:, None, None].astype(np.float32); x = x[lo] * (1 - f) + x[hi] * f
     return x
 
 def points(x, o):
@@ -247,8 +256,9 @@ def run_fold(o, itr, ite):
     mir, tta = o.get("mirror", 0), o.get("tta", 0)
     fit = np.concatenate([itr, itr + N]) if o.get("mirror_gmm", mir) else itr
     trn = np.concatenate([itr, itr + N]) if mir else itr
-    if o.get("crops"):
-        trn = np.concatenate([trn] + [itr + (2 + k) * N for k in range(len(o["crops"]))])
+    n_aug = len(o.get("crops", [])) + len(o.get("speeds", []))
+    if n_aug:
+        trn = np.concatenate([trn] + [itr + (2 + k) * N for k in range(n_aug)])
     tst = np.concatenate([ite, ite + N]) if tta else ite
     allx = np.concatenate([trn, tst])
     R = encode_all(o, fit, allx); a = np.arange(len(trn)); b = np.arange(len(trn), len(allx))

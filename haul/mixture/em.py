@@ -18,10 +18,11 @@ Numerical design
 * The Gaussian log densities are a quadratic form, so with the per-point feature vector
   ``φ(x) = [x_i x_j (i <= j), x, 1]`` (``Q = D (D + 1) / 2 + D + 1`` terms) the E-step is one
   batched matrix product ``log p(x_n, k) = A_k · φ(x_n)`` and the M-step's sufficient
-  statistics (counts, sums, second moments) are another, ``R^T Φ``.  Both work on the
-  ``(B, K, N)`` layout with a preallocated buffer (with diagonal covariances, the shorter
-  ``φ(x) = [x_d², x, 1]`` of :func:`~haul.mixture.kernels.diagonal_features`, ``Q = 2 D + 1``), in blocks of 128 models on CPUs (their
-  ``(128, K, N)`` tensors stay in a core's cache); the softmax over components runs in place.
+  statistics (counts, sums, second moments) are another, ``R^T Φ``.  With diagonal
+  covariances the map is the shorter ``φ(x) = [x_d², x, 1]`` (``Q = 2 D + 1``,
+  :func:`~haul.mixture.kernels.diagonal_features`).  Both products work on the ``(B, K, N)``
+  layout with a preallocated buffer, in blocks of 128 models on CPUs (their ``(128, K, N)``
+  tensors stay in a core's cache); the softmax over components runs in place.
 * Small per-component algebra (covariances, batched Cholesky via
   :func:`torch.linalg.cholesky_ex`, triangular inverses, log-determinants) runs in float64
   whatever the working dtype; it costs ``O(B K D^3)``, negligible beside the ``O(B K N Q)``
@@ -568,8 +569,10 @@ class BatchedGMM:
             return diagonal_features(Xs, points_last=points_last)
         return quadratic_features(Xs, iu, points_last=points_last)
 
-    def _coefficients(self, log_w: torch.Tensor, mu: torch.Tensor, L: torch.Tensor, cov: torch.Tensor, iu) -> torch.Tensor:
-        """E-step coefficients ``A`` (B, K, Q) of :meth:`_features`, from ``cov`` (diagonal) or its factor ``L``."""
+    def _coefficients(self, log_w: torch.Tensor, mu: torch.Tensor, L: torch.Tensor, cov: torch.Tensor,
+                      iu) -> torch.Tensor:
+        """E-step coefficients ``A`` (B, K, Q) of :meth:`_features`: from the diagonal of ``cov``
+        (``diag``) or from its Cholesky factor ``L`` (``full``)."""
         if self.covariance_type == "diag":
             return diagonal_coefficients(log_w, mu, torch.diagonal(cov, dim1=-2, dim2=-1))
         return gaussian_coefficients(log_w, mu, L, iu)

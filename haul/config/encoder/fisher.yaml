@@ -26,6 +26,6 @@ max_iter: 100
 init: kmeans++
 init_iter: 10
 # k-means initialisation on at most this many evenly spaced frames, EM on all of them: 4096 fits
-# the universal GMMs about 1.6x faster on one thread (LOSO 90.7 %; 2048: 91.1 %), null: all frames
+# the universal GMMs about 1.5x faster on one thread (LOSO 90.7 %; 2048: 91.1 %), null: all frames
 init_points: null
 max_frames: null

@@ -32,7 +32,7 @@ import json
 import os
 import time
 from pathlib import Path
-from typing import Callable, Dict, List
+from typing import Callable, Dict
 
 import numpy as np
 import torch
@@ -116,6 +116,7 @@ def universal_fit(fisher: Recognizer, records, repeat: int, threads=(1, 2)) -> D
     X, lengths = pad_sequences([s.xi for s in samples])
     times, _ = pad_sequences([s.times for s in samples])
     out: Dict[str, Dict] = {}
+    pts = fisher.new_encoder().universal_points(X, lengths, times)  # (N, F, D): what every fit sees
     before = torch.get_num_threads()
     for n in threads:
         torch.set_num_threads(n)
@@ -125,12 +126,11 @@ def universal_fit(fisher: Recognizer, records, repeat: int, threads=(1, 2)) -> D
             enc.fit_universal(X, lengths, times)
             secs.append(enc.fit_seconds_)
         g = BatchedGMM.from_parameters(enc.weights_, enc.means_, torch.diag_embed(enc.variances_), covariance_type="diag")
-        pts = enc.universal_points(X, lengths, times)
         out[f"haul, {n} thread{'s' * (n > 1)}"] = {"seconds": float(np.median(secs)), "threads": n,
                                                    "log_likelihood": float(g.score(pts.transpose(0, 1)).mean())}
     torch.set_num_threads(before)
     P = pts.double().numpy()  # (N, F, D), the same frames
-    secs, ll = [], []
+    secs = []
     with threadpool_limits(1):
         for _ in range(repeat):
             t0 = time.perf_counter()

@@ -72,7 +72,7 @@ APP = {"skeleton": {"name": "shared", "center": "frame", "scale": "height", "bod
 def features(root: str, cache: str):
     """Features (list of (T_i, F, 3) tensors), labels, subjects of all records; cached in ``cache``."""
     if os.path.exists(cache):
-        d = np.load(cache)
+        d = np.load(cache, allow_pickle=False)
         off = np.concatenate([[0], np.cumsum(d["lengths"])])
         xi = [torch.from_numpy(d["xi"][off[i]:off[i + 1]]) for i in range(len(d["lengths"]))]
         return xi, d["labels"], d["subjects"]

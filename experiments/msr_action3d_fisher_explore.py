@@ -126,7 +126,7 @@ def _position_caches():
 _position_caches()
 xi = [x.numpy().astype(np.float32) for x in xi]
 N = len(xi)
-_m = np.load("/tmp/haul_msr_mirror.npz"); _off = np.concatenate([[0], np.cumsum(_m["lengths"])])
+_m = np.load("/tmp/haul_msr_mirror.npz", allow_pickle=False); _off = np.concatenate([[0], np.cumsum(_m["lengths"])])
 xi = xi + [_m["xi"][_off[i]:_off[i + 1]] for i in range(N)]
 XI0 = xi
 
@@ -141,7 +141,7 @@ def deriv(x):
     if T < 2: return np.zeros_like(x)
     v = np.empty_like(x); v[1:-1] = (x[2:] - x[:-2]) * 0.5; v[0] = x[1] - x[0]; v[-1] = x[-1] - x[-2]; return v
 
-_p = np.load("/tmp/haul_msr_pos.npz"); _po = np.concatenate([[0], np.cumsum(_p["lengths"])])
+_p = np.load("/tmp/haul_msr_pos.npz", allow_pickle=False); _po = np.concatenate([[0], np.cumsum(_p["lengths"])])
 POS = [_p["pos"][_po[i]:_po[i + 1]] for i in range(N)] + [_p["mir"][_po[i]:_po[i + 1]] for i in range(N)]
 BLOCKS = {"xi": range(0, 10), "pos": range(10, 19), "hand": range(19, 20), "vel": range(20, 24), "dir": range(24, 34)}
 J = ['root', 'spine', 'neck', 'head', 'shoulder_l', 'elbow_l', 'wrist_l', 'shoulder_r', 'elbow_r', 'wrist_r', 'hip_l', 'knee_l', 'ankle_l', 'hip_r', 'knee_r', 'ankle_r']

@@ -29,7 +29,7 @@ from haul.robots.nao import NaoRobot
 
 def classes_of(run: Path):
     for f in sorted((run / "trajectories").glob("*.npz")):
-        P = np.load(f)["joints"]
+        P = np.load(f, allow_pickle=False)["joints"]
         meta = json.loads(f.with_suffix(".json").read_text()) if f.with_suffix(".json").is_file() else {}
         dur = float(meta.get("duration_s_typical") or len(P) / 30.0)
         yield meta.get("class", f.stem), P, len(P) / max(dur, 1e-3)

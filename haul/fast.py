@@ -436,7 +436,6 @@ class FastRecognizer:
     def _scores(self, P: np.ndarray) -> np.ndarray:
         return self._coef @ self._blocks_of(P, None).reshape(-1) + self.intercept
 
-
     def _fold(self, skeleton: str) -> Optional[Tuple[np.ndarray, np.ndarray]]:
         """``(Kf, Kb)``: ``kron(M W, I3)ᵀ`` for ``M`` the feature rows ``A`` and for ``M`` the
         nine body-height segments plus the body frame's left and up vectors (``W`` the skeleton

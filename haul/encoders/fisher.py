@@ -33,7 +33,6 @@ import logging
 import math
 from typing import Any, Dict, Optional, Sequence, Tuple, Union
 
-import numpy as np
 import torch
 
 from haul.encoders.base import Encoder, TensorLike, check_batch, default_times
@@ -95,16 +94,23 @@ def frame_points(X: torch.Tensor, lengths: torch.Tensor, times: torch.Tensor, ve
     Tensor, shape (B, T, F, D)
         ``[t], ξ, [velocity], [acceleration]`` on the last axis.
     """
+    return _stack_points(X, times, lambda V: _frame_diff(V, lengths), velocity, use_time, acceleration)
+
+
+def _stack_points(X: torch.Tensor, times: torch.Tensor, diff, velocity: float, use_time: bool,
+                  acceleration: float) -> torch.Tensor:
+    """``[t], X, [velocity diff(X)], [acceleration diff(diff(X))]`` on the last axis of ``X``
+    (..., F, 3), with ``times`` of shape ``X.shape[:-2]`` and ``diff`` the frame difference."""
     parts = []
     if use_time:
-        parts.append(times[:, :, None, None].expand(*X.shape[:3], 1).to(X.dtype))
+        parts.append(times[..., None, None].expand(*X.shape[:-1], 1).to(X.dtype))
     parts.append(X)
     if velocity > 0 or acceleration > 0:
-        v = _frame_diff(X, lengths)
+        v = diff(X)
         if velocity > 0:
             parts.append(v * velocity)
         if acceleration > 0:
-            parts.append(_frame_diff(v, lengths) * acceleration)
+            parts.append(diff(v) * acceleration)
     return torch.cat(parts, -1) if len(parts) > 1 else parts[0]
 
 
@@ -135,19 +141,7 @@ def packed_frame_points(X: torch.Tensor, lengths: torch.Tensor, times: torch.Ten
     start = (torch.cumsum(lengths, 0) - lengths)[:, None]  # where each sequence begins in the packing
     nxt, prv = (nxt + start)[valid], (prv + start)[valid]
     span = span[valid].to(X.dtype)[:, None, None]
-    diff = lambda V: (V[nxt] - V[prv]) / span  # noqa: E731
-    Xp = X[valid]  # (N, F, 3)
-    parts = []
-    if use_time:
-        parts.append(times[valid][:, None, None].expand(*Xp.shape[:2], 1).to(X.dtype))
-    parts.append(Xp)
-    if velocity > 0 or acceleration > 0:
-        v = diff(Xp)
-        if velocity > 0:
-            parts.append(v * velocity)
-        if acceleration > 0:
-            parts.append(diff(v) * acceleration)
-    return torch.cat(parts, -1) if len(parts) > 1 else parts[0]
+    return _stack_points(X[valid], times[valid], lambda V: (V[nxt] - V[prv]) / span, velocity, use_time, acceleration)
 
 
 def normalise_fv(V: torch.Tensor, power: float, intra: bool = False) -> torch.Tensor:

@@ -15,7 +15,9 @@ classifier (``classifier=linear_svm``) needs to label one sequence:
 """
 from __future__ import annotations
 
+from contextlib import contextmanager
 from functools import lru_cache
+from math import sqrt
 from typing import Dict, List, Optional, Sequence, Tuple
 
 import numpy as np
@@ -26,18 +28,22 @@ from haul.features.linear_map import linear_map_of, pair_rows
 from haul.skeleton.models import SHARED
 from haul.skeleton.shared import _gather_matrix, nearest_rotation, normalise, to_shared
 
-__all__ = ["FastRecognizer", "fisher_vector", "record_predictor"]
+__all__ = ["FastRecognizer", "fisher_vector", "flush_denormals", "record_predictor"]
 
 
 def _rotation(left_up: List, body_frame: str) -> np.ndarray:
     """:func:`haul.skeleton.shared.body_rotation` for a few reference frames given as their
-    left and up vectors, nested lists ``[[left, up], ...]`` (the rows ``_LEFT_UP``): the mean
-    of :func:`haul.skeleton.shared.body_axes` in plain floats (a handful of 3-vectors is cheaper
-    in Python than in NumPy calls), the same to rounding; the rest is shared."""
-    from math import sqrt
+    left and up vectors, nested lists ``[[left, up], ...]`` (the rows ``_LEFT_UP``), in plain
+    floats (a handful of 3-vectors is cheaper in Python than in NumPy calls): the mean of
+    :func:`haul.skeleton.shared.body_axes`, its nearest rotation and, for ``heading``, the turn
+    about the vertical of :func:`haul.skeleton.shared.nearest_rotation`, the same to rounding.
 
+    The nearest rotation is the orthogonal polar factor of the mean, found by Newton's
+    iteration ``X <- (X + X^-T) / 2`` (quadratic from a mean of nearby frames, a few steps);
+    a mean that is nearly singular or does not settle goes to the SVD of ``nearest_rotation``.
+    """
     n = len(left_up)
-    m = [0.0] * 9  # mean of the per-frame [fwd, left, up] columns, row-major
+    m0 = m1 = m2 = m3 = m4 = m5 = m6 = m7 = m8 = 0.0  # sums of the per-frame [fwd, left, up] columns, row-major
     for (lx, ly, lz), (ux, uy, uz) in left_up:
         nu = max(sqrt(ux * ux + uy * uy + uz * uz), 1e-9)
         ux, uy, uz = ux / nu, uy / nu, uz / nu
@@ -45,21 +51,59 @@ def _rotation(left_up: List, body_frame: str) -> np.ndarray:
         lx, ly, lz = lx - d * ux, ly - d * uy, lz - d * uz
         nl = max(sqrt(lx * lx + ly * ly + lz * lz), 1e-9)
         lx, ly, lz = lx / nl, ly / nl, lz / nl
-        fx, fy, fz = ly * uz - lz * uy, lz * ux - lx * uz, lx * uy - ly * ux
-        for i, v in enumerate((fx, lx, ux, fy, ly, uy, fz, lz, uz)):
-            m[i] += v
-    return nearest_rotation(np.array(m).reshape(3, 3) / n, body_frame)
+        m0 += ly * uz - lz * uy
+        m3 += lz * ux - lx * uz
+        m6 += lx * uy - ly * ux
+        m1, m4, m7, m2, m5, m8 = m1 + lx, m4 + ly, m7 + lz, m2 + ux, m5 + uy, m8 + uz
+    m = [v / n for v in (m0, m1, m2, m3, m4, m5, m6, m7, m8)]
+    R = _polar(m)
+    if R is None:
+        return nearest_rotation(np.array(m).reshape(3, 3), body_frame)
+    if body_frame != "heading":
+        return np.array(R).reshape(3, 3)
+    fx, fy = R[0], R[3]  # the forward column, projected on the ground (_yaw_only)
+    nf = sqrt(fx * fx + fy * fy)
+    if nf < 1e-6:  # lying or leaning: the left column turned back by a quarter
+        fx, fy = R[4], -R[1]
+        nf = max(sqrt(fx * fx + fy * fy), 1e-9)
+    c, s = fx / nf, fy / nf
+    return np.array([[c, -s, 0.0], [s, c, 0.0], [0.0, 0.0, 1.0]])
+
+
+def _polar(m: List[float]) -> Optional[List[float]]:
+    """The orthogonal polar factor ``U Vᵀ`` of a 3 × 3 matrix given row-major as nine floats,
+    by Newton's iteration on ``X^-T = cof(X) / det(X)``; None when ``det`` is below 1e-6 of
+    the scale or 12 steps do not bring the change under 1e-13."""
+    a, b, c, d, e, f, g, h, i = m
+    for _ in range(12):
+        c0, c1, c2 = e * i - f * h, f * g - d * i, d * h - e * g  # cofactors of the first row
+        det = a * c0 + b * c1 + c * c2
+        scale = a * a + b * b + c * c + d * d + e * e + f * f + g * g + h * h + i * i
+        if not abs(det) > 1e-6 * scale * sqrt(scale):
+            return None
+        k = 0.5 / det
+        y = (0.5 * a + k * c0, 0.5 * b + k * c1, 0.5 * c + k * c2, 0.5 * d + k * (c * h - b * i),
+             0.5 * e + k * (a * i - c * g), 0.5 * f + k * (b * g - a * h), 0.5 * g + k * (b * f - c * e),
+             0.5 * h + k * (c * d - a * f), 0.5 * i + k * (a * e - b * d))
+        step = (a - y[0]) ** 2 + (b - y[1]) ** 2 + (c - y[2]) ** 2 + (d - y[3]) ** 2 + (e - y[4]) ** 2 + \
+            (f - y[5]) ** 2 + (g - y[6]) ** 2 + (h - y[7]) ** 2 + (i - y[8]) ** 2
+        if step < 1e-26:
+            return list(y)
+        a, b, c, d, e, f, g, h, i = y
+    return None
 
 
 def _prepare(gmm: Dict[str, np.ndarray], parts: Sequence[str], C: int) -> Dict:
-    """Per-model constants of the Fisher vector, computed once per GMM set, parts and cell count.
+    """Per-model constants of the Fisher vector, computed once per GMM set, parts and count ``C``
+    of runs or cells.
 
     With ``ι = 1/σ²`` the log-density of component ``k`` is ``c_k + Σ_d (-ι/2) x_d² + (μ ι) x_d``,
     one matrix product ``Wt @ [1, x², x]``; ``c`` is shifted per feature so that no log-density
     exceeds 0 (``exp`` cannot overflow; the posteriors do not change).  The Fisher-vector parts
     are linear in the zeroth, first and second moments ``S0 = Σ γ``, ``S1 = Σ γ x``,
-    ``S2 = Σ γ x²`` of every cell; their coefficients are stored as ``(F, D, K, C)`` arrays,
-    the layout of the moments.
+    ``S2 = Σ γ x²`` of every run or cell; their coefficients are stored as ``(F, D, K, C)``
+    arrays, the layout of the moments (a trailing axis of length 1 would make NumPy loop in
+    steps of one element).
     """
     w, mu, isd = (np.asarray(gmm[k], np.float64) for k in ("weights", "means", "inv_sd"))
     F, K, D = mu.shape
@@ -132,8 +176,9 @@ def _points(P: np.ndarray, times: np.ndarray, velocity: float, acceleration: flo
     return np.ascontiguousarray(pts, np.float32)
 
 
-def _blocks(P: np.ndarray, times: np.ndarray, g: Dict, pyramid: Sequence[int], parts: Sequence[str]) -> np.ndarray:
-    """Unnormalised Fisher-vector blocks from moments.
+def _blocks(P: np.ndarray, times: np.ndarray, gmm: Dict[str, np.ndarray], pyramid: Sequence[int],
+            parts: Sequence[str]) -> np.ndarray:
+    """Unnormalised Fisher-vector blocks from moments (``gmm`` as :func:`fisher_vector` takes it).
 
     P : ndarray, shape (F, D, T) (:func:`_points`); returns ndarray, shape (F, P, K, C): the
     parts' values per feature, value, component and cell.
@@ -143,6 +188,9 @@ def _blocks(P: np.ndarray, times: np.ndarray, g: Dict, pyramid: Sequence[int], p
     Z[:, 0] = 1.0
     np.multiply(P, P, out=Z[:, 1:1 + D])
     Z[:, 1 + D:] = P
+    runs, mix = _runs(times, pyramid)
+    R, C = mix.shape
+    g = _constants(gmm, parts, R)
     L = g["Wt"] @ Z  # (F, K, T) log-densities, at most about 0
     K = L.shape[1]
     with np.errstate(over="ignore", under="ignore", invalid="ignore"):  # checked just below
@@ -153,15 +201,18 @@ def _blocks(P: np.ndarray, times: np.ndarray, g: Dict, pyramid: Sequence[int], p
         np.exp(L, out=gam)
         s = np.add.reduce(gam, 1)
     gam *= (1.0 / s)[:, None, :]  # posteriors γ
-    runs, mix = _runs(times, pyramid)
-    R, C = mix.shape
-    Sr = np.empty((F, 1 + 2 * D, K, R), np.float32)  # moments of every run of frames
+    # the moments of every run of frames in one product per feature: the posteriors of the
+    # frames of run r in slot r of H (zero elsewhere), so that Z @ H sums each run apart
+    H = np.zeros((F, T, K, R), np.float32)
+    gt = gam.transpose(0, 2, 1)
     for r, (a, b) in enumerate(runs):
-        Sr[..., r] = Z[:, :, a:b] @ gam[:, :, a:b].transpose(0, 2, 1)
-    S = (Sr.reshape(-1, R) @ mix).reshape(F, 1 + 2 * D, K, C)  # cell means of the moments
-    S0, S2, S1 = S[:, :1], S[:, 1:1 + D], S[:, 1 + D:]
-    V = np.empty((F, sum(g["widths"]), K, C), np.float32)
-    o = 0
+        H[:, a:b, :, r] = gt[:, a:b]
+    Sr = np.matmul(Z, H.reshape(F, T, K * R)).reshape(F, 1 + 2 * D, K, R)  # run sums of 1, x², x times γ
+    # the means and variances parts are linear in the moments, so they are taken on the R runs
+    # and mixed into the C >= R cells after; the priors part is affine, taken on the cells
+    S0, S2, S1 = Sr[:, :1], Sr[:, 1:1 + D], Sr[:, 1 + D:]
+    V = np.empty((F, sum(g["widths"]), K, R), np.float32)
+    o, prior = 0, None
     for p, width in zip(parts, g["widths"]):
         b = V[:, o:o + width]
         if p == "means":
@@ -171,10 +222,17 @@ def _blocks(P: np.ndarray, times: np.ndarray, g: Dict, pyramid: Sequence[int], p
             np.multiply(S2, g["A2"], out=b)
             b -= S1 * g["B2"]
             b += S0 * g["C2"]
-        else:  # priors
-            np.subtract(S0, g["pw"], out=b)
-            b *= g["ps"]
+        else:  # priors, below
+            b[...] = 0.0
+            prior = o
         o += width
+    V = (V.reshape(-1, R) @ mix).reshape(F, -1, K, C)
+    if prior is not None:  # (S0 - w) / sqrt(w) of the cell means of γ
+        gc = _constants(gmm, parts, C)
+        b = V[:, prior:prior + 1]
+        b[...] = (S0.reshape(-1, R) @ mix).reshape(F, 1, K, C)
+        b -= gc["pw"]
+        b *= gc["ps"]
     return V
 
 
@@ -192,7 +250,7 @@ def _normalised(V: np.ndarray, power: float, intra: bool) -> np.ndarray:
         U = np.copysign(A, V, out=A)
     elif power == 1.0:  # no power step: scaled in place
         U = V
-        bn = np.add.reduce(V * V, 1)
+        bn = np.einsum("fpkc,fpkc->fkc", V, V)  # twice as fast here as reducing V * V over axis 1
     else:  # |v|^p as exp(p log|v|): cheaper than np.power (log 0 = -inf gives 0)
         A = np.abs(V)
         with np.errstate(divide="ignore"):
@@ -203,28 +261,56 @@ def _normalised(V: np.ndarray, power: float, intra: bool) -> np.ndarray:
         np.sqrt(A, out=A)
         U = np.copysign(A, V, out=A)
     bn = bn.astype(np.float64)
-    beta = 1.0 / np.maximum(np.sqrt(bn), 1e-12) if intra else np.ones_like(bn)
-    cell = (bn * beta * beta).sum((0, 1))  # (C,) squared cell norms
+    if intra:  # every block to norm 1 (a zero block stays 0): bn becomes the squared block norms after it
+        beta = 1.0 / np.maximum(np.sqrt(bn), 1e-12)
+        bn *= beta * beta
+    cell = np.add.reduce(bn.reshape(-1, bn.shape[-1]), 0)  # (C,) squared cell norms
     alpha = 1.0 / np.maximum(np.sqrt(cell), 1e-12)
-    total = float((cell * alpha * alpha).sum())
-    U *= (beta * (alpha / max(np.sqrt(total), 1e-12))).astype(np.float32)[:, None]
+    scale = alpha / max(sqrt(float(cell @ (alpha * alpha))), 1e-12)  # (C,): each cell to 1, then the whole
+    U *= (beta * scale).astype(np.float32)[:, None] if intra else scale.astype(np.float32)
     return U
 
 
-def _constants(gmm: Dict[str, np.ndarray], parts: Sequence[str], pyramid: Sequence[int]) -> Dict:
-    """:func:`_prepare` of ``gmm``, cached in it under ``"_prep"``."""
-    key = (tuple(parts), sum(pyramid))
+def _constants(gmm: Dict[str, np.ndarray], parts: Sequence[str], n: int) -> Dict:
+    """:func:`_prepare` of ``gmm`` for ``n`` runs or cells, cached in it under ``"_prep"``."""
+    key = (tuple(parts), n)
     cache = gmm.setdefault("_prep", {})
     g = cache.get(key)
     if g is None:
-        g = cache[key] = _prepare(gmm, parts, sum(pyramid))
+        g = cache[key] = _prepare(gmm, parts, n)
     return g
+
+
+_TINY64, _HALF = 2.2250738585072014e-308, 0.5  # the smallest normal double, and a factor that takes it below
+
+
+@contextmanager
+def flush_denormals():
+    """Flush subnormal floats to zero in this thread (:func:`torch.set_flush_denormal`, the CPU's
+    FTZ/DAZ mode) for the duration, then restore the mode found.
+
+    Posteriors far from a component are subnormal in float32, and every product with them
+    takes a slow path on x86 CPUs (about 8 % of the fast path's time).  Subnormal values are
+    below 1.2e-38, far under float32 rounding of the Fisher vector, so flushing them changes
+    nothing else.  The mode found is read with one double product (a subnormal result is 0
+    under FTZ), so a caller that runs with flushing on keeps it.
+    """
+    was = _TINY64 * _HALF == 0.0
+    if not was:
+        torch.set_flush_denormal(True)
+    try:
+        yield
+    finally:
+        if not was:
+            torch.set_flush_denormal(False)
 
 
 def _encode_points(pts: np.ndarray, times: np.ndarray, gmm: Dict[str, np.ndarray], pyramid: Sequence[int],
                    parts: Sequence[str], power: float, intra: bool) -> np.ndarray:
-    """The normalised Fisher vector of the points ``pts`` (F, D, T) of :func:`_points`, shape (F, P, K, C)."""
-    return _normalised(_blocks(pts, times, _constants(gmm, parts, pyramid), pyramid, parts), power, intra)
+    """The normalised Fisher vector of the points ``pts`` (F, D, T) of :func:`_points`, shape
+    (F, P, K, C), with subnormals flushed (:func:`flush_denormals`)."""
+    with flush_denormals():
+        return _normalised(_blocks(pts, times, gmm, pyramid, parts), power, intra)
 
 
 def _encode(P: np.ndarray, times: np.ndarray, gmm: Dict[str, np.ndarray], *, velocity: float, use_time: bool,
@@ -239,8 +325,10 @@ def fisher_vector(xi: np.ndarray, times: np.ndarray, gmm: Dict[str, np.ndarray],
     """The Fisher vector of one sequence (layout of :class:`haul.encoders.fisher.FisherEncoder`).
 
     The same vector as the encoder's, computed from moments: one matrix product gives the
-    log-densities, one per run of frames with the same pyramid cells gives ``Σγ``, ``Σγx``,
-    ``Σγx²``, and the parts are a few element-wise products of those (no ``(T, F, K, D)`` array).
+    log-densities, one more gives ``Σγ``, ``Σγx``, ``Σγx²`` over every run of frames with the
+    same pyramid cells, the parts are a few element-wise products of those (no ``(T, F, K, D)``
+    array), mixed into the cells by one last product.  Subnormals are flushed meanwhile
+    (:func:`flush_denormals`).
 
     Parameters
     ----------
@@ -538,15 +626,11 @@ def has_fast_path(rec) -> bool:
 
 def record_predictor(rec):
     """``record -> label`` for one raw record: the fast path when ``rec`` has one, else
-    :meth:`haul.recognition.Recognizer.predict_records` on that record alone."""
+    :meth:`haul.recognition.Recognizer.predict_records` on that record alone.  Run it under one
+    ``threadpoolctl.threadpool_limits(1)`` for the one-thread figures: entering that per record
+    would search the loaded thread pools every time (about 8 ms with torch loaded, four times
+    the prediction itself)."""
     if has_fast_path(rec):
-        from threadpoolctl import threadpool_limits
-
         fast = FastRecognizer.from_recognizer(rec)
-
-        def predict(r):
-            with threadpool_limits(1):  # small products: BLAS threads only add waiting
-                return fast.predict(r.positions, r.skeleton)
-
-        return predict
+        return lambda r: fast.predict(r.positions, r.skeleton)
     return lambda r: rec.predict_records([r])[0]

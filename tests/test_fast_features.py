@@ -103,3 +103,62 @@ def test_folded_points_equal_the_points_of_the_features():
         got = fast._linear_values(pos, "kinect20", *fast._fold("kinect20"), points=True)
         assert got.shape == ref.shape == (30, 9, len(pos))
         np.testing.assert_allclose(got, ref, atol=1e-4 * max(1.0, np.abs(ref).max()))
+
+
+def _rotation_reference(left_up, body_frame):
+    """:func:`haul.skeleton.shared.nearest_rotation` of the mean body frame, in NumPy (the SVD)."""
+    from haul.skeleton.shared import nearest_rotation
+
+    m = np.zeros((3, 3))
+    for left, up in left_up:
+        u = np.asarray(up, float) / max(np.linalg.norm(up), 1e-9)
+        lv = np.asarray(left, float)
+        lv = lv - (lv @ u) * u
+        lv = lv / max(np.linalg.norm(lv), 1e-9)
+        m += np.stack([np.cross(lv, u), lv, u], -1)
+    return nearest_rotation(m / len(left_up), body_frame)
+
+
+@pytest.mark.parametrize("body_frame", ["heading", "first"])
+def test_rotation_in_floats_is_the_svd_one(body_frame):
+    """The fast path's body rotation (Newton's polar iteration in plain floats) equals the SVD
+    of :func:`haul.skeleton.shared.nearest_rotation`, for tight and loose reference frames, for
+    a body lying down (forward axis vertical) and for a mean that Newton cannot take (SVD)."""
+    from haul.fast import _polar, _rotation
+
+    rng = np.random.default_rng(0)
+    cases = []
+    for spread in (0.0, 0.05, 0.5, 1.5):
+        q, _ = np.linalg.qr(rng.standard_normal((3, 3)))
+        frames = [q @ (np.eye(3) + spread * rng.standard_normal((3, 3))) for _ in range(int(rng.integers(1, 11)))]
+        cases.append([[list(f[:, 1] * rng.uniform(0.2, 3)), list(f[:, 2])] for f in frames])
+    cases.append([[[0.0, 1.0, 0.0], [1.0, 0.0, 0.0]]])  # lying on the back: forward is +z
+    opposite = [[[0.0, 1.0, 0.0], [0.0, 0.0, 1.0]], [[0.0, -1.0, 0.0], [0.0, 0.0, 1.0]]]  # the mean is singular
+    cases.append(opposite)
+    for left_up in cases:
+        got = _rotation(left_up, body_frame)
+        np.testing.assert_allclose(got, _rotation_reference(left_up, body_frame), atol=1e-9)
+        if body_frame == "heading":
+            assert got[2, 2] == 1.0 and np.allclose(got @ got.T, np.eye(3))
+    assert _polar([0.5, 0, 0, 0, 0, 0, 0, 0, 1.0]) is None  # rank 2: goes to the SVD
+    assert np.allclose(_polar([2.0, 0, 0, 0, 0, -3.0, 0, 3.0, 0]), [1, 0, 0, 0, 0, -1, 0, 1, 0])  # scale gone
+
+
+def test_flush_denormals_flushes_and_restores_the_mode_found():
+    from haul.fast import flush_denormals
+
+    tiny = np.array([1e-38], np.float32)
+    subnormal = lambda: float((tiny * np.float32(0.01))[0])  # noqa: E731  about 1e-40: subnormal in float32
+    if not torch.set_flush_denormal(False):
+        pytest.skip("this CPU has no flush-to-zero mode that torch can set")
+    assert subnormal() > 0.0
+    with flush_denormals():
+        assert subnormal() == 0.0
+    assert subnormal() > 0.0  # restored: off
+    torch.set_flush_denormal(True)
+    try:
+        with flush_denormals():
+            assert subnormal() == 0.0
+        assert subnormal() == 0.0  # a caller that had it on keeps it
+    finally:
+        torch.set_flush_denormal(False)

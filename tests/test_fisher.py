@@ -188,3 +188,18 @@ def test_universal_fit_diagnostics_are_kept_in_the_state():
     assert FisherEncoder.from_state_dict(old).diagnostics_ is None
     import json
     json.dumps(d)
+
+
+@pytest.mark.parametrize("pyramid", [[1, 2, 3], [1, 2, 4], [1]])
+def test_fast_path_on_short_sequences_with_few_runs(pyramid):
+    """Sequences of 1 to 7 frames have fewer runs of frames than pyramid cells (the parts are taken
+    on the runs and mixed into the cells after); the priors part is mixed before its offset."""
+    enc, seqs, _ = _fitted(pyramid=pyramid, representation=["means", "variances", "priors"], intra=True)
+    gmm = _gmm_arrays(enc)
+    for T in (1, 2, 3, 5, 7):
+        x = seqs[T].numpy()[:T]
+        t = np.linspace(0, 1, T, dtype=np.float32) if T > 1 else np.zeros(1, np.float32)
+        fv = fisher_vector(x, t, gmm, velocity=enc.velocity, use_time=False, pyramid=pyramid, parts=enc.default_parts,
+                           power=enc.power, intra=True, acceleration=enc.acceleration)
+        ref = enc.transform(torch.from_numpy(x)[None], torch.tensor([T]), torch.from_numpy(t)[None])[0].numpy()
+        np.testing.assert_allclose(fv, ref, atol=2e-5)

@@ -233,8 +233,10 @@ def test_diag_fit_scores_and_is_a_fixed_point_of_diagonal_em():
     """The short diagonal feature map fits diagonal Gaussians: its scores are theirs, and one
     more E/M step (written out here) from the fitted parameters moves them by little."""
     X = _two_clusters(B=3, n=200, seed=5).double()
-    X = torch.cat([X, X[..., :1] * 0.5 + 0.1 * torch.randn(3, 200, 1, dtype=torch.float64)], -1)  # D = 3
+    noise = torch.randn(3, 200, 1, dtype=torch.float64, generator=torch.Generator().manual_seed(0))
+    X = torch.cat([X, X[..., :1] * 0.5 + 0.1 * noise], -1)  # D = 3
     g = BatchedGMM(3, covariance_type="diag", dtype=torch.float64, tol=1e-8, max_iter=200).fit(X)
+    assert bool(g.converged_.all())  # a fixed point only once converged (a spare component can drift for long)
     w, mu, cov = g.weights_, g.means_, g.covariances_
     ref = torch.distributions.Normal(mu[:, :, None], torch.diagonal(cov, dim1=-2, dim2=-1)[:, :, None].sqrt())
     lp = ref.log_prob(X[:, None]).sum(-1) + torch.log(w)[..., None]  # (B, K, N)
@@ -273,3 +275,40 @@ def test_init_points_subsamples_the_kmeans_only():
     torch.testing.assert_close(sub.means_, full.means_, atol=1e-2, rtol=0)
     with pytest.raises(ValueError, match="init_points"):
         BatchedGMM(2, init_points=0)
+
+
+def test_nearest_center_in_blocks_of_points_is_the_same(monkeypatch):
+    import haul.mixture.init as init
+
+    monkeypatch.setattr(init, "_NEAREST_BLOCK_BYTES", 1)  # blocks of the 512-point minimum
+    g = torch.Generator().manual_seed(11)
+    X = torch.randn(3, 1700, 4, generator=g)
+    C = torch.randn(3, 7, 4, generator=g)
+    C[:, 5] = C[:, 2]  # ties go to the first centre in every block
+    X[1, 900] = float("nan")
+    ref = torch.cdist(X, C).argmin(-1)
+    buf = torch.empty(3, 7, 1700)
+    for out in (None, buf):
+        got = init.nearest_center(X, C, out)
+        assert got.shape == (3, 1700) and not bool((got == 5).any())
+        valid = torch.isfinite(X).all(-1)
+        assert torch.equal(got[valid], ref[valid]) and 0 <= int(got[1, 900]) < 7
+
+
+def test_estep_in_blocks_of_points_is_the_same_fit(monkeypatch):
+    """On CPUs the E-step cuts long point sets into cache-sized blocks: the same fit to rounding."""
+    import haul.mixture.em as em
+
+    X = _two_clusters(B=5, n=1500, seed=9)
+    whole = BatchedGMM(2, random_state=0).fit(X)
+    calls = []
+    real = em.responsibilities_
+    monkeypatch.setattr(em, "responsibilities_", lambda lp, *a: calls.append(lp.shape[-1]) or real(lp, *a))
+    g = BatchedGMM(2, random_state=0)
+    g._estep_block_bytes = 1  # blocks of the 256-point minimum
+    g.fit(X)
+    assert max(calls) == 256 and len(calls) == 6 * int(g.n_iter_.max())  # 1500 points in 6 blocks
+    assert torch.equal(g.n_iter_, whole.n_iter_)
+    torch.testing.assert_close(g.means_, whole.means_, atol=1e-5, rtol=0)
+    torch.testing.assert_close(g.covariances_, whole.covariances_, atol=1e-5, rtol=0)
+    torch.testing.assert_close(g.lower_bound_, whole.lower_bound_, atol=2e-5, rtol=0)  # float32 sums

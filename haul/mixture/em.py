@@ -622,8 +622,12 @@ class BatchedGMM:
         weights = nk / nk.sum(1, keepdim=True)
         return {"log_w": torch.log(weights), "mu": mu, "cov": cov}
 
-    #: rows per block of the E-step: its (rows, K, N) tensors stay in a CPU core's cache
+    #: rows (models) per block of the E-step
     _estep_rows = 128
+    #: on CPUs, a block of rows is also cut into runs of points whose (rows, K, points)
+    #: log-densities take about this many bytes, so that they stay in a core's cache through
+    #: the passes of the E-step (about 10 % off the universal fit of 30 models of 11 277 points)
+    _estep_block_bytes = 1 << 21
 
     def _estep(self, ws, lp_buf, exp_floor) -> Tuple[torch.Tensor, torch.Tensor]:
         """E-step and sufficient statistics of the working set ``ws``, block by block.
@@ -640,15 +644,30 @@ class BatchedGMM:
         """
         FtT, A, w = ws["FtT"], ws["A"], ws["w"]
         Bw, N, Q = FtT.shape
+        K = A.shape[1]
         lb = torch.empty(Bw, dtype=torch.float64, device=FtT.device)
-        M = torch.empty(Bw, A.shape[1], Q, dtype=A.dtype, device=FtT.device)
-        step = self._estep_rows if FtT.device.type == "cpu" else Bw
+        M = torch.empty(Bw, K, Q, dtype=A.dtype, device=FtT.device)
+        cpu = FtT.device.type == "cpu"
+        step = self._estep_rows if cpu else Bw
+        flat = lp_buf.view(-1)
         for s in range(0, Bw, step):
             e = slice(s, min(s + step, Bw))
-            lp = torch.bmm(A[e], FtT[e].transpose(1, 2), out=lp_buf[e])  # (b, K, N)
-            lse = responsibilities_(lp, w[e], exp_floor)  # (b, 1, N)
-            lb[e] = (lse[:, 0] * w[e, 0]).sum(1, dtype=torch.float64)
-            torch.bmm(lp, FtT[e], out=M[e])
+            b = e.stop - s
+            n = max(256, self._estep_block_bytes // (b * K * FtT.element_size())) if cpu else N
+            if n >= N:  # the whole block of rows at once
+                lp = torch.bmm(A[e], FtT[e].transpose(1, 2), out=lp_buf[e])  # (b, K, N)
+                lse = responsibilities_(lp, w[e], exp_floor)  # (b, 1, N)
+                lb[e] = (lse[:, 0] * w[e, 0]).sum(1, dtype=torch.float64)
+                torch.bmm(lp, FtT[e], out=M[e])
+                continue
+            lb[e], M[e] = 0.0, 0.0
+            for p in range(0, N, n):
+                q = min(p + n, N)
+                F = FtT[e, p:q]
+                lp = torch.bmm(A[e], F.transpose(1, 2), out=flat[:b * K * (q - p)].view(b, K, q - p))
+                lse = responsibilities_(lp, w[e, :, p:q], exp_floor)
+                lb[e] += (lse[:, 0] * w[e, 0, p:q]).sum(1, dtype=torch.float64)
+                M[e].baddbmm_(lp, F)
         return lb.div_(ws["n"]), M
 
     def _em(self, FtT, w, n, p0, reg_s, iu) -> Dict[str, torch.Tensor]:

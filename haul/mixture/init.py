@@ -17,6 +17,12 @@ __all__ = ["cluster_sums", "kmeans", "kmeans_trials", "nearest_center", "sample_
 _LLOYD_COMPACT_AT = 0.8
 
 
+#: Points per block of :func:`nearest_center`, chosen so that a block's (B, K, n) distances take
+#: about this many bytes: small enough to stay in a CPU core's cache through the four passes
+#: over them (about 1.4x faster than one (B, K, N) array for 30 models of 11 277 points).
+_NEAREST_BLOCK_BYTES = 1 << 21
+
+
 def nearest_center(X: torch.Tensor, C: torch.Tensor, out: Optional[torch.Tensor] = None) -> torch.Tensor:
     """Index of the nearest centre for every point.
 
@@ -32,17 +38,25 @@ def nearest_center(X: torch.Tensor, C: torch.Tensor, out: Optional[torch.Tensor]
     Tensor of int64, shape (B, N)
     """
     B, K = C.shape[:2]
+    N = X.shape[1]
     cc = (C * C).sum(-1)[..., None]
-    # |c|^2 - 2 c.x  (|x|^2 does not change the argmin)
-    if out is None:
-        d = torch.baddbmm(cc, C, X.transpose(1, 2), alpha=-2.0)
-    else:
-        d = torch.baddbmm(cc, C, X.transpose(1, 2), alpha=-2.0, out=out[:B])
-    # first index of the minimum, K - max_k [d_k <= min] (K - k): on CPUs a float reduction and
-    # a byte one are several times faster than min(1).indices (argmin is slower still); a
-    # column without a minimum (NaN) gets the last centre
-    rev = torch.arange(K, 0, -1, dtype=torch.uint8 if K < 256 else torch.int32, device=d.device)[None, :, None]
-    first = (torch.le(d, d.amin(1, keepdim=True)).to(rev.dtype) * rev).amax(1)
+    Xt = X.transpose(1, 2)
+    # first index of the minimum, K - max_k [d_k <= min] (K - k), with the comparison written
+    # in place into the distances as 1.0 / 0.0: on CPUs these float passes are several times
+    # faster than min(1).indices, argmin or a boolean comparison; a column without a minimum
+    # (NaN) gets the last centre.  The distances are |c|^2 - 2 c.x (|x|^2 does not change the argmin).
+    rev = torch.arange(K, 0, -1, dtype=X.dtype, device=C.device)[None, :, None]
+    n = N if X.device.type != "cpu" else max(512, _NEAREST_BLOCK_BYTES // max(1, B * K * X.element_size()))
+    if n >= N:  # one block
+        d = torch.baddbmm(cc, C, Xt, alpha=-2.0, out=None if out is None else out[:B])
+        return (K - d.le_(d.amin(1, keepdim=True)).mul_(rev).amax(1).long()).clamp_(max=K - 1)
+    # blocks of n points
+    buf = torch.empty(B * K * n, dtype=X.dtype, device=X.device) if out is None else out.reshape(-1)
+    first = torch.empty(B, N, dtype=X.dtype, device=X.device)
+    for s in range(0, N, n):
+        e = min(s + n, N)
+        d = torch.baddbmm(cc, C, Xt[:, :, s:e], alpha=-2.0, out=buf[:B * K * (e - s)].view(B, K, e - s))
+        torch.amax(d.le_(d.amin(1, keepdim=True)).mul_(rev), 1, out=first[:, s:e])
     return (K - first.long()).clamp_(max=K - 1)
 
 

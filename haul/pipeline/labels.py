@@ -61,14 +61,21 @@ def check_folds(ds: Dataset, dcfg) -> None:
 
 
 def classify_ms(rec: Recognizer, records, limit: int = 40) -> float:
-    """Median milliseconds from a raw sequence to its label, one sequence at a time."""
-    from haul.fast import record_predictor
+    """Median milliseconds from a raw sequence to its label, one sequence at a time; the fast path
+    runs on one thread (small products: more threads only add waiting)."""
+    from contextlib import nullcontext
+
+    from threadpoolctl import threadpool_limits
+
+    from haul.fast import has_fast_path, record_predictor
 
     predict, times = record_predictor(rec), []  # the fast path of encoder=fisher when there is one
-    for r in records[:limit]:
-        t0 = time.perf_counter()
-        predict(r)
-        times.append(1000.0 * (time.perf_counter() - t0))
+    # entered once: per record, finding the thread pools would cost more than the prediction
+    with threadpool_limits(1) if has_fast_path(rec) else nullcontext():
+        for r in records[:limit]:
+            t0 = time.perf_counter()
+            predict(r)
+            times.append(1000.0 * (time.perf_counter() - t0))
     return float(np.median(times)) if times else float("nan")
 
 

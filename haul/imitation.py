@@ -126,7 +126,7 @@ class TrajectoryLearner:
 
     @classmethod
     def load(cls, path: Path) -> "TrajectoryLearner":
-        """Read :meth:`save`'s file with ``torch.load(weights_only=True)``: nothing in it can run."""
+        """Read :meth:`save`'s file (:func:`haul.model_io.read_plain`: JSON and ``.npy``, no pickle)."""
         from haul.model_io import load_tensors
 
         path = Path(path)

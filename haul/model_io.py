@@ -2,11 +2,13 @@
 
 Why the files hold tensors and plain data only
 ----------------------------------------------
-People share ``model.pt`` files.  A pickle (and ``torch.load(weights_only=False)``, which is a
-pickle) runs whatever a crafted file's ``__reduce__`` names, before any check of ours can look
-at it.  So every haul model file is written by :func:`torch.save` from tensors, str, int, float,
-bool, None, lists and str-keyed dicts, and read back with ``torch.load(weights_only=True)``,
-whose unpickler refuses every other global: a file with a payload is refused, never executed.
+People share ``model.pt`` files, and a file that is unpickled can run whatever a crafted
+``__reduce__`` names before any check of ours looks at it.  So no haul file is a pickle: it is
+a zip archive of ``haul.json`` (the structure: str, int, float, bool, None, lists and str-keyed
+dicts, with tensors as references) and one ``.npy`` per tensor, read back with :mod:`json` and
+``numpy.load(allow_pickle=False)``.  Nothing in the loading path can import or call anything.
+Files of older haul versions (``torch.save`` archives, whose ``data.pkl`` is a pickle) are
+refused with a reason, never unpickled.
 
 The SVM is stored as its fitted arrays (support vectors, dual coefficients, intercepts, the
 support indices per class, the resolved gamma, the class labels, the scaler's mean and scale)
@@ -20,9 +22,10 @@ records the scikit-learn version it was written with.
 """
 from __future__ import annotations
 
+import base64
 import io
-import pickle
-import warnings
+import json
+import zipfile
 from pathlib import Path
 from typing import Any, Dict, Iterable, Mapping, Optional
 
@@ -49,7 +52,7 @@ _SVM_PARAMS = ("C", "gamma", "gamma_factor", "grid_search", "C_grid", "gamma_gri
 
 # -- plain encoding ---------------------------------------------------------------------------
 def to_plain(v: Any) -> Any:
-    """``v`` as tensors and plain data that ``torch.load(weights_only=True)`` reads back.
+    """``v`` as tensors and plain data that :func:`save_tensors` writes.
 
     numpy arrays become tensors (string arrays lists of str), tuples and numpy scalars are
     tagged or converted, dict keys must be strings.
@@ -98,17 +101,78 @@ def from_plain(v: Any) -> Any:
     return v
 
 
-def save_tensors(path: Path, data: Mapping[str, Any]) -> Path:
-    """Write ``data`` (see :func:`to_plain`) atomically with :func:`torch.save`."""
+_MANIFEST = "haul.json"
+
+
+class PickleArchive(ValueError):
+    """A ``torch.save`` archive: its ``data.pkl`` is a pickle, which haul refuses to read."""
+
+
+def _tensor_bytes(t: torch.Tensor) -> bytes:
     buf = io.BytesIO()
-    torch.save(to_plain(data), buf)
+    np.save(buf, (t.view(torch.int16) if t.dtype == torch.bfloat16 else t).numpy(), allow_pickle=False)
+    return buf.getvalue()
+
+
+def save_tensors(path: Path, data: Any) -> Path:
+    """Write ``data`` (see :func:`to_plain`) atomically as ``haul.json`` plus one ``.npy`` per tensor."""
+    tensors = []
+
+    def ref(v):
+        if isinstance(v, torch.Tensor):
+            tensors.append(v)
+            return {"__haul__": "tensor", "i": len(tensors) - 1, "dtype": str(v.dtype).replace("torch.", "")}
+        if isinstance(v, bytes):
+            return {"__haul__": "bytes", "v": base64.b64encode(v).decode("ascii")}
+        if isinstance(v, dict):
+            return {k: ref(x) for k, x in v.items()}
+        if isinstance(v, list):
+            return [ref(x) for x in v]
+        return v
+
+    tree = ref(to_plain(data))
+    buf = io.BytesIO()
+    with zipfile.ZipFile(buf, "w", zipfile.ZIP_STORED) as z:
+        z.writestr(_MANIFEST, json.dumps(tree))
+        for i, t in enumerate(tensors):
+            z.writestr(f"tensors/{i}.npy", _tensor_bytes(t))
     return atomic_write_bytes(path, buf.getvalue())
 
 
-def _mentions(path: Path, tag: str) -> bool:
-    """Whether the file's pickle names ``tag`` (read as bytes, never unpickled)."""
-    import zipfile
+def read_plain(path: Path) -> Any:
+    """The plain data of a file written by :func:`save_tensors` (tensors as tensors), unchecked.
 
+    Raises :class:`PickleArchive` for a ``torch.save`` archive (a pickle: refused, not read), and the
+    errors of :mod:`zipfile`, :mod:`json` and :func:`numpy.load` for anything else that is not
+    such a file.
+    """
+    with zipfile.ZipFile(path) as z:
+        names = set(z.namelist())
+        if _MANIFEST not in names:
+            if any(n.endswith("data.pkl") for n in names):
+                raise PickleArchive(f"{path}: a torch.save archive (a pickle)")
+            raise ValueError(f"no {_MANIFEST}")
+        tree = json.loads(z.read(_MANIFEST))
+
+        def deref(v):
+            if isinstance(v, dict):
+                tag = v.get("__haul__")
+                if tag == "tensor":
+                    a = np.load(io.BytesIO(z.read(f"tensors/{int(v['i'])}.npy")), allow_pickle=False)
+                    t = torch.from_numpy(np.array(a))
+                    return t.view(torch.bfloat16) if v.get("dtype") == "bfloat16" else t
+                if tag == "bytes":
+                    return base64.b64decode(v["v"])
+                return {k: deref(x) for k, x in v.items()}
+            if isinstance(v, list):
+                return [deref(x) for x in v]
+            return v
+
+        return deref(tree)
+
+
+def _mentions(path: Path, tag: str) -> bool:
+    """Whether a ``torch.save`` archive's pickle names ``tag`` (read as bytes, never unpickled)."""
     try:
         with zipfile.ZipFile(path) as z:
             data = b"".join(z.read(n) for n in z.namelist() if n.endswith("data.pkl"))
@@ -122,7 +186,7 @@ def _mentions(path: Path, tag: str) -> bool:
 
 def load_tensors(path: Path, *, what: str, fmt: str, version: int, required: Iterable[str] = (),
                  older: Optional[Dict[int, str]] = None) -> Dict[str, Any]:
-    """Read a file written by :func:`save_tensors` with ``torch.load(weights_only=True)``.
+    """Read a file written by :func:`save_tensors` (:func:`read_plain`: no pickle, no code).
 
     Parameters
     ----------
@@ -139,23 +203,18 @@ def load_tensors(path: Path, *, what: str, fmt: str, version: int, required: Ite
     Raises
     ------
     haul.errors.HaulError
-        One line: not such a file, a file that would run code, another version, missing keys.
+        One line: not such a file, a pickle (refused), another version, missing keys.
     """
     path = Path(path)
     try:
-        with warnings.catch_warnings():  # torch warns about foreign pickle protocols before refusing them
-            warnings.simplefilter("ignore")
-            raw = torch.load(path, map_location="cpu", weights_only=True)
-    except pickle.UnpicklingError as exc:
-        lines = [ln.strip() for ln in str(exc).splitlines() if "Unsupported" in ln or "WeightsUnpickler error" in ln]
-        why = (lines[0].replace("WeightsUnpickler error: ", "") if lines else "not tensors and plain data")
-        why = why.split(" by default")[0][:200]
-        if _mentions(path, fmt):
-            raise HaulError(f"{path}: refused: a {what} that holds Python objects ({why}); older haul versions wrote "
-                            "such files and they cannot be loaded without running code: train again with this haul") from None
-        raise HaulError(f"{path}: refused: not a {what}, or one that would run code when loaded "
-                        f"(only tensors and plain data are read; {why})") from None
-    except Exception as exc:  # truncated, not a zip/torch file, ...
+        raw = read_plain(path)
+    except Exception as exc:  # a pickle, not a zip, truncated, bad JSON, ...
+        if isinstance(exc, PickleArchive) or _is_pickle(path):
+            if _mentions(path, fmt):
+                raise HaulError(f"{path}: refused: a {what} in a pickle, as older haul versions wrote them; haul never "
+                                "unpickles (that could run code): train again with this haul") from None
+            raise HaulError(f"{path}: refused: not a {what} but a pickle, which could run code when loaded "
+                            "(haul reads only its own tensors-and-plain-data files)") from None
         first = (str(exc).strip().splitlines() or [""])[0][:200]
         raise HaulError(f"{path}: not a {what} ({type(exc).__name__}: {first})") from None
     if not isinstance(raw, dict) or raw.get("format") != fmt:
@@ -172,6 +231,16 @@ def load_tensors(path: Path, *, what: str, fmt: str, version: int, required: Ite
         return from_plain(raw)
     except (KeyError, AttributeError, TypeError) as exc:
         raise HaulError(f"{path}: damaged {what} ({type(exc).__name__}: {exc})") from None
+
+
+def _is_pickle(path: Path) -> bool:
+    """Whether the file starts as a pickle does (protocol 2+ opcode), read as bytes."""
+    try:
+        with open(path, "rb") as f:
+            head = f.read(2)
+    except OSError:
+        return False
+    return len(head) == 2 and head[0] == 0x80 and 2 <= head[1] <= 5
 
 
 # -- the SVM as arrays --------------------------------------------------------------------------

@@ -6,6 +6,7 @@ import pytest
 import torch
 from PIL import Image
 
+from haul.model_io import save_tensors
 from tests.test_app import haul
 
 SMALL = ["dataset.options.n_subjects=3", "dataset.options.n_reps=2", "dataset.classes=[squat,wave_right,sit_down]"]
@@ -66,12 +67,12 @@ def test_unknown_action_lists_the_known_ones(imitate_run, tmp_path):
 
 def test_wrong_model_file_says_so(imitate_run, tmp_path):
     bad = tmp_path / "bad.pt"
-    torch.save({"format": "haul-trajectories", "version": 99, "encoder": "gmm"}, bad)
+    save_tensors(bad, {"format": "haul-trajectories", "version": 99, "encoder": "gmm"})
     p = haul("task=imitate", f"model={bad}", *SMALL, cwd=tmp_path, check=False)
     assert p.returncode == 2 and "version 99" in p.stderr
     other = tmp_path / "other.pt"
-    torch.save({"format": "haul-trajectories", "version": 2, "encoder": "hmm", "config": {}, "models": {},
-                "anchors": {}, "bone_lengths": [], "n_demos": {}}, other)
+    save_tensors(other, {"format": "haul-trajectories", "version": 2, "encoder": "hmm", "config": {}, "models": {},
+                         "anchors": {}, "bone_lengths": [], "n_demos": {}})
     p = haul("task=imitate", f"model={other}", *SMALL, cwd=tmp_path, check=False)
     assert p.returncode == 2 and "'hmm'" in p.stderr
     p = haul("task=imitate", f"model={imitate_run / 'generalisation.json'}", *SMALL, cwd=tmp_path, check=False)

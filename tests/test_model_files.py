@@ -10,7 +10,7 @@ import torch
 from haul.errors import HaulError
 from haul.imitation import TrajectoryLearner
 from haul.model_io import (MODEL_FORMAT, MODEL_VERSION, classifier_from_state, classifier_state, from_plain,
-                           load_model, save_model, to_plain)
+                           load_model, read_plain, save_model, save_tensors)
 from tests.test_app import haul
 
 
@@ -37,8 +37,8 @@ def _fitted_svm(grid=False, seed=0):
 
 def _roundtrip(state, tmp_path):
     f = tmp_path / "s.pt"
-    torch.save(to_plain(state), f)
-    return from_plain(torch.load(f, weights_only=True))
+    save_tensors(f, state)
+    return from_plain(read_plain(f))
 
 
 @pytest.mark.parametrize("grid", [False, True])
@@ -60,7 +60,11 @@ def test_model_file_roundtrip_records_dataset(tmp_path):
     clf, Xt = _fitted_svm()
     f = save_model(tmp_path / "model.pt", _payload(clf), dataset={"name": "msr", "source": "msr", "root": "/private",
                                                                   "options": {}}, skeleton="kinect20")
-    raw = torch.load(f, weights_only=True)  # a plain safe load reads every haul model file
+    raw = read_plain(f)  # JSON and .npy only: every haul model file reads without any pickle
+    import zipfile
+
+    names = zipfile.ZipFile(f).namelist()
+    assert names[0] == "haul.json" and all(n.endswith(".npy") for n in names[1:]) and len(names) > 1
     assert raw["format"] == MODEL_FORMAT and raw["version"] == MODEL_VERSION
     m = load_model(f)
     assert list(m["classifier"].predict(Xt)) == list(clf.predict(Xt))
@@ -95,7 +99,7 @@ def test_bad_model_files_are_one_line_errors(tmp_path):
         if isinstance(content, bytes):
             f.write_bytes(content)
         elif content is not None:
-            torch.save(content, f)
+            save_tensors(f, content)
         with pytest.raises(HaulError) as e:
             load_model(f)
         _one_line(e, str(f) if content is not None else "does not exist", words)
@@ -169,3 +173,15 @@ def test_an_older_trajectory_file_is_refused_with_a_reason(tmp_path):
     with pytest.raises(HaulError) as e:
         TrajectoryLearner.load(old)
     _one_line(e, str(old), "refused", "older haul", "train again")
+
+
+def test_plain_files_round_trip_every_kind_of_value(tmp_path):
+    data = {"f32": torch.arange(6, dtype=torch.float32).reshape(2, 3), "bf16": torch.tensor([1.5, -2.0], dtype=torch.bfloat16),
+            "i64": torch.tensor([[1, 2]]), "b": torch.tensor([True, False]), "nd": np.eye(2), "s": np.array(["a", "bc"]),
+            "t": (1, "x", None), "raw": b"\x00\xff", "nan": float("nan"), "nested": [{"k": [1.5, True]}]}
+    back = from_plain(read_plain(save_tensors(tmp_path / "p.pt", data)))
+    for k in ("f32", "bf16", "i64", "b"):
+        assert back[k].dtype == data[k].dtype and torch.equal(back[k], data[k])
+    np.testing.assert_array_equal(back["nd"], data["nd"])
+    assert list(back["s"]) == ["a", "bc"] and back["t"] == (1, "x", None) and back["raw"] == b"\x00\xff"
+    assert back["nan"] != back["nan"] and back["nested"] == [{"k": [1.5, True]}]

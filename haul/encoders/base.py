@@ -286,8 +286,8 @@ class Encoder(abc.ABC):
         dict
             ``{"encoder": name, "format_version": int, "config": dict of plain values,
             "n_samples": B, "n_features": F, "tensors": dict of CPU tensors}`` (``tensors``
-            and the sizes are absent before fitting).  Safe for :func:`torch.save` with
-            ``weights_only=True``.
+            and the sizes are absent before fitting).  Plain data for
+            :func:`haul.model_io.save_tensors`.
         """
         state: Dict[str, Any] = {
             "encoder": self.name,

@@ -16,6 +16,7 @@ import numpy as np
 import pytest
 import torch
 
+from haul.model_io import read_plain
 from haul.align.dtw import pad_sequences
 from haul_dmp import DMPEncoder, euler_schedule, resample_demos
 
@@ -351,6 +352,6 @@ def test_main_job_runs_with_the_dmp_encoder(tmp_path):
     assert m["representation"]["encoder"] == "dmp"
     assert m["representation"]["length"] == m["features"]["n_features"] * (3 * 10 + 6)
     assert 0.0 <= m["accuracy"] <= 1.0 and m["accuracy"] > 0.5  # 15 classes: chance is 0.067
-    state = torch.load(run / "model.pt", weights_only=True)  # tensors and plain data only
+    state = read_plain(run / "model.pt")  # tensors and plain data only (JSON and .npy)
     # a per-sample encoder refits every new sample: its training fits are not stored
     assert state["encoder"] == "dmp" and state["encoder_state"] is None

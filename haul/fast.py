@@ -9,8 +9,9 @@ classifier (``classifier=linear_svm``) needs to label one sequence:
   scale per sequence, :func:`haul.skeleton.shared.normalise`) and the extractor are folded
   into two matrix products of the raw positions; otherwise the app's own functions run;
 * the Fisher vector of :meth:`haul.encoders.fisher.FisherEncoder.transform`, for one sequence
-  in NumPy, from the moments of the posteriors (no batching, no padding), laid out
-  feature-major so that every element-wise step runs over long contiguous rows;
+  in NumPy, from the moments of the posteriors (no batching, no padding): one small product
+  per run of frames that share their pyramid cells, the parts taken on the runs with the
+  per-model constants broadcast over them, then mixed into the cells, cell-major, by one product;
 * the classifier: one matrix-vector product with the weights permuted once to that layout.
 """
 from __future__ import annotations
@@ -93,17 +94,18 @@ def _polar(m: List[float]) -> Optional[List[float]]:
     return None
 
 
-def _prepare(gmm: Dict[str, np.ndarray], parts: Sequence[str], C: int) -> Dict:
-    """Per-model constants of the Fisher vector, computed once per GMM set, parts and count ``C``
-    of runs or cells.
+def _prepare(gmm: Dict[str, np.ndarray], parts: Sequence[str]) -> Dict:
+    """Per-model constants of the Fisher vector, computed once per GMM set and parts.
 
-    With ``ι = 1/σ²`` the log-density of component ``k`` is ``c_k + Σ_d (-ι/2) x_d² + (μ ι) x_d``,
-    one matrix product ``Wt @ [1, x², x]``; ``c`` is shifted per feature so that no log-density
-    exceeds 0 (``exp`` cannot overflow; the posteriors do not change).  The Fisher-vector parts
-    are linear in the zeroth, first and second moments ``S0 = Σ γ``, ``S1 = Σ γ x``,
-    ``S2 = Σ γ x²`` of every run or cell; their coefficients are stored as ``(F, D, K, C)``
-    arrays, the layout of the moments (a trailing axis of length 1 would make NumPy loop in
-    steps of one element).
+    With ``ι = 1/σ²`` the log-density of component ``k`` is ``c_k + Σ_d (μ ι) x_d + (-ι/2) x_d²``,
+    one matrix product ``Wt @ [1, ..., 1, x, x²]`` (the row of ones repeated ``D`` times, so
+    that the zeroth moment comes out in the shape of the others); ``c`` is shifted per feature
+    so that no log-density exceeds 0 (``exp`` cannot overflow; the posteriors do not change).
+    The Fisher-vector parts are linear in the zeroth, first and second moments ``S0 = Σ γ``,
+    ``S1 = Σ γ x``, ``S2 = Σ γ x²`` of every run or cell; their coefficients are stored as
+    ``(F, D, K)`` arrays, the layout of the moments (:func:`_blocks`): means
+    ``S1 A1 - S0 B1``, variances ``S2 A2 - S1 B2 + S0 C2`` (``MV1`` and ``MV0`` stack the
+    first two terms of both, to compute them in one pass), priors ``(S0 - w) ps``.
     """
     w, mu, isd = (np.asarray(gmm[k], np.float64) for k in ("weights", "means", "inv_sd"))
     F, K, D = mu.shape
@@ -112,12 +114,17 @@ def _prepare(gmm: Dict[str, np.ndarray], parts: Sequence[str], C: int) -> Dict:
     c -= c.max(1, keepdims=True)
     sm, sv = (1.0 / np.sqrt(w))[..., None], (1.0 / np.sqrt(2.0 * w))[..., None]
     f = lambda a: np.ascontiguousarray(a, np.float32)  # noqa: E731
-    e = lambda a: f(np.broadcast_to(a.transpose(0, 2, 1)[..., None], (F, a.shape[2], K, C)))  # noqa: E731
-    return {"Wt": f(np.concatenate([c[..., None], -0.5 * iv, mu * iv], -1)),  # (F, K, 1 + 2D)
-            "A1": e(isd * sm), "B1": e(mu * isd * sm),  # means: S1 A1 - S0 B1
-            "A2": e(iv * sv), "B2": e(2.0 * mu * iv * sv), "C2": e((mu * mu * iv - 1.0) * sv),  # variances
-            "pw": e(w[..., None]), "ps": e(1.0 / np.sqrt(w)[..., None]),  # priors: (S0 - w) / sqrt(w)
-            "widths": [D if p in ("means", "variances") else 1 for p in parts]}
+    e = lambda a: f(np.broadcast_to(a, (F, K, D)).transpose(0, 2, 1))  # noqa: E731  (F, K, D) -> (F, D, K)
+    lead = np.zeros((F, K, D))
+    lead[..., 0] = c
+    g = {"Wt": f(np.concatenate([lead, mu * iv, -0.5 * iv], -1)),  # (F, K, 3D): rows [1]*D, x, x² of Z
+         "A1": e(isd * sm), "B1": e(mu * isd * sm),
+         "A2": e(iv * sv), "B2": e(2.0 * mu * iv * sv), "C2": e((mu * mu * iv - 1.0) * sv),
+         "pw": f(w[:, None]), "ps": f(1.0 / np.sqrt(w)[:, None]),  # (F, 1, K)
+         "widths": [D if p in ("means", "variances") else 1 for p in parts]}
+    g["MV1"] = np.concatenate([g["A1"], g["A2"]], 1)  # (F, 2D, K): times S1, S2
+    g["MV0"] = np.concatenate([-g["B1"], -g["B2"]], 1)  # times S0, S1
+    return g
 
 
 def _body_rows() -> Tuple[np.ndarray, np.ndarray]:
@@ -143,7 +150,7 @@ _RUNS: Dict[Tuple, Tuple] = {}
 
 def _runs(times: np.ndarray, pyramid: Sequence[int]) -> Tuple[List[Tuple[int, int]], np.ndarray]:
     """Runs of consecutive frames that share their cell at every pyramid level, and the
-    ``(n_runs, C)`` matrix that turns run sums into cell means (cells in pyramid order)."""
+    ``(C, n_runs)`` matrix that turns run sums into cell means (cells in pyramid order)."""
     key = (tuple(pyramid), times.tobytes())
     hit = _RUNS.get(key)
     if hit is not None:
@@ -156,6 +163,8 @@ def _runs(times: np.ndarray, pyramid: Sequence[int]) -> Tuple[List[Tuple[int, in
     for r, (a, _) in enumerate(runs):
         mix[r, cells[a] + offsets] = 1.0
     mix /= np.maximum(np.array([b - a for a, b in runs], np.float32) @ mix, 1.0)[None]
+    mix = np.ascontiguousarray(mix.T)
+    mix.setflags(write=False)
     if len(_RUNS) > 4096:
         _RUNS.clear()
     _RUNS[key] = out = (runs, mix)
@@ -180,41 +189,52 @@ def _blocks(P: np.ndarray, times: np.ndarray, gmm: Dict[str, np.ndarray], pyrami
             parts: Sequence[str]) -> np.ndarray:
     """Unnormalised Fisher-vector blocks from moments (``gmm`` as :func:`fisher_vector` takes it).
 
-    P : ndarray, shape (F, D, T) (:func:`_points`); returns ndarray, shape (F, P, K, C): the
-    parts' values per feature, value, component and cell.
+    P : ndarray, shape (F, D, T) (:func:`_points`); returns ndarray, shape (C, F, P, K): the
+    parts' values per cell, feature, value and component.
     """
     F, D, T = P.shape
-    Z = np.empty((F, 1 + 2 * D, T), np.float32)  # rows 1, x², x
-    Z[:, 0] = 1.0
-    np.multiply(P, P, out=Z[:, 1:1 + D])
-    Z[:, 1 + D:] = P
+    Z = np.empty((F, 3 * D, T), np.float32)  # rows: 1 (D times), x, x²
+    Z[:, :D] = 1.0
+    Z[:, D:2 * D] = P
+    np.multiply(P, P, out=Z[:, 2 * D:])
     runs, mix = _runs(times, pyramid)
-    R, C = mix.shape
-    g = _constants(gmm, parts, R)
+    C, R = mix.shape
+    g = _constants(gmm, parts)
     L = g["Wt"] @ Z  # (F, K, T) log-densities, at most about 0
     K = L.shape[1]
+    ones = _ones(K)
     with np.errstate(over="ignore", under="ignore", invalid="ignore"):  # checked just below
         gam = np.exp(L)
-        s = np.add.reduce(gam, 1)  # (F, T)
+        s = ones @ gam  # (F, 1, T): Σ_k, as a product (faster than a reduction over the middle axis)
     if not (s.min() > 1e-30 and s.max() < 1e30):  # underflow far from every component, or rounding:
         L -= L.max(1, keepdims=True)  # shift every frame by its own maximum
         np.exp(L, out=gam)
-        s = np.add.reduce(gam, 1)
-    gam *= (1.0 / s)[:, None, :]  # posteriors γ
-    # the moments of every run of frames in one product per feature: the posteriors of the
-    # frames of run r in slot r of H (zero elsewhere), so that Z @ H sums each run apart
-    H = np.zeros((F, T, K, R), np.float32)
-    gt = gam.transpose(0, 2, 1)
+        s = ones @ gam
+    np.divide(1.0, s, out=s)
+    gam *= s  # posteriors γ
+    # the moments of every run of frames (1, x, x² times γ), one product per run; both operands
+    # are passed as transposes of contiguous arrays, which OpenBLAS multiplies fastest here
+    ZT = np.ascontiguousarray(Z.transpose(0, 2, 1))  # (F, T, 3D)
+    gt = gam.transpose(0, 2, 1)  # (F, T, K)
+    S = np.empty((R, F, 3 * D, K), np.float32)
     for r, (a, b) in enumerate(runs):
-        H[:, a:b, :, r] = gt[:, a:b]
-    Sr = np.matmul(Z, H.reshape(F, T, K * R)).reshape(F, 1 + 2 * D, K, R)  # run sums of 1, x², x times γ
+        np.matmul(ZT[:, a:b].transpose(0, 2, 1), gt[:, a:b], out=S[r])
     # the means and variances parts are linear in the moments, so they are taken on the R runs
-    # and mixed into the C >= R cells after; the priors part is affine, taken on the cells
-    S0, S2, S1 = Sr[:, :1], Sr[:, 1:1 + D], Sr[:, 1 + D:]
-    V = np.empty((F, sum(g["widths"]), K, R), np.float32)
-    o, prior = 0, None
-    for p, width in zip(parts, g["widths"]):
-        b = V[:, o:o + width]
+    # and mixed into the C >= R cells after; the priors part is affine, taken on the cells.
+    # Every operand is a (F, D, K) block per run, the constants broadcast over the runs
+    S0, S1, S2 = S[:, :, :D], S[:, :, D:2 * D], S[:, :, 2 * D:]
+    V = np.empty((R, F, sum(g["widths"]), K), np.float32)
+    o, prior, i = 0, None, 0
+    while i < len(parts):
+        p = parts[i]
+        if p == "means" and tuple(parts[i + 1:i + 2]) == ("variances",):  # both in one pass over (F, 2D, K)
+            b = V[:, :, o:o + 2 * D]
+            np.multiply(S[:, :, D:], g["MV1"], out=b)
+            b += S[:, :, :2 * D] * g["MV0"]
+            V[:, :, o + D:o + 2 * D] += S0 * g["C2"]
+            o, i = o + 2 * D, i + 2
+            continue
+        b = V[:, :, o:o + g["widths"][i]]
         if p == "means":
             np.multiply(S1, g["A1"], out=b)
             b -= S0 * g["B1"]
@@ -225,19 +245,18 @@ def _blocks(P: np.ndarray, times: np.ndarray, gmm: Dict[str, np.ndarray], pyrami
         else:  # priors, below
             b[...] = 0.0
             prior = o
-        o += width
-    V = (V.reshape(-1, R) @ mix).reshape(F, -1, K, C)
+        o, i = o + g["widths"][i], i + 1
+    V = (mix @ V.reshape(R, -1)).reshape(C, F, -1, K)
     if prior is not None:  # (S0 - w) / sqrt(w) of the cell means of γ
-        gc = _constants(gmm, parts, C)
-        b = V[:, prior:prior + 1]
-        b[...] = (S0.reshape(-1, R) @ mix).reshape(F, 1, K, C)
-        b -= gc["pw"]
-        b *= gc["ps"]
+        b = V[:, :, prior:prior + 1]
+        b[...] = (mix @ S0[:, :, :1].reshape(R, -1)).reshape(C, F, 1, K)
+        b -= g["pw"]
+        b *= g["ps"]
     return V
 
 
 def _normalised(V: np.ndarray, power: float, intra: bool) -> np.ndarray:
-    """:func:`haul.encoders.fisher.normalise_fv` of :func:`_blocks`' ``(F, P, K, C)`` blocks, in that layout.
+    """:func:`haul.encoders.fisher.normalise_fv` of :func:`_blocks`' ``(C, F, P, K)`` blocks, in that layout.
 
     The block, cell and global norms are computed from the block sums of squares (the square
     of ``sign(v)|v|^p`` is ``|v|^(2p)``: ``|v|`` for ``p = 0.5``), and applied as one scale
@@ -245,39 +264,47 @@ def _normalised(V: np.ndarray, power: float, intra: bool) -> np.ndarray:
     """
     if power == 0.5:
         A = np.abs(V)
-        bn = np.add.reduce(A, 1)  # (F, K, C) squared norms of the power-normalised blocks
+        bn = np.add.reduce(A, 2)  # (C, F, K) squared norms of the power-normalised blocks
         np.sqrt(A, out=A)
         U = np.copysign(A, V, out=A)
     elif power == 1.0:  # no power step: scaled in place
         U = V
-        bn = np.einsum("fpkc,fpkc->fkc", V, V)  # twice as fast here as reducing V * V over axis 1
+        bn = np.einsum("cfpk,cfpk->cfk", V, V)  # faster here than reducing V * V over axis 2
     else:  # |v|^p as exp(p log|v|): cheaper than np.power (log 0 = -inf gives 0)
         A = np.abs(V)
         with np.errstate(divide="ignore"):
             np.log(A, out=A)
         A *= np.float32(2.0 * power)
         np.exp(A, out=A)  # |v|^(2p), the squares of the power-normalised values
-        bn = np.add.reduce(A, 1)
+        bn = np.add.reduce(A, 2)
         np.sqrt(A, out=A)
         U = np.copysign(A, V, out=A)
-    bn = bn.astype(np.float64)
-    if intra:  # every block to norm 1 (a zero block stays 0): bn becomes the squared block norms after it
-        beta = 1.0 / np.maximum(np.sqrt(bn), 1e-12)
-        bn *= beta * beta
-    cell = np.add.reduce(bn.reshape(-1, bn.shape[-1]), 0)  # (C,) squared cell norms
-    alpha = 1.0 / np.maximum(np.sqrt(cell), 1e-12)
-    scale = alpha / max(sqrt(float(cell @ (alpha * alpha))), 1e-12)  # (C,): each cell to 1, then the whole
-    U *= (beta * scale).astype(np.float32)[:, None] if intra else scale.astype(np.float32)
+    C = bn.shape[0]
+    if intra:  # every block to norm 1: 1 / max(|v|, 1e-12); after it, its squared norm is min(|v|² 1e24, 1)
+        beta = np.sqrt(bn)
+        np.maximum(beta, np.float32(1e-12), out=beta)
+        np.divide(np.float32(1.0), beta, out=beta)
+        bn *= np.float32(1e24)
+        np.minimum(bn, np.float32(1.0), out=bn)  # a zero block stays 0
+    cell = (bn.reshape(C, -1) @ _ones(bn.size // C)[0]).tolist()  # (C,) squared cell norms, by a product
+    alpha = [1.0 / max(sqrt(v), 1e-12) for v in cell]
+    whole = 1.0 / max(sqrt(sum(v * a * a for v, a in zip(cell, alpha))), 1e-12)
+    scale = np.array([a * whole for a in alpha], np.float32)  # (C,): each cell to 1, then the whole
+    if intra:
+        beta *= scale[:, None, None]
+        U *= beta[:, :, None]
+    else:
+        U *= scale[:, None, None, None]
     return U
 
 
-def _constants(gmm: Dict[str, np.ndarray], parts: Sequence[str], n: int) -> Dict:
-    """:func:`_prepare` of ``gmm`` for ``n`` runs or cells, cached in it under ``"_prep"``."""
-    key = (tuple(parts), n)
+def _constants(gmm: Dict[str, np.ndarray], parts: Sequence[str]) -> Dict:
+    """:func:`_prepare` of ``gmm`` for ``parts``, cached in it under ``"_prep"``."""
+    key = tuple(parts)
     cache = gmm.setdefault("_prep", {})
     g = cache.get(key)
     if g is None:
-        g = cache[key] = _prepare(gmm, parts, n)
+        g = cache[key] = _prepare(gmm, parts)
     return g
 
 
@@ -308,14 +335,14 @@ def flush_denormals():
 def _encode_points(pts: np.ndarray, times: np.ndarray, gmm: Dict[str, np.ndarray], pyramid: Sequence[int],
                    parts: Sequence[str], power: float, intra: bool) -> np.ndarray:
     """The normalised Fisher vector of the points ``pts`` (F, D, T) of :func:`_points`, shape
-    (F, P, K, C), with subnormals flushed (:func:`flush_denormals`)."""
+    (C, F, P, K), with subnormals flushed (:func:`flush_denormals`)."""
     with flush_denormals():
         return _normalised(_blocks(pts, times, gmm, pyramid, parts), power, intra)
 
 
 def _encode(P: np.ndarray, times: np.ndarray, gmm: Dict[str, np.ndarray], *, velocity: float, use_time: bool,
             pyramid: Sequence[int], parts: Sequence[str], power: float, intra: bool, acceleration: float) -> np.ndarray:
-    """The normalised Fisher vector of feature values ``P`` (F, 3, T), shape (F, P, K, C)."""
+    """The normalised Fisher vector of feature values ``P`` (F, 3, T), shape (C, F, P, K)."""
     return _encode_points(_points(P, times, velocity, acceleration, use_time), times, gmm, pyramid, parts, power, intra)
 
 
@@ -325,8 +352,8 @@ def fisher_vector(xi: np.ndarray, times: np.ndarray, gmm: Dict[str, np.ndarray],
     """The Fisher vector of one sequence (layout of :class:`haul.encoders.fisher.FisherEncoder`).
 
     The same vector as the encoder's, computed from moments: one matrix product gives the
-    log-densities, one more gives ``Σγ``, ``Σγx``, ``Σγx²`` over every run of frames with the
-    same pyramid cells, the parts are a few element-wise products of those (no ``(T, F, K, D)``
+    log-densities, one more per run of frames with the same pyramid cells gives its ``Σγ``,
+    ``Σγx``, ``Σγx²``, the parts are a few element-wise products of those (no ``(T, F, K, D)``
     array), mixed into the cells by one last product.  Subnormals are flushed meanwhile
     (:func:`flush_denormals`).
 
@@ -349,7 +376,7 @@ def fisher_vector(xi: np.ndarray, times: np.ndarray, gmm: Dict[str, np.ndarray],
     P = np.ascontiguousarray(np.asarray(xi, np.float32).transpose(1, 2, 0))
     U = _encode(P, np.asarray(times, np.float32), gmm, velocity=velocity, use_time=use_time, pyramid=pyramid,
                 parts=parts, power=power, intra=intra, acceleration=acceleration)
-    return U.transpose(3, 0, 2, 1).reshape(-1)
+    return U.transpose(0, 1, 3, 2).reshape(-1)
 
 
 class FastRecognizer:
@@ -385,14 +412,14 @@ class FastRecognizer:
         self._folds: Dict[str, Optional[Tuple[np.ndarray, np.ndarray]]] = {}
         F, K = w.shape
         self._blocks_shape = (coef.shape[0], sum(self.pyramid), F, K, -1)  # classes, cells, features, components, values
-        # the classifier's weights in the fast path's (F, P, K, C) block layout (cell-major in the model)
-        self._coef = np.ascontiguousarray(coef.reshape(self._blocks_shape).transpose(0, 2, 4, 3, 1).reshape(len(coef), -1))
+        # the classifier's weights in the fast path's (C, F, P, K) block layout ((C, F, K, P) in the model)
+        self._coef = np.ascontiguousarray(coef.reshape(self._blocks_shape).transpose(0, 1, 2, 4, 3).reshape(len(coef), -1))
 
     @property
     def coef(self) -> np.ndarray:
         """The classifier's weights in the model's cell-major layout, shape (n_classes, R)."""
         n, C, F, K, _ = self._blocks_shape
-        return self._coef.reshape(n, F, -1, K, C).transpose(0, 4, 1, 3, 2).reshape(n, -1)
+        return self._coef.reshape(n, C, F, -1, K).transpose(0, 1, 2, 4, 3).reshape(n, -1)
 
     @classmethod
     def from_recognizer(cls, rec) -> "FastRecognizer":
@@ -460,7 +487,7 @@ class FastRecognizer:
     def encode(self, xi: np.ndarray, times: Optional[np.ndarray] = None) -> np.ndarray:
         """Fisher vector of one feature sequence (T, F, 3), shape (R,) (the model's layout)."""
         P = np.ascontiguousarray(np.asarray(xi, np.float32).transpose(1, 2, 0))
-        return self._blocks_of(P, times).transpose(3, 0, 2, 1).reshape(-1)
+        return self._blocks_of(P, times).transpose(0, 1, 3, 2).reshape(-1)
 
     def scores(self, xi: np.ndarray) -> np.ndarray:
         """Classifier scores of one feature sequence (T, F, 3), shape (n_classes,)."""
@@ -596,6 +623,14 @@ def _time_operators(T: int, velocity: float, acceleration: float) -> Tuple[np.nd
     Od = O @ Dc
     Od.setflags(write=False)
     return O, Od
+
+
+@lru_cache(maxsize=256)
+def _ones(K: int) -> np.ndarray:
+    """A (1, K) row of float32 ones (read-only), to sum by a product (faster than a reduction)."""
+    o = np.ones((1, K), np.float32)
+    o.setflags(write=False)
+    return o
 
 
 @lru_cache(maxsize=4096)

@@ -203,3 +203,22 @@ def test_fast_path_on_short_sequences_with_few_runs(pyramid):
                            power=enc.power, intra=True, acceleration=enc.acceleration)
         ref = enc.transform(torch.from_numpy(x)[None], torch.tensor([T]), torch.from_numpy(t)[None])[0].numpy()
         np.testing.assert_allclose(fv, ref, atol=2e-5)
+
+
+@pytest.mark.parametrize("parts", [["means"], ["variances"], ["variances", "means"], ["priors", "means", "variances"],
+                                   ["means", "priors", "variances"]])
+@pytest.mark.parametrize("power,intra", [(1.0, True), (0.5, False), (0.7, True)])
+def test_fast_path_parts_in_any_order_and_every_power(parts, power, intra):
+    """The fast path computes means and variances in one pass when they are adjacent in that
+    order, and one part at a time otherwise; both give the encoder's vector, for the three
+    power branches of the normalisation (none, square root, any other)."""
+    enc, seqs, _ = _fitted(representation=parts, power=power, intra=intra)
+    gmm = _gmm_arrays(enc)
+    for i in (0, 5, 17):
+        x = seqs[i].numpy()
+        t = np.linspace(0, 1, len(x), dtype=np.float32)
+        fv = fisher_vector(x, t, gmm, velocity=enc.velocity, use_time=False, pyramid=enc.pyramid, parts=enc.default_parts,
+                           power=power, intra=intra, acceleration=enc.acceleration)
+        ref = enc.transform(*pad_sequences(seqs[i:i + 1]))[0].numpy()
+        assert fv.shape == ref.shape
+        np.testing.assert_allclose(fv, ref, atol=2e-5)

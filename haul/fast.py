@@ -173,13 +173,13 @@ def _runs(times: np.ndarray, pyramid: Sequence[int]) -> Tuple[List[Tuple[int, in
 
 def _points(P: np.ndarray, times: np.ndarray, velocity: float, acceleration: float, use_time: bool) -> np.ndarray:
     """The per-frame points ``[t], ξ, [velocity], [acceleration]`` of every feature
-    (:func:`haul.encoders.fisher.frame_points`), one product with :func:`_time_operators`.
+    (:func:`haul.encoders.fisher.frame_points`), by :func:`_time_points`.
 
     P : ndarray, shape (F, 3, T); returns ndarray, shape (F, D, T), float32
     """
     F, E, T = P.shape
-    O = _time_operators(T, velocity, acceleration)[0]  # (B T, T)
-    pts = (P.reshape(F * E, T) @ O.T).reshape(F, E, -1, T).transpose(0, 2, 1, 3).reshape(F, -1, T)
+    Y = _time_points(np.asarray(P, np.float64).reshape(F * E, T).T, velocity, acceleration)  # (B, T, F E)
+    pts = Y.reshape(-1, T, F, E).transpose(2, 0, 3, 1).reshape(F, -1, T)
     if use_time:
         pts = np.concatenate([np.broadcast_to(np.asarray(times, pts.dtype), (F, 1, T)), pts], 1)
     return np.ascontiguousarray(pts, np.float32)
@@ -572,7 +572,7 @@ class FastRecognizer:
                        points: bool = False) -> Optional[np.ndarray]:
         """The folded feature values (F, 3, T), or with ``points`` the Fisher vector's points
         (F, D, T) of :func:`_points` (without a time row); None near a limb-difference
-        singularity.  The frame differences are one product with :func:`_time_operators`."""
+        singularity.  The frame differences are :func:`_time_points`."""
         s, lm = self.cfg["skeleton"], self.linear
         T = raw.shape[0]
         raw = np.asarray(raw, np.float64).reshape(T, -1)
@@ -591,18 +591,64 @@ class FastRecognizer:
             xi = X[:, sl]
             if np.einsum("tnc,tnc->tn", xi, xi).min() < lm.eps ** 2:
                 return None  # the extractor's singularity fix applies somewhere
-        if points:
-            O, Od = _time_operators(T, self.velocity, self.acceleration)
-        else:
-            O, Od = _time_operators(T, 0.0, 0.0)
+        v, a = (self.velocity, self.acceleration) if points else (0.0, 0.0)
         flat = X.reshape(T, 3 * N)
-        Y = (O @ flat).reshape(-1, T, N, 3)  # (B, T, N, 3): values, velocities, accelerations
+        Y = _time_points(flat, v, a).reshape(-1, T, N, 3)  # (B, T, N, 3): values, velocities, accelerations
         for sl in self._diff_rows:  # rows that are feature velocities: the central difference first
-            Y[:, :, sl] = (Od @ flat[:, 3 * sl.start:3 * sl.stop]).reshape(-1, T, sl.stop - sl.start, 3)
+            Y[:, :, sl] = _time_points(flat[:, 3 * sl.start:3 * sl.stop], v, a, central=True).reshape(
+                -1, T, sl.stop - sl.start, 3)
         return np.ascontiguousarray(Y.transpose(2, 0, 3, 1), np.float32).reshape(N, -1, T)
 
 
-@lru_cache(maxsize=1024)
+#: up to this many frames, :func:`_time_points` is one product with the dense (B T, T) operators
+#: of :func:`_time_operators` (faster for short sequences); longer, the differences are taken
+#: directly, in O(T) time and memory (the dense operators would grow as T²: 0.6 GB at 5 000 frames)
+_DENSE_MAX_T = 48
+
+
+def _time_points(x: np.ndarray, velocity: float, acceleration: float, central: bool = False) -> np.ndarray:
+    """``O @ x`` for ``O`` the operator of :func:`_time_operators` (``O_diff`` with ``central``):
+    the values, then ``velocity`` times the Fisher encoder's frame difference, then
+    ``acceleration`` times that difference twice (the blocks whose scale is > 0).
+
+    x : ndarray, shape (T, M), float64 (a view is fine); returns ndarray, shape (B, T, M), float64.
+    """
+    T = x.shape[0]
+    if T <= _DENSE_MAX_T:
+        O, Od = _time_operators(T, velocity, acceleration)
+        return ((Od if central else O) @ x).reshape(-1, T, x.shape[1])
+    if central:  # haul.features.joints.central_difference: (x[t+1] - x[t-1]) / 2, ends replicated
+        c = np.empty(x.shape)
+        np.subtract(x[2:], x[:-2], out=c[1:-1])
+        np.subtract(x[1], x[0], out=c[0])
+        np.subtract(x[-1], x[-2], out=c[-1])
+        c *= 0.5
+        x = c
+    B = 1 + (velocity > 0) + (acceleration > 0)
+    Y = np.empty((B, T, x.shape[1]))
+    Y[0] = x
+    if B > 1:
+        d = _frame_diff_of(x)
+        if velocity > 0:
+            np.multiply(d, velocity, out=Y[1])
+        if acceleration > 0:
+            _frame_diff_of(d, out=Y[B - 1])
+            Y[B - 1] *= acceleration
+    return Y
+
+
+def _frame_diff_of(x: np.ndarray, out: Optional[np.ndarray] = None) -> np.ndarray:
+    """:func:`haul.encoders.fisher._frame_diff` along axis 0 of ``x`` (T >= 2 frames): central
+    differences, one-sided at the ends."""
+    o = np.empty(x.shape) if out is None else out
+    np.subtract(x[2:], x[:-2], out=o[1:-1])
+    o[1:-1] *= 0.5
+    np.subtract(x[1], x[0], out=o[0])
+    np.subtract(x[-1], x[-2], out=o[-1])
+    return o
+
+
+@lru_cache(maxsize=2 * _DENSE_MAX_T)
 def _time_operators(T: int, velocity: float, acceleration: float) -> Tuple[np.ndarray, np.ndarray]:
     """``(O, O_diff)``, each of shape (B T, T): stacked ``[I; velocity D; acceleration D D]`` (the
     blocks whose scale is > 0) with ``D`` the Fisher encoder's frame difference

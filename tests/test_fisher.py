@@ -222,3 +222,29 @@ def test_fast_path_parts_in_any_order_and_every_power(parts, power, intra):
         ref = enc.transform(*pad_sequences(seqs[i:i + 1]))[0].numpy()
         assert fv.shape == ref.shape
         np.testing.assert_allclose(fv, ref, atol=2e-5)
+
+
+@pytest.mark.parametrize("T", [48, 49, 50, 120, 400])
+def test_fast_path_on_long_sequences_takes_differences_directly(T):
+    """Beyond ``_DENSE_MAX_T`` frames the fast path takes the frame differences directly (O(T))
+    instead of one product with the dense (B T, T) operators; both give the encoder's vector."""
+    from haul import fast
+
+    enc, _, _ = _fitted(acceleration=10.0, intra=True)
+    gmm = _gmm_arrays(enc)
+    rng = np.random.default_rng(T)
+    s = np.linspace(0, 1, T)
+    path = np.stack([np.cos(3 * s), np.sin(3 * s), s], -1)
+    x = (np.stack([path, 0.5 * path], 1) + 0.05 * rng.standard_normal((T, 2, 3))).astype(np.float32)
+    t = np.linspace(0, 1, T, dtype=np.float32)
+    fv = fisher_vector(x, t, gmm, velocity=enc.velocity, use_time=False, pyramid=enc.pyramid, parts=enc.default_parts,
+                       power=enc.power, intra=True, acceleration=10.0)
+    ref = enc.transform(torch.from_numpy(x)[None], torch.tensor([T]), torch.from_numpy(t)[None])[0].numpy()
+    np.testing.assert_allclose(fv, ref, atol=2e-5)
+    # and the direct differences are the dense operators' products, with and without the features' central difference
+    y = rng.standard_normal((T, 7))
+    O, Od = fast._time_operators(T, 5.0, 10.0)
+    for central, op in ((False, O), (True, Od)):
+        np.testing.assert_allclose(fast._time_points(y, 5.0, 10.0, central=central), (op @ y).reshape(-1, T, 7),
+                                   rtol=1e-12, atol=1e-12)
+    np.testing.assert_allclose(fast._time_points(y, 0.0, 0.0), y[None], rtol=0, atol=0)

@@ -652,18 +652,24 @@ def _frame_diff_of(x: np.ndarray, out: Optional[np.ndarray] = None) -> np.ndarra
 def _time_operators(T: int, velocity: float, acceleration: float) -> Tuple[np.ndarray, np.ndarray]:
     """``(O, O_diff)``, each of shape (B T, T): stacked ``[I; velocity D; acceleration D D]`` (the
     blocks whose scale is > 0) with ``D`` the Fisher encoder's frame difference
-    (:func:`haul.encoders.fisher._frame_diff`), and the same times the features' central
-    difference (:func:`haul.features.joints.central_difference`), for rows that are velocities
-    already.  Both differences are the app's own functions applied to the identity, so ``O @ x``
-    gives the points of :func:`haul.encoders.fisher.frame_points` for values ``x`` (T, ...)."""
-    from haul.encoders.fisher import _frame_diff
-    from haul.features.joints import central_difference
-
-    I = torch.eye(T, dtype=torch.float64)
-    D = _frame_diff(I[None, :, :, None], torch.tensor([T]))[0, :, :, 0].numpy()  # row t: the difference at frame t
-    Dc = central_difference(I, dim=0).numpy()
-    I = I.numpy()
-    ops = [I] + ([velocity * D] if velocity > 0 else []) + ([acceleration * (D @ D)] if acceleration > 0 else [])
+    (:func:`haul.encoders.fisher._frame_diff`: central, one-sided at the ends, 0 for one frame),
+    and the same times the features' central difference
+    (:func:`haul.features.joints.central_difference`: ends replicated), for rows that are
+    velocities already; so ``O @ x`` gives the points of
+    :func:`haul.encoders.fisher.frame_points` for values ``x`` (T, ...).  Both are built row by
+    row from the frames' neighbours (``tests/test_fisher.py`` checks them against the app's
+    functions applied to the identity)."""
+    t = np.arange(T)
+    nxt, prv = np.minimum(t + 1, T - 1), np.maximum(t - 1, 0)
+    D = np.zeros((T, T))
+    inv = 1.0 / np.maximum(nxt - prv, 1)
+    np.add.at(D, (t, nxt), inv)
+    np.add.at(D, (t, prv), -inv)
+    Dc = np.zeros((T, T))
+    if T > 1:
+        np.add.at(Dc, (t, nxt), 0.5)
+        np.add.at(Dc, (t, prv), -0.5)
+    ops = [np.eye(T)] + ([velocity * D] if velocity > 0 else []) + ([acceleration * (D @ D)] if acceleration > 0 else [])
     O = np.concatenate(ops)
     O.setflags(write=False)
     Od = O @ Dc

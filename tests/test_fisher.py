@@ -248,3 +248,19 @@ def test_fast_path_on_long_sequences_takes_differences_directly(T):
         np.testing.assert_allclose(fast._time_points(y, 5.0, 10.0, central=central), (op @ y).reshape(-1, T, 7),
                                    rtol=1e-12, atol=1e-12)
     np.testing.assert_allclose(fast._time_points(y, 0.0, 0.0), y[None], rtol=0, atol=0)
+
+
+def test_time_operators_are_the_apps_differences_applied_to_the_identity():
+    from haul import fast
+    from haul.encoders.fisher import _frame_diff
+    from haul.features.joints import central_difference
+
+    for T in list(range(1, 12)) + [47, 48]:
+        I = torch.eye(T, dtype=torch.float64)
+        D = _frame_diff(I[None, :, :, None], torch.tensor([T]))[0, :, :, 0].numpy()
+        Dc = central_difference(I, dim=0).numpy()
+        O, Od = fast._time_operators(T, 5.0, 10.0)
+        ref = np.concatenate([np.eye(T), 5.0 * D, 10.0 * (D @ D)])
+        np.testing.assert_allclose(O, ref, rtol=0, atol=1e-12)
+        np.testing.assert_allclose(Od, ref @ Dc, rtol=0, atol=1e-12)
+        assert fast._time_operators(T, 0.0, 0.0)[0].shape == (T, T)

@@ -15,6 +15,11 @@ acceleration: K=16, velocity 10, pyramid 1/2/3, means + variances, power 0.5, in
 * ``crops``: temporally cropped training copies ``[start, end]`` (fractions) for the SVM;
   ``speeds``: training copies played faster or slower (factors; linear resampling);
 * ``ftp``: a temporal-pyramid DCT descriptor added to the kernel; ``rbf``: RBF on the FV kernel;
+* ``parts``: the Fisher-vector parts kept (``means``, ``variances``, ``priors``); ``lw``: weights
+  of the pyramid levels (every cell of a level scaled, then the whole L2-normalised again);
+  ``balanced``: class-balanced SVM weights; ``etime``: the pyramid cells on a time axis mixed
+  with cumulative motion (``(1 - etime)`` uniform ``+ etime`` summed joint speeds of the
+  normalised skeleton, smoothed by ``esigma`` frames, plus ``efloor`` times its mean speed);
 * ``max_frames``: the universal GMMs fitted on that many evenly spaced training frames;
   ``init_points``: their k-means initialisation on that many (EM on all);
 * ``lsvc``: sklearn LinearSVC (the app's ``classifier=linear_svm``, C=10) instead of one-vs-rest
@@ -75,6 +80,25 @@ Measured 2026-12-20, on power 1 (91.4; the same with the diagonal feature map of
     ... + crops [[0.1, 1], [0, 0.9], [0.2, 1], [0, 0.8]]   91.4
     ... + crops [[0.1, 1], [0, 0.9]]                   91.8   one instance more; not adopted (below)
     ... + speeds [0.8, 1.25] / [0.7, 0.85, 1.2, 1.4]   90.4 / 90.4
+
+Measured 2026-12-20 (third stop), on the same base (91.4); none adopted:
+
+    ... + parts means / variances / means, variances, priors   88.0 / 88.0 / 86.9
+    ... + balanced                                     91.4
+    ... + pyr [1, 2] / [1, 3]                          89.3 / 90.7
+    ... + drop pos / hand  (fewer features, cheaper)   90.4 / 90.4
+    ... + lw [1, 0.7, 0.7] / [0.7, 1, 1] / [1, 1, 1.4]   91.4 / 91.1 / 90.7
+    ... + K 20 / K 24                                  91.1 / 90.0
+    ... + acc 15 / vel 4 / vel 6                       90.4 / 90.7 / 90.0
+    ... + extra root->wrist l, r                       91.8   one instance more, as crops: not adopted
+    ... + extra wrist_l->wrist_r / shoulder->wrist / spine->elbow / hip->wrist   91.4 / 91.4 / 90.0 / 91.8
+    ... + balanced, K 20                               91.1
+    ... + extra root->wrist + crops [[0.1, 1], [0, 0.9]] / + K 20 / + wrist_l->wrist_r   91.8 / 91.4 / 91.8
+    ... + etime 1 / 0.75 / 0.5                         92.1 / 90.0 / 91.4
+    ... + etime 1, esigma 1 / esigma 2, efloor 0.2 / efloor 0.1   92.1 / 90.4 / 91.1
+    ... + etime 1, K 20 / pyr [1, 2, 4]                90.4 / 90.4
+        (pyramid cells on cumulative motion: two instances more at etime 1, but no plateau
+        around it, so not adopted)
 
 ARM = neck->wrist_l, neck->wrist_r, head->wrist_l, head->wrist_r, root->shoulder_l, root->shoulder_r.
 
@@ -176,13 +200,25 @@ def points(x, o):
         j = np.clip(np.arange(T) + off, 0, T - 1); p.append((x[j] - x) * o.get("ctx_scale", 3.0))
     return np.concatenate(p, -1)  # (T, F, D)
 
-def fv_stats(P, w, mu, var, pyr):
+def motion_times(i, o):
+    """Normalised time of every frame of record ``i``: uniform, or with ``etime`` = a, the mix
+    (1 - a) uniform + a cumulative motion (summed joint speeds of the normalised skeleton)."""
+    p = POS[i if i < 2 * N else i % N]; T = len(p)
+    u = np.linspace(0, 1, T) if T > 1 else np.zeros(1)
+    a = o.get("etime", 0.0)
+    if not a or T < 2: return u
+    sp = np.linalg.norm(np.diff(p, axis=0), axis=-1).sum(-1)  # (T-1,)
+    sp = smooth(sp[:, None], o.get("esigma", 0.0))[:, 0] + o.get("efloor", 0.0) * sp.mean()
+    c = np.concatenate([[0.0], np.cumsum(sp)]); c = c / c[-1] if c[-1] > 0 else u
+    return (1 - a) * u + a * c
+
+def fv_stats(P, w, mu, var, pyr, t=None):
     # P (T,F,D) -> blocks (C,F,K,2D)
     T, F, D = P.shape
     sd = np.sqrt(var); z = (P[:, :, None, :] - mu) / sd
     lp = np.log(w) - 0.5 * (z * z).sum(-1) - np.log(sd).sum(-1)
     lp -= lp.max(-1, keepdims=True); g = np.exp(lp); g /= g.sum(-1, keepdims=True)
-    t = np.linspace(0, 1, T) if T > 1 else np.zeros(1)
+    if t is None: t = np.linspace(0, 1, T) if T > 1 else np.zeros(1)
     rows = []
     for lv in pyr:
         c = np.minimum((t * lv).astype(int), lv - 1); rows.append(c[None] == np.arange(lv)[:, None])
@@ -190,7 +226,15 @@ def fv_stats(P, w, mu, var, pyr):
     C = A.shape[0]
     m = (A @ (g[..., None] * z).reshape(T, -1)).reshape(C, F, -1, D) / np.sqrt(w)[..., None]
     v = (A @ (g[..., None] * (z * z - 1)).reshape(T, -1)).reshape(C, F, -1, D) / np.sqrt(2 * w)[..., None]
-    return np.concatenate([m, v], -1)
+    pr = ((A @ g.reshape(T, -1)).reshape(C, F, -1) - w) / np.sqrt(w)
+    return np.concatenate([m, v, pr[..., None]], -1)  # (C, F, K, 2D + 1): means, variances, priors
+
+def parts_of(st, o):
+    """The ``parts`` of the (C, F, K, 2D) blocks kept: ``means`` (first D), ``variances`` (last D)."""
+    parts = o.get("parts", ["means", "variances"])
+    D = st.shape[-1] // 2
+    sl = {"means": slice(0, D), "variances": slice(D, 2 * D), "priors": slice(2 * D, 2 * D + 1)}
+    return np.concatenate([st[..., sl[p]] for p in parts], -1)
 
 def ftp(x, o):
     """Low-frequency DCT coefficients per channel over pyramid segments of the sequence resampled to n frames."""
@@ -235,8 +279,13 @@ def encode_all(o, fit_idx, idx):
     for seed, K in zip(o.get("seeds", [0] * len(o.get("Ks", [K]))), o.get("Ks", [K] * len(o.get("seeds", [0])))):
         w, mu_, var = fit_gmm(pts, K, seed, o.get("init_points"))
         for i in idx:
-            st = torch.from_numpy(fv_stats(P[i], w, mu_, var, pyr))[None]
-            out.setdefault(i, []).append(normalise_fv(st, o.get("power", 0.5), o.get("intra", True)).numpy()[0])
+            t = motion_times(i, o) if o.get("etime") else None
+            st = torch.from_numpy(parts_of(fv_stats(P[i], w, mu_, var, pyr, t), o))[None]
+            v = normalise_fv(st, o.get("power", 0.5), o.get("intra", True)).numpy()[0]
+            if o.get("lw"):  # pyramid level weights: every cell of level l times lw[l], then L2 again
+                cw = np.concatenate([[wl] * lv for wl, lv in zip(o["lw"], pyr)])
+                v = (v.reshape(len(cw), -1) * cw[:, None]).reshape(-1); v /= np.linalg.norm(v)
+            out.setdefault(i, []).append(v)
     for gi, (grp, Kg) in enumerate(o.get("groups", [])):
         Pg = {i: P[i][:, grp].reshape(P[i].shape[0], 1, -1) for i in P}
         ptsg = np.concatenate([Pg[i] for i in fit_idx])
@@ -246,9 +295,10 @@ def encode_all(o, fit_idx, idx):
             out[i].append(o.get("gw", 1.0) * normalise_fv(st, o.get("power", 0.5), o.get("intra", True)).numpy()[0])
     return np.stack([np.concatenate(out[i]) / math.sqrt(len(out[i])) for i in idx])
 
-def ovr(Ktr, ytr, Kte, C):
+def ovr(Ktr, ytr, Kte, C, balanced=False):
     cls = np.unique(ytr)
-    return cls, np.stack([SVC(kernel="precomputed", C=C).fit(Ktr, ytr == c).decision_function(Kte) for c in cls], 1)
+    cw = "balanced" if balanced else None
+    return cls, np.stack([SVC(kernel="precomputed", C=C, class_weight=cw).fit(Ktr, ytr == c).decision_function(Kte) for c in cls], 1)
 
 CS = (1.0, 10.0, 100.0)
 def run_fold(o, itr, ite):
@@ -273,9 +323,10 @@ def run_fold(o, itr, ite):
         if o.get("lsvc"):
             from sklearn.svm import LinearSVC
             if C != 10.0: out[C] = 0; continue
-            m = LinearSVC(C=C, max_iter=5000, random_state=0).fit(R[a], L[trn % N]); cls, sc = m.classes_, m.decision_function(R[b])
+            m = LinearSVC(C=C, max_iter=5000, random_state=0, loss=o.get("loss", "squared_hinge"),
+                          class_weight="balanced" if o.get("balanced") else None).fit(R[a], L[trn % N]); cls, sc = m.classes_, m.decision_function(R[b])
         else:
-            cls, sc = ovr(Kf[np.ix_(a, a)], L[trn % N], Kf[np.ix_(b, a)], C)
+            cls, sc = ovr(Kf[np.ix_(a, a)], L[trn % N], Kf[np.ix_(b, a)], C, bool(o.get("balanced")))
         if tta: sc = sc[:len(ite)] + sc[len(ite):]
         out[C] = int((cls[sc.argmax(1)] == L[ite]).sum())
     return out

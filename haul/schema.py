@@ -144,7 +144,8 @@ class StreamConfig:
 
     window: int = 30  # frames per window
     hop: int = 5  # frames between window starts
-    smooth: int = 1  # majority vote over this many consecutive windows (1: none)
+    smooth: int = 1  # scores averaged over this many consecutive windows (1: none)
+    skeleton: Optional[str] = None  # input=-: skeleton model of the frames on stdin (null: the model's training one)
 
 
 @dataclass

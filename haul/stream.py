@@ -6,18 +6,34 @@ features, Fisher vector and linear classifier of that window alone), and gives e
 class with the highest summed score over the windows covering it (the last ``smooth`` windows'
 scores are averaged first, so isolated flips are damped).  :func:`timeline_png` draws the
 per-frame labels (and the truth, when known) as coloured bands.
+
+:class:`OnlineRecognizer` does the same on a live stream, frame by frame as the frames arrive
+(a Kinect, a socket, ``task=stream input=-``): each window is labelled as soon as its last
+frame is in, with the scores of the windows before it only, and :meth:`OnlineRecognizer.finish`
+adds the last, unaligned window of :func:`label_stream` at the end of the stream.  Its windows,
+their labels and the per-frame labels are those of :func:`label_stream` on the whole recording.
+
+Example::
+
+    online = OnlineRecognizer(fast, "kinect20", window=30, hop=5)
+    for frame in frames:                  # (20, 3) joint positions each
+        w = online.push(frame)
+        if w is not None:
+            print(w["start"], w["end"], w["label"])
+    online.finish()
 """
 from __future__ import annotations
 
 import time
 from pathlib import Path
+from collections import deque
 from typing import Dict, List, Optional, Sequence
 
 import numpy as np
 
 from haul.errors import ConfigError
 
-__all__ = ["label_stream", "frame_accuracy", "timeline_png", "window_starts"]
+__all__ = ["OnlineRecognizer", "label_stream", "frame_accuracy", "timeline_png", "window_starts"]
 
 
 def window_starts(T: int, window: int, hop: int) -> List[int]:
@@ -69,14 +85,114 @@ def label_stream(fast, positions: np.ndarray, skeleton: str, *, window: int, hop
         c = np.cumsum(np.vstack([np.zeros((1, S.shape[1])), S]), 0)
         lo = np.maximum(np.arange(len(S)) - smooth + 1, 0)
         S = (c[np.arange(len(S)) + 1] - c[lo]) / (np.arange(len(S)) + 1 - lo)[:, None]
-    acc = np.zeros((T, S.shape[1]))
-    for s, sc in zip(starts, S):
-        acc[s:s + window] += sc
     classes = fast.classes
-    frame_labels = [classes[i] for i in acc.argmax(1)]
-    windows = [{"start": int(s), "end": int(min(s + window, T)), "label": classes[int(np.argmax(sc))]}
-               for s, sc in zip(starts, S)]
-    return {"frame_labels": frame_labels, "windows": windows, "ms_per_window": ms}
+    ends = [int(min(s + window, T)) for s in starts]
+    windows = [{"start": int(s), "end": e, "label": classes[int(np.argmax(sc))]} for s, e, sc in zip(starts, ends, S)]
+    return {"frame_labels": _frame_labels(T, starts, ends, S, classes), "windows": windows, "ms_per_window": ms}
+
+
+def _frame_labels(T: int, starts: Sequence[int], ends: Sequence[int], S: np.ndarray, classes: Sequence[str]) -> List[str]:
+    """The class of every frame: the highest summed (smoothed) score ``S`` (W, C) over the
+    windows ``[start, end)`` that cover it."""
+    acc = np.zeros((T, S.shape[1]))
+    for a, b, sc in zip(starts, ends, S):
+        acc[a:b] += sc
+    return [classes[i] for i in acc.argmax(1)]
+
+
+class OnlineRecognizer:
+    """Label a live skeleton stream as its frames arrive (module docstring).
+
+    Parameters
+    ----------
+    fast : haul.fast.FastRecognizer
+    skeleton : str
+        Skeleton model of the frames (a name of the skeleton registry).
+    window, hop, smooth : int
+        As :func:`label_stream`: frames per window, frames between window starts, windows
+        whose scores are averaged (1: none).
+
+    Attributes
+    ----------
+    n_frames : int
+        Frames pushed so far.
+    windows : list of dict
+        Every window labelled so far: ``start``, ``end`` (frames ``[start, end)``), ``label``
+        and ``ms`` (wall milliseconds of its labelling).
+    """
+
+    def __init__(self, fast, skeleton: str, *, window: int, hop: int, smooth: int = 1) -> None:
+        window_starts(0, int(window), int(hop))  # the same checks of window and hop
+        if smooth < 1:
+            raise ConfigError("stream.smooth", f"must be >= 1, got {smooth}")
+        self.fast, self.skeleton = fast, skeleton
+        self.window, self.hop, self.smooth = int(window), int(hop), int(smooth)
+        self._frames: deque = deque(maxlen=self.window)
+        self._recent: deque = deque(maxlen=self.smooth)  # raw scores of the last windows
+        self._scores: List[np.ndarray] = []  # smoothed scores of every window, for frame_labels
+        self._shape: Optional[tuple] = None
+        self.n_frames = 0
+        self.windows: List[Dict] = []
+        self._finished = False
+
+    def push(self, frame: np.ndarray) -> Optional[Dict]:
+        """Add one frame (J, 3); the window it completes, if any (:meth:`_label`'s dict), else None."""
+        if self._finished:
+            raise RuntimeError("OnlineRecognizer.push after finish()")
+        frame = np.asarray(frame, np.float64)
+        if self._shape is None:
+            if frame.ndim != 2 or frame.shape[1] != 3:
+                raise ValueError(f"a frame is (joints, 3) positions, got shape {frame.shape}")
+            self._shape = frame.shape
+        elif frame.shape != self._shape:
+            raise ValueError(f"frame {self.n_frames} has shape {frame.shape}, the first had {self._shape}")
+        self._frames.append(frame)
+        self.n_frames += 1
+        n, w = self.n_frames, self.window
+        if n >= w and (n - w) % self.hop == 0:
+            return self._label(n - w, n)
+        return None
+
+    def extend(self, frames: np.ndarray) -> List[Dict]:
+        """:meth:`push` every frame of ``frames`` (T, J, 3); the windows they complete."""
+        out = [self.push(f) for f in frames]
+        return [w for w in out if w is not None]
+
+    def finish(self) -> Optional[Dict]:
+        """End of the stream: the last window of :func:`label_stream` when it is not aligned on
+        the hop (ending on the last frame), or the only one of a stream shorter than a window;
+        None when there is none to add."""
+        if self._finished:
+            return None
+        self._finished = True
+        n, w = self.n_frames, self.window
+        if n == 0:
+            return None
+        if n < w or (n - w) % self.hop != 0:
+            return self._label(max(n - w, 0), n)
+        return None
+
+    def frame_labels(self) -> List[str]:
+        """The class of every frame pushed, as :func:`label_stream` gives it after :meth:`finish`
+        (a frame's label can change while later windows that cover it arrive)."""
+        if not self.windows:
+            return []
+        return _frame_labels(self.n_frames, [w["start"] for w in self.windows], [w["end"] for w in self.windows],
+                             np.asarray(self._scores), self.fast.classes)
+
+    def _label(self, start: int, end: int) -> Dict:
+        """Label the buffered frames ``[start, end)``: ``start``, ``end``, ``label`` (of the
+        scores averaged over the last ``smooth`` windows), ``scores`` (those, ndarray of shape
+        (n_classes,)) and ``ms``."""
+        t0 = time.perf_counter()
+        raw = self.fast.score_positions(np.stack(self._frames), self.skeleton)
+        ms = 1000.0 * (time.perf_counter() - t0)
+        self._recent.append(np.asarray(raw, np.float64))
+        sc = np.mean(self._recent, 0) if len(self._recent) > 1 else self._recent[0]
+        self._scores.append(sc)
+        label = self.fast.classes[int(np.argmax(sc))]
+        self.windows.append({"start": int(start), "end": int(end), "label": label, "ms": ms})
+        return {"start": int(start), "end": int(end), "label": label, "scores": sc, "ms": ms}
 
 
 def frame_accuracy(pred: Sequence[str], truth: Sequence[str]) -> float:

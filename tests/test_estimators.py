@@ -128,3 +128,20 @@ def test_trajectory_learner_and_retargeter(data):
     q = r.retarget(g["joints"])
     assert q.shape == (50, len(r.joint_names_)) and np.isfinite(q).all()
     assert r.report_["error_after_mean"] < 0.05
+
+
+def test_recognizer_online_labels_a_live_stream_as_task_stream_does(data):
+    from haul.stream import label_stream
+
+    X, y, subjects = data
+    rec = haul.ActionRecognizer(K=3).fit(X, y, groups=subjects)  # encoder=fisher classifier=linear_svm, the defaults
+    pos = np.concatenate(X[:5])
+    online = rec.online(window=20, hop=5)
+    live = online.extend(pos)
+    last = online.finish()
+    got = live + ([last] if last else [])
+    ref = label_stream(online.fast, pos, rec.skeleton, window=20, hop=5)
+    assert [(w["start"], w["end"], w["label"]) for w in got] == [(w["start"], w["end"], w["label"]) for w in ref["windows"]]
+    assert online.frame_labels() == ref["frame_labels"]
+    with pytest.raises(Exception, match="fast path"):
+        haul.ActionRecognizer(encoder="gmm", classifier="svm", K=2).fit(X[:12], y[:12]).online()

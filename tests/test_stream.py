@@ -84,3 +84,87 @@ def test_stream_task_end_to_end(trained, tmp_path):
     m = json.loads((run / "metrics.json").read_text())
     assert m["frames"] == len(pos) and m["ms_per_window_median"] > 0
     assert (run / "timeline.png").stat().st_size > 1000
+
+
+@pytest.mark.parametrize("window,hop,smooth", [(40, 10, 1), (30, 7, 3), (25, 5, 2)])
+def test_online_recognizer_gives_the_windows_and_frame_labels_of_label_stream(trained, window, hop, smooth):
+    from haul.stream import OnlineRecognizer
+
+    rec, test = trained
+    fast = FastRecognizer.from_recognizer(rec)
+    pos = np.concatenate([r.positions for r in test])
+    for T in (len(pos), window + 3 * hop, window + 3 * hop + 1, window - 4):  # unaligned, aligned, short
+        ref = label_stream(fast, pos[:T], test[0].skeleton, window=window, hop=hop, smooth=smooth)
+        online = OnlineRecognizer(fast, test[0].skeleton, window=window, hop=hop, smooth=smooth)
+        live = []
+        for t in range(T):
+            w = online.push(pos[t])
+            if w is not None:
+                assert w["end"] == t + 1  # labelled as soon as its last frame is in
+                live.append(w)
+        last = online.finish()
+        got = live + ([last] if last is not None else [])
+        assert [(w["start"], w["end"], w["label"]) for w in got] == \
+            [(w["start"], w["end"], w["label"]) for w in ref["windows"]]
+        assert online.frame_labels() == ref["frame_labels"]
+        assert (last is None) == ((T - window) % hop == 0 and T >= window)
+        assert online.finish() is None  # once
+
+
+def test_online_recognizer_rejects_frames_of_another_shape(trained):
+    from haul.stream import OnlineRecognizer
+
+    rec, test = trained
+    online = OnlineRecognizer(FastRecognizer.from_recognizer(rec), test[0].skeleton, window=10, hop=5)
+    online.push(test[0].positions[0])
+    with pytest.raises(ValueError, match="frame 1 has shape"):
+        online.push(test[0].positions[0][:-1])
+    with pytest.raises(ConfigError, match="stream.hop"):
+        OnlineRecognizer(online.fast, test[0].skeleton, window=10, hop=0)
+    online.finish()
+    with pytest.raises(RuntimeError, match="after finish"):
+        online.push(test[0].positions[1])
+
+
+def test_stdin_frames_are_parsed_or_refused_with_the_line():
+    from haul.errors import DataFormatError
+    from haul.tasks.stream import stdin_frames
+
+    good = ["# x y z per joint\n", "1 2 3 4 5 6\n", "\n", "0.5, -1, 2e-3, 4,5,6\n"]
+    frames = list(stdin_frames(good, 2))
+    assert len(frames) == 2 and frames[0].shape == (2, 3)
+    np.testing.assert_array_equal(frames[1], [[0.5, -1, 2e-3], [4, 5, 6]])
+    for line, what in (("1 2 3 4 5", "5 numbers; expected 6"), ("1 2 3 4 5 x", "'x' is not a number"),
+                       ("1 2 3 4 5 nan", "not finite")):
+        with pytest.raises(DataFormatError, match=f"<stdin>:3: .*{what}"):
+            list(stdin_frames(["1 2 3 4 5 6", "# c", line], 2))
+
+
+def test_stream_task_labels_frames_from_standard_input(trained, tmp_path):
+    import subprocess
+    import sys
+
+    from haul.model_io import save_model
+
+    rec, test = trained
+    save_model(tmp_path / "model.pt", rec.payload(), skeleton=test[0].skeleton)
+    pos = np.concatenate([r.positions for r in test[:4]])
+    text = "".join(" ".join(f"{v:.5f}" for v in f.reshape(-1)) + "\n" for f in pos)
+    run = tmp_path / "run"
+    args = [sys.executable, "-m", "haul", "task=stream", f"model={tmp_path / 'model.pt'}", "input=-",
+            "stream.window=30", "stream.hop=10", f"hydra.run.dir={run}"]
+    p = subprocess.run(args, input=text, cwd=tmp_path, capture_output=True, text=True, timeout=600)
+    assert p.returncode == 0, p.stderr
+    shown = [ln.split() for ln in p.stdout.splitlines() if ln and ln[0].isdigit()]
+    ref = label_stream(FastRecognizer.from_recognizer(rec), pos, test[0].skeleton, window=30, hop=10)
+    assert [(int(a), int(b), c) for a, b, c, _ in shown] == [(w["start"], w["end"], w["label"]) for w in ref["windows"]]
+    lines = (run / "frame_labels.csv").read_text().splitlines()
+    assert lines[1:] == [f"{i},{l}" for i, l in enumerate(ref["frame_labels"])]
+    assert json.loads((run / "metrics.json").read_text())["frames"] == len(pos)
+    # a bad line: exit status 2, one line naming it, and no run folder published
+    bad = tmp_path / "bad"
+    p = subprocess.run(args[:-1] + [f"hydra.run.dir={bad}"], input=text + "1 2 3\n", cwd=tmp_path,
+                       capture_output=True, text=True, timeout=600)
+    assert p.returncode == 2
+    assert f"<stdin>:{len(pos) + 1}: 3 numbers; expected 60" in p.stderr
+    assert not (bad / "frame_labels.csv").exists()

@@ -8,7 +8,7 @@ from omegaconf import DictConfig, OmegaConf
 from sklearn.base import BaseEstimator, ClassifierMixin
 
 from haul.estimators._config import APP_GROUPS, as_records, group_config
-from haul.schema import ModeConfig
+from haul.schema import ModeConfig, StreamConfig
 
 GROUPS = ("skeleton", "features", "aligner", "encoder", "classifier")
 
@@ -149,3 +149,26 @@ class ActionRecognizer(ClassifierMixin, BaseEstimator):
 
             raise NotFittedError("ActionRecognizer is not fitted yet: call fit() first")
         return np.array(self.recognizer_.predict_records(as_records(X, self.skeleton)))
+
+    def online(self, *, window: int = StreamConfig.window, hop: int = StreamConfig.hop,
+               smooth: int = StreamConfig.smooth, skeleton: Optional[str] = None):
+        """A :class:`haul.stream.OnlineRecognizer` for a live stream of frames (the fast path of
+        ``encoder=fisher classifier=linear_svm``, the defaults): ``push(frame)`` with a frame
+        of shape (J, 3) returns the window it completes, if any.
+
+        Parameters
+        ----------
+        window, hop, smooth : int
+            As ``task=stream`` (``stream.window``, ``stream.hop``, ``stream.smooth``).
+        skeleton : str, optional
+            Skeleton model of the frames; default: this estimator's ``skeleton``.
+        """
+        from haul.fast import FastRecognizer
+        from haul.stream import OnlineRecognizer
+
+        if not hasattr(self, "recognizer_"):
+            from sklearn.exceptions import NotFittedError
+
+            raise NotFittedError("ActionRecognizer is not fitted yet: call fit() first")
+        fast = FastRecognizer.from_recognizer(self.recognizer_)
+        return OnlineRecognizer(fast, skeleton or self.skeleton, window=window, hop=hop, smooth=smooth)

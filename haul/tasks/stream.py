@@ -3,28 +3,111 @@
 Needs a model.pt from a run with ``encoder=fisher classifier=linear_svm`` (its fast path).
 Writes ``frame_labels.csv`` (frame, label), ``stream.json`` (windows and timings) and
 ``timeline.png``; the window and hop are ``stream.window`` / ``stream.hop`` (frames).
+
+``input=-`` reads a live stream from standard input instead, one frame per line: the ``x y z``
+of every joint of skeleton model ``stream.skeleton`` (default: the model's training skeleton),
+in its joint order, separated by spaces or commas; blank lines and lines starting with ``#``
+are skipped.  Each window's label is printed to standard output as soon as its last frame is
+read (``start end label ms``), through :class:`haul.stream.OnlineRecognizer`; the files above
+are written at the end of the stream.  For example, from a Kinect bridge::
+
+    kinect_bridge | python -m haul task=stream model=outputs/.../model.pt input=-
 """
 from __future__ import annotations
 
+import sys
 from pathlib import Path
+from typing import Iterable, Iterator, List, Tuple
 
 import numpy as np
 from omegaconf import OmegaConf
 
 from haul.data.dataset import make_source
-from haul.errors import ConfigError
+from haul.errors import ConfigError, DataFormatError
 from haul.fast import FastRecognizer
 from haul.model_io import load_model
-from haul.stream import frame_accuracy, label_stream, timeline_png
+from haul.stream import OnlineRecognizer, frame_accuracy, label_stream, timeline_png
 from haul.tasks.context import RunContext
 
 
-def load_fast(path: Path, registries) -> FastRecognizer:
-    """The fast recognizer stored in a model file (``fast`` entry of the payload)."""
+def load_fast(path: Path, registries) -> Tuple[FastRecognizer, object]:
+    """The fast recognizer stored in a model file (``fast`` entry of the payload), and the
+    skeleton model its training records had (None when the file does not say)."""
     payload = load_model(path)
     if not payload.get("fast"):
         raise ConfigError("model", f"{path} has no fast path; train it with encoder=fisher classifier=linear_svm")
-    return FastRecognizer.from_plain(payload["fast"], registries)
+    return FastRecognizer.from_plain(payload["fast"], registries), payload.get("skeleton")
+
+
+def stdin_frames(lines: Iterable[str], n_joints: int, name: str = "<stdin>") -> Iterator[np.ndarray]:
+    """Frames (n_joints, 3) from text lines of ``3 n_joints`` numbers each (module docstring);
+    a :class:`haul.errors.DataFormatError` naming the line for anything else."""
+    want = 3 * n_joints
+    for i, line in enumerate(lines, 1):
+        text = line.strip()
+        if not text or text.startswith("#"):
+            continue
+        fields = text.replace(",", " ").split()
+        if len(fields) != want:
+            raise DataFormatError(name, i, f"{len(fields)} numbers; expected {want} (x y z of {n_joints} joints)")
+        try:
+            v = np.array([float(f) for f in fields])
+        except ValueError:
+            bad = next(f for f in fields if not _is_float(f))
+            raise DataFormatError(name, i, f"{bad!r} is not a number; expected {want} numbers") from None
+        if not np.isfinite(v).all():
+            raise DataFormatError(name, i, f"a coordinate is not finite; expected {want} finite numbers")
+        yield v.reshape(n_joints, 3)
+
+
+def _is_float(text: str) -> bool:
+    try:
+        float(text)
+        return True
+    except ValueError:
+        return False
+
+
+def _live(ctx: RunContext, fast: FastRecognizer, trained_skeleton) -> None:
+    """``input=-``: label the frames of standard input as they arrive."""
+    cfg, s = ctx.cfg, ctx.cfg.stream
+    name = s.skeleton or trained_skeleton
+    if not name:
+        raise ConfigError("stream.skeleton", "input=- needs the skeleton model of the frames (e.g. stream.skeleton=kinect20)")
+    try:
+        model = ctx.registries.skeletons.get(str(name))
+    except Exception as exc:  # RegistryError: the name is not registered
+        raise ConfigError("stream.skeleton", str(exc)) from None
+    online = OnlineRecognizer(fast, str(name), window=int(s.window), hop=int(s.hop), smooth=int(s.smooth))
+    out = sys.stdout
+
+    def show(w) -> None:
+        if w is not None:
+            out.write(f"{w['start']} {w['end']} {w['label']} {w['ms']:.2f}\n")
+            out.flush()
+
+    from threadpoolctl import threadpool_limits
+
+    with ctx.timer("stream"), threadpool_limits(max(1, int(cfg.threads))):
+        for frame in stdin_frames(sys.stdin, model.n_joints):
+            show(online.push(frame))
+        show(online.finish())
+    if not online.n_frames:
+        raise ConfigError("input", "standard input held no frame")
+    _write(ctx, fast, "<stdin>", online.frame_labels(), online.windows, [w["ms"] for w in online.windows], 0.0)
+
+
+def _write(ctx: RunContext, fast: FastRecognizer, name: str, labels: List[str], windows: List, ms: List[float],
+           fps: float) -> None:
+    """frame_labels.csv, timeline.png, stream.json and the metrics of a labelled stream."""
+    s = ctx.cfg.stream
+    ctx.outputs.write_text("frame_labels.csv", "frame,label\n" + "".join(f"{i},{l}\n" for i, l in enumerate(labels)))
+    timeline_png(ctx.outputs.path("timeline.png"), labels, fast.classes, fps=fps,
+                 title=f"{Path(name).name}: {len(windows)} windows of {s.window} frames, hop {s.hop}")
+    ctx.outputs.write_json("stream.json", {"windows": windows, "ms_per_window": ms})
+    ctx.metrics.update({"task": "stream", "model": str(ctx.cfg.model), "input": name, "frames": len(labels),
+                        "windows": len(windows), "window": int(s.window), "hop": int(s.hop),
+                        "ms_per_window_median": float(np.median(ms)), "classes": fast.classes})
 
 
 def run(ctx: RunContext) -> None:
@@ -32,12 +115,20 @@ def run(ctx: RunContext) -> None:
     if not cfg.model:
         raise ConfigError("model", "task=stream needs model=PATH (a model.pt of an encoder=fisher run)")
     if not cfg.input:
-        raise ConfigError("input", "task=stream needs input=FILE (one long recording in the format of dataset.source)")
+        raise ConfigError("input", "task=stream needs input=FILE (one long recording in the format of dataset.source) "
+                                   "or input=- (frames on standard input)")
+    if str(cfg.input) == "-":
+        with ctx.timer("load_model"):
+            fast, trained = load_fast(Path(cfg.model), ctx.registries)
+        _live(ctx, fast, trained)
+        ctx.echo(f"<stdin>: {ctx.metrics['frames']} frames, {ctx.metrics['windows']} windows, "
+                 f"{ctx.metrics['ms_per_window_median']:.2f} ms per window (median)")
+        return
     inp = Path(cfg.input)
     if not inp.is_file():
         raise ConfigError("input", f"{inp} is not a file")
     with ctx.timer("load_model"):
-        fast = load_fast(Path(cfg.model), ctx.registries)
+        fast, _ = load_fast(Path(cfg.model), ctx.registries)
     dcfg = OmegaConf.merge(cfg.dataset, {"root": str(inp.parent)})
     with ctx.timer("load"):
         records = make_source(dcfg, ctx.registries, progress=False).read_file(inp)
@@ -54,13 +145,7 @@ def run(ctx: RunContext) -> None:
             labels += out["frame_labels"]
             windows += [dict(w, start=w["start"] + base, end=w["end"] + base) for w in out["windows"]]
             ms += out["ms_per_window"]
-    ctx.outputs.write_text("frame_labels.csv", "frame,label\n" + "".join(f"{i},{l}\n" for i, l in enumerate(labels)))
-    timeline_png(ctx.outputs.path("timeline.png"), labels, fast.classes, fps=float(records[0].fps),
-                 title=f"{inp.name}: {len(windows)} windows of {s.window} frames, hop {s.hop}")
-    ctx.outputs.write_json("stream.json", {"windows": windows, "ms_per_window": ms})
-    ctx.metrics.update({"task": "stream", "model": str(cfg.model), "input": str(inp), "frames": len(labels),
-                        "windows": len(windows), "window": int(s.window), "hop": int(s.hop),
-                        "ms_per_window_median": float(np.median(ms)), "classes": fast.classes})
+    _write(ctx, fast, str(inp), labels, windows, ms, float(records[0].fps))
     truth = [r.label for r in records for _ in range(r.n_frames)]
     if all(t in fast.classes for t in truth):  # a labelled file: frame-wise accuracy against its label
         ctx.metrics["frame_accuracy"] = frame_accuracy(labels, truth)

@@ -168,3 +168,6 @@ def test_stream_task_labels_frames_from_standard_input(trained, tmp_path):
     assert p.returncode == 2
     assert f"<stdin>:{len(pos) + 1}: 3 numbers; expected 60" in p.stderr
     assert not (bad / "frame_labels.csv").exists()
+    p = subprocess.run(args[:-1] + ["stream.skeleton=kinect21", f"hydra.run.dir={bad}"], input=text, cwd=tmp_path,
+                       capture_output=True, text=True, timeout=600)
+    assert p.returncode == 2 and "stream.skeleton" in p.stderr and "kinect21" in p.stderr

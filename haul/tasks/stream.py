@@ -26,6 +26,7 @@ from haul.data.dataset import make_source
 from haul.errors import ConfigError, DataFormatError
 from haul.fast import FastRecognizer
 from haul.model_io import load_model
+from haul.registry import RegistryError
 from haul.stream import OnlineRecognizer, frame_accuracy, label_stream, timeline_png
 from haul.tasks.context import RunContext
 
@@ -76,7 +77,7 @@ def _live(ctx: RunContext, fast: FastRecognizer, trained_skeleton) -> None:
         raise ConfigError("stream.skeleton", "input=- needs the skeleton model of the frames (e.g. stream.skeleton=kinect20)")
     try:
         model = ctx.registries.skeletons.get(str(name))
-    except Exception as exc:  # RegistryError: the name is not registered
+    except RegistryError as exc:  # not a registered skeleton model
         raise ConfigError("stream.skeleton", str(exc)) from None
     online = OnlineRecognizer(fast, str(name), window=int(s.window), hop=int(s.hop), smooth=int(s.smooth))
     out = sys.stdout

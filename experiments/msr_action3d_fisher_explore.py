@@ -15,6 +15,8 @@ acceleration: K=16, velocity 10, pyramid 1/2/3, means + variances, power 0.5, in
 * ``crops``: temporally cropped training copies ``[start, end]`` (fractions) for the SVM;
   ``speeds``: training copies played faster or slower (factors; linear resampling);
 * ``ftp``: a temporal-pyramid DCT descriptor added to the kernel; ``rbf``: RBF on the FV kernel;
+* ``rest`` / ``rest_w``: the start pose (mean of the first ``rest`` frames) times ``rest_w`` taken
+  off every frame's values; ``zseq``: the sequence's mean pose times ``zseq`` taken off;
 * ``parts``: the Fisher-vector parts kept (``means``, ``variances``, ``priors``); ``lw``: weights
   of the pyramid levels (every cell of a level scaled, then the whole L2-normalised again);
   ``balanced``: class-balanced SVM weights; ``etime``: the pyramid cells on a time axis mixed
@@ -99,6 +101,8 @@ Measured 2026-12-20 (third stop), on the same base (91.4); none adopted:
     ... + etime 1, K 20 / pyr [1, 2, 4]                90.4 / 90.4
         (pyramid cells on cumulative motion: two instances more at etime 1, but no plateau
         around it, so not adopted)
+    ... + rest 5 / rest 5, rest_w 0.5 / zseq 1 / zseq 0.5   86.9 / 89.7 / 89.0 / 89.0
+        (the absolute pose carries information: taking the start or mean pose off loses)
 
 ARM = neck->wrist_l, neck->wrist_r, head->wrist_l, head->wrist_r, root->shoulder_l, root->shoulder_r.
 
@@ -187,6 +191,10 @@ def feats_of(i, o):
             n = max(int(round(T / o["speeds"][k - len(crops)])), 3)
             src = np.linspace(0, T - 1, n); lo = np.floor(src).astype(int); hi = np.minimum(lo + 1, T - 1)
             f = (src - lo)[:, None, None].astype(np.float32); x = x[lo] * (1 - f) + x[hi] * f
+    if o.get("rest"):  # the start pose (mean of the first ``rest`` frames) times rest_w taken off every frame
+        x = x - o.get("rest_w", 1.0) * x[:o["rest"]].mean(0, keepdims=True)
+    if o.get("zseq"):  # the sequence's mean pose times zseq taken off
+        x = x - o["zseq"] * x.mean(0, keepdims=True)
     return x
 
 def points(x, o):

@@ -103,9 +103,9 @@ def _prepare(gmm: Dict[str, np.ndarray], parts: Sequence[str]) -> Dict:
     so that no log-density exceeds 0 (``exp`` cannot overflow; the posteriors do not change).
     The Fisher-vector parts are linear in the zeroth, first and second moments ``S0 = Σ γ``,
     ``S1 = Σ γ x``, ``S2 = Σ γ x²`` of every run or cell; their coefficients are stored as
-    ``(F, D, K)`` arrays, the layout of the moments (:func:`_blocks`): means
-    ``S1 A1 - S0 B1``, variances ``S2 A2 - S1 B2 + S0 C2`` (``MV1`` and ``MV0`` stack the
-    first two terms of both, to compute them in one pass), priors ``(S0 - w) ps``.
+    ``(F, ·, K)`` arrays, the layout of the moments (:func:`_blocks`): means
+    ``S1 A1 - S0 B1``, variances ``S2 A2 - S1 B2 + S0 C2`` (``MV1`` stacks ``A1, A2`` and
+    ``MV0`` stacks ``-B1, -B2``, so that both parts are taken in one pass), priors ``(S0 - w) ps``.
     """
     w, mu, isd = (np.asarray(gmm[k], np.float64) for k in ("weights", "means", "inv_sd"))
     F, K, D = mu.shape
@@ -114,17 +114,15 @@ def _prepare(gmm: Dict[str, np.ndarray], parts: Sequence[str]) -> Dict:
     c -= c.max(1, keepdims=True)
     sm, sv = (1.0 / np.sqrt(w))[..., None], (1.0 / np.sqrt(2.0 * w))[..., None]
     f = lambda a: np.ascontiguousarray(a, np.float32)  # noqa: E731
-    e = lambda a: f(np.broadcast_to(a, (F, K, D)).transpose(0, 2, 1))  # noqa: E731  (F, K, D) -> (F, D, K)
+    e = lambda a: f(np.broadcast_to(a, (F, K, a.shape[-1])).transpose(0, 2, 1))  # noqa: E731  (F, K, n) -> (F, n, K)
     lead = np.zeros((F, K, D))
     lead[..., 0] = c
-    g = {"Wt": f(np.concatenate([lead, mu * iv, -0.5 * iv], -1)),  # (F, K, 3D): rows [1]*D, x, x² of Z
-         "A1": e(isd * sm), "B1": e(mu * isd * sm),
-         "A2": e(iv * sv), "B2": e(2.0 * mu * iv * sv), "C2": e((mu * mu * iv - 1.0) * sv),
-         "pw": f(w[:, None]), "ps": f(1.0 / np.sqrt(w)[:, None]),  # (F, 1, K)
-         "widths": [D if p in ("means", "variances") else 1 for p in parts]}
-    g["MV1"] = np.concatenate([g["A1"], g["A2"]], 1)  # (F, 2D, K): times S1, S2
-    g["MV0"] = np.concatenate([-g["B1"], -g["B2"]], 1)  # times S0, S1
-    return g
+    return {"Wt": f(np.concatenate([lead, mu * iv, -0.5 * iv], -1)),  # (F, K, 3D): rows [1]*D, x, x² of Z
+            "MV1": e(np.concatenate([isd * sm, iv * sv], -1)),  # (F, 2D, K): A1, A2 (times S1, S2)
+            "MV0": e(np.concatenate([-mu * isd * sm, -2.0 * mu * iv * sv], -1)),  # -B1, -B2 (times S0, S1)
+            "C2": e((mu * mu * iv - 1.0) * sv),
+            "pw": f(w[:, None]), "ps": f(1.0 / np.sqrt(w)[:, None]),  # (F, 1, K)
+            "widths": [D if p in _MOMENT_PARTS else 1 for p in parts]}
 
 
 def _body_rows() -> Tuple[np.ndarray, np.ndarray]:
@@ -146,6 +144,9 @@ _HEIGHT_WEIGHTS = np.array([0.5] * 6 + [1.0] * 3)
 
 
 _RUNS: Dict[Tuple, Tuple] = {}
+
+#: the parts that are linear in the moments, in the order of their stacked constants (:func:`_prepare`)
+_MOMENT_PARTS = ("means", "variances")
 
 
 def _runs(times: np.ndarray, pyramid: Sequence[int]) -> Tuple[List[Tuple[int, int]], np.ndarray]:
@@ -222,30 +223,24 @@ def _blocks(P: np.ndarray, times: np.ndarray, gmm: Dict[str, np.ndarray], pyrami
     # the means and variances parts are linear in the moments, so they are taken on the R runs
     # and mixed into the C >= R cells after; the priors part is affine, taken on the cells.
     # Every operand is a (F, D, K) block per run, the constants broadcast over the runs
-    S0, S1, S2 = S[:, :, :D], S[:, :, D:2 * D], S[:, :, 2 * D:]
+    S0 = S[:, :, :D]
     V = np.empty((R, F, sum(g["widths"]), K), np.float32)
     o, prior, i = 0, None, 0
     while i < len(parts):
-        p = parts[i]
-        if p == "means" and tuple(parts[i + 1:i + 2]) == ("variances",):  # both in one pass over (F, 2D, K)
-            b = V[:, :, o:o + 2 * D]
-            np.multiply(S[:, :, D:], g["MV1"], out=b)
-            b += S[:, :, :2 * D] * g["MV0"]
-            V[:, :, o + D:o + 2 * D] += S0 * g["C2"]
-            o, i = o + 2 * D, i + 2
+        if parts[i] == "priors":  # below
+            V[:, :, o] = 0.0
+            prior, o, i = o, o + 1, i + 1
             continue
-        b = V[:, :, o:o + g["widths"][i]]
-        if p == "means":
-            np.multiply(S1, g["A1"], out=b)
-            b -= S0 * g["B1"]
-        elif p == "variances":
-            np.multiply(S2, g["A2"], out=b)
-            b -= S1 * g["B2"]
-            b += S0 * g["C2"]
-        else:  # priors, below
-            b[...] = 0.0
-            prior = o
-        o, i = o + g["widths"][i], i + 1
+        # part j (0: means, 1: variances) is S_(j+1) MV1_j + S_j MV0_j (+ S0 C2 for the
+        # variances); means followed by variances are one pass over (F, 2D, K)
+        j0 = _MOMENT_PARTS.index(parts[i])
+        j1 = 2 if j0 == 0 and tuple(parts[i + 1:i + 2]) == ("variances",) else j0 + 1
+        b = V[:, :, o:o + (j1 - j0) * D]
+        np.multiply(S[:, :, (j0 + 1) * D:(j1 + 1) * D], g["MV1"][:, j0 * D:j1 * D], out=b)
+        b += S[:, :, j0 * D:j1 * D] * g["MV0"][:, j0 * D:j1 * D]
+        if j1 == 2:
+            V[:, :, o + (1 - j0) * D:o + (2 - j0) * D] += S0 * g["C2"]
+        o, i = o + (j1 - j0) * D, i + (j1 - j0)
     V = (mix @ V.reshape(R, -1)).reshape(C, F, -1, K)
     if prior is not None:  # (S0 - w) / sqrt(w) of the cell means of γ
         b = V[:, :, prior:prior + 1]
@@ -617,13 +612,8 @@ def _time_points(x: np.ndarray, velocity: float, acceleration: float, central: b
     if T <= _DENSE_MAX_T:
         O, Od = _time_operators(T, velocity, acceleration)
         return ((Od if central else O) @ x).reshape(-1, T, x.shape[1])
-    if central:  # haul.features.joints.central_difference: (x[t+1] - x[t-1]) / 2, ends replicated
-        c = np.empty(x.shape)
-        np.subtract(x[2:], x[:-2], out=c[1:-1])
-        np.subtract(x[1], x[0], out=c[0])
-        np.subtract(x[-1], x[-2], out=c[-1])
-        c *= 0.5
-        x = c
+    if central:
+        x = _frame_diff_of(x, central=True)
     B = 1 + (velocity > 0) + (acceleration > 0)
     Y = np.empty((B, T, x.shape[1]))
     Y[0] = x
@@ -637,14 +627,21 @@ def _time_points(x: np.ndarray, velocity: float, acceleration: float, central: b
     return Y
 
 
-def _frame_diff_of(x: np.ndarray, out: Optional[np.ndarray] = None) -> np.ndarray:
-    """:func:`haul.encoders.fisher._frame_diff` along axis 0 of ``x`` (T >= 2 frames): central
-    differences, one-sided at the ends."""
+def _frame_diff_of(x: np.ndarray, central: bool = False, out: Optional[np.ndarray] = None) -> np.ndarray:
+    """Differences along axis 0 of ``x``: :func:`haul.encoders.fisher._frame_diff` (central,
+    one-sided at the ends, 0 for one frame), or with ``central``
+    :func:`haul.features.joints.central_difference` (ends replicated: half the one-sided ends)."""
     o = np.empty(x.shape) if out is None else out
+    if len(x) < 2:
+        o[...] = 0.0
+        return o
     np.subtract(x[2:], x[:-2], out=o[1:-1])
     o[1:-1] *= 0.5
     np.subtract(x[1], x[0], out=o[0])
     np.subtract(x[-1], x[-2], out=o[-1])
+    if central:
+        o[0] *= 0.5
+        o[-1] *= 0.5
     return o
 
 
@@ -656,20 +653,12 @@ def _time_operators(T: int, velocity: float, acceleration: float) -> Tuple[np.nd
     and the same times the features' central difference
     (:func:`haul.features.joints.central_difference`: ends replicated), for rows that are
     velocities already; so ``O @ x`` gives the points of
-    :func:`haul.encoders.fisher.frame_points` for values ``x`` (T, ...).  Both are built row by
-    row from the frames' neighbours (``tests/test_fisher.py`` checks them against the app's
-    functions applied to the identity)."""
-    t = np.arange(T)
-    nxt, prv = np.minimum(t + 1, T - 1), np.maximum(t - 1, 0)
-    D = np.zeros((T, T))
-    inv = 1.0 / np.maximum(nxt - prv, 1)
-    np.add.at(D, (t, nxt), inv)
-    np.add.at(D, (t, prv), -inv)
-    Dc = np.zeros((T, T))
-    if T > 1:
-        np.add.at(Dc, (t, nxt), 0.5)
-        np.add.at(Dc, (t, prv), -0.5)
-    ops = [np.eye(T)] + ([velocity * D] if velocity > 0 else []) + ([acceleration * (D @ D)] if acceleration > 0 else [])
+    :func:`haul.encoders.fisher.frame_points` for values ``x`` (T, ...).  Both are
+    :func:`_frame_diff_of` applied to the identity (``tests/test_fisher.py`` checks them against
+    the app's functions applied to it)."""
+    I = np.eye(T)
+    D, Dc = _frame_diff_of(I), _frame_diff_of(I, central=True)  # row t: the difference at frame t
+    ops = [I] + ([velocity * D] if velocity > 0 else []) + ([acceleration * (D @ D)] if acceleration > 0 else [])
     O = np.concatenate(ops)
     O.setflags(write=False)
     Od = O @ Dc

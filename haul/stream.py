@@ -10,8 +10,8 @@ per-frame labels (and the truth, when known) as coloured bands.
 :class:`OnlineRecognizer` does the same on a live stream, frame by frame as the frames arrive
 (a Kinect, a socket, ``task=stream input=-``): each window is labelled as soon as its last
 frame is in, with the scores of the windows before it only, and :meth:`OnlineRecognizer.finish`
-adds the last, unaligned window of :func:`label_stream` at the end of the stream.  Its windows,
-their labels and the per-frame labels are those of :func:`label_stream` on the whole recording.
+adds the last, unaligned window at the end of the stream; :func:`label_stream` is an
+:class:`OnlineRecognizer` fed a whole recording.
 
 Example::
 
@@ -25,8 +25,8 @@ Example::
 from __future__ import annotations
 
 import time
-from pathlib import Path
 from collections import deque
+from pathlib import Path
 from typing import Dict, List, Optional, Sequence
 
 import numpy as np
@@ -72,32 +72,11 @@ def label_stream(fast, positions: np.ndarray, skeleton: str, *, window: int, hop
     T = int(positions.shape[0])
     if T == 0:
         raise ConfigError("input", "the recording has no frame")
-    if smooth < 1:
-        raise ConfigError("stream.smooth", f"must be >= 1, got {smooth}")
-    starts = window_starts(T, int(window), int(hop))
-    scores, ms = [], []
-    for s in starts:
-        t0 = time.perf_counter()
-        scores.append(fast.score_positions(positions[s:s + window], skeleton))
-        ms.append(1000.0 * (time.perf_counter() - t0))
-    S = np.asarray(scores, np.float64)  # (W, C)
-    if smooth > 1:
-        c = np.cumsum(np.vstack([np.zeros((1, S.shape[1])), S]), 0)
-        lo = np.maximum(np.arange(len(S)) - smooth + 1, 0)
-        S = (c[np.arange(len(S)) + 1] - c[lo]) / (np.arange(len(S)) + 1 - lo)[:, None]
-    classes = fast.classes
-    ends = [int(min(s + window, T)) for s in starts]
-    windows = [{"start": int(s), "end": e, "label": classes[int(np.argmax(sc))]} for s, e, sc in zip(starts, ends, S)]
-    return {"frame_labels": _frame_labels(T, starts, ends, S, classes), "windows": windows, "ms_per_window": ms}
-
-
-def _frame_labels(T: int, starts: Sequence[int], ends: Sequence[int], S: np.ndarray, classes: Sequence[str]) -> List[str]:
-    """The class of every frame: the highest summed (smoothed) score ``S`` (W, C) over the
-    windows ``[start, end)`` that cover it."""
-    acc = np.zeros((T, S.shape[1]))
-    for a, b, sc in zip(starts, ends, S):
-        acc[a:b] += sc
-    return [classes[i] for i in acc.argmax(1)]
+    online = OnlineRecognizer(fast, skeleton, window=window, hop=hop, smooth=smooth)
+    online.extend(positions)
+    online.finish()
+    windows = [{"start": w["start"], "end": w["end"], "label": w["label"]} for w in online.windows]
+    return {"frame_labels": online.frame_labels(), "windows": windows, "ms_per_window": [w["ms"] for w in online.windows]}
 
 
 class OnlineRecognizer:
@@ -159,9 +138,9 @@ class OnlineRecognizer:
         return [w for w in out if w is not None]
 
     def finish(self) -> Optional[Dict]:
-        """End of the stream: the last window of :func:`label_stream` when it is not aligned on
-        the hop (ending on the last frame), or the only one of a stream shorter than a window;
-        None when there is none to add."""
+        """End of the stream: a last window ending on the last frame when the windows so far are
+        not aligned on it, or the only one of a stream shorter than a window (the windows of
+        :func:`window_starts`); None when there is none to add."""
         if self._finished:
             return None
         self._finished = True
@@ -173,12 +152,12 @@ class OnlineRecognizer:
         return None
 
     def frame_labels(self) -> List[str]:
-        """The class of every frame pushed, as :func:`label_stream` gives it after :meth:`finish`
-        (a frame's label can change while later windows that cover it arrive)."""
-        if not self.windows:
-            return []
-        return _frame_labels(self.n_frames, [w["start"] for w in self.windows], [w["end"] for w in self.windows],
-                             np.asarray(self._scores), self.fast.classes)
+        """The class of every frame pushed: the highest summed (smoothed) score of the windows
+        that cover it (a frame's label can change while later windows that cover it arrive)."""
+        acc = np.zeros((self.n_frames, len(self.fast.classes)))
+        for w, sc in zip(self.windows, self._scores):  # the summed (smoothed) scores of the windows over each frame
+            acc[w["start"]:w["end"]] += sc
+        return [self.fast.classes[i] for i in acc.argmax(1)]
 
     def _label(self, start: int, end: int) -> Dict:
         """Label the buffered frames ``[start, end)``: ``start``, ``end``, ``label`` (of the

@@ -86,15 +86,30 @@ def test_stream_task_end_to_end(trained, tmp_path):
     assert (run / "timeline.png").stat().st_size > 1000
 
 
+def _sliding_reference(fast, pos, skeleton, window, hop, smooth):
+    """Windows and per-frame labels of a recording the direct way: every window of
+    window_starts scored on its own, the scores of the last ``smooth`` windows averaged, every
+    frame given the highest sum over the windows that cover it."""
+    T = len(pos)
+    starts = window_starts(T, window, hop)
+    raw = np.array([fast.score_positions(pos[s:s + window], skeleton) for s in starts], np.float64)
+    S = np.stack([raw[max(0, i - smooth + 1):i + 1].mean(0) for i in range(len(raw))])
+    acc = np.zeros((T, S.shape[1]))
+    for s, sc in zip(starts, S):
+        acc[s:s + window] += sc
+    windows = [{"start": s, "end": min(s + window, T), "label": fast.classes[int(np.argmax(sc))]} for s, sc in zip(starts, S)]
+    return {"windows": windows, "frame_labels": [fast.classes[i] for i in acc.argmax(1)]}
+
+
 @pytest.mark.parametrize("window,hop,smooth", [(40, 10, 1), (30, 7, 3), (25, 5, 2)])
-def test_online_recognizer_gives_the_windows_and_frame_labels_of_label_stream(trained, window, hop, smooth):
+def test_online_recognizer_gives_the_windows_and_frame_labels_of_sliding_windows(trained, window, hop, smooth):
     from haul.stream import OnlineRecognizer
 
     rec, test = trained
     fast = FastRecognizer.from_recognizer(rec)
     pos = np.concatenate([r.positions for r in test])
     for T in (len(pos), window + 3 * hop, window + 3 * hop + 1, window - 4):  # unaligned, aligned, short
-        ref = label_stream(fast, pos[:T], test[0].skeleton, window=window, hop=hop, smooth=smooth)
+        ref = _sliding_reference(fast, pos[:T], test[0].skeleton, window, hop, smooth)
         online = OnlineRecognizer(fast, test[0].skeleton, window=window, hop=hop, smooth=smooth)
         live = []
         for t in range(T):
@@ -109,6 +124,8 @@ def test_online_recognizer_gives_the_windows_and_frame_labels_of_label_stream(tr
         assert online.frame_labels() == ref["frame_labels"]
         assert (last is None) == ((T - window) % hop == 0 and T >= window)
         assert online.finish() is None  # once
+        out = label_stream(fast, pos[:T], test[0].skeleton, window=window, hop=hop, smooth=smooth)
+        assert out["windows"] == ref["windows"] and out["frame_labels"] == ref["frame_labels"]
 
 
 def test_online_recognizer_rejects_frames_of_another_shape(trained):

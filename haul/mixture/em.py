@@ -654,18 +654,12 @@ class BatchedGMM:
             e = slice(s, min(s + step, Bw))
             b = e.stop - s
             n = max(256, self._estep_block_bytes // (b * K * FtT.element_size())) if cpu else N
-            if n >= N:  # the whole block of rows at once
-                lp = torch.bmm(A[e], FtT[e].transpose(1, 2), out=lp_buf[e])  # (b, K, N)
-                lse = responsibilities_(lp, w[e], exp_floor)  # (b, 1, N)
-                lb[e] = (lse[:, 0] * w[e, 0]).sum(1, dtype=torch.float64)
-                torch.bmm(lp, FtT[e], out=M[e])
-                continue
             lb[e], M[e] = 0.0, 0.0
-            for p in range(0, N, n):
+            for p in range(0, N, n):  # points in blocks of n (all at once off CPUs)
                 q = min(p + n, N)
                 F = FtT[e, p:q]
-                lp = torch.bmm(A[e], F.transpose(1, 2), out=flat[:b * K * (q - p)].view(b, K, q - p))
-                lse = responsibilities_(lp, w[e, :, p:q], exp_floor)
+                lp = torch.bmm(A[e], F.transpose(1, 2), out=flat[:b * K * (q - p)].view(b, K, q - p))  # (b, K, n)
+                lse = responsibilities_(lp, w[e, :, p:q], exp_floor)  # (b, 1, n)
                 lb[e] += (lse[:, 0] * w[e, 0, p:q]).sum(1, dtype=torch.float64)
                 M[e].baddbmm_(lp, F)
         return lb.div_(ws["n"]), M

@@ -47,10 +47,7 @@ def nearest_center(X: torch.Tensor, C: torch.Tensor, out: Optional[torch.Tensor]
     # (NaN) gets the last centre.  The distances are |c|^2 - 2 c.x (|x|^2 does not change the argmin).
     rev = torch.arange(K, 0, -1, dtype=X.dtype, device=C.device)[None, :, None]
     n = N if X.device.type != "cpu" else max(512, _NEAREST_BLOCK_BYTES // max(1, B * K * X.element_size()))
-    if n >= N:  # one block
-        d = torch.baddbmm(cc, C, Xt, alpha=-2.0, out=None if out is None else out[:B])
-        return (K - d.le_(d.amin(1, keepdim=True)).mul_(rev).amax(1).long()).clamp_(max=K - 1)
-    # blocks of n points
+    n = max(1, min(n, N))  # blocks of n points (one block off CPUs)
     buf = torch.empty(B * K * n, dtype=X.dtype, device=X.device) if out is None else out.reshape(-1)
     first = torch.empty(B, N, dtype=X.dtype, device=X.device)
     for s in range(0, N, n):

@@ -51,22 +51,15 @@ def stdin_frames(lines: Iterable[str], n_joints: int, name: str = "<stdin>") -> 
         fields = text.replace(",", " ").split()
         if len(fields) != want:
             raise DataFormatError(name, i, f"{len(fields)} numbers; expected {want} (x y z of {n_joints} joints)")
-        try:
-            v = np.array([float(f) for f in fields])
-        except ValueError:
-            bad = next(f for f in fields if not _is_float(f))
-            raise DataFormatError(name, i, f"{bad!r} is not a number; expected {want} numbers") from None
+        v = np.empty(want)
+        for k, f in enumerate(fields):
+            try:
+                v[k] = float(f)
+            except ValueError:
+                raise DataFormatError(name, i, f"{f!r} is not a number; expected {want} numbers") from None
         if not np.isfinite(v).all():
             raise DataFormatError(name, i, f"a coordinate is not finite; expected {want} finite numbers")
         yield v.reshape(n_joints, 3)
-
-
-def _is_float(text: str) -> bool:
-    try:
-        float(text)
-        return True
-    except ValueError:
-        return False
 
 
 def _live(ctx: RunContext, fast: FastRecognizer, trained_skeleton) -> None:

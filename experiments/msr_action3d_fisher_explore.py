@@ -24,6 +24,16 @@ acceleration: K=16, velocity 10, pyramid 1/2/3, means + variances, power 0.5, in
   normalised skeleton, smoothed by ``esigma`` frames, plus ``efloor`` times its mean speed);
 * ``max_frames``: the universal GMMs fitted on that many evenly spaced training frames;
   ``init_points``: their k-means initialisation on that many (EM on all);
+* ``cov``: a Cov3DJ descriptor (covariance of the normalised joint coordinates over the cells of a
+  temporal pyramid, Hussein et al. 2013) added to the kernel with weight ``w`` (``alone``: instead
+  of the Fisher vectors); ``clf``: ``ridge`` (one-vs-rest least squares on the kernel) or
+  ``logreg`` instead of the hinge SVMs; ``reg``: ``reg_covar`` of the universal GMMs;
+* ``intra_mode``: ``feature`` normalises every (cell, feature) block instead of every (cell,
+  feature, component) block; ``ieps``: soft intra-normalisation, blocks over ``norm + ieps``;
+* ``bones``: ``[sigma, copies]`` training copies with the bones of the shared skeleton rescaled
+  (one log-normal factor per bone and copy, both sides alike), re-chained from the root, for the
+  SVM (``bones_gmm``: for the universal GMMs too); ``trim``: the frames before the first and after
+  the last ``trim`` of the cumulative joint motion cut off (training and test alike);
 * ``lsvc``: sklearn LinearSVC (the app's ``classifier=linear_svm``, C=10) instead of one-vs-rest
   hinge SVMs on the precomputed linear kernel (the fast stand-in used for every other row).
 
@@ -104,6 +114,20 @@ Measured 2026-12-20 (third stop), on the same base (91.4); none adopted:
     ... + rest 5 / rest 5, rest_w 0.5 / zseq 1 / zseq 0.5   86.9 / 89.7 / 89.0 / 89.0
         (the absolute pose carries information: taking the start or mean pose off loses)
 
+Measured 2026-12-23, on the same base (91.4); none adopted:
+
+    ... + cov w 0.25 / 0.5 / 1 / alone                 90.0 / 88.7 / 81.8 / 70.4
+    ... + clf ridge / + K 20 / + vel 4 / + vel 6       91.8 / 91.8 / 90.7 / 91.1
+    ... + clf logreg                                   89.3
+    ... + reg 0.0003 / 0.003 / 0.01                    88.0 / 89.0 / 89.3
+    ... + intra_mode feature / ieps 0.01 / 0.05 / 0.2  85.9 / 89.7 / 88.7 / 88.3
+    ... + bones [0.05, 2] / [0.1, 2] / [0.1, 4] / [0.2, 2]   91.1 / 91.4 / 91.1 / 90.7
+    ... + bones [0.1, 2], bones_gmm                    90.0
+    ... + trim 0.01 / 0.02 / 0.04 / 0.07 / 0.1         90.0 / 90.7 / 91.1 / 89.7 / 89.3
+        (other body proportions for the SVM, a second descriptor of the joints' covariance, other
+        losses, trimmed rest frames, softer or coarser intra-normalisation: none above the base by
+        more than one instance; reg_covar 1e-3 sits on a peak two instances above its neighbours)
+
 ARM = neck->wrist_l, neck->wrist_r, head->wrist_l, head->wrist_r, root->shoulder_l, root->shoulder_r.
 
 The crop augmentation is not in the app (see the issue-12 closing note: on the test subjects it
@@ -152,10 +176,45 @@ def _position_caches():
 
 
 _position_caches()
+
+
+@__import__("functools").lru_cache(maxsize=4)
+def _bone_copies(sigma, copies):
+    """Features and positions of ``copies`` training copies of every record with the bones of the
+    shared skeleton rescaled (per copy, one log-normal factor of spread ``sigma`` per bone, the
+    same on both sides), re-chained from the root: other body proportions, the same motion."""
+    path = f"/tmp/haul_msr_bones_{sigma:g}_{copies}.npz"
+    if not os.path.exists(path):
+        from omegaconf import OmegaConf
+        from haul.registry import build_registries
+        from haul.recognition import Recognizer
+        from haul.preprocess import features_of
+        from haul.skeleton.models import SHARED
+        rec = Recognizer(OmegaConf.create(M.APP), build_registries())
+        pz = np.load("/tmp/haul_msr_pos.npz", allow_pickle=False); off = np.concatenate([[0], np.cumsum(pz["lengths"])])
+        pos = [pz["pos"][off[i]:off[i + 1]] for i in range(len(pz["lengths"]))]
+        names, par = list(SHARED.joints), list(SHARED.parents)
+        side = lambda n: n[:-2] if n[-2:] in ("_l", "_r") else n  # noqa: E731
+        xs, ps = [], []
+        for k in range(copies):
+            rng = np.random.default_rng(1000 + k)
+            f = {b: float(np.exp(rng.normal(0, sigma))) for b in sorted({side(n) for n in names})}
+            for p in pos:
+                q = p.copy()
+                for j, pj in enumerate(par):
+                    if pj >= 0:
+                        q[:, j] = q[:, pj] + f[side(names[j])] * (p[:, j] - p[:, pj])
+                ps.append(q)
+            xs += [x.numpy() for x in features_of(rec.extractor, ps[-len(pos):])]
+        np.savez(path, xi=np.concatenate(xs), pos=np.concatenate(ps), lengths=np.array([len(x) for x in xs]))
+    z = np.load(path, allow_pickle=False)
+    xi_, pos_, n = z["xi"], z["pos"], z["lengths"]; off = np.concatenate([[0], np.cumsum(n)])
+    return [xi_[off[i]:off[i + 1]] for i in range(len(n))], [pos_[off[i]:off[i + 1]] for i in range(len(n))]
 xi = [x.numpy().astype(np.float32) for x in xi]
 N = len(xi)
 _m = np.load("/tmp/haul_msr_mirror.npz", allow_pickle=False); _off = np.concatenate([[0], np.cumsum(_m["lengths"])])
-xi = xi + [_m["xi"][_off[i]:_off[i + 1]] for i in range(N)]
+_mx = _m["xi"]  # read once (an npz member is read from the file at every access)
+xi = xi + [_mx[_off[i]:_off[i + 1]] for i in range(N)]
 XI0 = xi
 
 def smooth(x, sigma):
@@ -170,18 +229,22 @@ def deriv(x):
     v = np.empty_like(x); v[1:-1] = (x[2:] - x[:-2]) * 0.5; v[0] = x[1] - x[0]; v[-1] = x[-1] - x[-2]; return v
 
 _p = np.load("/tmp/haul_msr_pos.npz", allow_pickle=False); _po = np.concatenate([[0], np.cumsum(_p["lengths"])])
-POS = [_p["pos"][_po[i]:_po[i + 1]] for i in range(N)] + [_p["mir"][_po[i]:_po[i + 1]] for i in range(N)]
+_pp, _pm = _p["pos"], _p["mir"]
+POS = [_pp[_po[i]:_po[i + 1]] for i in range(N)] + [_pm[_po[i]:_po[i + 1]] for i in range(N)]
 BLOCKS = {"xi": range(0, 10), "pos": range(10, 19), "hand": range(19, 20), "vel": range(20, 24), "dir": range(24, 34)}
 J = ['root', 'spine', 'neck', 'head', 'shoulder_l', 'elbow_l', 'wrist_l', 'shoulder_r', 'elbow_r', 'wrist_r', 'hip_l', 'knee_l', 'ankle_l', 'hip_r', 'knee_r', 'ankle_r']
 def feats_of(i, o):
     i0 = i; i = i if i < 2 * N else i % N
     x = XI0[i]
+    if o.get("bones") and i0 >= 2 * N:  # a copy with other bone lengths (no crop or speed with it)
+        bx, bp = _bone_copies(*o["bones"]); x = bx[i0 - 2 * N]
     if o.get("drop"):
         keep = [k for b, r in BLOCKS.items() if b not in o["drop"] for k in r]; x = x[:, keep]
     if o.get("extra"):
-        p = POS[i]; ex = np.stack([p[:, J.index(b)] - p[:, J.index(a)] for a, b in o["extra"]], 1)
+        p = POS[i] if not (o.get("bones") and i0 >= 2 * N) else _bone_copies(*o["bones"])[1][i0 - 2 * N]
+        ex = np.stack([p[:, J.index(b)] - p[:, J.index(a)] for a, b in o["extra"]], 1)
         x = np.concatenate([x, ex.astype(np.float32)], 1)
-    if i0 >= 2 * N:
+    if i0 >= 2 * N and not o.get("bones"):
         k, crops = i0 // N - 2, o.get("crops", [])
         T = x.shape[0]
         if k < len(crops):
@@ -191,6 +254,14 @@ def feats_of(i, o):
             n = max(int(round(T / o["speeds"][k - len(crops)])), 3)
             src = np.linspace(0, T - 1, n); lo = np.floor(src).astype(int); hi = np.minimum(lo + 1, T - 1)
             f = (src - lo)[:, None, None].astype(np.float32); x = x[lo] * (1 - f) + x[hi] * f
+    if o.get("trim"):  # the frames before the first / after the last ``trim`` of the cumulative motion cut off
+        p = POS[i]; T = len(p)
+        if T > 3:
+            sp = np.linalg.norm(np.diff(p, axis=0), axis=-1).sum(-1); c = np.concatenate([[0.0], np.cumsum(sp)])
+            c = c / c[-1] if c[-1] > 0 else np.linspace(0, 1, T)
+            a, b = int(np.searchsorted(c, o["trim"], "right")) - 1, int(np.searchsorted(c, 1 - o["trim"], "left")) + 1
+            a, b = max(a, 0), min(b, T)
+            if b - a >= 3 and x.shape[0] == T: x = x[a:b]
     if o.get("rest"):  # the start pose (mean of the first ``rest`` frames) times rest_w taken off every frame
         x = x - o.get("rest_w", 1.0) * x[:o["rest"]].mean(0, keepdims=True)
     if o.get("zseq"):  # the sequence's mean pose times zseq taken off
@@ -258,8 +329,23 @@ def ftp(x, o):
             out.append((basis.T @ seg / m).reshape(-1))
     return np.concatenate(out)
 
-def fit_gmm(pts, K, seed=0, init_points=None):
-    g = BatchedGMM(K, covariance_type="diag", reg_covar=1e-3, tol=1e-3, max_iter=100, init="kmeans++", init_iter=10,
+def cov3dj(i, o):
+    """Covariance of the normalised joint coordinates over each cell of a temporal pyramid
+    (Hussein et al., IJCAI 2013: Cov3DJ), upper triangles concatenated; ``vel`` adds the
+    coordinates' velocities to the covariance's variables."""
+    p = POS[i if i < 2 * N else i % N]; T = len(p); x = p.reshape(T, -1).astype(np.float64)
+    if o.get("vel"): x = np.concatenate([x, deriv(x) * o["vel"]], 1)
+    iu = np.triu_indices(x.shape[1]); out = []
+    t = np.linspace(0, 1, T) if T > 1 else np.zeros(1)
+    for lv in o.get("levels", [1, 2, 3]):
+        c = np.minimum((t * lv).astype(int), lv - 1)
+        for k in range(lv):
+            seg = x[c == k] if (c == k).sum() >= 2 else x
+            d = seg - seg.mean(0); out.append((d.T @ d / len(seg))[iu])
+    return np.concatenate(out)
+
+def fit_gmm(pts, K, seed=0, init_points=None, reg=1e-3):
+    g = BatchedGMM(K, covariance_type="diag", reg_covar=reg, tol=1e-3, max_iter=100, init="kmeans++", init_iter=10,
                    init_points=init_points, random_state=seed, dtype=torch.float64).fit(torch.from_numpy(np.ascontiguousarray(pts.transpose(1, 0, 2))).double())
     w = g.weights_.clamp_min(1e-8); w = (w / w.sum(-1, keepdim=True)).numpy()
     return w, g.means_.numpy(), torch.diagonal(g.covariances_, dim1=-2, dim2=-1).clamp_min(1e-12).numpy()
@@ -285,11 +371,16 @@ def encode_all(o, fit_idx, idx):
         pts = pts[np.linspace(0, len(pts) - 1, o["max_frames"]).astype(np.int64)]
     out = {}
     for seed, K in zip(o.get("seeds", [0] * len(o.get("Ks", [K]))), o.get("Ks", [K] * len(o.get("seeds", [0])))):
-        w, mu_, var = fit_gmm(pts, K, seed, o.get("init_points"))
+        w, mu_, var = fit_gmm(pts, K, seed, o.get("init_points"), o.get("reg", 1e-3))
         for i in idx:
             t = motion_times(i, o) if o.get("etime") else None
             st = torch.from_numpy(parts_of(fv_stats(P[i], w, mu_, var, pyr, t), o))[None]
-            v = normalise_fv(st, o.get("power", 0.5), o.get("intra", True)).numpy()[0]
+            if o.get("intra_mode") == "feature":  # every (cell, feature) block, all components together
+                st = st / st.flatten(-2).norm(dim=-1)[..., None, None].clamp_min(1e-12)
+            elif o.get("ieps") is not None:  # soft intra: blocks over (norm + ieps)
+                st = st / (st.norm(dim=-1, keepdim=True) + o["ieps"])
+            v = normalise_fv(st, o.get("power", 0.5), o.get("intra", True) and not o.get("intra_mode")
+                             and o.get("ieps") is None).numpy()[0]
             if o.get("lw"):  # pyramid level weights: every cell of level l times lw[l], then L2 again
                 cw = np.concatenate([[wl] * lv for wl, lv in zip(o["lw"], pyr)])
                 v = (v.reshape(len(cw), -1) * cw[:, None]).reshape(-1); v /= np.linalg.norm(v)
@@ -314,9 +405,11 @@ def run_fold(o, itr, ite):
     mir, tta = o.get("mirror", 0), o.get("tta", 0)
     fit = np.concatenate([itr, itr + N]) if o.get("mirror_gmm", mir) else itr
     trn = np.concatenate([itr, itr + N]) if mir else itr
-    n_aug = len(o.get("crops", [])) + len(o.get("speeds", []))
+    n_aug = len(o.get("crops", [])) + len(o.get("speeds", [])) + (o["bones"][1] if o.get("bones") else 0)
     if n_aug:
         trn = np.concatenate([trn] + [itr + (2 + k) * N for k in range(n_aug)])
+    if o.get("bones_gmm"):  # the universal GMMs on the bone copies' frames too
+        fit = np.concatenate([fit] + [itr + (2 + k) * N for k in range(n_aug)])
     tst = np.concatenate([ite, ite + N]) if tta else ite
     allx = np.concatenate([trn, tst])
     R = encode_all(o, fit, allx); a = np.arange(len(trn)); b = np.arange(len(trn), len(allx))
@@ -325,6 +418,11 @@ def run_fold(o, itr, ite):
         F_ = np.stack([ftp(xi[i], o["ftp"]) for i in allx]); mu, sd = F_[a].mean(0), F_[a].std(0) + 1e-6
         F_ = (F_ - mu) / sd; F_ /= np.linalg.norm(F_, axis=1, keepdims=True)
         Kf = Kf + o["ftp"].get("w", 1.0) ** 2 * (F_ @ F_.T)
+    if o.get("cov"):
+        F_ = np.stack([cov3dj(i, o["cov"]) for i in allx])
+        if o["cov"].get("std", 1): mu, sd = F_[a].mean(0), F_[a].std(0) + 1e-6; F_ = (F_ - mu) / sd
+        F_ /= np.linalg.norm(F_, axis=1, keepdims=True)
+        Kf = (0.0 if o["cov"].get("alone") else 1.0) * Kf + o["cov"].get("w", 1.0) ** 2 * (F_ @ F_.T)
     if o.get("rbf"):
         d = np.diag(Kf); Kf = np.exp(-o["rbf"] * (d[:, None] + d[None] - 2 * Kf))
     for C in CS:
@@ -333,6 +431,12 @@ def run_fold(o, itr, ite):
             if C != 10.0: out[C] = 0; continue
             m = LinearSVC(C=C, max_iter=5000, random_state=0, loss=o.get("loss", "squared_hinge"),
                           class_weight="balanced" if o.get("balanced") else None).fit(R[a], L[trn % N]); cls, sc = m.classes_, m.decision_function(R[b])
+        elif o.get("clf") == "ridge":  # one-vs-rest least squares on the kernel, alpha = 1 / C
+            cls = np.unique(L[trn % N]); Y = np.where(L[trn % N][:, None] == cls[None], 1.0, -1.0)
+            alpha = np.linalg.solve(Kf[np.ix_(a, a)] + np.eye(len(a)) / C, Y); sc = Kf[np.ix_(b, a)] @ alpha
+        elif o.get("clf") == "logreg":
+            from sklearn.linear_model import LogisticRegression
+            m = LogisticRegression(C=C, max_iter=2000).fit(R[a], L[trn % N]); cls, sc = m.classes_, m.decision_function(R[b])
         else:
             cls, sc = ovr(Kf[np.ix_(a, a)], L[trn % N], Kf[np.ix_(b, a)], C, bool(o.get("balanced")))
         if tta: sc = sc[:len(ite)] + sc[len(ite):]

@@ -33,7 +33,9 @@ acceleration: K=16, velocity 10, pyramid 1/2/3, means + variances, power 0.5, in
 * ``bones``: ``[sigma, copies]`` training copies with the bones of the shared skeleton rescaled
   (one log-normal factor per bone and copy, both sides alike), re-chained from the root, for the
   SVM (``bones_gmm``: for the universal GMMs too); ``trim``: the frames before the first and after
-  the last ``trim`` of the cumulative joint motion cut off (training and test alike);
+  the last ``trim`` of the cumulative joint motion cut off (training and test alike); ``etime2``:
+  a second pyramid (``pyr2``, default ``pyr``) on the motion time axis of ``etime`` = ``etime2``,
+  concatenated with the first;
 * ``lsvc``: sklearn LinearSVC (the app's ``classifier=linear_svm``, C=10) instead of one-vs-rest
   hinge SVMs on the precomputed linear kernel (the fast stand-in used for every other row).
 
@@ -124,9 +126,12 @@ Measured 2026-12-23, on the same base (91.4); none adopted:
     ... + bones [0.05, 2] / [0.1, 2] / [0.1, 4] / [0.2, 2]   91.1 / 91.4 / 91.1 / 90.7
     ... + bones [0.1, 2], bones_gmm                    90.0
     ... + trim 0.01 / 0.02 / 0.04 / 0.07 / 0.1         90.0 / 90.7 / 91.1 / 89.7 / 89.3
+    ... + etime2 1 / 0.75 / 0.5 / 1 with pyr2 [2, 3]   91.8 / 91.8 / 91.1 / 91.8
         (other body proportions for the SVM, a second descriptor of the joints' covariance, other
         losses, trimmed rest frames, softer or coarser intra-normalisation: none above the base by
-        more than one instance; reg_covar 1e-3 sits on a peak two instances above its neighbours)
+        more than one instance; reg_covar 1e-3 sits on a peak two instances above its neighbours).
+        A nearest-neighbour classifier of frames fused with this one did better:
+        msr_action3d_nbnn_fusion.py
 
 ARM = neck->wrist_l, neck->wrist_r, head->wrist_l, head->wrist_r, root->shoulder_l, root->shoulder_r.
 
@@ -385,6 +390,10 @@ def encode_all(o, fit_idx, idx):
                 cw = np.concatenate([[wl] * lv for wl, lv in zip(o["lw"], pyr)])
                 v = (v.reshape(len(cw), -1) * cw[:, None]).reshape(-1); v /= np.linalg.norm(v)
             out.setdefault(i, []).append(v)
+            if o.get("etime2"):  # a second pyramid on the motion time axis, concatenated
+                st = torch.from_numpy(parts_of(fv_stats(P[i], w, mu_, var, o.get("pyr2", pyr),
+                                                        motion_times(i, {**o, "etime": o["etime2"]})), o))[None]
+                out[i].append(normalise_fv(st, o.get("power", 0.5), o.get("intra", True)).numpy()[0])
     for gi, (grp, Kg) in enumerate(o.get("groups", [])):
         Pg = {i: P[i][:, grp].reshape(P[i].shape[0], 1, -1) for i in P}
         ptsg = np.concatenate([Pg[i] for i in fit_idx])

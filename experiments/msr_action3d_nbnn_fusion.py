@@ -1,0 +1,166 @@
+"""MSR Action3D: the Fisher-vector SVM fused with a naive-Bayes nearest-neighbour (NBNN) frame
+classifier, chosen by leave-one-subject-out on the training subjects 1, 3, 5, 7, 9 only
+(``--test`` reports the chosen row on the test subjects 2, 4, 6, 8, 10, once).
+
+The Fisher vectors pool every frame into the cells of a temporal pyramid; what a frame looked like
+next to its neighbours is lost inside a cell.  NBNN (Boiman, Shechtman & Irani, CVPR 2008) keeps
+it: every frame of a test sequence is a descriptor, and the distance of the sequence to a class is
+the mean, over its frames, of the squared distance to the nearest frame of that class's training
+sequences (image-to-class, here sequence-to-class).
+
+* Frame descriptor: the Fisher encoder's points of the frame (``ξ``, velocity and acceleration of
+  the 30 ``combined_arms`` features, the base row of ``msr_action3d_fisher_explore.py``), plus
+  their differences to the frames ``ctx`` away, standardised on the training frames, projected on
+  their first ``pca`` principal axes, plus the frame's normalised time times ``lam``.
+* Fusion: the SVM's one-vs-rest scores minus ``beta`` times the class distances standardised over
+  the classes of that sequence.  ``beta = 0`` is the Fisher-vector SVM alone; a large ``beta`` is
+  NBNN alone.
+* The SVM is the one-vs-rest hinge SVM on the precomputed linear kernel of
+  ``msr_action3d_fisher_explore.py`` (C = 10), the stand-in of every LOSO row there.
+
+Measured 2026-12-23 (pooled LOSO accuracy over the 291 training instances; one row per setting,
+columns ``beta``; ``centers``: every class's frames condensed to that many k-means centres):
+
+    lam  ctx           pca  sub  centers |  0.1   0.2   0.3   0.5   1.0  NBNN alone  (beta 0: 91.4)
+    10   -             -    1    -       | 91.8  90.7  90.7  90.0  89.7  82.8
+    30   -             -    1    -       | 91.8  91.4  90.4  89.3  88.3  82.8
+    10   -3, 3         -    1    -       | 91.8  92.1  91.8  91.8  89.7  82.1
+    10   -6, -3, 3, 6  -    1    -       | 91.8  92.4  92.8  91.8  89.7  81.8
+    30   -3, 3         -    1    -       | 91.8  92.1  92.1  91.1  89.7  82.5
+    10   -2, 2         -    1    -       | 91.8  92.4  91.8  91.4  88.7  81.1
+    3    -3, 3         -    1    -       | 91.4  91.8  92.1  92.1  90.0  81.4
+    10   -6, -3, 3, 6  64   1    -       | 92.1  92.1  93.1  93.1  92.4  85.2   first choice
+    10   -6, -3, 3, 6  32   1    -       | 92.1  92.1  92.1  93.1  92.4  83.2
+    10   -6, -3, 3, 6  -    2    -       | 91.8  92.1  92.4  91.8  89.7  81.4   (every 2nd frame)
+    10   -6, -3, 3, 6  64   1    256     | 92.1  92.1  93.1  93.8  93.1  86.3   chosen
+    10   -6, -3, 3, 6  64   1    128     | 92.1  92.4  93.1  93.5  92.1  85.6
+    10   -6, -3, 3, 6  64   1    64      | 92.1  92.4  92.4  92.4  91.1  84.5
+    10   -6, -3, 3, 6  32   1    256     | 92.1  92.1  92.4  93.1  92.8  84.2
+
+Every fused row with a context of frames is above the base at beta 0.2 and 0.3, by 1 to 5
+instances of 291; the chosen row is 7 above it at beta 0.5.  The first choice (pca 64, beta 0.5, all training frames) was run on the test
+subjects once: **89.82 %** (247 of 275) against **88.36 %** (243) for the same SVM alone.  The
+k-means centres were then tried to cut the test-time cost; the chosen row (256 centres per class,
+beta 0.5: LOSO 93.8 %), run on the test subjects once: **89.82 %** (247) again, with the NBNN
+stage at 0.86 ms per test sequence (median, one thread, projection included).  The app's
+``classifier=linear_svm`` alone gives 88.73 % (244) there.  The fusion is not in the app yet.
+The test subjects were read for these two runs only.
+
+Usage::
+
+    /work/bin/hpy experiments/msr_action3d_nbnn_fusion.py            # the LOSO rows above
+    /work/bin/hpy experiments/msr_action3d_nbnn_fusion.py --test     # the chosen row, test subjects
+"""
+import os
+import sys
+import time
+
+HERE = os.path.dirname(os.path.abspath(__file__))
+sys.path.insert(0, HERE)
+_argv, sys.argv = sys.argv, sys.argv[:1]  # the explore module reads sys.argv only under __main__
+import numpy as np  # noqa: E402
+
+import msr_action3d_fisher_explore as E  # noqa: E402  (loads and caches MSR Action3D)
+
+sys.argv = _argv
+M = E.M
+#: the base row of msr_action3d_fisher_explore.py (the packaged encoder=fisher, features=combined_arms)
+BASE = {"acc": 10, "drop": ["dir"], "vel": 5, "power": 1,
+        "extra": [["neck", "wrist_l"], ["neck", "wrist_r"], ["head", "wrist_l"], ["head", "wrist_r"],
+                  ["root", "shoulder_l"], ["root", "shoulder_r"]]}
+TRAIN = np.flatnonzero(np.isin(E.S, M.TRAIN))
+TEST = np.flatnonzero(np.isin(E.S, M.TEST))
+BETAS = (0.0, 0.1, 0.2, 0.3, 0.5, 1.0, 1e6)
+ROWS = [  # lam, ctx, pca, sub, centers
+    (10, (), None, 1, None), (30, (), None, 1, None), (10, (-3, 3), None, 1, None),
+    (10, (-6, -3, 3, 6), None, 1, None), (30, (-3, 3), None, 1, None), (10, (-2, 2), None, 1, None),
+    (3, (-3, 3), None, 1, None), (10, (-6, -3, 3, 6), 64, 1, None), (10, (-6, -3, 3, 6), 32, 1, None),
+    (10, (-6, -3, 3, 6), None, 2, None), (10, (-6, -3, 3, 6), 64, 1, 256), (10, (-6, -3, 3, 6), 64, 1, 128),
+    (10, (-6, -3, 3, 6), 64, 1, 64), (10, (-6, -3, 3, 6), 32, 1, 256),
+]
+CHOSEN = {"lam": 10, "ctx": (-6, -3, 3, 6), "pca": 64, "sub": 1, "centers": 256, "beta": 0.5}
+
+
+def frames(i: int, ctx) -> np.ndarray:
+    """Frame descriptors of record ``i``: the points and their differences to the frames ``ctx``
+    away (clamped at the ends), shape (T, F D (1 + len(ctx)))."""
+    P = E.points(E.feats_of(i, BASE), BASE)
+    T = P.shape[0]
+    d = P.reshape(T, -1)
+    return np.concatenate([d] + [d[np.clip(np.arange(T) + c, 0, T - 1)] - d for c in ctx], 1)
+
+
+def fold(tr: np.ndarray, te: np.ndarray, lam: float, ctx, pca, sub: int, centers=None, timed: bool = False):
+    """SVM scores (n_te, C), NBNN class distances (n_te, C), the classes and, with ``timed``, the
+    NBNN milliseconds per test sequence, for training records ``tr`` and test records ``te``."""
+    R = E.encode_all(BASE, tr, np.concatenate([tr, te]))
+    a, b = np.arange(len(tr)), np.arange(len(tr), len(R))
+    Kf = R @ R.T
+    cls, sc = E.ovr(Kf[np.ix_(a, a)], E.L[tr], Kf[np.ix_(b, a)], 10.0)
+    raw = {i: frames(i, ctx) for i in np.concatenate([tr, te])}
+    X = np.concatenate([raw[i] for i in tr])
+    mu, sd = X.mean(0), X.std(0) + 1e-6
+    V = np.linalg.svd((X - mu) / sd, full_matrices=False)[2][:pca].T if pca else None
+
+    def desc(i):
+        z = (raw[i] - mu) / sd
+        if V is not None:
+            z = z @ V
+        T = len(z)
+        t = np.linspace(0, 1, T)[:, None] if T > 1 else np.zeros((1, 1))
+        return np.ascontiguousarray(np.concatenate([z, lam * t], 1), np.float32)
+
+    banks = [np.concatenate([desc(i) for i in tr if E.L[i] == c])[::sub] for c in cls]
+    if centers:  # every class's frames condensed to its k-means centres (fewer products at test time)
+        from sklearn.cluster import KMeans
+        banks = [KMeans(min(centers, len(x)), n_init=1, random_state=0).fit(x).cluster_centers_.astype(np.float32)
+                 for x in banks]
+    bank = np.concatenate(banks)
+    bn = (bank * bank).sum(1)
+    ends = np.cumsum([0] + [len(x) for x in banks])
+    equal = len({len(x) for x in banks}) == 1
+    dist, ms = [], []
+    for i in te:
+        t0 = time.perf_counter()  # from the frames' points (which the Fisher-vector path computes anyway)
+        q = desc(i)
+        d2 = bn[None] - 2 * (q @ bank.T)  # + |q|^2, the same for every class: added below
+        if equal:  # every class the same number of centres: one reduction
+            m = d2.reshape(len(q), len(cls), -1).min(-1)
+        else:
+            m = np.stack([d2[:, s:e].min(1) for s, e in zip(ends[:-1], ends[1:])], 1)
+        dist.append(np.maximum(m + (q * q).sum(1)[:, None], 0).mean(0))
+        ms.append(1000 * (time.perf_counter() - t0))
+    return sc, np.array(dist), cls, (float(np.median(ms)) if timed else None)
+
+
+def fused_correct(sc, dist, cls, labels, beta: float) -> int:
+    """Correct labels of the fused scores: SVM scores minus ``beta`` times the standardised distances."""
+    z = (dist - dist.mean(1, keepdims=True)) / (dist.std(1, keepdims=True) + 1e-9)
+    return int((cls[(sc - beta * z).argmax(1)] == labels).sum())
+
+
+def loso(lam, ctx, pca, sub, centers=None):
+    correct = dict.fromkeys(BETAS, 0)
+    for s in M.TRAIN:
+        tr, te = TRAIN[E.S[TRAIN] != s], TRAIN[E.S[TRAIN] == s]
+        sc, dist, cls, _ = fold(tr, te, lam, ctx, pca, sub, centers)
+        for beta in BETAS:
+            correct[beta] += fused_correct(sc, dist, cls, E.L[te], beta)
+    return {beta: 100 * c / len(TRAIN) for beta, c in correct.items()}
+
+
+if __name__ == "__main__":
+    if "--test" in sys.argv[1:]:
+        c = CHOSEN
+        sc, dist, cls, ms = fold(TRAIN, TEST, c["lam"], c["ctx"], c["pca"], c["sub"], c["centers"], timed=True)
+        fused = fused_correct(sc, dist, cls, E.L[TEST], c["beta"])
+        alone = fused_correct(sc, dist, cls, E.L[TEST], 0.0)
+        print(f"test subjects, {len(TEST)} instances: fused {100 * fused / len(TEST):.2f} % ({fused}), "
+              f"SVM alone {100 * alone / len(TEST):.2f} % ({alone}); NBNN stage {ms:.2f} ms per sequence (median)")
+        sys.exit(0)
+    rows = ROWS[int(sys.argv[1]):] if sys.argv[1:] else ROWS  # from row N on
+    for lam, ctx, pca, sub, centers in rows:
+        t0 = time.time()
+        r = loso(lam, ctx, pca, sub, centers)
+        print(f"lam {lam:g} ctx {list(ctx)} pca {pca} sub {sub} centers {centers}: " + " ".join(
+            f"{'alone' if b > 100 else b}:{v:.1f}" for b, v in r.items()) + f" [{time.time() - t0:.0f}s]", flush=True)

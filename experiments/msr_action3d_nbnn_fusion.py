@@ -78,6 +78,9 @@ ROWS = [  # lam, ctx, pca, sub, centers
     (10, (-6, -3, 3, 6), None, 2, None), (10, (-6, -3, 3, 6), 64, 1, 256), (10, (-6, -3, 3, 6), 64, 1, 128),
     (10, (-6, -3, 3, 6), 64, 1, 64), (10, (-6, -3, 3, 6), 32, 1, 256),
 ]
+LSVC = "--lsvc" in sys.argv[1:]
+if LSVC:
+    sys.argv.remove("--lsvc")
 CHOSEN = {"lam": 10, "ctx": (-6, -3, 3, 6), "pca": 64, "sub": 1, "centers": 256, "beta": 0.5}
 
 
@@ -96,7 +99,12 @@ def fold(tr: np.ndarray, te: np.ndarray, lam: float, ctx, pca, sub: int, centers
     R = E.encode_all(BASE, tr, np.concatenate([tr, te]))
     a, b = np.arange(len(tr)), np.arange(len(tr), len(R))
     Kf = R @ R.T
-    cls, sc = E.ovr(Kf[np.ix_(a, a)], E.L[tr], Kf[np.ix_(b, a)], 10.0)
+    if LSVC:  # the app's classifier=linear_svm (LinearSVC, C = 10) on the Fisher vectors
+        from sklearn.svm import LinearSVC
+        m = LinearSVC(C=10.0, max_iter=5000, random_state=0).fit(R[a], E.L[tr])
+        cls, sc = m.classes_, m.decision_function(R[b])
+    else:
+        cls, sc = E.ovr(Kf[np.ix_(a, a)], E.L[tr], Kf[np.ix_(b, a)], 10.0)
     raw = {i: frames(i, ctx) for i in np.concatenate([tr, te])}
     X = np.concatenate([raw[i] for i in tr])
     mu, sd = X.mean(0), X.std(0) + 1e-6

@@ -250,13 +250,20 @@ def test_diag_fit_scores_and_is_a_fixed_point_of_diagonal_em():
     torch.testing.assert_close(nk / nk.sum(1, keepdim=True), w, atol=1e-4, rtol=0)
 
 
+def _first_nearest(X, C):
+    """The first nearest centre of every point, from float64 squared distances (``torch.cdist``
+    is no reference for ties: its float32 distances to two equal centres can differ in the last
+    bit, by CPU, so that its argmin takes the second)."""
+    return ((X.double()[:, :, None] - C.double()[:, None]) ** 2).sum(-1).argmin(-1)
+
+
 def test_nearest_center_is_the_first_minimum_like_argmin():
     g = torch.Generator().manual_seed(6)
     X = torch.randn(4, 500, 3, generator=g)
     C = torch.randn(4, 6, 3, generator=g)
     C[:, 4] = C[:, 1]  # duplicated centres: ties go to the first one
     C[2, 5] = X[2, 7]
-    ref = torch.cdist(X, C).argmin(-1)
+    ref = _first_nearest(X, C)
     got = nearest_center(X, C)
     assert got.dtype == torch.long and torch.equal(got, ref)
     assert not bool((got == 4).any())
@@ -286,7 +293,7 @@ def test_nearest_center_in_blocks_of_points_is_the_same(monkeypatch):
     C = torch.randn(3, 7, 4, generator=g)
     C[:, 5] = C[:, 2]  # ties go to the first centre in every block
     X[1, 900] = float("nan")
-    ref = torch.cdist(X, C).argmin(-1)
+    ref = _first_nearest(X, C)
     buf = torch.empty(3, 7, 1700)
     for out in (None, buf):
         got = init.nearest_center(X, C, out)

@@ -50,6 +50,11 @@ Usage::
 
     /work/bin/hpy experiments/msr_action3d_nbnn_fusion.py            # the LOSO rows above
     /work/bin/hpy experiments/msr_action3d_nbnn_fusion.py --test     # the chosen row, test subjects
+    /work/bin/hpy experiments/msr_action3d_nbnn_fusion.py --lsvc 7   # rows 7.. with the app's LinearSVC
+
+``--lsvc`` uses the app's ``classifier=linear_svm`` (LinearSVC, C = 10) on the Fisher vectors in
+place of the kernel stand-in; it is much slower (its first row had not finished after ten minutes
+on 2026-12-23, beside CI) and no row of it is measured yet.
 """
 import os
 import sys

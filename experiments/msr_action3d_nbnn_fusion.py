@@ -53,8 +53,11 @@ Usage::
     /work/bin/hpy experiments/msr_action3d_nbnn_fusion.py --lsvc 7   # rows 7.. with the app's LinearSVC
 
 ``--lsvc`` uses the app's ``classifier=linear_svm`` (LinearSVC, C = 10) on the Fisher vectors in
-place of the kernel stand-in; it is much slower (its first row had not finished after ten minutes
-on 2026-12-23, beside CI) and no row of it is measured yet.
+place of the kernel stand-in.  Measured 2026-12-23 on the chosen row (pca 64, 256 centres), LOSO,
+columns beta 0 / 0.1 / 0.2 / 0.3 / 0.5 / 1.0 / NBNN alone: 90.7 / 91.8 / 92.4 / 93.5 / **94.2** /
+93.1 / 86.3 (150 s).  On the test subjects (a third read, the same row and beta 0.5):
+**89.45 %** (246) against **89.09 %** (245) for LinearSVC alone.  So with the app's classifier
+the fusion gains 10 instances of 291 in LOSO and 1 of 275 on the test subjects.
 """
 import os
 import sys

@@ -183,6 +183,12 @@ def _position_caches():
 _position_caches()
 
 
+def _split(a, lengths):
+    """Per-record slices of ``a``, the records' frames stacked, ``lengths`` frames each."""
+    off = np.concatenate([[0], np.cumsum(lengths)])
+    return [a[off[i]:off[i + 1]] for i in range(len(lengths))]
+
+
 @__import__("functools").lru_cache(maxsize=4)
 def _bone_copies(sigma, copies):
     """Features and positions of ``copies`` training copies of every record with the bones of the
@@ -196,8 +202,7 @@ def _bone_copies(sigma, copies):
         from haul.preprocess import features_of
         from haul.skeleton.models import SHARED
         rec = Recognizer(OmegaConf.create(M.APP), build_registries())
-        pz = np.load("/tmp/haul_msr_pos.npz", allow_pickle=False); off = np.concatenate([[0], np.cumsum(pz["lengths"])])
-        pos = [pz["pos"][off[i]:off[i + 1]] for i in range(len(pz["lengths"]))]
+        pos = POS[:N]  # the originals' normalised positions
         names, par = list(SHARED.joints), list(SHARED.parents)
         side = lambda n: n[:-2] if n[-2:] in ("_l", "_r") else n  # noqa: E731
         xs, ps = [], []
@@ -213,13 +218,11 @@ def _bone_copies(sigma, copies):
             xs += [x.numpy() for x in features_of(rec.extractor, ps[-len(pos):])]
         np.savez(path, xi=np.concatenate(xs), pos=np.concatenate(ps), lengths=np.array([len(x) for x in xs]))
     z = np.load(path, allow_pickle=False)
-    xi_, pos_, n = z["xi"], z["pos"], z["lengths"]; off = np.concatenate([[0], np.cumsum(n)])
-    return [xi_[off[i]:off[i + 1]] for i in range(len(n))], [pos_[off[i]:off[i + 1]] for i in range(len(n))]
+    return _split(z["xi"], z["lengths"]), _split(z["pos"], z["lengths"])
 xi = [x.numpy().astype(np.float32) for x in xi]
 N = len(xi)
-_m = np.load("/tmp/haul_msr_mirror.npz", allow_pickle=False); _off = np.concatenate([[0], np.cumsum(_m["lengths"])])
-_mx = _m["xi"]  # read once (an npz member is read from the file at every access)
-xi = xi + [_mx[_off[i]:_off[i + 1]] for i in range(N)]
+_m = np.load("/tmp/haul_msr_mirror.npz", allow_pickle=False)
+xi = xi + _split(_m["xi"], _m["lengths"])  # an npz member is read from the file at every access: once here
 XI0 = xi
 
 def smooth(x, sigma):
@@ -233,21 +236,19 @@ def deriv(x):
     if T < 2: return np.zeros_like(x)
     v = np.empty_like(x); v[1:-1] = (x[2:] - x[:-2]) * 0.5; v[0] = x[1] - x[0]; v[-1] = x[-1] - x[-2]; return v
 
-_p = np.load("/tmp/haul_msr_pos.npz", allow_pickle=False); _po = np.concatenate([[0], np.cumsum(_p["lengths"])])
-_pp, _pm = _p["pos"], _p["mir"]
-POS = [_pp[_po[i]:_po[i + 1]] for i in range(N)] + [_pm[_po[i]:_po[i + 1]] for i in range(N)]
+_p = np.load("/tmp/haul_msr_pos.npz", allow_pickle=False)
+POS = _split(_p["pos"], _p["lengths"]) + _split(_p["mir"], _p["lengths"])
 BLOCKS = {"xi": range(0, 10), "pos": range(10, 19), "hand": range(19, 20), "vel": range(20, 24), "dir": range(24, 34)}
 J = ['root', 'spine', 'neck', 'head', 'shoulder_l', 'elbow_l', 'wrist_l', 'shoulder_r', 'elbow_r', 'wrist_r', 'hip_l', 'knee_l', 'ankle_l', 'hip_r', 'knee_r', 'ankle_r']
 def feats_of(i, o):
     i0 = i; i = i if i < 2 * N else i % N
-    x = XI0[i]
+    x, pos = XI0[i], POS[i]
     if o.get("bones") and i0 >= 2 * N:  # a copy with other bone lengths (no crop or speed with it)
-        bx, bp = _bone_copies(*o["bones"]); x = bx[i0 - 2 * N]
+        bx, bp = _bone_copies(*o["bones"]); x, pos = bx[i0 - 2 * N], bp[i0 - 2 * N]
     if o.get("drop"):
         keep = [k for b, r in BLOCKS.items() if b not in o["drop"] for k in r]; x = x[:, keep]
     if o.get("extra"):
-        p = POS[i] if not (o.get("bones") and i0 >= 2 * N) else _bone_copies(*o["bones"])[1][i0 - 2 * N]
-        ex = np.stack([p[:, J.index(b)] - p[:, J.index(a)] for a, b in o["extra"]], 1)
+        p = pos; ex = np.stack([p[:, J.index(b)] - p[:, J.index(a)] for a, b in o["extra"]], 1)
         x = np.concatenate([x, ex.astype(np.float32)], 1)
     if i0 >= 2 * N and not o.get("bones"):
         k, crops = i0 // N - 2, o.get("crops", [])
@@ -260,7 +261,7 @@ def feats_of(i, o):
             src = np.linspace(0, T - 1, n); lo = np.floor(src).astype(int); hi = np.minimum(lo + 1, T - 1)
             f = (src - lo)[:, None, None].astype(np.float32); x = x[lo] * (1 - f) + x[hi] * f
     if o.get("trim"):  # the frames before the first / after the last ``trim`` of the cumulative motion cut off
-        p = POS[i]; T = len(p)
+        p = pos; T = len(p)
         if T > 3:
             sp = np.linalg.norm(np.diff(p, axis=0), axis=-1).sum(-1); c = np.concatenate([[0.0], np.cumsum(sp)])
             c = c / c[-1] if c[-1] > 0 else np.linspace(0, 1, T)
@@ -409,6 +410,24 @@ def ovr(Ktr, ytr, Kte, C, balanced=False):
     return cls, np.stack([SVC(kernel="precomputed", C=C, class_weight=cw).fit(Ktr, ytr == c).decision_function(Kte) for c in cls], 1)
 
 CS = (1.0, 10.0, 100.0)
+
+def classify(o, R, Kf, a, b, ytr, C):
+    """Classes and scores (len(b), classes) of the rows ``b`` of representations ``R`` (kernel
+    ``Kf = R Rᵀ``, plus any added descriptor) from a classifier trained on the rows ``a``:
+    ``lsvc`` (the app's LinearSVC), ``clf`` ridge or logreg, else the hinge SVMs on the kernel."""
+    if o.get("lsvc"):
+        from sklearn.svm import LinearSVC
+        m = LinearSVC(C=C, max_iter=5000, random_state=0, loss=o.get("loss", "squared_hinge"),
+                      class_weight="balanced" if o.get("balanced") else None).fit(R[a], ytr)
+        return m.classes_, m.decision_function(R[b])
+    if o.get("clf") == "ridge":  # one-vs-rest least squares on the kernel, alpha = 1 / C
+        cls = np.unique(ytr); Y = np.where(ytr[:, None] == cls[None], 1.0, -1.0)
+        return cls, Kf[np.ix_(b, a)] @ np.linalg.solve(Kf[np.ix_(a, a)] + np.eye(len(a)) / C, Y)
+    if o.get("clf") == "logreg":
+        from sklearn.linear_model import LogisticRegression
+        m = LogisticRegression(C=C, max_iter=2000).fit(R[a], ytr)
+        return m.classes_, m.decision_function(R[b])
+    return ovr(Kf[np.ix_(a, a)], ytr, Kf[np.ix_(b, a)], C, bool(o.get("balanced")))
 def run_fold(o, itr, ite):
     """Accuracy per C; itr/ite index the originals."""
     mir, tta = o.get("mirror", 0), o.get("tta", 0)
@@ -435,19 +454,8 @@ def run_fold(o, itr, ite):
     if o.get("rbf"):
         d = np.diag(Kf); Kf = np.exp(-o["rbf"] * (d[:, None] + d[None] - 2 * Kf))
     for C in CS:
-        if o.get("lsvc"):
-            from sklearn.svm import LinearSVC
-            if C != 10.0: out[C] = 0; continue
-            m = LinearSVC(C=C, max_iter=5000, random_state=0, loss=o.get("loss", "squared_hinge"),
-                          class_weight="balanced" if o.get("balanced") else None).fit(R[a], L[trn % N]); cls, sc = m.classes_, m.decision_function(R[b])
-        elif o.get("clf") == "ridge":  # one-vs-rest least squares on the kernel, alpha = 1 / C
-            cls = np.unique(L[trn % N]); Y = np.where(L[trn % N][:, None] == cls[None], 1.0, -1.0)
-            alpha = np.linalg.solve(Kf[np.ix_(a, a)] + np.eye(len(a)) / C, Y); sc = Kf[np.ix_(b, a)] @ alpha
-        elif o.get("clf") == "logreg":
-            from sklearn.linear_model import LogisticRegression
-            m = LogisticRegression(C=C, max_iter=2000).fit(R[a], L[trn % N]); cls, sc = m.classes_, m.decision_function(R[b])
-        else:
-            cls, sc = ovr(Kf[np.ix_(a, a)], L[trn % N], Kf[np.ix_(b, a)], C, bool(o.get("balanced")))
+        if o.get("lsvc") and C != 10.0: out[C] = 0; continue
+        cls, sc = classify(o, R, Kf, a, b, L[trn % N], C)
         if tta: sc = sc[:len(ite)] + sc[len(ite):]
         out[C] = int((cls[sc.argmax(1)] == L[ite]).sum())
     return out

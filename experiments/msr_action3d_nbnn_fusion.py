@@ -59,6 +59,7 @@ columns beta 0 / 0.1 / 0.2 / 0.3 / 0.5 / 1.0 / NBNN alone: 90.7 / 91.8 / 92.4 / 
 **89.45 %** (246) against **89.09 %** (245) for LinearSVC alone.  So with the app's classifier
 the fusion gains 10 instances of 291 in LOSO and 1 of 275 on the test subjects.
 """
+import functools
 import os
 import sys
 import time
@@ -92,6 +93,7 @@ if LSVC:
 CHOSEN = {"lam": 10, "ctx": (-6, -3, 3, 6), "pca": 64, "sub": 1, "centers": 256, "beta": 0.5}
 
 
+@functools.lru_cache(maxsize=2 * 600)  # the records of two contexts: every fold reuses them
 def frames(i: int, ctx) -> np.ndarray:
     """Frame descriptors of record ``i``: the points and their differences to the frames ``ctx``
     away (clamped at the ends), shape (T, F D (1 + len(ctx)))."""
@@ -106,13 +108,7 @@ def fold(tr: np.ndarray, te: np.ndarray, lam: float, ctx, pca, sub: int, centers
     NBNN milliseconds per test sequence, for training records ``tr`` and test records ``te``."""
     R = E.encode_all(BASE, tr, np.concatenate([tr, te]))
     a, b = np.arange(len(tr)), np.arange(len(tr), len(R))
-    Kf = R @ R.T
-    if LSVC:  # the app's classifier=linear_svm (LinearSVC, C = 10) on the Fisher vectors
-        from sklearn.svm import LinearSVC
-        m = LinearSVC(C=10.0, max_iter=5000, random_state=0).fit(R[a], E.L[tr])
-        cls, sc = m.classes_, m.decision_function(R[b])
-    else:
-        cls, sc = E.ovr(Kf[np.ix_(a, a)], E.L[tr], Kf[np.ix_(b, a)], 10.0)
+    cls, sc = E.classify({**BASE, "lsvc": LSVC}, R, R @ R.T, a, b, E.L[tr], 10.0)
     raw = {i: frames(i, ctx) for i in np.concatenate([tr, te])}
     X = np.concatenate([raw[i] for i in tr])
     mu, sd = X.mean(0), X.std(0) + 1e-6

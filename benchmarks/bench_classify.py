@@ -6,6 +6,8 @@ recording at a time (raw positions in, label out, everything in between included
 * ``fast``: :class:`haul.fast.FastRecognizer` (``encoder=fisher features=combined_arms
   classifier=linear_svm``, the packaged options): normalisation, features, one E-step against
   the universal GMMs (from moments, :func:`haul.fast.fisher_vector`), one matrix-vector product;
+* ``fast_nbnn``: the same with ``classifier=fv_nbnn`` (the SVM fused with NBNN over the frames:
+  one projection of the frame points and one product with the frame bank more);
 * ``gmm``: the per-sample path (``encoder=gmm classifier=svm``, the app's paper method):
   :meth:`haul.recognition.Recognizer.predict_records` fits 34 GMMs by EM per activity;
 * ``minirocket``: aeon's ``MiniRocketClassifier`` (when ``aeon`` is installed: the ``bench``
@@ -73,7 +75,7 @@ def train(cfg: Dict, reg, records) -> Recognizer:
     xi = rec.preprocess(records)
     samples = rec.samples(xi, [r.label for r in records], [r.subject for r in records])
     reps = rec.represent(samples, keep=True, fit_on=range(len(samples)) if rec.universal else None)
-    return rec.fit(reps, [s.label for s in samples], [s.subject for s in samples])
+    return rec.fit(reps, [s.label for s in samples], [s.subject for s in samples], samples)
 
 
 def timed(fns: Dict[str, Callable], records, repeat: int) -> Dict[str, Dict]:
@@ -192,7 +194,11 @@ def main(argv=None) -> int:
     for k, v in fits.items():
         print(f"  {k:28s} {v['seconds']:7.2f} s  {v['seconds'] / ref:5.2f}x  log-likelihood per frame {v['log_likelihood']:.4f}")
     spread = lambda n: te[::max(1, len(te) // n)][:n]  # noqa: E731  (every class, not the first few)
-    paths = {"fast": lambda r: fast.predict(r.positions, r.skeleton)}
+    fused = FastRecognizer.from_recognizer(train({**BASE, "features": FISHER_FEATURES,
+                                                  "encoder": group_config("encoder", "fisher"),
+                                                  "classifier": group_config("classifier", "fv_nbnn")}, reg, tr))
+    paths = {"fast": lambda r: fast.predict(r.positions, r.skeleton),
+             "fast_nbnn": lambda r: fused.predict(r.positions, r.skeleton)}
     try:
         paths["minirocket"] = minirocket_path(reg, tr, args.length)
     except ImportError:

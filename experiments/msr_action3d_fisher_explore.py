@@ -36,6 +36,11 @@ acceleration: K=16, velocity 10, pyramid 1/2/3, means + variances, power 0.5, in
   the last ``trim`` of the cumulative joint motion cut off (training and test alike); ``etime2``:
   a second pyramid (``pyr2``, default ``pyr``) on the motion time axis of ``etime`` = ``etime2``,
   concatenated with the first;
+* ``tdim``: the frame's normalised time times ``tdim`` as one more dimension of every feature's
+  point; ``cent``: joints whose positions minus their sequence mean (trajectory shape) are more
+  vectors (``cent_scale``); ``canon``: every bone of the shared skeleton set to its canonical
+  length (the median over the training subjects; ``frame``: per frame, ``seq``: the sequence's
+  median length scaled), directions kept, re-chained from the root (Zanfir et al. 2013);
 * ``lsvc``: sklearn LinearSVC (the app's ``classifier=linear_svm``, C=10) instead of one-vs-rest
   hinge SVMs on the precomputed linear kernel (the fast stand-in used for every other row).
 
@@ -133,6 +138,13 @@ Measured 2026-12-23, on the same base (91.4); none adopted:
         A nearest-neighbour classifier of frames fused with this one did better:
         msr_action3d_nbnn_fusion.py
 
+Measured 2026-12-23 (later), on the same base (91.4); none adopted:
+
+    ... + tdim 1 / 3                                   88.7 / 87.3
+    ... + cent wrists / wrists, elbows / wrists, cent_scale 2   90.7 / 90.4 / 90.7
+    ... + canon frame / seq                            89.7 / 89.7
+        (time inside the GMMs, the hands' trajectory shapes, canonical bone lengths: all below)
+
 ARM = neck->wrist_l, neck->wrist_r, head->wrist_l, head->wrist_r, root->shoulder_l, root->shoulder_r.
 
 The crop augmentation is not in the app (see the issue-12 closing note: on the test subjects it
@@ -219,6 +231,47 @@ def _bone_copies(sigma, copies):
         np.savez(path, xi=np.concatenate(xs), pos=np.concatenate(ps), lengths=np.array([len(x) for x in xs]))
     z = np.load(path, allow_pickle=False)
     return _split(z["xi"], z["lengths"]), _split(z["pos"], z["lengths"])
+
+
+@__import__("functools").lru_cache(maxsize=2)
+def _canonical(mode):
+    """Features and positions of every record with each bone of the shared skeleton set to its
+    canonical length (the median over the training subjects' records, both sides alike), the
+    bone directions kept, re-chained from the root (Zanfir et al. 2013): ``frame``, every frame's
+    bone scaled to it; ``seq``, the sequence's median bone length scaled to it."""
+    path = f"/tmp/haul_msr_canon_{mode}.npz"
+    if not os.path.exists(path):
+        from omegaconf import OmegaConf
+        from haul.registry import build_registries
+        from haul.recognition import Recognizer
+        from haul.preprocess import features_of
+        from haul.skeleton.models import SHARED
+        rec = Recognizer(OmegaConf.create(M.APP), build_registries())
+        pos = POS[:N]
+        names, par = list(SHARED.joints), list(SHARED.parents)
+        side = lambda n: n[:-2] if n[-2:] in ("_l", "_r") else n  # noqa: E731
+        bl = lambda p, j: np.linalg.norm(p[:, j] - p[:, par[j]], axis=-1)  # noqa: E731  (T,)
+        tr = np.flatnonzero(np.isin(S, M.TRAIN))
+        med = {j: [float(np.median(bl(pos[i], j))) for i in tr] for j in range(len(par)) if par[j] >= 0}
+        canon = {}
+        for j in med:
+            canon.setdefault(side(names[j]), []).extend(med[j])
+        canon = {k: float(np.median(v)) for k, v in canon.items()}
+        ps = []
+        for p in pos:
+            q = p.copy()
+            for j, pj in enumerate(par):
+                if pj >= 0:
+                    d = p[:, j] - p[:, pj]
+                    n = np.linalg.norm(d, axis=-1, keepdims=True) if mode == "frame" else np.median(bl(p, j))
+                    q[:, j] = q[:, pj] + canon[side(names[j])] * d / np.maximum(n, 1e-6)
+            ps.append(q.astype(np.float32))
+        xs = [x.numpy() for x in features_of(rec.extractor, ps)]
+        np.savez(path, xi=np.concatenate(xs), pos=np.concatenate(ps), lengths=np.array([len(x) for x in xs]))
+    z = np.load(path, allow_pickle=False)
+    return _split(z["xi"], z["lengths"]), _split(z["pos"], z["lengths"])
+
+
 xi = [x.numpy().astype(np.float32) for x in xi]
 N = len(xi)
 _m = np.load("/tmp/haul_msr_mirror.npz", allow_pickle=False)
@@ -245,11 +298,16 @@ def feats_of(i, o):
     x, pos = XI0[i], POS[i]
     if o.get("bones") and i0 >= 2 * N:  # a copy with other bone lengths (no crop or speed with it)
         bx, bp = _bone_copies(*o["bones"]); x, pos = bx[i0 - 2 * N], bp[i0 - 2 * N]
+    if o.get("canon") and i0 < N:  # canonical bone lengths (originals only)
+        cx, cp = _canonical(o["canon"]); x, pos = cx[i0], cp[i0]
     if o.get("drop"):
         keep = [k for b, r in BLOCKS.items() if b not in o["drop"] for k in r]; x = x[:, keep]
     if o.get("extra"):
         p = pos; ex = np.stack([p[:, J.index(b)] - p[:, J.index(a)] for a, b in o["extra"]], 1)
         x = np.concatenate([x, ex.astype(np.float32)], 1)
+    if o.get("cent"):  # joints' positions minus their mean over the sequence (trajectory shape), as more vectors
+        p = pos; ex = np.stack([p[:, J.index(j)] - p[:, J.index(j)].mean(0) for j in o["cent"]], 1)
+        x = np.concatenate([x, (o.get("cent_scale", 1.0) * ex).astype(np.float32)], 1)
     if i0 >= 2 * N and not o.get("bones"):
         k, crops = i0 // N - 2, o.get("crops", [])
         T = x.shape[0]
@@ -281,6 +339,9 @@ def points(x, o):
     if o.get("vel", 10): p.append(v * o.get("vel", 10))
     if o.get("acc", 0): p.append(deriv(v) * o["acc"])
     T = x.shape[0]
+    if o.get("tdim"):  # the frame's normalised time times tdim as one more dimension of every feature's point
+        t = np.linspace(0, 1, T) if T > 1 else np.zeros(1)
+        p.append(np.broadcast_to((o["tdim"] * t)[:, None, None], (T, x.shape[1], 1)).astype(x.dtype))
     for off in o.get("ctx", []):
         j = np.clip(np.arange(T) + off, 0, T - 1); p.append((x[j] - x) * o.get("ctx_scale", 3.0))
     return np.concatenate(p, -1)  # (T, F, D)

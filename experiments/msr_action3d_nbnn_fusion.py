@@ -58,6 +58,17 @@ columns beta 0 / 0.1 / 0.2 / 0.3 / 0.5 / 1.0 / NBNN alone: 90.7 / 91.8 / 92.4 / 
 93.1 / 86.3 (150 s).  On the test subjects (a third read, the same row and beta 0.5):
 **89.45 %** (246) against **89.09 %** (245) for LinearSVC alone.  So with the app's classifier
 the fusion gains 10 instances of 291 in LOSO and 1 of 275 on the test subjects.
+
+Measured 2026-12-23 (later), ``--lsvc 11``, to cut the test-time cost (columns as above):
+
+    centers 128: 90.7 / 92.4 / 92.1 / **94.2** / 93.8 / 92.1 / 85.6   (184 s)
+    centers 64:  90.7 / 92.1 / 92.4 / 92.8 / 92.1 / 90.7 / 84.5        (138 s)
+
+128 centres reach the same best LOSO (94.2 %, at beta 0.3) as 256 (at beta 0.5) with half the
+products, 64 fewer: so the app's ``classifier=fv_nbnn`` (:mod:`haul.classifiers.nbnn`) is pca 64,
+128 centres, beta 0.3.  Through the app, LOSO on the training subjects
+(``dataset.protocol=loso 'dataset.test_subjects=[]'``) gives 94.16 % (256 centres, beta 0.5)
+against 91.07 % for ``classifier=linear_svm``; the closing note of issue 12 has the rest.
 """
 import functools
 import os

@@ -77,7 +77,8 @@ def main(argv=None) -> int:
         rec = Recognizer(OmegaConf.create(CFG), reg)
         xi = rec.preprocess(train)
         samples = rec.samples(xi, [r.label for r in train], [r.subject for r in train])
-        rec.fit(rec.represent(samples, keep=True, fit_on=range(len(samples))), [s.label for s in samples])
+        rec.fit(rec.represent(samples, keep=True, fit_on=range(len(samples))), [s.label for s in samples],
+                samples=samples)
         fast = FastRecognizer.from_recognizer(rec)
         rng = np.random.default_rng(0)
         rows, all_pred, all_truth, ms = [], [], [], []

@@ -9,11 +9,11 @@ from __future__ import annotations
 def register(reg) -> None:
     """Add every built-in component to ``reg`` (skeleton sources, models, features, ...)."""
     from haul import align, features, playback, robots
-    from haul.classifiers import linear, svm
+    from haul.classifiers import linear, nbnn, svm
     from haul.data import synthetic
     from haul.data.sources import kinect, mocap
     from haul.encoders import fisher, gmm
     from haul.skeleton import models
 
-    for module in (synthetic, kinect, mocap, models, features, align, gmm, fisher, svm, linear, robots, playback):
+    for module in (synthetic, kinect, mocap, models, features, align, gmm, fisher, svm, linear, nbnn, robots, playback):
         module.register(reg)

@@ -12,7 +12,9 @@ classifier (``classifier=linear_svm``) needs to label one sequence:
   in NumPy, from the moments of the posteriors (no batching, no padding): one small product
   per run of frames that share their pyramid cells, the parts taken on the runs with the
   per-model constants broadcast over them, then mixed into the cells, cell-major, by one product;
-* the classifier: one matrix-vector product with the weights permuted once to that layout.
+* the classifier: one matrix-vector product with the weights permuted once to that layout;
+  for ``classifier=fv_nbnn`` fused with the NBNN class distances of the same frame points
+  (:class:`haul.classifiers.nbnn.FrameBank`: one projection and one product with the bank).
 """
 from __future__ import annotations
 
@@ -382,8 +384,10 @@ class FastRecognizer:
     """
 
     def __init__(self, cfg: Dict, gmm: Dict[str, np.ndarray], coef: np.ndarray, intercept: np.ndarray,
-                 classes: Sequence[str], registries) -> None:
+                 classes: Sequence[str], registries, frames=None, beta: float = 0.0) -> None:
         enc = cfg["encoder"]
+        #: the frame bank of ``classifier=fv_nbnn`` (:class:`haul.classifiers.nbnn.FrameBank`), fused with weight beta
+        self.frames, self.beta = frames, float(beta)
         self.cfg = cfg
         self.velocity, self.use_time = float(enc.get("velocity", 0.0)), bool(enc.get("time", False))
         self.pyramid = [int(p) for p in enc.get("pyramid", [1])]
@@ -418,10 +422,10 @@ class FastRecognizer:
 
     @classmethod
     def from_recognizer(cls, rec) -> "FastRecognizer":
-        """From a fitted recognizer with a universal encoder and a ``linear_svm`` classifier."""
+        """From a fitted recognizer with a universal encoder and a linear classifier (``linear_svm``, ``fv_nbnn``)."""
         enc, clf = rec.encoder_, rec.classifier
         if not has_fast_path(rec):
-            raise ConfigError("encoder", "the fast path needs encoder=fisher with classifier=linear_svm "
+            raise ConfigError("encoder", "the fast path needs encoder=fisher with classifier=linear_svm or fv_nbnn "
                                          f"(got encoder={rec.cfg.encoder.name}, classifier={rec.cfg.classifier.name})")
         from omegaconf import OmegaConf
 
@@ -429,21 +433,32 @@ class FastRecognizer:
         cfg["encoder"] = {"name": enc.name, **enc.config()}  # every option, defaults included
         gmm = {"weights": enc.weights_.cpu().numpy(), "means": enc.means_.cpu().numpy(),
                "variances": enc.variances_.cpu().numpy()}
-        return cls(cfg, gmm, clf.coef_, clf.intercept_, clf.classes_, rec.registries)
+        return cls(cfg, gmm, clf.coef_, clf.intercept_, clf.classes_, rec.registries,
+                   frames=getattr(clf, "frames_", None), beta=getattr(clf, "beta", 0.0))
 
     def to_plain(self) -> Dict:
         """Plain data for a model file: CPU tensors, lists, numbers and strings."""
         var = 1.0 / self.gmm["inv_sd"] ** 2
         t = lambda a: torch.from_numpy(np.ascontiguousarray(a, np.float32))  # noqa: E731
-        return {"config": self.cfg, "classes": list(self.classes), "coef": t(self.coef), "intercept": t(self.intercept),
-                "gmm": {"weights": t(self.gmm["weights"]), "means": t(self.gmm["means"]), "variances": t(var)}}
+        out = {"config": self.cfg, "classes": list(self.classes), "coef": t(self.coef), "intercept": t(self.intercept),
+               "gmm": {"weights": t(self.gmm["weights"]), "means": t(self.gmm["means"]), "variances": t(var)}}
+        if self.frames is not None:
+            out["nbnn"] = {"beta": self.beta, "frames": self.frames.state_dict()}
+        return out
 
     @classmethod
     def from_plain(cls, d: Dict, registries) -> "FastRecognizer":
         """From :meth:`to_plain`'s dictionary."""
         arr = lambda a: np.asarray(a.numpy() if isinstance(a, torch.Tensor) else a, np.float32)  # noqa: E731
+        nb = d.get("nbnn")
+        frames = None
+        if nb is not None:
+            from haul.classifiers.nbnn import FrameBank
+
+            frames = FrameBank.from_state_dict({k: v.numpy() if isinstance(v, torch.Tensor) else v
+                                                for k, v in nb["frames"].items()})
         return cls(d["config"], {k: arr(v) for k, v in d["gmm"].items()}, arr(d["coef"]), arr(d["intercept"]),
-                   d["classes"], registries)
+                   d["classes"], registries, frames=frames, beta=nb["beta"] if nb is not None else 0.0)
 
     @staticmethod
     def plain_or_none(rec) -> Optional[Dict]:
@@ -494,9 +509,7 @@ class FastRecognizer:
         if fold is not None and not self.use_time:  # folded features with their frame differences
             pts = self._linear_values(np.asarray(positions), skeleton, *fold, points=True)
             if pts is not None:
-                fv = _encode_points(pts, _uniform_times(pts.shape[-1]), self.gmm, self.pyramid, self.parts, self.power,
-                                    self.intra)
-                return self._coef @ fv.reshape(-1) + self.intercept
+                return self._scores_of_points(pts, _uniform_times(pts.shape[-1]))
             return self._scores(self._app_values(positions, skeleton))  # near a singularity
         return self._scores(self.feature_values(positions, skeleton))
 
@@ -544,7 +557,20 @@ class FastRecognizer:
                        acceleration=self.acceleration)
 
     def _scores(self, P: np.ndarray) -> np.ndarray:
-        return self._coef @ self._blocks_of(P, None).reshape(-1) + self.intercept
+        times = _uniform_times(P.shape[-1])
+        return self._scores_of_points(_points(P, times, self.velocity, self.acceleration, self.use_time), times)
+
+    def _scores_of_points(self, pts: np.ndarray, times: np.ndarray) -> np.ndarray:
+        """Classifier scores from the Fisher vector's points (F, D, T) of :func:`_points`: the
+        linear SVM's, fused with the frame bank's NBNN distances for ``classifier=fv_nbnn``."""
+        fv = _encode_points(pts, times, self.gmm, self.pyramid, self.parts, self.power, self.intra)
+        s = self._coef @ fv.reshape(-1) + self.intercept
+        if self.frames is None:
+            return s
+        from haul.classifiers.nbnn import fuse
+
+        F, D, T = pts.shape
+        return fuse(s, self.frames.distances(pts.reshape(F * D, T).T, times), self.beta)
 
     def _fold(self, skeleton: str) -> Optional[Tuple[np.ndarray, np.ndarray]]:
         """``(Kf, Kb)``: ``kron(M W, I3)ᵀ`` for ``M`` the feature rows ``A`` and for ``M`` the

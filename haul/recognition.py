@@ -189,22 +189,61 @@ class Recognizer:
             self.encoded_samples_ = [{"label": s.label, "subject": s.subject, "members": s.members} for s in samples]
         return reps
 
-    def fit(self, reps: np.ndarray, labels: Sequence[str], groups: Optional[Sequence[str]] = None) -> "Recognizer":
+    def frames_of(self, samples: Sequence[Sample]) -> Tuple[List[np.ndarray], List[np.ndarray]]:
+        """The fitted universal encoder's points of every frame of each sample, and their times,
+        for a classifier with ``needs_frames`` (``classifier=fv_nbnn``).
+
+        Returns
+        -------
+        points : list of ndarray, each shape (T_i, F D), float32
+        times : list of ndarray, each shape (T_i,), float32
+        """
+        enc = self.encoder_
+        if enc is None or not hasattr(enc, "universal_points"):
+            raise ConfigError("classifier", f"classifier={self.cfg.classifier.name} needs the frame points of a "
+                                            f"universal encoder (encoder=fisher); got encoder={self.cfg.encoder.name}")
+        if not len(samples):
+            return [], []
+        X, lengths = pad_sequences([s.xi for s in samples])
+        times, _ = pad_sequences([s.times for s in samples])
+        with torch.inference_mode():
+            pts = enc.universal_points(X, lengths, times)
+        pts = pts.reshape(pts.shape[0], -1).cpu().numpy().astype(np.float32, copy=False)
+        ends = np.cumsum(lengths.cpu().numpy())
+        starts = ends - lengths.cpu().numpy()
+        return ([pts[a:b] for a, b in zip(starts, ends)],
+                [s.times.cpu().numpy().astype(np.float32) for s in samples])
+
+    def _frames_kw(self, samples: Optional[Sequence[Sample]]) -> Dict:
+        """``frames`` and ``times`` of ``samples`` when the classifier needs them, else nothing."""
+        if not getattr(self.classifier, "needs_frames", False):
+            return {}
+        if samples is None:
+            raise ConfigError("classifier", f"classifier={self.cfg.classifier.name} labels samples from their frames "
+                                            "too: pass samples= with the representations")
+        frames, times = self.frames_of(samples)
+        return {"frames": frames, "times": times}
+
+    def fit(self, reps: np.ndarray, labels: Sequence[str], groups: Optional[Sequence[str]] = None,
+            samples: Optional[Sequence[Sample]] = None) -> "Recognizer":
+        """Fit the classifier on the representations ``reps`` (n, R) of ``samples`` (needed by a
+        classifier with ``needs_frames``, which labels from the samples' frames too)."""
         self.classifier = self.registries.classifiers.create(self.cfg.classifier, "classifier",
                                                              random_state=int(self.cfg.seed))
-        self.classifier.fit(reps, list(labels), groups=groups)
+        self.classifier.fit(reps, list(labels), groups=groups, **self._frames_kw(samples))
         self.classes_ = sorted(set(labels))
         return self
 
-    def predict_reps(self, reps: np.ndarray) -> List[str]:
-        return [str(p) for p in self.classifier.predict(reps)]
+    def predict_reps(self, reps: np.ndarray, samples: Optional[Sequence[Sample]] = None) -> List[str]:
+        """Labels of the representations ``reps`` (n, R) of ``samples`` (see :meth:`fit`)."""
+        return [str(p) for p in self.classifier.predict(reps, **self._frames_kw(samples))]
 
     def predict_records(self, records) -> List[str]:
         """Label each raw record on its own (in batch mode: a group of one)."""
         xi = self.preprocess(records)
         n = len(records)
         samples = self.samples(xi, ["?"] * n, [f"#{i}" for i in range(n)])
-        return self.predict_reps(self.represent(samples))
+        return self.predict_reps(self.represent(samples), samples)
 
     def payload(self) -> Dict:
         """What :func:`haul.model_io.save_model` stores (``fast``: :class:`haul.fast.FastRecognizer` data)."""

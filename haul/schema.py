@@ -139,6 +139,18 @@ class LinearSVMConfig(ClassifierBase):
 
 
 @dataclass
+class NBNNFusionConfig(LinearSVMConfig):
+    """``classifier=fv_nbnn``: the linear SVM fused with NBNN over frames (haul.classifiers.nbnn)."""
+
+    name: str = "fv_nbnn"
+    beta: float = 0.3  # weight of the standardised NBNN class distances (0: the linear SVM alone)
+    context: List[int] = field(default_factory=lambda: [-6, -3, 3, 6])  # frame offsets of the differences
+    pca: Optional[int] = 64  # principal axes kept of the standardised frame descriptors (null: all)
+    time_scale: float = 10.0  # weight of the frame's normalised time in the descriptor
+    centers: Optional[int] = 128  # k-means centres per class (null: every training frame)
+
+
+@dataclass
 class StreamConfig:
     """``task=stream``: sliding-window labelling of one long recording (haul.tasks.stream)."""
 
@@ -285,6 +297,7 @@ SCHEMAS = [
     ("classifier", "classifier_schema", ClassifierBase),
     ("classifier", "svm_schema", SVMConfig),
     ("classifier", "linear_svm_schema", LinearSVMConfig),
+    ("classifier", "fv_nbnn_schema", NBNNFusionConfig),
     ("robot", "robot_schema", RobotConfig),
     ("robot", "nao_schema", NaoConfig),
     ("playback", "playback_schema", PlaybackConfig),

@@ -219,8 +219,17 @@ def _check_stages(cfg: DictConfig, task: str) -> None:
     w = OmegaConf.select(cfg, "aligner.window")
     _expect(w is None or (_is_int(w) and w >= 1), "aligner.window", f"got {w!r}; expected null or an integer >= 1")
     c = cfg.classifier
-    if c.get("name") == "linear_svm":
+    if c.get("name") in ("linear_svm", "fv_nbnn"):
         _expect(_is_num(c.C) and c.C > 0, "classifier.C", f"got {c.C!r}; expected a number > 0")
+    if c.get("name") == "fv_nbnn":
+        _expect(_is_num(c.beta) and c.beta >= 0, "classifier.beta", f"got {c.beta!r}; expected a number >= 0")
+        _expect(_is_num(c.time_scale) and c.time_scale >= 0, "classifier.time_scale",
+                f"got {c.time_scale!r}; expected a number >= 0")
+        for key in ("pca", "centers"):
+            v = c.get(key)
+            _expect(v is None or (_is_int(v) and v >= 1), f"classifier.{key}", f"got {v!r}; expected null or an integer >= 1")
+        bad = [o for o in (c.context or []) if not _is_int(o)]
+        _expect(not bad, "classifier.context", f"got {list(c.context)}; expected a list of integer frame offsets")
     if c.get("name") == "svm":
         _expect(_is_num(c.C) and c.C > 0, "classifier.C", f"got {c.C!r}; expected a number > 0")
         g = c.gamma

@@ -128,7 +128,7 @@ class ActionRecognizer(ClassifierMixin, BaseEstimator):
         xi = rec.preprocess(records)
         samples = rec.samples(xi, y, [r.subject for r in records])
         reps = rec.represent(samples, keep=True)
-        rec.fit(reps, [s.label for s in samples], [s.subject for s in samples])
+        rec.fit(reps, [s.label for s in samples], [s.subject for s in samples], samples)
         self.recognizer_ = rec
         self.classes_ = np.array(rec.classes_)
         return self

@@ -150,8 +150,8 @@ def _evaluate_folds(ctx, rec: Recognizer, samples, reps, s_labels, s_subj, fold_
             check_training_classes([s_labels[i] for i in itr], name, tr)
             if rec.universal and name != fold_list[0][0]:
                 reps = rec.represent(samples, keep=True, fit_on=itr)
-            rec.fit(reps[itr], [s_labels[i] for i in itr], s_subj[itr].tolist())
-            p = rec.predict_reps(reps[ite])
+            rec.fit(reps[itr], [s_labels[i] for i in itr], s_subj[itr].tolist(), [samples[i] for i in itr])
+            p = rec.predict_reps(reps[ite], [samples[i] for i in ite])
             t = [s_labels[i] for i in ite]
             truth += t
             pred += p
@@ -175,7 +175,7 @@ def learn_labels(ctx, ds, rec: Recognizer, xi, fold_list, train_subj, test_subj)
         with ctx.timer("fit_final"), busy(ctx, "final fit"):
             if rec.universal:
                 reps = rec.represent(samples, keep=True, fit_on=itrain)
-            rec.fit(reps[itrain], [s_labels[i] for i in itrain], s_subj[itrain].tolist())
+            rec.fit(reps[itrain], [s_labels[i] for i in itrain], s_subj[itrain].tolist(), [samples[i] for i in itrain])
     save_model(ctx.outputs.path("model.pt"), rec.payload(), dataset=cfg.dataset,
                skeleton=ds.records[0].skeleton if ds.records else None)
     if not truth:

@@ -1,6 +1,6 @@
 """``task=stream model=PATH input=FILE``: label a long, unsegmented recording window by window.
 
-Needs a model.pt from a run with ``encoder=fisher classifier=linear_svm`` (its fast path).
+Needs a model.pt from a run with ``encoder=fisher classifier=linear_svm`` or ``classifier=fv_nbnn`` (its fast path).
 Writes ``frame_labels.csv`` (frame, label), ``stream.json`` (windows and timings) and
 ``timeline.png``; the window and hop are ``stream.window`` / ``stream.hop`` (frames).
 
@@ -36,7 +36,7 @@ def load_fast(path: Path, registries) -> Tuple[FastRecognizer, object]:
     skeleton model its training records had (None when the file does not say)."""
     payload = load_model(path)
     if not payload.get("fast"):
-        raise ConfigError("model", f"{path} has no fast path; train it with encoder=fisher classifier=linear_svm")
+        raise ConfigError("model", f"{path} has no fast path; train it with encoder=fisher classifier=linear_svm (or fv_nbnn)")
     return FastRecognizer.from_plain(payload["fast"], registries), payload.get("skeleton")
 
 

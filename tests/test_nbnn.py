@@ -196,3 +196,25 @@ def test_a_fused_model_labels_a_stream(fitted_run):
     out = label_stream(fast, pos, recs[0].skeleton, window=40, hop=10, smooth=1)
     assert len(out["frame_labels"]) == len(pos)
     assert frame_accuracy(out["frame_labels"], truth) >= 0.6
+
+
+def test_a_damaged_frame_bank_is_our_error(fitted_run, tmp_path):
+    from haul.errors import HaulError
+    from haul.model_io import load_model, read_plain, save_tensors
+    from haul.registry import get_registries
+    from haul.tasks.stream import load_fast
+
+    _, run_dir = fitted_run
+    data = read_plain(run_dir / "model.pt")
+    fast_bad = tmp_path / "fast_bad.pt"
+    nb = data["fast"]["nbnn"]["frames"]
+    nb["starts"] = dict(nb["starts"], v=nb["starts"]["v"][:1] * 0 + 5)  # the first class starting past row 0
+    save_tensors(fast_bad, data)
+    with pytest.raises(HaulError, match="damaged haul model file"):
+        load_fast(fast_bad, get_registries())
+    data = read_plain(run_dir / "model.pt")
+    clf_bad = tmp_path / "clf_bad.pt"
+    del data["classifier"]["state"]["frames"]["bank"]
+    save_tensors(clf_bad, data)
+    with pytest.raises(HaulError, match="damaged haul model file"):
+        load_model(clf_bad)

@@ -23,7 +23,7 @@ import numpy as np
 from omegaconf import OmegaConf
 
 from haul.data.dataset import make_source
-from haul.errors import ConfigError, DataFormatError
+from haul.errors import ConfigError, DataFormatError, HaulError
 from haul.fast import FastRecognizer
 from haul.model_io import load_model
 from haul.registry import RegistryError
@@ -37,7 +37,10 @@ def load_fast(path: Path, registries) -> Tuple[FastRecognizer, object]:
     payload = load_model(path)
     if not payload.get("fast"):
         raise ConfigError("model", f"{path} has no fast path; train it with encoder=fisher classifier=linear_svm (or fv_nbnn)")
-    return FastRecognizer.from_plain(payload["fast"], registries), payload.get("skeleton")
+    try:
+        return FastRecognizer.from_plain(payload["fast"], registries), payload.get("skeleton")
+    except (KeyError, TypeError, ValueError, AttributeError) as exc:
+        raise HaulError(f"{path}: damaged haul model file (fast path: {type(exc).__name__}: {exc})") from None
 
 
 def stdin_frames(lines: Iterable[str], n_joints: int, name: str = "<stdin>") -> Iterator[np.ndarray]:

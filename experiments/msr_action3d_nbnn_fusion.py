@@ -69,8 +69,32 @@ products, 64 fewer: so the app's ``classifier=fv_nbnn`` (:mod:`haul.classifiers.
 128 centres, beta 0.3.  Through the app, LOSO on the training subjects
 (``dataset.protocol=loso 'dataset.test_subjects=[]'``) gives 94.16 % (256 centres, beta 0.5)
 against 91.07 % for ``classifier=linear_svm``; the closing note of issue 12 has the rest.
+
+``--bank JSON ...`` runs rows of the app's own :class:`haul.classifiers.nbnn.FrameBank` (options
+``context``, ``pca``, ``time_scale``, ``centers``; ``src``: ``points``, ``pose`` (normalised joint
+positions, velocities, accelerations: Moving Pose, Zanfir et al. 2013) or ``both``; ``banks``: a
+list of option sets whose standardised distances are summed), with the fold's SVM scores cached
+in /tmp.  Measured 2026-12-23 with ``--lsvc``, from the packaged options ({}: pca 64, 128 centres,
+context -6, -3, 3, 6, time 10), columns beta 0 / 0.1 / 0.2 / 0.3 / 0.5 / 1.0 / NBNN alone:
+
+    {}                                       90.7 / 92.4 / 92.1 / 94.2 / 93.8 / 92.1 / 85.2
+    context -10, -6, -3, 3, 6, 10            90.7 / 92.1 / 92.8 / 93.5 / 93.5 / 92.8 / 85.6
+    context -6, -3, -1, 1, 3, 6              90.7 / 92.1 / 93.1 / 93.8 / 93.5 / 91.1 / 83.5
+    context -8, -4, 4, 8 / -12, -6, 6, 12    92.8 / 92.1 at beta 0.3 (best 93.1 / 92.8)
+    pca 96 / 48                              93.5 / 93.5 at beta 0.3 (best 93.5 / 93.8)
+    time_scale 5 / 20                        94.5 / 93.1 at beta 0.3 (best 94.5 / 93.8)
+    centers 192                              93.8 at beta 0.3, 94.2 at 0.5
+    src pose / both                          91.1 / 92.8 at best (NBNN alone 78.4 / 84.5)
+    banks [{}, pose] / [{}, context -2, 2]   92.8 / 93.8 at best
+
+    (a plateau: nothing above the packaged row by more than one instance, so it stays as it is)
+
+Usage of these rows::
+
+    /work/bin/hpy experiments/msr_action3d_nbnn_fusion.py --lsvc --bank '{}' '{"time_scale": 5}'
 """
 import functools
+import json
 import os
 import sys
 import time
@@ -172,7 +196,67 @@ def loso(lam, ctx, pca, sub, centers=None):
     return {beta: 100 * c / len(TRAIN) for beta, c in correct.items()}
 
 
+def svm_scores(tr: np.ndarray, te: np.ndarray):
+    """Classes and LinearSVC (C = 10) scores of the records ``te`` from a model trained on ``tr``,
+    cached in /tmp by fold (the same for every frame-bank row)."""
+    path = f"/tmp/haul_nbnn_svm_{'lsvc' if LSVC else 'kernel'}_{len(tr)}_{int(te[0])}_{len(te)}.npz"
+    if os.path.exists(path):
+        z = np.load(path, allow_pickle=False)
+        return z["cls"], z["sc"]
+    R = E.encode_all(BASE, tr, np.concatenate([tr, te]))
+    a, b = np.arange(len(tr)), np.arange(len(tr), len(R))
+    cls, sc = E.classify({**BASE, "lsvc": LSVC}, R, R @ R.T, a, b, E.L[tr], 10.0)
+    np.savez(path, cls=np.asarray(cls).astype(str), sc=sc)
+    return np.asarray(cls).astype(str), sc
+
+
+@functools.lru_cache(maxsize=2 * 600)
+def frame_source(i: int, src: str) -> np.ndarray:
+    """Per-frame values of record ``i`` for a frame bank, shape (T, M): ``points``, the Fisher
+    encoder's points (the app's); ``pose``, the normalised shared-skeleton joint positions with
+    their velocities and accelerations (Moving Pose, Zanfir et al. 2013); ``both``, the two."""
+    out = []
+    if src in ("points", "both"):
+        p = E.points(E.feats_of(i, BASE), BASE)
+        out.append(p.reshape(len(p), -1))
+    if src in ("pose", "both"):
+        x = E.POS[i].reshape(len(E.POS[i]), -1)
+        v = E.deriv(x)
+        out += [x, v, E.deriv(v)]
+    return np.concatenate(out, 1).astype(np.float32)
+
+
+def bank_loso(opts: dict, test: bool = False):
+    """Correct counts per beta of the app's :class:`haul.classifiers.nbnn.FrameBank` with options
+    ``opts`` (``context``, ``pca``, ``time_scale``, ``centers``; ``banks``: a list of such option
+    sets whose standardised distances are summed), over the LOSO folds (``test``: the test subjects)."""
+    from haul.classifiers.nbnn import FrameBank
+    folds = [(TRAIN, TEST)] if test else [(TRAIN[E.S[TRAIN] != s], TRAIN[E.S[TRAIN] == s]) for s in M.TRAIN]
+    correct = dict.fromkeys(BETAS, 0)
+    for tr, te in folds:
+        cls, sc = svm_scores(tr, te)
+        z = 0.0
+        for o in opts.get("banks", [opts]):
+            pts = {i: frame_source(i, o.get("src", "points")) for i in np.concatenate([tr, te])}
+            tm = {i: np.linspace(0, 1, len(p)) if len(p) > 1 else np.zeros(1) for i, p in pts.items()}
+            fb = FrameBank(o.get("context", (-6, -3, 3, 6)), o.get("pca", 64), o.get("time_scale", 10.0),
+                           o.get("centers", 128)).fit([pts[i] for i in tr], [tm[i] for i in tr], E.L[tr].astype(str), cls)
+            d = np.stack([fb.distances(pts[i], tm[i]) for i in te])
+            z = z + (d - d.mean(1, keepdims=True)) / (d.std(1, keepdims=True) + 1e-9)
+        for beta in BETAS:
+            correct[beta] += int((cls[(sc - beta * z).argmax(1)] == E.L[te].astype(str)).sum())
+    n = sum(len(te) for _, te in folds)
+    return {beta: 100 * c / n for beta, c in correct.items()}
+
+
 if __name__ == "__main__":
+    if sys.argv[1:2] in (["--bank"], ["--bank-test"]):  # rows of the app's FrameBank, as JSON options
+        for arg in sys.argv[2:]:
+            t0 = time.time()
+            r = bank_loso(json.loads(arg), test=sys.argv[1] == "--bank-test")
+            print(arg, " ".join(f"{'alone' if b > 100 else b}:{v:.1f}" for b, v in r.items()),
+                  f"[{time.time() - t0:.0f}s]", flush=True)
+        sys.exit(0)
     if "--test" in sys.argv[1:]:
         c = CHOSEN
         sc, dist, cls, ms = fold(TRAIN, TEST, c["lam"], c["ctx"], c["pca"], c["sub"], c["centers"], timed=True)

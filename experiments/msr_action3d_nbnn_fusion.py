@@ -72,7 +72,8 @@ against 91.07 % for ``classifier=linear_svm``; the closing note of issue 12 has 
 
 ``--bank JSON ...`` runs rows of the app's own :class:`haul.classifiers.nbnn.FrameBank` (options
 ``context``, ``pca``, ``time_scale``, ``centers``; ``src``: ``points``, ``pose`` (normalised joint
-positions, velocities, accelerations: Moving Pose, Zanfir et al. 2013) or ``both``; ``banks``: a
+positions, velocities, accelerations: Moving Pose, Zanfir et al. 2013) or ``both``; ``agg``: the
+aggregation of the frames' distances (:func:`aggregate`); ``banks``: a
 list of option sets whose standardised distances are summed), with the fold's SVM scores cached
 in /tmp.  Measured 2026-12-23 with ``--lsvc``, from the packaged options ({}: pca 64, 128 centres,
 context -6, -3, 3, 6, time 10), columns beta 0 / 0.1 / 0.2 / 0.3 / 0.5 / 1.0 / NBNN alone:
@@ -86,6 +87,8 @@ context -6, -3, 3, 6, time 10), columns beta 0 / 0.1 / 0.2 / 0.3 / 0.5 / 1.0 / N
     centers 192                              93.8 at beta 0.3, 94.2 at 0.5
     src pose / both                          91.1 / 92.8 at best (NBNN alone 78.4 / 84.5)
     banks [{}, pose] / [{}, context -2, 2]   92.8 / 93.8 at best
+    agg sqrt / median / trim:0.1 / trim:0.2 / rank    93.1 / 93.5 / 93.5 / 92.8 / 91.8 at best
+        (``agg``: how the frames' squared distances make a class distance, :func:`aggregate`)
 
     (a plateau: nothing above the packaged row by more than one instance, so it stays as it is)
 
@@ -226,6 +229,25 @@ def frame_source(i: int, src: str) -> np.ndarray:
     return np.concatenate(out, 1).astype(np.float32)
 
 
+def aggregate(fd: np.ndarray, agg: str) -> np.ndarray:
+    """Class distances (C,) from the frames' squared distances (T, C): ``mean`` (the app's),
+    ``sqrt`` (mean distance), ``median``, ``trim:F`` (the mean without each class's worst F of
+    the frames), ``rank`` (mean over the frames of each class's rank among the classes)."""
+    fd = np.asarray(fd, np.float64)
+    if agg == "mean":
+        return fd.mean(0)
+    if agg == "sqrt":
+        return np.sqrt(fd).mean(0)
+    if agg == "median":
+        return np.median(fd, 0)
+    if agg.startswith("trim:"):
+        k = max(1, int(round(len(fd) * (1 - float(agg[5:])))))
+        return np.sort(fd, 0)[:k].mean(0)
+    if agg == "rank":
+        return fd.argsort(1).argsort(1).mean(0)
+    raise ValueError(agg)
+
+
 def bank_loso(opts: dict, test: bool = False):
     """Correct counts per beta of the app's :class:`haul.classifiers.nbnn.FrameBank` with options
     ``opts`` (``context``, ``pca``, ``time_scale``, ``centers``; ``banks``: a list of such option
@@ -241,7 +263,7 @@ def bank_loso(opts: dict, test: bool = False):
             tm = {i: np.linspace(0, 1, len(p)) if len(p) > 1 else np.zeros(1) for i, p in pts.items()}
             fb = FrameBank(o.get("context", (-6, -3, 3, 6)), o.get("pca", 64), o.get("time_scale", 10.0),
                            o.get("centers", 128)).fit([pts[i] for i in tr], [tm[i] for i in tr], E.L[tr].astype(str), cls)
-            d = np.stack([fb.distances(pts[i], tm[i]) for i in te])
+            d = np.stack([aggregate(fb.frame_distances(pts[i], tm[i]), o.get("agg", "mean")) for i in te])
             z = z + (d - d.mean(1, keepdims=True)) / (d.std(1, keepdims=True) + 1e-9)
         for beta in BETAS:
             correct[beta] += int((cls[(sc - beta * z).argmax(1)] == E.L[te].astype(str)).sum())

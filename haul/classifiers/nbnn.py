@@ -176,6 +176,10 @@ class FrameBank:
         ndarray, shape (n_classes,), float64
             Mean over the frames of the squared distance to the class's nearest descriptor.
         """
+        return self.frame_distances(points, times).mean(0, dtype=np.float64)
+
+    def frame_distances(self, points: np.ndarray, times: np.ndarray) -> np.ndarray:
+        """Squared distance of every frame to each class's nearest descriptor, shape (T, n_classes), float32."""
         if self.bank_ is None:
             raise RuntimeError("FrameBank.distances called before fit")
         x = np.asarray(points, np.float32)
@@ -193,7 +197,8 @@ class FrameBank:
         d2 = q @ self._bank_t  # |b|² - 2 q·b; + |q|², the same for every class: added below
         m = np.minimum.reduceat(d2, self.starts_, axis=1)  # (T, n_classes)
         qq = np.einsum("tp,tp->t", q[:, :P + 1], q[:, :P + 1])
-        return np.maximum(m + qq[:, None], 0.0).mean(0, dtype=np.float64)
+        m += qq[:, None]
+        return np.maximum(m, 0.0, out=m)
 
     def state_dict(self) -> Dict:
         return {"context": list(self.context), "pca": self.pca, "time_scale": self.time_scale, "centers": self.centers,

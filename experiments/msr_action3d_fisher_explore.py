@@ -201,36 +201,52 @@ def _split(a, lengths):
     return [a[off[i]:off[i + 1]] for i in range(len(lengths))]
 
 
-@__import__("functools").lru_cache(maxsize=4)
-def _bone_copies(sigma, copies):
-    """Features and positions of ``copies`` training copies of every record with the bones of the
-    shared skeleton rescaled (per copy, one log-normal factor of spread ``sigma`` per bone, the
-    same on both sides), re-chained from the root: other body proportions, the same motion."""
-    path = f"/tmp/haul_msr_bones_{sigma:g}_{copies}.npz"
+def _rechain(p, bone):
+    """Positions (T, J, 3) re-chained from the root of the shared skeleton: joint ``j`` at its
+    parent's new position plus ``bone(j, p_j - p_parent)`` (the new bone vectors, (T, 3))."""
+    from haul.skeleton.models import SHARED
+    q = p.copy()
+    for j, pj in enumerate(SHARED.parents):
+        if pj >= 0:
+            q[:, j] = q[:, pj] + bone(j, p[:, j] - p[:, pj])
+    return q
+
+
+def _side(j):
+    """The name of shared joint ``j`` without its side, so that both sides share one factor."""
+    from haul.skeleton.models import SHARED
+    n = SHARED.joints[j]
+    return n[:-2] if n[-2:] in ("_l", "_r") else n
+
+
+def _cached_features(path, make_positions):
+    """Features and positions of ``make_positions()`` (a list of (T, J, 3) arrays), cached in ``path``."""
     if not os.path.exists(path):
         from omegaconf import OmegaConf
         from haul.registry import build_registries
         from haul.recognition import Recognizer
         from haul.preprocess import features_of
-        from haul.skeleton.models import SHARED
-        rec = Recognizer(OmegaConf.create(M.APP), build_registries())
-        pos = POS[:N]  # the originals' normalised positions
-        names, par = list(SHARED.joints), list(SHARED.parents)
-        side = lambda n: n[:-2] if n[-2:] in ("_l", "_r") else n  # noqa: E731
-        xs, ps = [], []
-        for k in range(copies):
-            rng = np.random.default_rng(1000 + k)
-            f = {b: float(np.exp(rng.normal(0, sigma))) for b in sorted({side(n) for n in names})}
-            for p in pos:
-                q = p.copy()
-                for j, pj in enumerate(par):
-                    if pj >= 0:
-                        q[:, j] = q[:, pj] + f[side(names[j])] * (p[:, j] - p[:, pj])
-                ps.append(q)
-            xs += [x.numpy() for x in features_of(rec.extractor, ps[-len(pos):])]
+        ps = [np.asarray(q, np.float32) for q in make_positions()]
+        xs = [x.numpy() for x in features_of(Recognizer(OmegaConf.create(M.APP), build_registries()).extractor, ps)]
         np.savez(path, xi=np.concatenate(xs), pos=np.concatenate(ps), lengths=np.array([len(x) for x in xs]))
     z = np.load(path, allow_pickle=False)
     return _split(z["xi"], z["lengths"]), _split(z["pos"], z["lengths"])
+
+
+@__import__("functools").lru_cache(maxsize=4)
+def _bone_copies(sigma, copies):
+    """Features and positions of ``copies`` training copies of every record with the bones of the
+    shared skeleton rescaled (per copy, one log-normal factor of spread ``sigma`` per bone, the
+    same on both sides), re-chained from the root: other body proportions, the same motion."""
+    def make():
+        from haul.skeleton.models import SHARED
+        out = []
+        for k in range(copies):
+            rng = np.random.default_rng(1000 + k)
+            f = {b: float(np.exp(rng.normal(0, sigma))) for b in sorted({_side(j) for j in range(SHARED.n_joints)})}
+            out += [_rechain(p, lambda j, d: f[_side(j)] * d) for p in POS[:N]]  # the originals' positions
+        return out
+    return _cached_features(f"/tmp/haul_msr_bones_{sigma:g}_{copies}.npz", make)
 
 
 @__import__("functools").lru_cache(maxsize=2)
@@ -239,37 +255,23 @@ def _canonical(mode):
     canonical length (the median over the training subjects' records, both sides alike), the
     bone directions kept, re-chained from the root (Zanfir et al. 2013): ``frame``, every frame's
     bone scaled to it; ``seq``, the sequence's median bone length scaled to it."""
-    path = f"/tmp/haul_msr_canon_{mode}.npz"
-    if not os.path.exists(path):
-        from omegaconf import OmegaConf
-        from haul.registry import build_registries
-        from haul.recognition import Recognizer
-        from haul.preprocess import features_of
+    def make():
         from haul.skeleton.models import SHARED
-        rec = Recognizer(OmegaConf.create(M.APP), build_registries())
-        pos = POS[:N]
-        names, par = list(SHARED.joints), list(SHARED.parents)
-        side = lambda n: n[:-2] if n[-2:] in ("_l", "_r") else n  # noqa: E731
+        par, pos = SHARED.parents, POS[:N]
         bl = lambda p, j: np.linalg.norm(p[:, j] - p[:, par[j]], axis=-1)  # noqa: E731  (T,)
-        tr = np.flatnonzero(np.isin(S, M.TRAIN))
-        med = {j: [float(np.median(bl(pos[i], j))) for i in tr] for j in range(len(par)) if par[j] >= 0}
         canon = {}
-        for j in med:
-            canon.setdefault(side(names[j]), []).extend(med[j])
+        for i in np.flatnonzero(np.isin(S, M.TRAIN)):
+            for j in range(len(par)):
+                if par[j] >= 0:
+                    canon.setdefault(_side(j), []).append(float(np.median(bl(pos[i], j))))
         canon = {k: float(np.median(v)) for k, v in canon.items()}
-        ps = []
-        for p in pos:
-            q = p.copy()
-            for j, pj in enumerate(par):
-                if pj >= 0:
-                    d = p[:, j] - p[:, pj]
-                    n = np.linalg.norm(d, axis=-1, keepdims=True) if mode == "frame" else np.median(bl(p, j))
-                    q[:, j] = q[:, pj] + canon[side(names[j])] * d / np.maximum(n, 1e-6)
-            ps.append(q.astype(np.float32))
-        xs = [x.numpy() for x in features_of(rec.extractor, ps)]
-        np.savez(path, xi=np.concatenate(xs), pos=np.concatenate(ps), lengths=np.array([len(x) for x in xs]))
-    z = np.load(path, allow_pickle=False)
-    return _split(z["xi"], z["lengths"]), _split(z["pos"], z["lengths"])
+        def bone(p):
+            def scaled(j, d):
+                n = np.linalg.norm(d, axis=-1, keepdims=True) if mode == "frame" else np.median(bl(p, j))
+                return canon[_side(j)] * d / np.maximum(n, 1e-6)
+            return scaled
+        return [_rechain(p, bone(p)) for p in pos]
+    return _cached_features(f"/tmp/haul_msr_canon_{mode}.npz", make)
 
 
 xi = [x.numpy().astype(np.float32) for x in xi]

@@ -19,7 +19,11 @@ sequences (image-to-class, here sequence-to-class).
   ``msr_action3d_fisher_explore.py`` (C = 10), the stand-in of every LOSO row there.
 
 Measured 2026-12-23 (pooled LOSO accuracy over the 291 training instances; one row per setting,
-columns ``beta``; ``centers``: every class's frames condensed to that many k-means centres):
+columns ``beta``; ``centers``: every class's frames condensed to that many k-means centres), with
+the script's first, own NBNN code (float64, the projection by SVD).  Every row now runs through
+the app's :class:`haul.classifiers.nbnn.FrameBank` (:data:`ROWS`, ``lam`` its ``time_scale``), which
+has no ``sub``: that row is not in :data:`ROWS`.  Rerun through it (``9``), the last four rows
+give the same figures, but for NBNN alone with 128 centres (85.2 % against 85.6 %).
 
     lam  ctx           pca  sub  centers |  0.1   0.2   0.3   0.5   1.0  NBNN alone  (beta 0: 91.4)
     10   -             -    1    -       | 91.8  90.7  90.7  90.0  89.7  82.8
@@ -50,7 +54,7 @@ Usage::
 
     /work/bin/hpy experiments/msr_action3d_nbnn_fusion.py            # the LOSO rows above
     /work/bin/hpy experiments/msr_action3d_nbnn_fusion.py --test     # the chosen row, test subjects
-    /work/bin/hpy experiments/msr_action3d_nbnn_fusion.py --lsvc 7   # rows 7.. with the app's LinearSVC
+    /work/bin/hpy experiments/msr_action3d_nbnn_fusion.py --lsvc 7   # rows 7.. (of ROWS) with the app's LinearSVC
 
 ``--lsvc`` uses the app's ``classifier=linear_svm`` (LinearSVC, C = 10) on the Fisher vectors in
 place of the kernel stand-in.  Measured 2026-12-23 on the chosen row (pca 64, 256 centres), LOSO,
@@ -59,7 +63,8 @@ columns beta 0 / 0.1 / 0.2 / 0.3 / 0.5 / 1.0 / NBNN alone: 90.7 / 91.8 / 92.4 / 
 **89.45 %** (246) against **89.09 %** (245) for LinearSVC alone.  So with the app's classifier
 the fusion gains 10 instances of 291 in LOSO and 1 of 275 on the test subjects.
 
-Measured 2026-12-23 (later), ``--lsvc 11``, to cut the test-time cost (columns as above):
+Measured 2026-12-23 (later), ``--lsvc 10`` (rows 10.. of :data:`ROWS`), to cut the test-time cost
+(columns as above):
 
     centers 128: 90.7 / 92.4 / 92.1 / **94.2** / 93.8 / 92.1 / 85.6   (184 s)
     centers 64:  90.7 / 92.1 / 92.4 / 92.8 / 92.1 / 90.7 / 84.5        (138 s)
@@ -118,85 +123,23 @@ BASE = {"acc": 10, "drop": ["dir"], "vel": 5, "power": 1,
 TRAIN = np.flatnonzero(np.isin(E.S, M.TRAIN))
 TEST = np.flatnonzero(np.isin(E.S, M.TEST))
 BETAS = (0.0, 0.1, 0.2, 0.3, 0.5, 1.0, 1e6)
-ROWS = [  # lam, ctx, pca, sub, centers
-    (10, (), None, 1, None), (30, (), None, 1, None), (10, (-3, 3), None, 1, None),
-    (10, (-6, -3, 3, 6), None, 1, None), (30, (-3, 3), None, 1, None), (10, (-2, 2), None, 1, None),
-    (3, (-3, 3), None, 1, None), (10, (-6, -3, 3, 6), 64, 1, None), (10, (-6, -3, 3, 6), 32, 1, None),
-    (10, (-6, -3, 3, 6), None, 2, None), (10, (-6, -3, 3, 6), 64, 1, 256), (10, (-6, -3, 3, 6), 64, 1, 128),
-    (10, (-6, -3, 3, 6), 64, 1, 64), (10, (-6, -3, 3, 6), 32, 1, 256),
+ROWS = [  # the first table's rows as FrameBank options (time_scale = lam; the sub 2 row is not one)
+    {"time_scale": 10, "context": [], "pca": None, "centers": None},
+    {"time_scale": 30, "context": [], "pca": None, "centers": None},
+    {"time_scale": 10, "context": [-3, 3], "pca": None, "centers": None},
+    {"time_scale": 10, "context": [-6, -3, 3, 6], "pca": None, "centers": None},
+    {"time_scale": 30, "context": [-3, 3], "pca": None, "centers": None},
+    {"time_scale": 10, "context": [-2, 2], "pca": None, "centers": None},
+    {"time_scale": 3, "context": [-3, 3], "pca": None, "centers": None},
+    {"pca": 64, "centers": None}, {"pca": 32, "centers": None},
+    {"pca": 64, "centers": 256}, {"pca": 64, "centers": 128}, {"pca": 64, "centers": 64}, {"pca": 32, "centers": 256},
 ]
 LSVC = "--lsvc" in sys.argv[1:]
 if LSVC:
     sys.argv.remove("--lsvc")
-CHOSEN = {"lam": 10, "ctx": (-6, -3, 3, 6), "pca": 64, "sub": 1, "centers": 256, "beta": 0.5}
-
-
-@functools.lru_cache(maxsize=2 * 600)  # the records of two contexts: every fold reuses them
-def frames(i: int, ctx) -> np.ndarray:
-    """Frame descriptors of record ``i``: the points and their differences to the frames ``ctx``
-    away (clamped at the ends), shape (T, F D (1 + len(ctx)))."""
-    P = E.points(E.feats_of(i, BASE), BASE)
-    T = P.shape[0]
-    d = P.reshape(T, -1)
-    return np.concatenate([d] + [d[np.clip(np.arange(T) + c, 0, T - 1)] - d for c in ctx], 1)
-
-
-def fold(tr: np.ndarray, te: np.ndarray, lam: float, ctx, pca, sub: int, centers=None, timed: bool = False):
-    """SVM scores (n_te, C), NBNN class distances (n_te, C), the classes and, with ``timed``, the
-    NBNN milliseconds per test sequence, for training records ``tr`` and test records ``te``."""
-    R = E.encode_all(BASE, tr, np.concatenate([tr, te]))
-    a, b = np.arange(len(tr)), np.arange(len(tr), len(R))
-    cls, sc = E.classify({**BASE, "lsvc": LSVC}, R, R @ R.T, a, b, E.L[tr], 10.0)
-    raw = {i: frames(i, ctx) for i in np.concatenate([tr, te])}
-    X = np.concatenate([raw[i] for i in tr])
-    mu, sd = X.mean(0), X.std(0) + 1e-6
-    V = np.linalg.svd((X - mu) / sd, full_matrices=False)[2][:pca].T if pca else None
-
-    def desc(i):
-        z = (raw[i] - mu) / sd
-        if V is not None:
-            z = z @ V
-        T = len(z)
-        t = np.linspace(0, 1, T)[:, None] if T > 1 else np.zeros((1, 1))
-        return np.ascontiguousarray(np.concatenate([z, lam * t], 1), np.float32)
-
-    banks = [np.concatenate([desc(i) for i in tr if E.L[i] == c])[::sub] for c in cls]
-    if centers:  # every class's frames condensed to its k-means centres (fewer products at test time)
-        from sklearn.cluster import KMeans
-        banks = [KMeans(min(centers, len(x)), n_init=1, random_state=0).fit(x).cluster_centers_.astype(np.float32)
-                 for x in banks]
-    bank = np.concatenate(banks)
-    bn = (bank * bank).sum(1)
-    ends = np.cumsum([0] + [len(x) for x in banks])
-    equal = len({len(x) for x in banks}) == 1
-    dist, ms = [], []
-    for i in te:
-        t0 = time.perf_counter()  # from the frames' points (which the Fisher-vector path computes anyway)
-        q = desc(i)
-        d2 = bn[None] - 2 * (q @ bank.T)  # + |q|^2, the same for every class: added below
-        if equal:  # every class the same number of centres: one reduction
-            m = d2.reshape(len(q), len(cls), -1).min(-1)
-        else:
-            m = np.stack([d2[:, s:e].min(1) for s, e in zip(ends[:-1], ends[1:])], 1)
-        dist.append(np.maximum(m + (q * q).sum(1)[:, None], 0).mean(0))
-        ms.append(1000 * (time.perf_counter() - t0))
-    return sc, np.array(dist), cls, (float(np.median(ms)) if timed else None)
-
-
-def fused_correct(sc, dist, cls, labels, beta: float) -> int:
-    """Correct labels of the fused scores: SVM scores minus ``beta`` times the standardised distances."""
-    z = (dist - dist.mean(1, keepdims=True)) / (dist.std(1, keepdims=True) + 1e-9)
-    return int((cls[(sc - beta * z).argmax(1)] == labels).sum())
-
-
-def loso(lam, ctx, pca, sub, centers=None):
-    correct = dict.fromkeys(BETAS, 0)
-    for s in M.TRAIN:
-        tr, te = TRAIN[E.S[TRAIN] != s], TRAIN[E.S[TRAIN] == s]
-        sc, dist, cls, _ = fold(tr, te, lam, ctx, pca, sub, centers)
-        for beta in BETAS:
-            correct[beta] += fused_correct(sc, dist, cls, E.L[te], beta)
-    return {beta: 100 * c / len(TRAIN) for beta, c in correct.items()}
+#: the row chosen by LOSO with the kernel stand-in (pca 64, 256 centres, beta 0.5); with --lsvc the
+#: app's packaged classifier=fv_nbnn (128 centres, beta 0.3) was chosen instead
+CHOSEN, CHOSEN_BETA = {"pca": 64, "centers": 256}, 0.5
 
 
 def svm_scores(tr: np.ndarray, te: np.ndarray):
@@ -261,8 +204,8 @@ def bank_loso(opts: dict, test: bool = False):
         for o in opts.get("banks", [opts]):
             pts = {i: frame_source(i, o.get("src", "points")) for i in np.concatenate([tr, te])}
             tm = {i: np.linspace(0, 1, len(p)) if len(p) > 1 else np.zeros(1) for i, p in pts.items()}
-            fb = FrameBank(o.get("context", (-6, -3, 3, 6)), o.get("pca", 64), o.get("time_scale", 10.0),
-                           o.get("centers", 128)).fit([pts[i] for i in tr], [tm[i] for i in tr], E.L[tr].astype(str), cls)
+            fb = FrameBank(**{k: o[k] for k in ("context", "pca", "time_scale", "centers") if k in o}).fit(
+                [pts[i] for i in tr], [tm[i] for i in tr], E.L[tr].astype(str), cls)
             d = np.stack([aggregate(fb.frame_distances(pts[i], tm[i]), o.get("agg", "mean")) for i in te])
             z = z + (d - d.mean(1, keepdims=True)) / (d.std(1, keepdims=True) + 1e-9)
         for beta in BETAS:
@@ -271,25 +214,22 @@ def bank_loso(opts: dict, test: bool = False):
     return {beta: 100 * c / n for beta, c in correct.items()}
 
 
+def row_text(arg: str, r: dict, seconds: float) -> str:
+    return f"{arg} " + " ".join(f"{'alone' if b > 100 else b}:{v:.1f}" for b, v in r.items()) + f" [{seconds:.0f}s]"
+
+
 if __name__ == "__main__":
-    if sys.argv[1:2] in (["--bank"], ["--bank-test"]):  # rows of the app's FrameBank, as JSON options
+    if sys.argv[1:2] == ["--bank"]:  # rows of the app's FrameBank, as JSON options
         for arg in sys.argv[2:]:
             t0 = time.time()
-            r = bank_loso(json.loads(arg), test=sys.argv[1] == "--bank-test")
-            print(arg, " ".join(f"{'alone' if b > 100 else b}:{v:.1f}" for b, v in r.items()),
-                  f"[{time.time() - t0:.0f}s]", flush=True)
+            print(row_text(arg, bank_loso(json.loads(arg)), time.time() - t0), flush=True)
         sys.exit(0)
-    if "--test" in sys.argv[1:]:
-        c = CHOSEN
-        sc, dist, cls, ms = fold(TRAIN, TEST, c["lam"], c["ctx"], c["pca"], c["sub"], c["centers"], timed=True)
-        fused = fused_correct(sc, dist, cls, E.L[TEST], c["beta"])
-        alone = fused_correct(sc, dist, cls, E.L[TEST], 0.0)
-        print(f"test subjects, {len(TEST)} instances: fused {100 * fused / len(TEST):.2f} % ({fused}), "
-              f"SVM alone {100 * alone / len(TEST):.2f} % ({alone}); NBNN stage {ms:.2f} ms per sequence (median)")
+    if sys.argv[1:2] == ["--test"]:  # the test subjects, for rows already chosen by LOSO (default CHOSEN)
+        for arg in sys.argv[2:] or [json.dumps(CHOSEN)]:
+            t0 = time.time()
+            print("test subjects:", row_text(arg, bank_loso(json.loads(arg), test=True), time.time() - t0), flush=True)
         sys.exit(0)
     rows = ROWS[int(sys.argv[1]):] if sys.argv[1:] else ROWS  # from row N on
-    for lam, ctx, pca, sub, centers in rows:
+    for o in rows:
         t0 = time.time()
-        r = loso(lam, ctx, pca, sub, centers)
-        print(f"lam {lam:g} ctx {list(ctx)} pca {pca} sub {sub} centers {centers}: " + " ".join(
-            f"{'alone' if b > 100 else b}:{v:.1f}" for b, v in r.items()) + f" [{time.time() - t0:.0f}s]", flush=True)
+        print(row_text(json.dumps(o), bank_loso(o), time.time() - t0), flush=True)

@@ -455,8 +455,7 @@ class FastRecognizer:
         if nb is not None:
             from haul.classifiers.nbnn import FrameBank
 
-            frames = FrameBank.from_state_dict({k: v.numpy() if isinstance(v, torch.Tensor) else v
-                                                for k, v in nb["frames"].items()})
+            frames = FrameBank.from_state_dict(nb["frames"])
         return cls(d["config"], {k: arr(v) for k, v in d["gmm"].items()}, arr(d["coef"]), arr(d["intercept"]),
                    d["classes"], registries, frames=frames, beta=nb["beta"] if nb is not None else 0.0)
 

@@ -210,9 +210,7 @@ class Recognizer:
             pts = enc.universal_points(X, lengths, times)
         pts = pts.reshape(pts.shape[0], -1).cpu().numpy().astype(np.float32, copy=False)
         ends = np.cumsum(lengths.cpu().numpy())
-        starts = ends - lengths.cpu().numpy()
-        return ([pts[a:b] for a, b in zip(starts, ends)],
-                [s.times.cpu().numpy().astype(np.float32) for s in samples])
+        return (np.split(pts, ends[:-1]), [s.times.cpu().numpy().astype(np.float32) for s in samples])
 
     def _frames_kw(self, samples: Optional[Sequence[Sample]]) -> Dict:
         """``frames`` and ``times`` of ``samples`` when the classifier needs them, else nothing."""

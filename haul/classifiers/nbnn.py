@@ -25,6 +25,10 @@ from typing import Dict, List, Optional, Sequence
 import numpy as np
 
 from haul.classifiers.linear import LinearSVMClassifier
+from haul.schema import NBNNFusionConfig
+
+#: the keyword defaults are the app's (``classifier=fv_nbnn``, :class:`haul.schema.NBNNFusionConfig`)
+_DEFAULTS = NBNNFusionConfig()
 
 
 def context_descriptors(points: np.ndarray, context: Sequence[int]) -> np.ndarray:
@@ -88,8 +92,9 @@ class FrameBank:
         First row of each class in ``bank_``.
     """
 
-    def __init__(self, context: Sequence[int] = (-6, -3, 3, 6), pca: Optional[int] = 64, time_scale: float = 10.0,
-                 centers: Optional[int] = 128, random_state: int = 0) -> None:
+    def __init__(self, context: Sequence[int] = tuple(_DEFAULTS.context), pca: Optional[int] = _DEFAULTS.pca,
+                 time_scale: float = _DEFAULTS.time_scale, centers: Optional[int] = _DEFAULTS.centers,
+                 random_state: int = 0) -> None:
         self.context = [int(o) for o in context]
         if pca is not None and int(pca) < 1:
             raise ValueError(f"pca must be >= 1 or null, got {pca}")
@@ -242,13 +247,12 @@ class NBNNFusionClassifier(LinearSVMClassifier):
     #: :meth:`fit` and :meth:`decision_function` take the samples' frame points
     needs_frames = True
 
-    def __init__(self, C: float = 10.0, *, beta: float = 0.3, context: Sequence[int] = (-6, -3, 3, 6),
-                 pca: Optional[int] = 64, time_scale: float = 10.0, centers: Optional[int] = 128,
-                 max_iter: int = 5000, random_state: int = 0) -> None:
+    def __init__(self, C: float = _DEFAULTS.C, *, beta: float = _DEFAULTS.beta,
+                 context: Sequence[int] = tuple(_DEFAULTS.context), pca: Optional[int] = _DEFAULTS.pca,
+                 time_scale: float = _DEFAULTS.time_scale, centers: Optional[int] = _DEFAULTS.centers,
+                 max_iter: int = _DEFAULTS.max_iter, random_state: int = 0) -> None:
         super().__init__(C, max_iter=max_iter, random_state=random_state)
-        if float(beta) < 0:
-            raise ValueError(f"classifier 'fv_nbnn': beta must be >= 0, got {beta}")
-        self.beta = float(beta)
+        self.beta = _beta(beta)
         self.frames_ = FrameBank(context, pca, time_scale, centers, random_state)
 
     def fit(self, X: np.ndarray, y: Sequence[str], groups: Optional[Sequence[str]] = None, *,
@@ -299,15 +303,18 @@ class NBNNFusionClassifier(LinearSVMClassifier):
 
     @classmethod
     def from_plain(cls, d: Dict) -> "NBNNFusionClassifier":
-        f = d["frames"]
-        self = cls(C=d["C"], beta=d["beta"], context=f["context"], pca=f["pca"], time_scale=f["time_scale"],
-                   centers=f["centers"])
-        base = LinearSVMClassifier.from_plain(d)
-        self.classes_, self.coef_, self.intercept_ = base.classes_, base.coef_, base.intercept_
-        self.frames_ = FrameBank.from_state_dict(f)
+        self = super().from_plain(d)  # C, the classes and the SVM's weights
+        self.beta = _beta(d["beta"])
+        self.frames_ = FrameBank.from_state_dict(d["frames"])
         if len(self.frames_.starts_) != len(self.classes_):
             raise ValueError("classifier 'fv_nbnn': the frame bank's classes do not match the SVM's")
         return self
+
+
+def _beta(beta) -> float:
+    if not float(beta) >= 0:
+        raise ValueError(f"classifier 'fv_nbnn': beta must be >= 0, got {beta}")
+    return float(beta)
 
 
 def register(reg) -> None:

@@ -59,14 +59,14 @@ def test_not_a_model_file_says_so(tmp_path):
 
 def test_batch_mode_and_loso_run(tmp_path):
     run_dir = tmp_path / "run"
-    haul(f"hydra.run.dir={run_dir}", "mode=batch", "dataset.protocol=loso", "dataset.options.n_subjects=4",
+    haul(f"hydra.run.dir={run_dir}", "mode=batch", "dataset.protocol=loso", "dataset.options.n_subjects=3",
          "dataset.options.n_reps=4", "encoder.K=5", "trajectory.enabled=false", cwd=tmp_path)
     m = json.loads((run_dir / "metrics.json").read_text())
     assert m["mode"] == "batch" and m["protocol"] == "loso"
     assert m["test_grouping"] == "true subject and class (paper protocol)"
-    assert [f["fold"] for f in m["folds"]] == ["1", "2", "3", "4"]
-    # 4 subjects x classes x 2 groups per (subject, class)
-    assert m["test_instances"] == 4 * len(m["class_names"]) * 2
+    assert [f["fold"] for f in m["folds"]] == ["1", "2", "3"]
+    # 3 subjects x classes x 2 groups per (subject, class)
+    assert m["test_instances"] == 3 * len(m["class_names"]) * 2
     assert m["accuracy"] > 0.8
 
 

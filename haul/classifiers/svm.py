@@ -5,10 +5,6 @@ import logging
 from typing import Optional, Sequence
 
 import numpy as np
-from sklearn.model_selection import GridSearchCV, GroupKFold
-from sklearn.pipeline import make_pipeline
-from sklearn.preprocessing import StandardScaler
-from sklearn.svm import SVC
 
 from haul.schema import SVMConfig
 
@@ -75,6 +71,10 @@ class SVMClassifier:
         self.model_ = None
 
     def _pipeline(self, C: float, gamma) -> object:
+        from sklearn.pipeline import make_pipeline
+        from sklearn.preprocessing import StandardScaler
+        from sklearn.svm import SVC
+
         svc = SVC(C=C, gamma=gamma, kernel="rbf", decision_function_shape="ovo", random_state=self.random_state)
         return make_pipeline(StandardScaler(), svc)
 
@@ -94,6 +94,8 @@ class SVMClassifier:
         if self.grid_search:
             n_groups = len(set(groups)) if groups is not None else 0
             if n_groups >= 2:
+                from sklearn.model_selection import GridSearchCV, GroupKFold
+
                 cv = GroupKFold(n_splits=min(n_groups, 5))
                 search = GridSearchCV(
                     self._pipeline(self.C, gamma),
@@ -118,7 +120,7 @@ class SVMClassifier:
         R = max(X.shape[1], 1)
         if gamma == "auto":
             return self.gamma_factor / R
-        Xs = StandardScaler().fit_transform(X) if len(X) > 1 else X
+        Xs = (X - X.mean(0)) / np.where(X.std(0) > 0, X.std(0), 1.0) if len(X) > 1 else X
         var = float(Xs.var())
         return self.gamma_factor / (R * var) if var > 0 else self.gamma_factor / R
 

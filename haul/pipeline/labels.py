@@ -15,7 +15,6 @@ import numpy as np
 
 from haul.data.dataset import Dataset, split
 from haul.errors import ConfigError
-from haul.estimators.recognizer import ActionRecognizer
 from haul.model_io import save_model
 from haul.pipeline.state import State
 from haul.plots import confusion_png
@@ -106,6 +105,8 @@ def run(ctx, state: State) -> None:
         "subjects": {"train": fold_list[0][1], "test": fold_list[0][2]} if len(fold_list) == 1
         else {"folds": [f for f, _, _ in fold_list]},
     })
+    from haul.estimators.recognizer import ActionRecognizer  # scikit-learn's base, on first use
+
     state.recognizer = ActionRecognizer.from_config(cfg).make_recognizer()
     if len(ds.classes) < 2:
         ctx.echo(f"{ds.name}: {len(ds)} instances of {len(ds.classes)} class(es); action-label learning needs 2 or more")

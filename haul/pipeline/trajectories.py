@@ -19,7 +19,6 @@ from typing import Dict, List
 import numpy as np
 
 from haul.progress import busy, progress
-from haul.estimators.trajectory import TrajectoryLearner as TrajectoryEstimator
 from haul.features.limb_diff import LimbDifference
 from haul.imitation import TrajectoryLearner
 from haul.pipeline.cache import cached, config_part, digest
@@ -84,6 +83,8 @@ def _learner(ctx, xi_by, pos_by, pairs) -> TrajectoryLearner:
     if _loads_model(cfg):
         with ctx.timer("trajectory_load"):
             return TrajectoryLearner.load(Path(cfg.model))
+    from haul.estimators.trajectory import TrajectoryLearner as TrajectoryEstimator  # scikit-learn's base
+
     learner = TrajectoryEstimator.from_config(cfg).per_class_learner(pairs)
     with ctx.timer("trajectory_learn"), busy(ctx, "trajectories: learn"):
         learner.learn(xi_by, pos_by)

@@ -20,12 +20,15 @@ universal GMM fit alone (``encoder=fisher``: 30 diagonal GMMs of K = 16 on all t
 frames), median of ``--fit-repeat`` fits, on one and on two threads, against scikit-learn's
 ``GaussianMixture`` (compiled; one fit per feature, the same K, ``reg_covar``, ``tol`` and
 ``max_iter``, its k-means++ seeding without Lloyd iterations, which is cheaper than haul's),
-with the mean log-likelihood per frame of both.  Data: MSR Action3D from ``$HAUL_SHARED``
+with the mean log-likelihood per frame of both.  Then it times the linear SVM's fit on the
+training Fisher vectors, haul's Gram-matrix Newton solver against scikit-learn's ``LinearSVC``
+(liblinear, compiled; the same problem, C and ``max_iter``, its default tolerance), median of
+``--svm-repeat`` fits each, with their primal objectives.  Data: MSR Action3D from ``$HAUL_SHARED``
 (train subjects 1,3,5,7,9, test 2,4,6,8,10), else the synthetic dataset.
 
 Usage::
 
-    /work/bin/hpy benchmarks/bench_classify.py [--limit 60] [--gmm-limit 20] [--fit-repeat 3] [--json out.json]
+    /work/bin/hpy benchmarks/bench_classify.py [--limit 60] [--gmm-limit 20] [--fit-repeat 3] [--svm-repeat 3] [--json out.json]
 """
 from __future__ import annotations
 
@@ -70,12 +73,49 @@ def load(shared: Path):
     return "synthetic", [r for r in recs if int(r.subject) <= 4], [r for r in recs if int(r.subject) > 4]
 
 
-def train(cfg: Dict, reg, records) -> Recognizer:
+def train(cfg: Dict, reg, records, with_reps: bool = False):
+    """A recognizer fitted on ``records`` (and, ``with_reps``, its training representations)."""
     rec = Recognizer(OmegaConf.create(cfg), reg)
     xi = rec.preprocess(records)
     samples = rec.samples(xi, [r.label for r in records], [r.subject for r in records])
     reps = rec.represent(samples, keep=True, fit_on=range(len(samples)) if rec.universal else None)
-    return rec.fit(reps, [s.label for s in samples], [s.subject for s in samples], samples)
+    rec = rec.fit(reps, [s.label for s in samples], [s.subject for s in samples], samples)
+    return (rec, reps) if with_reps else rec
+
+
+def svm_fit(reps: np.ndarray, labels, test_reps: np.ndarray, repeat: int, C: float = 10.0,
+            max_iter: int = 5000) -> Dict[str, Dict]:
+    """Median wall seconds of fitting the linear SVM on the training Fisher vectors ``reps``
+    (n, R): haul's :class:`haul.classifiers.linear.LinearSVMClassifier` (Newton's method on the
+    Gram matrix) against scikit-learn's ``LinearSVC`` (liblinear's dual coordinate descent, its
+    default tolerance), the same ``C`` and ``max_iter``; with each one's primal objective and
+    the share of ``test_reps`` labelled alike."""
+    from sklearn.svm import LinearSVC
+
+    from haul.classifiers.linear import LinearSVMClassifier
+
+    y = np.asarray(labels)
+    fits = {"haul, Gram-matrix Newton": lambda: LinearSVMClassifier(C=C, max_iter=max_iter).fit(reps, y),
+            "scikit-learn LinearSVC": lambda: LinearSVC(C=C, max_iter=max_iter, random_state=0).fit(reps, y)}
+    secs, models = {k: [] for k in fits}, {}
+    for _ in range(repeat):  # interleaved
+        for k, fit in fits.items():
+            t0 = time.perf_counter()
+            models[k] = fit()
+            secs[k].append(time.perf_counter() - t0)
+    out, labels_of = {}, {}
+    for k, m in models.items():
+        W, b, pos = m.coef_, m.intercept_, m.classes_
+        if len(m.classes_) == 2:  # one problem (haul keeps it as the rows [-w, w])
+            W, b, pos = W[-1:], b[-1:], pos[1:]
+        slack = np.maximum(0.0, 1.0 - np.where(y[:, None] == pos[None], 1.0, -1.0) * (reps @ W.T + b))
+        labels_of[k] = np.asarray(m.predict(test_reps))
+        out[k] = {"seconds": float(np.median(secs[k])),
+                  "primal": float(0.5 * ((W ** 2).sum() + (b ** 2).sum()) + C * (slack ** 2).sum())}
+    ours, ref = labels_of.values()
+    for v in out.values():
+        v["same_test_labels"] = float(np.mean(ours == ref))
+    return out
 
 
 def timed(fns: Dict[str, Callable], records, repeat: int) -> Dict[str, Dict]:
@@ -171,6 +211,7 @@ def main(argv=None) -> int:
     ap.add_argument("--repeat", type=int, default=3)
     ap.add_argument("--length", type=int, default=64, help="MiniRocket series length")
     ap.add_argument("--fit-repeat", type=int, default=3, help="universal GMM fits timed per setting")
+    ap.add_argument("--svm-repeat", type=int, default=3, help="linear SVM fits timed per solver")
     ap.add_argument("--json", default=None)
     args = ap.parse_args(argv)
     from threadpoolctl import threadpool_limits
@@ -182,8 +223,8 @@ def main(argv=None) -> int:
     name, tr, te = load(Path(os.environ.get("HAUL_SHARED", Path(__file__).resolve().parents[2] / "shared")))
     print(f"{name}: {len(tr)} training, {len(te)} test recordings; one thread")
     t0 = time.perf_counter()
-    fisher = train({**BASE, "features": FISHER_FEATURES, "encoder": group_config("encoder", "fisher"),
-                    "classifier": group_config("classifier", "linear_svm")}, reg, tr)
+    fisher, reps = train({**BASE, "features": FISHER_FEATURES, "encoder": group_config("encoder", "fisher"),
+                          "classifier": group_config("classifier", "linear_svm")}, reg, tr, with_reps=True)
     fast = FastRecognizer.from_recognizer(fisher)
     print(f"trained fisher in {time.perf_counter() - t0:.1f} s (universal GMM fit {fisher.encoder_.fit_seconds_:.2f} s wall, "
           f"{fisher.encoder_.fit_cpu_seconds_:.2f} s CPU)")
@@ -193,6 +234,13 @@ def main(argv=None) -> int:
     ref = fits["haul, 1 thread"]["seconds"]
     for k, v in fits.items():
         print(f"  {k:28s} {v['seconds']:7.2f} s  {v['seconds'] / ref:5.2f}x  log-likelihood per frame {v['log_likelihood']:.4f}")
+    test_reps = fisher.represent(fisher.samples(fisher.preprocess(te), [r.label for r in te], [r.subject for r in te]))
+    svms = svm_fit(reps, [r.label for r in tr], test_reps, args.svm_repeat)
+    print(f"linear SVM fit on the {reps.shape[0]} x {reps.shape[1]} training Fisher vectors (median of {args.svm_repeat}):")
+    ref = svms["haul, Gram-matrix Newton"]["seconds"]
+    for k, v in svms.items():
+        print(f"  {k:28s} {v['seconds']:7.2f} s  {v['seconds'] / ref:6.1f}x  primal objective {v['primal']:.6f}")
+    print(f"  the two label {100 * v['same_test_labels']:.1f} % of the {len(te)} test recordings alike")
     spread = lambda n: te[::max(1, len(te) // n)][:n]  # noqa: E731  (every class, not the first few)
     fused = FastRecognizer.from_recognizer(train({**BASE, "features": FISHER_FEATURES,
                                                   "encoder": group_config("encoder", "fisher"),
@@ -214,7 +262,8 @@ def main(argv=None) -> int:
         print(f"{k:12s} {v['wall_ms']:9.2f} {v['cpu_ms']:8.2f} {100 * v['accuracy']:8.1f}% {v['n']:4d}  "
               f"{v['wall_ms'] / res['fast']['wall_ms']:.2f}x, {v['cpu_ms'] / res['fast']['cpu_ms']:.2f}x")
     if args.json:
-        Path(args.json).write_text(json.dumps({"dataset": name, "results": res, "universal_fit": fits}, indent=1))
+        Path(args.json).write_text(json.dumps({"dataset": name, "results": res, "universal_fit": fits,
+                                                "svm_fit": svms}, indent=1))
     return 0
 
 

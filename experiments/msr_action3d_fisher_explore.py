@@ -41,8 +41,9 @@ acceleration: K=16, velocity 10, pyramid 1/2/3, means + variances, power 0.5, in
   vectors (``cent_scale``); ``canon``: every bone of the shared skeleton set to its canonical
   length (the median over the training subjects; ``frame``: per frame, ``seq``: the sequence's
   median length scaled), directions kept, re-chained from the root (Zanfir et al. 2013);
-* ``lsvc``: sklearn LinearSVC (the app's ``classifier=linear_svm``, C=10) instead of one-vs-rest
-  hinge SVMs on the precomputed linear kernel (the fast stand-in used for every other row).
+* ``lsvc``: the app's ``classifier=linear_svm`` (LinearSVC's problem, C=10; sklearn's LinearSVC
+  itself with ``loss`` or ``balanced``) instead of one-vs-rest hinge SVMs on the precomputed linear
+  kernel (the fast stand-in used for every other row).
 
 Measured here (pooled LOSO accuracy over the 291 training instances, best C of 1/10/100), 2026-12-19:
 
@@ -477,7 +478,11 @@ CS = (1.0, 10.0, 100.0)
 def classify(o, R, Kf, a, b, ytr, C):
     """Classes and scores (len(b), classes) of the rows ``b`` of representations ``R`` (kernel
     ``Kf = R Rᵀ``, plus any added descriptor) from a classifier trained on the rows ``a``:
-    ``lsvc`` (the app's LinearSVC), ``clf`` ridge or logreg, else the hinge SVMs on the kernel."""
+    ``lsvc`` (the app's linear_svm), ``clf`` ridge or logreg, else the hinge SVMs on the kernel."""
+    if o.get("lsvc") and not (o.get("loss") or o.get("balanced")):  # the app's classifier=linear_svm
+        from haul.classifiers.linear import LinearSVMClassifier
+        m = LinearSVMClassifier(C=C).fit(R[a], ytr)
+        return m.classes_, m.decision_function(R[b])
     if o.get("lsvc"):
         from sklearn.svm import LinearSVC
         m = LinearSVC(C=C, max_iter=5000, random_state=0, loss=o.get("loss", "squared_hinge"),
@@ -491,8 +496,9 @@ def classify(o, R, Kf, a, b, ytr, C):
         m = LogisticRegression(C=C, max_iter=2000).fit(R[a], ytr)
         return m.classes_, m.decision_function(R[b])
     return ovr(Kf[np.ix_(a, a)], ytr, Kf[np.ix_(b, a)], C, bool(o.get("balanced")))
-def run_fold(o, itr, ite):
-    """Accuracy per C; itr/ite index the originals."""
+def fold_kernel(o, itr, ite):
+    """The representations ``R``, kernel ``Kf``, training rows ``a``, test rows ``b`` and training
+    records ``trn`` (augmented copies included) of a fold; itr/ite index the originals."""
     mir, tta = o.get("mirror", 0), o.get("tta", 0)
     fit = np.concatenate([itr, itr + N]) if o.get("mirror_gmm", mir) else itr
     trn = np.concatenate([itr, itr + N]) if mir else itr
@@ -504,7 +510,7 @@ def run_fold(o, itr, ite):
     tst = np.concatenate([ite, ite + N]) if tta else ite
     allx = np.concatenate([trn, tst])
     R = encode_all(o, fit, allx); a = np.arange(len(trn)); b = np.arange(len(trn), len(allx))
-    Kf = R @ R.T; out = {}
+    Kf = R @ R.T
     if o.get("ftp"):
         F_ = np.stack([ftp(xi[i], o["ftp"]) for i in allx]); mu, sd = F_[a].mean(0), F_[a].std(0) + 1e-6
         F_ = (F_ - mu) / sd; F_ /= np.linalg.norm(F_, axis=1, keepdims=True)
@@ -516,10 +522,21 @@ def run_fold(o, itr, ite):
         Kf = (0.0 if o["cov"].get("alone") else 1.0) * Kf + o["cov"].get("w", 1.0) ** 2 * (F_ @ F_.T)
     if o.get("rbf"):
         d = np.diag(Kf); Kf = np.exp(-o["rbf"] * (d[:, None] + d[None] - 2 * Kf))
+    return R, Kf, a, b, trn
+
+def fold_scores(o, itr, ite, C):
+    """Classes and scores (len(ite), classes) of the test records of a fold at ``C``."""
+    R, Kf, a, b, trn = fold_kernel(o, itr, ite)
+    cls, sc = classify(o, R, Kf, a, b, L[trn % N], C)
+    return cls, (sc[:len(ite)] + sc[len(ite):] if o.get("tta", 0) else sc)
+
+def run_fold(o, itr, ite):
+    """Accuracy per C; itr/ite index the originals."""
+    R, Kf, a, b, trn = fold_kernel(o, itr, ite); out = {}
     for C in CS:
         if o.get("lsvc") and C != 10.0: out[C] = 0; continue
         cls, sc = classify(o, R, Kf, a, b, L[trn % N], C)
-        if tta: sc = sc[:len(ite)] + sc[len(ite):]
+        if o.get("tta", 0): sc = sc[:len(ite)] + sc[len(ite):]
         out[C] = int((cls[sc.argmax(1)] == L[ite]).sum())
     return out
 

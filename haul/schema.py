@@ -135,7 +135,7 @@ class LinearSVMConfig(ClassifierBase):
 
     name: str = "linear_svm"
     C: float = 10.0
-    max_iter: int = 5000
+    max_iter: int = 5000  # liblinear's iterations (more samples than dimensions); Newton's: at most 100
 
 
 @dataclass

@@ -1,11 +1,101 @@
-"""Linear SVM (one-against-rest, :class:`sklearn.svm.LinearSVC`) for long, normalised vectors
-such as Fisher vectors; its decision function is kept as plain arrays for the fast path."""
+"""Linear SVM (one-against-rest, the problem of :class:`sklearn.svm.LinearSVC`) for long,
+normalised vectors such as Fisher vectors; its decision function is kept as plain arrays for the
+fast path.
+
+With fewer samples than dimensions (Fisher vectors: hundreds of sequences, tens of thousands of
+values) the problem is solved in the span of the samples, on their Gram matrix, by Newton's
+method (:func:`squared_hinge_ovr`): on MSR Action3D (291 × 51 840) many times faster than
+liblinear's coordinate descent (``benchmarks/bench_classify.py`` times both), and to the exact
+optimum rather than to liblinear's tolerance.
+"""
 from __future__ import annotations
 
-from typing import Dict, Optional, Sequence
+import logging
+from typing import Dict, Optional, Sequence, Tuple
 
 import numpy as np
-from sklearn.svm import LinearSVC
+
+log = logging.getLogger(__name__)
+
+#: the Gram-matrix solver is used when there are fewer samples ``n`` than dimensions ``R`` and
+#: ``n² <= GRAM_RATIO R``; else liblinear's dual coordinate descent.  A Newton step costs about
+#: ``n³ / 3`` per class, a liblinear pass ``2 n R``, and they take about 6 and 200 of them (MSR
+#: Action3D: 4-6 steps against 191 passes): the estimated costs are equal near ``n² = 200 R``, so
+#: at this ratio the Gram solver is several times cheaper (MSR Action3D: n = 291, R = 51 840,
+#: about 144 times faster as measured, the Gram matrix included)
+GRAM_RATIO = 30
+
+
+def squared_hinge_ovr(K: np.ndarray, Y: np.ndarray, C: float, *, max_iter: int = 100,
+                      tol: float = 1e-10) -> Tuple[np.ndarray, np.ndarray, bool]:
+    """Coefficients of L2-regularised squared-hinge SVMs in the span of the samples.
+
+    For every column ``y`` of ``Y`` it minimises LinearSVC's primal (``intercept_scaling=1``: the
+    bias is one more regularised weight on a constant 1)::
+
+        ½ ‖w‖² + C Σ_i max(0, 1 - y_i wᵀx̃_i)²,   x̃_i = [x_i, 1],   w = Σ_i β_i x̃_i
+
+    over ``β``, by Newton's method on the active set (Chapelle, *Training a support vector
+    machine in the primal*, 2007): with ``A`` the samples inside the margin,
+    ``β_A = (K̃_AA + I / 2C)⁻¹ y_A`` and ``β = 0`` elsewhere, then an exact line search on the
+    piecewise-quadratic objective; it stops when ``β = 2C y ⊙ max(0, 1 - y ⊙ K̃β)`` (the
+    optimality condition) holds to ``tol`` relative.
+
+    Parameters
+    ----------
+    K : ndarray, shape (n, n), float64
+        ``K̃ = X Xᵀ + 1``, the Gram matrix of the samples with the bias feature.
+    Y : ndarray, shape (n, c), float64
+        Targets ±1, one column per binary problem.
+    C : float
+
+    Returns
+    -------
+    beta : ndarray, shape (n, c)
+    n_iter : ndarray of int, shape (c,)
+        Newton steps taken per problem.
+    converged : bool
+    """
+    n, c = Y.shape
+    B = np.zeros((n, c))
+    n_iter = np.zeros(c, np.int64)
+    ok = True
+    scale = 2.0 * C
+    for j in range(c):
+        y, b, o = Y[:, j], np.zeros(n), np.zeros(n)
+        done = False
+        for it in range(max_iter):
+            act = y * o < 1.0
+            target = np.zeros(n)
+            ia = np.flatnonzero(act)
+            if len(ia):
+                M = K[np.ix_(ia, ia)]
+                M[np.diag_indices_from(M)] += 1.0 / scale
+                target[ia] = np.linalg.solve(M, y[ia])
+            d = target - b
+            Kd = K @ d
+            # exact line search: φ(t) = f(b + t d) is convex and piecewise quadratic in t
+            bKd, dKd, t = float(b @ Kd), float(d @ Kd), 1.0
+            for _ in range(50):
+                m = 1.0 - y * (o + t * Kd)
+                v = m > 0
+                g1 = bKd + t * dKd - scale * float((m[v] * y[v]) @ Kd[v])
+                g2 = dKd + scale * float(Kd[v] @ Kd[v])
+                if g2 <= 0:
+                    break
+                step = g1 / g2
+                t -= step
+                if abs(step) <= 1e-12 * max(1.0, abs(t)):
+                    break
+            b = b + t * d
+            o = o + t * Kd
+            r = b - scale * y * np.maximum(0.0, 1.0 - y * o)
+            if np.abs(r).max() <= tol * max(1.0, np.abs(b).max()):
+                done = True
+                break
+        ok &= done
+        B[:, j], n_iter[j] = b, it + 1
+    return B, n_iter, ok
 
 
 class LinearSVMClassifier:
@@ -24,6 +114,8 @@ class LinearSVMClassifier:
     coef_ : ndarray, shape (n_classes, R)
     intercept_ : ndarray, shape (n_classes,)
     classes_ : ndarray of str, shape (n_classes,)
+    n_iter_ : ndarray of int
+        Newton steps per binary problem (the Gram-matrix solver), or liblinear's iterations.
     """
 
     name = "linear_svm"
@@ -36,6 +128,7 @@ class LinearSVMClassifier:
         self.random_state = random_state
         self.best_params_: dict = {}
         self.coef_: Optional[np.ndarray] = None
+        self.n_iter_: Optional[np.ndarray] = None
 
     def fit(self, X: np.ndarray, y: Sequence[str], groups: Optional[Sequence[str]] = None) -> "LinearSVMClassifier":
         """Fit on representation vectors.
@@ -47,14 +140,36 @@ class LinearSVMClassifier:
         groups : ignored (the interface of :class:`haul.classifiers.svm.SVMClassifier`)
         """
         y = np.asarray(y)
-        m = LinearSVC(C=self.C, max_iter=self.max_iter, random_state=self.random_state).fit(np.asarray(X, np.float64), y)
-        self.classes_ = np.asarray(m.classes_)
-        coef, b = m.coef_, m.intercept_
+        X = np.asarray(X, np.float64)
+        n, R = X.shape
+        fit = self._fit_gram(X, y) if n <= R and n * n <= GRAM_RATIO * R else None
+        if fit is None:
+            from sklearn.svm import LinearSVC  # scikit-learn is imported when it is needed
+
+            m = LinearSVC(C=self.C, max_iter=self.max_iter, random_state=self.random_state).fit(X, y)
+            fit, self.n_iter_ = (np.asarray(m.classes_), m.coef_, m.intercept_), np.atleast_1d(m.n_iter_)
+        self.classes_, coef, b = fit
         if len(self.classes_) == 2:  # one decision function: class 1 positive
             coef, b = np.vstack([-coef, coef]), np.concatenate([-b, b])
         self.coef_, self.intercept_ = coef.astype(np.float64), b.astype(np.float64)
         self.best_params_ = {"C": self.C}
         return self
+
+    def _fit_gram(self, X: np.ndarray, y: np.ndarray):
+        """``(classes, coef, intercept)`` as LinearSVC gives them (one row for two classes), by
+        :func:`squared_hinge_ovr` on the Gram matrix; None when Newton's method did not converge."""
+        classes = np.unique(y)
+        if len(classes) < 2:
+            raise ValueError(f"classifier 'linear_svm' needs samples of at least 2 classes; got {len(classes)}")
+        pos = classes[1:] if len(classes) == 2 else classes
+        Y = np.where(y[:, None] == pos[None], 1.0, -1.0)
+        K = X @ X.T
+        K += 1.0
+        beta, self.n_iter_, ok = squared_hinge_ovr(K, Y, self.C, max_iter=min(self.max_iter, 100))
+        if not ok:
+            log.info("linear_svm: Newton's method on the Gram matrix did not converge; using liblinear")
+            return None
+        return classes, beta.T @ X, beta.sum(0)
 
     def decision_function(self, X: np.ndarray) -> np.ndarray:
         """Scores, shape (n_samples, n_classes)."""

@@ -1,4 +1,6 @@
-# One-against-rest linear SVM on unscaled vectors (for L2-normalised Fisher vectors).
+# One-against-rest linear SVM on unscaled vectors (for L2-normalised Fisher vectors): LinearSVC's
+# problem, solved on the samples' Gram matrix when they are fewer than the dimensions
+# (haul.classifiers.linear), else by liblinear.
 defaults:
   - linear_svm_schema
   - _self_

@@ -79,8 +79,9 @@ against 91.07 % for ``classifier=linear_svm``; the closing note of issue 12 has 
 ``context``, ``pca``, ``time_scale``, ``centers``; ``src``: ``points``, ``pose`` (normalised joint
 positions, velocities, accelerations: Moving Pose, Zanfir et al. 2013) or ``both``; ``agg``: the
 aggregation of the frames' distances (:func:`aggregate`); ``banks``: a
-list of option sets whose standardised distances are summed), with the fold's SVM scores cached
-in /tmp.  Measured 2026-12-23 with ``--lsvc``, from the packaged options ({}: pca 64, 128 centres,
+list of option sets whose standardised distances are summed; ``feats``: only those features'
+points, by index among the 30), with the fold's SVM scores cached in /tmp (``--svm JSON``: the
+SVM's row, as changes from ``BASE`` in the keys of ``msr_action3d_fisher_explore.py``).  Measured 2026-12-23 with ``--lsvc``, from the packaged options ({}: pca 64, 128 centres,
 context -6, -3, 3, 6, time 10), columns beta 0 / 0.1 / 0.2 / 0.3 / 0.5 / 1.0 / NBNN alone:
 
     {}                                       90.7 / 92.4 / 92.1 / 94.2 / 93.8 / 92.1 / 85.2
@@ -97,11 +98,33 @@ context -6, -3, 3, 6, time 10), columns beta 0 / 0.1 / 0.2 / 0.3 / 0.5 / 1.0 / N
 
     (a plateau: nothing above the packaged row by more than one instance, so it stays as it is)
 
+Measured 2026-12-23 (a later stop), the same columns; none adopted:
+
+    agg local:1 / local:3 / local:6 / local:10     93.1 / 93.1 / 93.8 / 94.2 at best
+        (local NBNN, McCann & Lowe 2012: each frame's distances minus its (k+1)-th nearest class's,
+        only the negative parts kept)
+    banks of body parts (``feats``: left arm, right arm, legs, torso) / the same plus {} /
+    {} plus the right arm / the arms and legs           92.1 / 92.8 / 93.5 / 91.8 at best
+        (parts matched apart, so that a new subject's frame can combine parts of several
+        training frames: all below the whole frame)
+    --svm '{"crops": [[0.1, 1], [0, 0.9]]}' with {}     91.8 / 92.4 / 93.8 / 94.2 / 93.8 / 92.1
+        (the SVM trained with two cropped copies of every sequence: one more instance alone,
+        none fused)
+
+Since this stop ``--lsvc`` runs the app's own ``classifier=linear_svm`` (the same problem as
+LinearSVC, solved on the Gram matrix, :mod:`haul.classifiers.linear`) rather than sklearn's
+LinearSVC: the folds' scores differ by at most 5e-5 and label alike, and the row {} gives the
+figures above but for beta 1.0 (91.8 against 92.1 %, one instance).  The crop row was run before.
+
+``msr_action3d_tcn_fusion.py`` fuses a third model, a small temporal convolutional network on the
+same frame points; it does not help either.
+
 Usage of these rows::
 
     /work/bin/hpy experiments/msr_action3d_nbnn_fusion.py --lsvc --bank '{}' '{"time_scale": 5}'
 """
 import functools
+import hashlib
 import json
 import os
 import sys
@@ -142,16 +165,23 @@ if LSVC:
 CHOSEN, CHOSEN_BETA = {"pca": 64, "centers": 256}, 0.5
 
 
+SVM = {}  #: changes of the SVM's row from BASE (``--svm JSON``: e.g. training crops)
+if "--svm" in sys.argv[1:]:
+    _i = sys.argv.index("--svm")
+    SVM = json.loads(sys.argv[_i + 1])
+    del sys.argv[_i:_i + 2]
+
+
 def svm_scores(tr: np.ndarray, te: np.ndarray):
-    """Classes and LinearSVC (C = 10) scores of the records ``te`` from a model trained on ``tr``,
-    cached in /tmp by fold (the same for every frame-bank row)."""
-    path = f"/tmp/haul_nbnn_svm_{'lsvc' if LSVC else 'kernel'}_{len(tr)}_{int(te[0])}_{len(te)}.npz"
+    """Classes and LinearSVC (C = 10) scores of the records ``te`` from a model trained on ``tr``
+    (the row ``BASE`` with the changes ``SVM``), cached in /tmp by fold and row (the same for every
+    frame-bank row)."""
+    tag = "" if not SVM else "_" + hashlib.sha1(json.dumps(SVM, sort_keys=True).encode()).hexdigest()[:10]
+    path = f"/tmp/haul_nbnn_svm_{'lsvc' if LSVC else 'kernel'}{tag}_{len(tr)}_{int(te[0])}_{len(te)}.npz"
     if os.path.exists(path):
         z = np.load(path, allow_pickle=False)
         return z["cls"], z["sc"]
-    R = E.encode_all(BASE, tr, np.concatenate([tr, te]))
-    a, b = np.arange(len(tr)), np.arange(len(tr), len(R))
-    cls, sc = E.classify({**BASE, "lsvc": LSVC}, R, R @ R.T, a, b, E.L[tr], 10.0)
+    cls, sc = E.fold_scores({**BASE, **SVM, "lsvc": LSVC}, tr, te, 10.0)
     np.savez(path, cls=np.asarray(cls).astype(str), sc=sc)
     return np.asarray(cls).astype(str), sc
 
@@ -188,6 +218,10 @@ def aggregate(fd: np.ndarray, agg: str) -> np.ndarray:
         return np.sort(fd, 0)[:k].mean(0)
     if agg == "rank":
         return fd.argsort(1).argsort(1).mean(0)
+    if agg.startswith("local:"):  # local NBNN (McCann & Lowe 2012): against the (k+1)-th nearest class
+        k = int(agg[6:])
+        bg = np.sort(fd, 1)[:, k:k + 1]
+        return np.minimum(fd - bg, 0.0).mean(0)
     raise ValueError(agg)
 
 
@@ -203,6 +237,8 @@ def bank_loso(opts: dict, test: bool = False):
         z = 0.0
         for o in opts.get("banks", [opts]):
             pts = {i: frame_source(i, o.get("src", "points")) for i in np.concatenate([tr, te])}
+            if o.get("feats") is not None:  # a part of the body: those features' points only
+                pts = {i: p.reshape(len(p), -1, 9)[:, o["feats"]].reshape(len(p), -1) for i, p in pts.items()}
             tm = {i: np.linspace(0, 1, len(p)) if len(p) > 1 else np.zeros(1) for i, p in pts.items()}
             fb = FrameBank(**{k: o[k] for k in ("context", "pca", "time_scale", "centers") if k in o}).fit(
                 [pts[i] for i in tr], [tm[i] for i in tr], E.L[tr].astype(str), cls)

@@ -1,0 +1,148 @@
+"""MSR Action3D: does a small temporal convolutional network on the Fisher encoder's frame points
+add anything to ``classifier=fv_nbnn``?  Leave-one-subject-out on the training subjects 1, 3, 5,
+7, 9 only (``--test``: the test subjects, for a row already chosen).
+
+* Input: the per-frame points of :func:`msr_action3d_nbnn_fusion.frame_source` (``ξ``, velocity,
+  acceleration of the 30 ``combined_arms`` features, 270 values), standardised on the training
+  frames, resampled to ``T`` frames (linear).
+* Net: ``layers`` dilated 1-D convolutions (``width`` channels, kernel 5, dilation 1, 2, 4, ...),
+  batch norm, ReLU, dropout, mean + max pooling over time, a linear layer to the 20 classes.
+* Training: Adam, ``epochs``, weight decay, random temporal crops (``crop``: the smallest kept
+  fraction) and Gaussian noise; ``seeds`` nets averaged.
+* Fusion: the SVM scores minus ``beta`` times the NBNN distances (the packaged fv_nbnn, standardised
+  per sequence) plus ``gamma`` times the net's standardised log-probabilities.
+
+Measured 2026-12-23 (pooled LOSO accuracy over the 291 training instances; columns ``gamma``
+0 / 0.1 / 0.2 / 0.3 / 0.5 / 1.0 / the net alone; rows: ``beta`` 0, the SVM and the net, and
+``beta`` 0.3, the packaged fv_nbnn and the net):
+
+    {"epochs": 60}                                  beta 0:   90.7 / 91.4 / 90.4 / 90.4 / 90.0 / 89.3 / 83.2
+                                                    beta 0.3: 94.2 / 92.8 / 92.1 / 91.8 / 91.8 / 90.7
+    {"epochs": 100, "seeds": 3, "dropout": 0.5}     beta 0:   90.7 / 91.4 / 90.4 / 90.7 / 90.0 / 87.6 / 82.8
+                                                    beta 0.3: 94.2 / 92.4 / 91.1 / 91.8 / 90.7 / 89.7
+
+The net alone is near NBNN alone (83 against 85 %), but its errors are not the others': any weight
+on it loses against fv_nbnn.  Not adopted; the test subjects were not read.
+
+Usage::
+
+    /work/bin/hpy experiments/msr_action3d_tcn_fusion.py '{}' '{"width": 128}'
+"""
+import json
+import os
+import sys
+import time
+
+HERE = os.path.dirname(os.path.abspath(__file__))
+sys.path.insert(0, HERE)
+_argv, sys.argv = sys.argv, sys.argv[:1] + ["--lsvc"]
+import numpy as np  # noqa: E402
+import torch  # noqa: E402
+
+import msr_action3d_nbnn_fusion as F  # noqa: E402
+
+sys.argv = _argv
+E, M = F.E, F.M
+GAMMAS = (0.0, 0.1, 0.2, 0.3, 0.5, 1.0, 1e6)
+DEFAULTS = dict(T=32, width=64, layers=3, dropout=0.3, epochs=120, lr=3e-3, wd=1e-3, crop=0.8,
+                noise=0.1, seeds=1, batch=32, beta=0.3)
+
+
+def resample(x: np.ndarray, T: int, a: float = 0.0, b: float = 1.0) -> np.ndarray:
+    """``x`` (n, M) linearly resampled to (T, M) over the fraction [a, b] of its frames."""
+    n = len(x)
+    if n == 1:
+        return np.repeat(x, T, 0)
+    s = np.linspace(a * (n - 1), b * (n - 1), T)
+    i = np.clip(np.floor(s).astype(int), 0, n - 2)
+    w = (s - i)[:, None]
+    return x[i] * (1 - w) + x[i + 1] * w
+
+
+class Net(torch.nn.Module):
+    def __init__(self, m: int, c: int, o: dict):
+        super().__init__()
+        layers, d = [], m
+        for k in range(o["layers"]):
+            layers += [torch.nn.Conv1d(d, o["width"], 5, padding=2 * 2 ** k, dilation=2 ** k),
+                       torch.nn.BatchNorm1d(o["width"]), torch.nn.ReLU(), torch.nn.Dropout(o["dropout"])]
+            d = o["width"]
+        self.body = torch.nn.Sequential(*layers)
+        self.head = torch.nn.Linear(2 * d, c)
+
+    def forward(self, x):  # x (B, M, T)
+        h = self.body(x)
+        return self.head(torch.cat([h.mean(2), h.amax(2)], 1))
+
+
+def net_scores(o: dict, tr: np.ndarray, te: np.ndarray, classes: np.ndarray) -> np.ndarray:
+    """Log-probabilities (len(te), C) of the averaged nets trained on ``tr``."""
+    pts = {i: F.frame_source(int(i), "points") for i in np.concatenate([tr, te])}
+    allf = np.concatenate([pts[i] for i in tr])
+    mu, sd = allf.mean(0), allf.std(0) + 1e-6
+    z = {i: (p - mu) / sd for i, p in pts.items()}
+    y = torch.as_tensor(np.searchsorted(classes, E.L[tr].astype(str)))
+    Xte = torch.as_tensor(np.stack([resample(z[i], o["T"]).T for i in te]), dtype=torch.float32)
+    out = 0.0
+    for seed in range(o["seeds"]):
+        g = np.random.default_rng(seed)
+        torch.manual_seed(seed)
+        net = Net(allf.shape[1], len(classes), o)
+        opt = torch.optim.AdamW(net.parameters(), lr=o["lr"], weight_decay=o["wd"])
+        sched = torch.optim.lr_scheduler.OneCycleLR(opt, o["lr"], total_steps=o["epochs"] * -(-len(tr) // o["batch"]))
+        for ep in range(o["epochs"]):
+            net.train()
+            perm = g.permutation(len(tr))
+            for s in range(0, len(tr), o["batch"]):
+                idx = perm[s:s + o["batch"]]
+                xs = []
+                for j in idx:
+                    f = g.uniform(o["crop"], 1.0)
+                    a = g.uniform(0, 1 - f)
+                    xs.append(resample(z[tr[j]], o["T"], a, a + f).T)
+                xb = torch.as_tensor(np.stack(xs), dtype=torch.float32)
+                xb = xb + o["noise"] * torch.randn_like(xb)
+                loss = torch.nn.functional.cross_entropy(net(xb), y[idx])
+                opt.zero_grad()
+                loss.backward()
+                opt.step()
+                sched.step()
+        net.eval()
+        with torch.no_grad():
+            out = out + torch.log_softmax(net(Xte), 1).numpy()
+    return out / o["seeds"]
+
+
+def run(o: dict, test: bool = False):
+    from haul.classifiers.nbnn import FrameBank
+    folds = [(F.TRAIN, F.TEST)] if test else [(F.TRAIN[E.S[F.TRAIN] != s], F.TRAIN[E.S[F.TRAIN] == s]) for s in M.TRAIN]
+    corr = {}
+    n = 0
+    for tr, te in folds:
+        cls, sc = F.svm_scores(tr, te)
+        pts = {i: F.frame_source(int(i), "points") for i in np.concatenate([tr, te])}
+        tm = {i: np.linspace(0, 1, len(p)) if len(p) > 1 else np.zeros(1) for i, p in pts.items()}
+        fb = FrameBank().fit([pts[i] for i in tr], [tm[i] for i in tr], E.L[tr].astype(str), cls)
+        d = np.stack([fb.distances(pts[i], tm[i]) for i in te])
+        zd = (d - d.mean(1, keepdims=True)) / (d.std(1, keepdims=True) + 1e-9)
+        lp = net_scores(o, tr, te, np.asarray(cls))
+        zn = (lp - lp.mean(1, keepdims=True)) / (lp.std(1, keepdims=True) + 1e-9)
+        truth = E.L[te].astype(str)
+        for beta in (0.0, o["beta"]):
+            for gm in GAMMAS:
+                corr[(beta, gm)] = corr.get((beta, gm), 0) + int((cls[(sc - beta * zd + gm * zn).argmax(1)] == truth).sum())
+        n += len(te)
+    return {k: 100 * v / n for k, v in corr.items()}
+
+
+if __name__ == "__main__":
+    torch.set_num_threads(int(os.environ.get("THREADS", "2")))
+    test = "--test" in sys.argv[1:]
+    for arg in [a for a in sys.argv[1:] if a != "--test"] or ["{}"]:
+        o = {**DEFAULTS, **json.loads(arg)}
+        t0 = time.time()
+        r = run(o, test)
+        rows = []
+        for beta in sorted({b for b, _ in r}):
+            rows.append(f"beta {beta}: " + " ".join(f"{'alone' if g > 100 else g}:{r[(beta, g)]:.1f}" for g in GAMMAS))
+        print(("test subjects: " if test else "") + arg, " | ".join(rows), f"[{time.time() - t0:.0f}s]", flush=True)

@@ -165,7 +165,7 @@ if LSVC:
 CHOSEN, CHOSEN_BETA = {"pca": 64, "centers": 256}, 0.5
 
 
-SVM = {}  #: changes of the SVM's row from BASE (``--svm JSON``: e.g. training crops)
+SVM = {}  #: changes of the SVM's row from BASE (``--svm JSON``: e.g. training crops; ``C``)
 if "--svm" in sys.argv[1:]:
     _i = sys.argv.index("--svm")
     SVM = json.loads(sys.argv[_i + 1])
@@ -181,7 +181,7 @@ def svm_scores(tr: np.ndarray, te: np.ndarray):
     if os.path.exists(path):
         z = np.load(path, allow_pickle=False)
         return z["cls"], z["sc"]
-    cls, sc = E.fold_scores({**BASE, **SVM, "lsvc": LSVC}, tr, te, 10.0)
+    cls, sc = E.fold_scores({**BASE, **SVM, "lsvc": LSVC}, tr, te, float(SVM.get("C", 10.0)))
     np.savez(path, cls=np.asarray(cls).astype(str), sc=sc)
     return np.asarray(cls).astype(str), sc
 

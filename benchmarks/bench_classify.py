@@ -6,6 +6,9 @@ recording at a time (raw positions in, label out, everything in between included
 * ``fast``: :class:`haul.fast.FastRecognizer` (``encoder=fisher features=combined_arms
   classifier=linear_svm``, the packaged options): normalisation, features, one E-step against
   the universal GMMs (from moments, :func:`haul.fast.fisher_vector`), one matrix-vector product;
+* ``fast_unfolded``: the same model with the features computed by the app's normalisation and
+  extractor (:meth:`haul.fast.FastRecognizer.feature_values` without the folded product), for
+  the gain of folding;
 * ``fast_nbnn``: the same with ``classifier=fv_nbnn`` (the SVM fused with NBNN over the frames:
   one projection of the frame points and one product with the frame bank more);
 * ``gmm``: the per-sample path (``encoder=gmm classifier=svm``, the app's paper method):
@@ -23,12 +26,15 @@ frames), median of ``--fit-repeat`` fits, on one and on two threads, against sci
 with the mean log-likelihood per frame of both.  Then it times the linear SVM's fit on the
 training Fisher vectors, haul's Gram-matrix Newton solver against scikit-learn's ``LinearSVC``
 (liblinear, compiled; the same problem, C and ``max_iter``, its default tolerance), median of
-``--svm-repeat`` fits each, with their primal objectives.  Data: MSR Action3D from ``$HAUL_SHARED``
-(train subjects 1,3,5,7,9, test 2,4,6,8,10), else the synthetic dataset.
+``--svm-repeat`` fits each, with their primal objectives.  Data (``--data``): MSR Action3D from ``$HAUL_SHARED``
+(train subjects 1,3,5,7,9, test 2,4,6,8,10), else the synthetic dataset; or HDM05 (train bd, bk,
+test dg); ``--features`` the fast paths' feature set (``combined_arms``; the app's default
+``combined`` has unit bone directions, folded as well).
 
 Usage::
 
     /work/bin/hpy benchmarks/bench_classify.py [--limit 60] [--gmm-limit 20] [--fit-repeat 3] [--svm-repeat 3] [--json out.json]
+    /work/bin/hpy benchmarks/bench_classify.py --data hdm05 --features combined   # the app's HDM05 features
 """
 from __future__ import annotations
 
@@ -53,15 +59,22 @@ from haul.registry import build_registries
 
 SKELETON = {"name": "shared", "center": "frame", "scale": "height", "body_frame": "heading", "reference_frames": 10}
 FEATURES = group_config("features", "combined")  # the app's defaults (haul.schema), as the app runs them
-FISHER_FEATURES = group_config("features", "combined_arms")
 BASE = {"skeleton": SKELETON, "features": FEATURES, "aligner": {"name": "dtw", "length": 200},
         "mode": {"name": "individual"}, "seed": 0, "device": "cpu"}
 
 
-def load(shared: Path):
-    """(name, train records, test records)."""
+def load(shared: Path, data: str = "auto"):
+    """(name, train records, test records): MSR Action3D (``auto`` when it is in ``shared``),
+    HDM05 (subjects bd, bk -> dg, one leave-one-subject-out fold) or the synthetic dataset."""
+    if data == "hdm05":
+        from haul.data.sources.mocap import Hdm05Source
+
+        recs = Hdm05Source(str(shared / "data" / "hdm05"), downsample=4, progress=False).load()
+        return "hdm05", [r for r in recs if r.subject in {"bd", "bk"}], [r for r in recs if r.subject == "dg"]
     root = shared / "data" / "msr-action3d"
-    if root.is_dir():
+    if data == "msr_action3d" and not root.is_dir():
+        raise SystemExit(f"bench_classify: no MSR Action3D at {root}")
+    if root.is_dir() and data in ("auto", "msr_action3d"):
         from haul.data.sources.kinect import MsrAction3DSource
 
         recs = MsrAction3DSource(str(root), min_frames=8, progress=False).load()
@@ -211,6 +224,9 @@ def main(argv=None) -> int:
     ap.add_argument("--repeat", type=int, default=3)
     ap.add_argument("--length", type=int, default=64, help="MiniRocket series length")
     ap.add_argument("--fit-repeat", type=int, default=3, help="universal GMM fits timed per setting")
+    ap.add_argument("--data", default="auto", choices=["auto", "msr_action3d", "hdm05", "synthetic"],
+                    help="auto: MSR Action3D when it is in $HAUL_SHARED, else the synthetic data")
+    ap.add_argument("--features", default="combined_arms", help="features option of the fast paths")
     ap.add_argument("--svm-repeat", type=int, default=3, help="linear SVM fits timed per solver")
     ap.add_argument("--json", default=None)
     args = ap.parse_args(argv)
@@ -220,10 +236,11 @@ def main(argv=None) -> int:
     threadpool_limits(1)  # NumPy's BLAS on one thread too
     os.environ.setdefault("NUMBA_NUM_THREADS", "1")
     reg = build_registries()
-    name, tr, te = load(Path(os.environ.get("HAUL_SHARED", Path(__file__).resolve().parents[2] / "shared")))
+    name, tr, te = load(Path(os.environ.get("HAUL_SHARED", Path(__file__).resolve().parents[2] / "shared")), args.data)
+    features = group_config("features", args.features)
     print(f"{name}: {len(tr)} training, {len(te)} test recordings; one thread")
     t0 = time.perf_counter()
-    fisher, reps = train({**BASE, "features": FISHER_FEATURES, "encoder": group_config("encoder", "fisher"),
+    fisher, reps = train({**BASE, "features": features, "encoder": group_config("encoder", "fisher"),
                           "classifier": group_config("classifier", "linear_svm")}, reg, tr, with_reps=True)
     fast = FastRecognizer.from_recognizer(fisher)
     print(f"trained fisher in {time.perf_counter() - t0:.1f} s (universal GMM fit {fisher.encoder_.fit_seconds_:.2f} s wall, "
@@ -242,10 +259,13 @@ def main(argv=None) -> int:
         print(f"  {k:28s} {v['seconds']:7.2f} s  {v['seconds'] / ref:6.1f}x  primal objective {v['primal']:.6f}")
     print(f"  the two label {100 * v['same_test_labels']:.1f} % of the {len(te)} test recordings alike")
     spread = lambda n: te[::max(1, len(te) // n)][:n]  # noqa: E731  (every class, not the first few)
-    fused = FastRecognizer.from_recognizer(train({**BASE, "features": FISHER_FEATURES,
+    fused = FastRecognizer.from_recognizer(train({**BASE, "features": features,
                                                   "encoder": group_config("encoder", "fisher"),
                                                   "classifier": group_config("classifier", "fv_nbnn")}, reg, tr))
+    unfolded = FastRecognizer.from_recognizer(fisher)
+    unfolded._fold = lambda skeleton: None  # the app's normalisation and extractor, then the same encoding
     paths = {"fast": lambda r: fast.predict(r.positions, r.skeleton),
+             "fast_unfolded": lambda r: unfolded.predict(r.positions, r.skeleton),
              "fast_nbnn": lambda r: fused.predict(r.positions, r.skeleton)}
     try:
         paths["minirocket"] = minirocket_path(reg, tr, args.length)

@@ -5,7 +5,8 @@
 classifier (``classifier=linear_svm``) needs to label one sequence:
 
 * features: when the feature set is linear in the joints (:mod:`haul.features.linear_map`, e.g.
-  ``features=combined_arms``), the skeleton mapping, the normalisation (one rotation and one
+  ``features=combined_arms``; unit bone directions, as in ``features=combined``, are such rows
+  scaled to length 1 after the product), the skeleton mapping, the normalisation (one rotation and one
   scale per sequence, :func:`haul.skeleton.shared.normalise`) and the extractor are folded
   into two matrix products of the raw positions; otherwise the app's own functions run;
 * the Fisher vector of :meth:`haul.encoders.fisher.FisherEncoder.transform`, for one sequence
@@ -407,6 +408,7 @@ class FastRecognizer:
         self.linear = linear_map_of(self.extractor)
         if self.linear is not None:
             self._diff_rows, self._fix_rows = _slices(self.linear.diff), _slices(self.linear.fix)
+            self._unit_rows = _slices(self.linear.unit_rows)
         self._models: Dict[str, object] = {}
         self._folds: Dict[str, Optional[Tuple[np.ndarray, np.ndarray]]] = {}
         F, K = w.shape
@@ -480,11 +482,12 @@ class FastRecognizer:
         """``features(positions(...))`` of one raw sequence in the encoder's layout, shape (F, 3, T).
 
         When the feature set is linear in the joints (:mod:`haul.features.linear_map`: limb
-        differences, relative positions and their velocities) and the body frame is one
-        rotation per sequence, it is one product of the raw positions with the skeleton
-        mapping and the feature matrix, rotated and scaled as :func:`normalise` would (the
-        same values to float32 rounding).  Otherwise, or when a limb difference is near its
-        singularity, it is the app's own normalisation and extractor.
+        differences, relative positions and their velocities; bone directions as unit rows)
+        and the body frame is one rotation per sequence, it is one product of the raw positions
+        with the skeleton mapping and the feature matrix, rotated and scaled as
+        :func:`normalise` would (the same values to float32 rounding).  Otherwise, or when a
+        limb difference is near its singularity or a bone nearly zero long, it is the app's own
+        normalisation and extractor.
         """
         fold = self._fold(skeleton)
         if fold is not None:
@@ -592,7 +595,7 @@ class FastRecognizer:
                        points: bool = False) -> Optional[np.ndarray]:
         """The folded feature values (F, 3, T), or with ``points`` the Fisher vector's points
         (F, D, T) of :func:`_points` (without a time row); None near a limb-difference
-        singularity.  The frame differences are :func:`_time_points`."""
+        singularity or a bone of nearly zero length.  The frame differences are :func:`_time_points`."""
         s, lm = self.cfg["skeleton"], self.linear
         T = raw.shape[0]
         raw = np.asarray(raw, np.float64).reshape(T, -1)
@@ -611,6 +614,12 @@ class FastRecognizer:
             xi = X[:, sl]
             if np.einsum("tnc,tnc->tn", xi, xi).min() < lm.eps ** 2:
                 return None  # the extractor's singularity fix applies somewhere
+        for sl in self._unit_rows:  # bone directions: each row to unit length in every frame
+            d = X[:, sl]
+            n = np.sqrt(np.einsum("tnc,tnc->tn", d, d))
+            if not n.min() >= _UNIT_MIN:
+                return None  # a bone of (nearly) zero length: its direction is the extractor's
+            d /= n[..., None]
         v, a = (self.velocity, self.acceleration) if points else (0.0, 0.0)
         flat = X.reshape(T, 3 * N)
         Y = _time_points(flat, v, a).reshape(-1, T, N, 3)  # (B, T, N, 3): values, velocities, accelerations
@@ -619,6 +628,11 @@ class FastRecognizer:
                 -1, T, sl.stop - sl.start, 3)
         return np.ascontiguousarray(Y.transpose(2, 0, 3, 1), np.float32).reshape(N, -1, T)
 
+
+#: a bone direction is folded when the bone is at least this long (body heights) in every frame;
+#: shorter, the app's float32 extractor and the folded float64 product could disagree on its
+#: direction by more than float32 rounding (about 1e-7 / length), so the extractor gives it
+_UNIT_MIN = 1e-3
 
 #: up to this many frames, :func:`_time_points` is one product with the dense (B T, T) operators
 #: of :func:`_time_operators` (faster for short sequences); longer, the differences are taken

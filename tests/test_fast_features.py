@@ -19,11 +19,14 @@ def _apply(lm, X):
     """A linear map applied to positions X (T, 16, 3) the slow way."""
     out = np.einsum("nj,tjc->tnc", lm.A, X)
     out[:, lm.diff] = central_difference(torch.from_numpy(out[:, lm.diff]), dim=0).numpy()
+    u = lm.unit_rows
+    out[:, u] /= np.linalg.norm(out[:, u], axis=-1, keepdims=True)
     return out
 
 
 @pytest.mark.parametrize("make", [LimbDifference, JointVectors, lambda: JointVelocities(scale=3.0), CombinedArmsFeatures,
-                                  lambda: CombinedFeatures(directions=[])])
+                                  lambda: CombinedFeatures(directions=[]), lambda: JointVectors(unit=True),
+                                  CombinedFeatures])
 def test_linear_map_reproduces_the_extractor(make):
     f = make()
     lm = f.linear_map()
@@ -32,9 +35,12 @@ def test_linear_map_reproduces_the_extractor(make):
     np.testing.assert_allclose(_apply(lm, X), f(torch.from_numpy(X).float()).numpy(), atol=1e-5)
 
 
-def test_non_linear_extractors_have_no_map():
-    assert JointVectors(unit=True).linear_map() is None
-    assert CombinedFeatures().linear_map() is None  # bone directions
+def test_bone_directions_are_unit_rows():
+    assert JointVectors(unit=True).linear_map().unit_rows.all()
+    assert not JointVectors().linear_map().unit_rows.any()
+    u = CombinedFeatures().linear_map().unit_rows
+    assert u.sum() == 10 and u[-10:].all()  # the ten bone directions come last
+    assert not CombinedArmsFeatures().linear_map().unit_rows.any()
 
 
 def _fast(skeleton=SKELETON, features="combined_arms"):
@@ -71,12 +77,39 @@ def test_folded_features_equal_normalise_then_extract(skeleton):
                                    rtol=1e-4, atol=1e-5)
 
 
-def test_no_fold_for_per_frame_body_frames_or_directions():
-    assert _fast(dict(SKELETON, body_frame="frame"))._fold("kinect20") is None
-    fast = _fast(features="combined")
-    assert fast.linear is None and fast._fold("kinect20") is None
+def test_no_fold_for_per_frame_body_frames():
+    fast = _fast(dict(SKELETON, body_frame="frame"))
+    assert fast._fold("kinect20") is None
     r = SyntheticSource(progress=False, n_subjects=1, n_reps=1).load()[0]
     np.testing.assert_array_equal(fast.feature_values(r.positions, r.skeleton), _reference(fast, r.positions, r.skeleton))
+
+
+@pytest.mark.parametrize("layout", ["kinect20", "mocap31"])
+def test_bone_directions_fold_too(layout):
+    """features=combined (the app's default, with its ten unit bone directions) is folded on
+    both skeletons and equals the app's normalisation then extractor."""
+    fast = _fast(features="combined")
+    recs = SyntheticSource(progress=False, n_subjects=2, n_reps=1, layout=layout).load()[:4]
+    assert fast._fold(recs[0].skeleton) is not None
+    for r in recs:
+        got = fast.feature_values(r.positions, r.skeleton)
+        ref = _reference(fast, r.positions, r.skeleton)
+        assert got.shape == ref.shape == (34, 3, r.n_frames)
+        np.testing.assert_allclose(got, ref, atol=2e-5 * max(1.0, np.abs(ref).max()))
+        np.testing.assert_allclose(fast.score_positions(r.positions, r.skeleton), fast.scores(ref.transpose(2, 0, 1)),
+                                   rtol=1e-4, atol=1e-5)
+
+
+def test_a_zero_length_bone_falls_back_to_the_extractor():
+    fast = _fast(features="combined")
+    r = SyntheticSource(progress=False, n_subjects=1, n_reps=1).load()[0]
+    pos = np.array(r.positions, np.float64)
+    model = fast._model(r.skeleton)
+    elbow, wrist = model.index(model.shared_map["elbow_l"]), model.index(model.shared_map["wrist_l"])
+    pos[5, wrist] = pos[5, elbow]  # one frame's left forearm of length 0
+    fold = fast._fold(r.skeleton)
+    assert fast._linear_values(pos, r.skeleton, *fold) is None
+    np.testing.assert_array_equal(fast.feature_values(pos, r.skeleton), _reference(fast, pos, r.skeleton))
 
 
 def test_limb_difference_singularity_falls_back_to_the_extractor():

@@ -22,7 +22,7 @@ log = logging.getLogger(__name__)
 #: ``n³ / 3`` per class, a liblinear pass ``2 n R``, and they take about 6 and 200 of them (MSR
 #: Action3D: 4-6 steps against 191 passes): the estimated costs are equal near ``n² = 200 R``, so
 #: at this ratio the Gram solver is several times cheaper (MSR Action3D: n = 291, R = 51 840,
-#: about 144 times faster as measured, the Gram matrix included)
+#: about 140 times faster as measured, the Gram matrix included)
 GRAM_RATIO = 30
 
 

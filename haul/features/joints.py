@@ -233,14 +233,13 @@ class JointVectors:
         return f"{type(self).__name__}(n_features={self.n_features}, unit={self.unit})"
 
     def linear_map(self):
-        """``p_b - p_a`` as :class:`~haul.features.linear_map.LinearMap`; None for unit directions."""
-        if self.unit:
-            return None
+        """``p_b - p_a`` as :class:`~haul.features.linear_map.LinearMap` (``unit`` rows for unit
+        directions)."""
         from haul.features.linear_map import LinearMap, pair_rows
 
         n = self.n_features
         return LinearMap(pair_rows(self.index.cpu().numpy(), (-1.0, 1.0), SHARED.n_joints), np.zeros(n, bool),
-                         np.zeros(n, bool))
+                         np.zeros(n, bool), unit=np.full(n, self.unit))
 
     def relative(self, X: ArrayLike) -> torch.Tensor:
         """``p_b - p_a`` for every pair: ``(B, T, 16, 3) -> (B, T, N, 3)``."""
@@ -317,7 +316,7 @@ class JointVelocities(JointVectors):
     def linear_map(self):
         """``scale * d(p_b - p_a)/dt`` as :class:`~haul.features.linear_map.LinearMap` (every row differentiated)."""
         m = super().linear_map()
-        return type(m)(self.scale * m.A, np.ones(len(m.A), bool), m.fix)
+        return type(m)(self.scale * m.A, np.ones(len(m.A), bool), m.fix, unit=m.unit)
 
     def __call__(self, X: ArrayLike) -> torch.Tensor:
         """Velocities of every frame.

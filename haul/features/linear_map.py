@@ -3,9 +3,10 @@
 Limb differences ξ (Eq. 1: ``2 p2 - p1 - p3``), relative joint positions ``p_b - p_a`` and
 their velocities are linear combinations of the shared-skeleton joints, so a whole feature
 set is one ``(N, 16)`` matrix applied to every frame (plus a central difference in time for
-the velocity rows).  :mod:`haul.fast` folds that matrix with the skeleton mapping and the
-normalisation into a single product per sequence.  Extractors with a non-linear part (unit
-bone directions) have no linear map.
+the velocity rows).  Unit bone directions ``(p_b - p_a) / |p_b - p_a|`` are such a row scaled
+to length 1 in every frame (``unit`` rows): not linear, but a function of the row's own value,
+and independent of the body's scale.  :mod:`haul.fast` folds that matrix with the skeleton
+mapping and the normalisation into a single product per sequence.
 """
 from __future__ import annotations
 
@@ -32,12 +33,21 @@ class LinearMap:
         Rows with the Fig. 4 singularity fix: the linear value is exact unless its norm is
         below ``eps`` in some frame (the caller then uses the extractor itself).
     eps : float
+    unit : ndarray, shape (N,), bool, optional
+        Rows scaled to unit length in every frame after the product (bone directions; zero
+        vectors stay zero).  None: no such row.
     """
 
     A: np.ndarray
     diff: np.ndarray
     fix: np.ndarray
     eps: float = 0.0
+    unit: Optional[np.ndarray] = None
+
+    @property
+    def unit_rows(self) -> np.ndarray:
+        """:attr:`unit`, shape (N,), bool (all False when None)."""
+        return np.zeros(len(self.A), bool) if self.unit is None else np.asarray(self.unit, bool)
 
     @property
     def translation_invariant(self) -> bool:
@@ -56,7 +66,8 @@ def stack(maps: Sequence[Optional[LinearMap]]) -> Optional[LinearMap]:
     if any(m is None for m in maps) or not maps:
         return None
     return LinearMap(np.concatenate([m.A for m in maps]), np.concatenate([m.diff for m in maps]),
-                     np.concatenate([m.fix for m in maps]), max(m.eps for m in maps))
+                     np.concatenate([m.fix for m in maps]), max(m.eps for m in maps),
+                     np.concatenate([m.unit_rows for m in maps]))
 
 
 def pair_rows(index: np.ndarray, coefficients: Sequence[float], n_joints: int) -> np.ndarray:

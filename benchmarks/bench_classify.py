@@ -105,7 +105,7 @@ def svm_fit(reps: np.ndarray, labels, test_reps: np.ndarray, repeat: int, C: flo
     the share of ``test_reps`` labelled alike."""
     from sklearn.svm import LinearSVC
 
-    from haul.classifiers.linear import LinearSVMClassifier
+    from haul.classifiers.linear import LinearSVMClassifier, squared_hinge_primal
 
     y = np.asarray(labels)
     fits = {"haul, Gram-matrix Newton": lambda: LinearSVMClassifier(C=C, max_iter=max_iter).fit(reps, y),
@@ -118,13 +118,9 @@ def svm_fit(reps: np.ndarray, labels, test_reps: np.ndarray, repeat: int, C: flo
             secs[k].append(time.perf_counter() - t0)
     out, labels_of = {}, {}
     for k, m in models.items():
-        W, b, pos = m.coef_, m.intercept_, m.classes_
-        if len(m.classes_) == 2:  # one problem (haul keeps it as the rows [-w, w])
-            W, b, pos = W[-1:], b[-1:], pos[1:]
-        slack = np.maximum(0.0, 1.0 - np.where(y[:, None] == pos[None], 1.0, -1.0) * (reps @ W.T + b))
         labels_of[k] = np.asarray(m.predict(test_reps))
         out[k] = {"seconds": float(np.median(secs[k])),
-                  "primal": float(0.5 * ((W ** 2).sum() + (b ** 2).sum()) + C * (slack ** 2).sum())}
+                  "primal": squared_hinge_primal(m.coef_, m.intercept_, m.classes_, reps, y, C)}
     ours, ref = labels_of.values()
     for v in out.values():
         v["same_test_labels"] = float(np.mean(ours == ref))

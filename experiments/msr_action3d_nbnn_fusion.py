@@ -225,25 +225,36 @@ def aggregate(fd: np.ndarray, agg: str) -> np.ndarray:
     raise ValueError(agg)
 
 
+def loso_folds(test: bool = False):
+    """``(training, test)`` record indices of the LOSO folds on the training subjects, or with
+    ``test`` the one split training subjects -> test subjects."""
+    return [(TRAIN, TEST)] if test else [(TRAIN[E.S[TRAIN] != s], TRAIN[E.S[TRAIN] == s]) for s in M.TRAIN]
+
+
+def bank_distances(o: dict, tr: np.ndarray, te: np.ndarray, cls: np.ndarray) -> np.ndarray:
+    """Class distances (len(te), classes ``cls``) of the records ``te`` from the app's
+    :class:`haul.classifiers.nbnn.FrameBank` with options ``o`` (``context``, ``pca``,
+    ``time_scale``, ``centers``; ``src``, ``feats``, ``agg``) fitted on the records ``tr``."""
+    from haul.classifiers.nbnn import FrameBank
+    pts = {i: frame_source(i, o.get("src", "points")) for i in np.concatenate([tr, te])}
+    if o.get("feats") is not None:  # a part of the body: those features' points only
+        pts = {i: p.reshape(len(p), -1, 9)[:, o["feats"]].reshape(len(p), -1) for i, p in pts.items()}
+    tm = {i: np.linspace(0, 1, len(p)) if len(p) > 1 else np.zeros(1) for i, p in pts.items()}
+    fb = FrameBank(**{k: o[k] for k in ("context", "pca", "time_scale", "centers") if k in o}).fit(
+        [pts[i] for i in tr], [tm[i] for i in tr], E.L[tr].astype(str), cls)
+    return np.stack([aggregate(fb.frame_distances(pts[i], tm[i]), o.get("agg", "mean")) for i in te])
+
+
 def bank_loso(opts: dict, test: bool = False):
     """Correct counts per beta of the app's :class:`haul.classifiers.nbnn.FrameBank` with options
-    ``opts`` (``context``, ``pca``, ``time_scale``, ``centers``; ``banks``: a list of such option
-    sets whose standardised distances are summed), over the LOSO folds (``test``: the test subjects)."""
-    from haul.classifiers.nbnn import FrameBank
-    folds = [(TRAIN, TEST)] if test else [(TRAIN[E.S[TRAIN] != s], TRAIN[E.S[TRAIN] == s]) for s in M.TRAIN]
+    ``opts`` (:func:`bank_distances`; ``banks``: a list of such option sets whose standardised
+    distances are summed), over the LOSO folds (``test``: the test subjects)."""
+    from haul.classifiers.nbnn import standardise
+    folds = loso_folds(test)
     correct = dict.fromkeys(BETAS, 0)
     for tr, te in folds:
         cls, sc = svm_scores(tr, te)
-        z = 0.0
-        for o in opts.get("banks", [opts]):
-            pts = {i: frame_source(i, o.get("src", "points")) for i in np.concatenate([tr, te])}
-            if o.get("feats") is not None:  # a part of the body: those features' points only
-                pts = {i: p.reshape(len(p), -1, 9)[:, o["feats"]].reshape(len(p), -1) for i, p in pts.items()}
-            tm = {i: np.linspace(0, 1, len(p)) if len(p) > 1 else np.zeros(1) for i, p in pts.items()}
-            fb = FrameBank(**{k: o[k] for k in ("context", "pca", "time_scale", "centers") if k in o}).fit(
-                [pts[i] for i in tr], [tm[i] for i in tr], E.L[tr].astype(str), cls)
-            d = np.stack([aggregate(fb.frame_distances(pts[i], tm[i]), o.get("agg", "mean")) for i in te])
-            z = z + (d - d.mean(1, keepdims=True)) / (d.std(1, keepdims=True) + 1e-9)
+        z = sum(standardise(bank_distances(o, tr, te, cls)) for o in opts.get("banks", [opts]))
         for beta in BETAS:
             correct[beta] += int((cls[(sc - beta * z).argmax(1)] == E.L[te].astype(str)).sum())
     n = sum(len(te) for _, te in folds)

@@ -4,25 +4,28 @@ add anything to ``classifier=fv_nbnn``?  Leave-one-subject-out on the training s
 
 * Input: the per-frame points of :func:`msr_action3d_nbnn_fusion.frame_source` (``ξ``, velocity,
   acceleration of the 30 ``combined_arms`` features, 270 values), standardised on the training
-  frames, resampled to ``T`` frames (linear).
+  frames, resampled to ``T`` frames (linear, :func:`haul.align.dtw.resample`).
 * Net: ``layers`` dilated 1-D convolutions (``width`` channels, kernel 5, dilation 1, 2, 4, ...),
   batch norm, ReLU, dropout, mean + max pooling over time, a linear layer to the 20 classes.
-* Training: Adam, ``epochs``, weight decay, random temporal crops (``crop``: the smallest kept
-  fraction) and Gaussian noise; ``seeds`` nets averaged.
+* Training: AdamW, ``epochs``, one-cycle learning rate, random temporal crops (``crop``: the
+  smallest kept fraction of the frames) and Gaussian noise; ``seeds`` nets averaged.
 * Fusion: the SVM scores minus ``beta`` times the NBNN distances (the packaged fv_nbnn, standardised
   per sequence) plus ``gamma`` times the net's standardised log-probabilities.
 
 Measured 2026-12-23 (pooled LOSO accuracy over the 291 training instances; columns ``gamma``
 0 / 0.1 / 0.2 / 0.3 / 0.5 / 1.0 / the net alone; rows: ``beta`` 0, the SVM and the net, and
-``beta`` 0.3, the packaged fv_nbnn and the net):
+``beta`` 0.3, the packaged fv_nbnn and the net), with whole-frame crops and
+:func:`haul.align.dtw.resample`:
 
-    {"epochs": 60}                                  beta 0:   90.7 / 91.4 / 90.4 / 90.4 / 90.0 / 89.3 / 83.2
-                                                    beta 0.3: 94.2 / 92.8 / 92.1 / 91.8 / 91.8 / 90.7
-    {"epochs": 100, "seeds": 3, "dropout": 0.5}     beta 0:   90.7 / 91.4 / 90.4 / 90.7 / 90.0 / 87.6 / 82.8
-                                                    beta 0.3: 94.2 / 92.4 / 91.1 / 91.8 / 90.7 / 89.7
+    {"epochs": 60}                                  beta 0:   90.7 / 92.4 / 91.8 / 91.4 / 91.4 / 90.7 / 86.3
+                                                    beta 0.3: 94.2 / 92.8 / 93.5 / 92.8 / 92.1 / 92.4
+    {"epochs": 100, "seeds": 3, "dropout": 0.5}     beta 0:   90.7 / 92.1 / 90.0 / 90.0 / 90.7 / 89.0 / 84.9
+                                                    beta 0.3: 94.2 / 92.8 / 91.8 / 91.4 / 91.8 / 91.4
 
-The net alone is near NBNN alone (83 against 85 %), but its errors are not the others': any weight
-on it loses against fv_nbnn.  Not adopted; the test subjects were not read.
+(The first version cropped at fractional frames with its own interpolation: the net alone 83.2 /
+82.8 %, fused with fv_nbnn 92.8 % at most.)  The net alone is near NBNN alone (85-86 %), and
+with the SVM alone it gains up to 5 instances; but with fv_nbnn any weight on it loses.  Not
+adopted; the test subjects were not read.
 
 Usage::
 
@@ -40,23 +43,14 @@ import numpy as np  # noqa: E402
 import torch  # noqa: E402
 
 import msr_action3d_nbnn_fusion as F  # noqa: E402
+from haul.align.dtw import resample  # noqa: E402
+from haul.classifiers.nbnn import standardise  # noqa: E402
 
 sys.argv = _argv
 E, M = F.E, F.M
 GAMMAS = (0.0, 0.1, 0.2, 0.3, 0.5, 1.0, 1e6)
 DEFAULTS = dict(T=32, width=64, layers=3, dropout=0.3, epochs=120, lr=3e-3, wd=1e-3, crop=0.8,
                 noise=0.1, seeds=1, batch=32, beta=0.3)
-
-
-def resample(x: np.ndarray, T: int, a: float = 0.0, b: float = 1.0) -> np.ndarray:
-    """``x`` (n, M) linearly resampled to (T, M) over the fraction [a, b] of its frames."""
-    n = len(x)
-    if n == 1:
-        return np.repeat(x, T, 0)
-    s = np.linspace(a * (n - 1), b * (n - 1), T)
-    i = np.clip(np.floor(s).astype(int), 0, n - 2)
-    w = (s - i)[:, None]
-    return x[i] * (1 - w) + x[i + 1] * w
 
 
 class Net(torch.nn.Module):
@@ -80,9 +74,9 @@ def net_scores(o: dict, tr: np.ndarray, te: np.ndarray, classes: np.ndarray) -> 
     pts = {i: F.frame_source(int(i), "points") for i in np.concatenate([tr, te])}
     allf = np.concatenate([pts[i] for i in tr])
     mu, sd = allf.mean(0), allf.std(0) + 1e-6
-    z = {i: (p - mu) / sd for i, p in pts.items()}
+    z = {i: torch.as_tensor((p - mu) / sd, dtype=torch.float32) for i, p in pts.items()}
     y = torch.as_tensor(np.searchsorted(classes, E.L[tr].astype(str)))
-    Xte = torch.as_tensor(np.stack([resample(z[i], o["T"]).T for i in te]), dtype=torch.float32)
+    Xte = resample([z[i] for i in te], o["T"]).transpose(1, 2)  # (n, M, T)
     out = 0.0
     for seed in range(o["seeds"]):
         g = np.random.default_rng(seed)
@@ -95,12 +89,13 @@ def net_scores(o: dict, tr: np.ndarray, te: np.ndarray, classes: np.ndarray) -> 
             perm = g.permutation(len(tr))
             for s in range(0, len(tr), o["batch"]):
                 idx = perm[s:s + o["batch"]]
-                xs = []
+                crops = []  # a random crop of at least ``crop`` of every sequence (3 frames at least)
                 for j in idx:
-                    f = g.uniform(o["crop"], 1.0)
-                    a = g.uniform(0, 1 - f)
-                    xs.append(resample(z[tr[j]], o["T"], a, a + f).T)
-                xb = torch.as_tensor(np.stack(xs), dtype=torch.float32)
+                    x = z[tr[j]]
+                    n = max(min(len(x), 3), int(round(g.uniform(o["crop"], 1.0) * len(x))))
+                    a = int(g.integers(0, len(x) - n + 1))
+                    crops.append(x[a:a + n])
+                xb = resample(crops, o["T"]).transpose(1, 2)
                 xb = xb + o["noise"] * torch.randn_like(xb)
                 loss = torch.nn.functional.cross_entropy(net(xb), y[idx])
                 opt.zero_grad()
@@ -114,19 +109,12 @@ def net_scores(o: dict, tr: np.ndarray, te: np.ndarray, classes: np.ndarray) -> 
 
 
 def run(o: dict, test: bool = False):
-    from haul.classifiers.nbnn import FrameBank
-    folds = [(F.TRAIN, F.TEST)] if test else [(F.TRAIN[E.S[F.TRAIN] != s], F.TRAIN[E.S[F.TRAIN] == s]) for s in M.TRAIN]
     corr = {}
     n = 0
-    for tr, te in folds:
+    for tr, te in F.loso_folds(test):
         cls, sc = F.svm_scores(tr, te)
-        pts = {i: F.frame_source(int(i), "points") for i in np.concatenate([tr, te])}
-        tm = {i: np.linspace(0, 1, len(p)) if len(p) > 1 else np.zeros(1) for i, p in pts.items()}
-        fb = FrameBank().fit([pts[i] for i in tr], [tm[i] for i in tr], E.L[tr].astype(str), cls)
-        d = np.stack([fb.distances(pts[i], tm[i]) for i in te])
-        zd = (d - d.mean(1, keepdims=True)) / (d.std(1, keepdims=True) + 1e-9)
-        lp = net_scores(o, tr, te, np.asarray(cls))
-        zn = (lp - lp.mean(1, keepdims=True)) / (lp.std(1, keepdims=True) + 1e-9)
+        zd = standardise(F.bank_distances({}, tr, te, cls))  # the packaged fv_nbnn's bank
+        zn = standardise(net_scores(o, tr, te, np.asarray(cls)))
         truth = E.L[te].astype(str)
         for beta in (0.0, o["beta"]):
             for gm in GAMMAS:

@@ -4,13 +4,7 @@ import pytest
 from sklearn.svm import LinearSVC
 
 from haul.classifiers import linear
-from haul.classifiers.linear import LinearSVMClassifier, squared_hinge_ovr
-
-
-def _primal(coef, intercept, X, Y, C):
-    """LinearSVC's objective (squared hinge, the bias regularised), summed over the problems."""
-    m = np.maximum(0.0, 1.0 - Y * (X @ coef.T + intercept))
-    return 0.5 * ((coef ** 2).sum() + (intercept ** 2).sum()) + C * (m ** 2).sum()
+from haul.classifiers.linear import LinearSVMClassifier, ovr_targets, squared_hinge_ovr, squared_hinge_primal
 
 
 def _data(n_classes, n=60, d=400, seed=0):
@@ -27,14 +21,18 @@ def test_gram_solver_reaches_liblinears_optimum(n_classes, C):
     X[:, 0] += np.random.default_rng(1).normal(size=len(X))  # overlapping classes: margins violated
     ours = LinearSVMClassifier(C=C).fit(X, y)
     ref = LinearSVC(C=C, max_iter=100000, tol=1e-8, random_state=0).fit(X, y)
-    rows = [ref.classes_[1]] if n_classes == 2 else ref.classes_
-    Y = np.where(y[:, None] == np.asarray(rows)[None], 1.0, -1.0)
     ours_coef = ours.coef_[1:] if n_classes == 2 else ours.coef_  # two classes: [-w, w] kept
     ours_b = ours.intercept_[1:] if n_classes == 2 else ours.intercept_
     assert np.allclose(ours_coef, ref.coef_, atol=1e-4 * np.abs(ref.coef_).max())
     assert np.allclose(ours_b, ref.intercept_, atol=1e-4 * max(np.abs(ref.intercept_).max(), 1e-3))
-    p_ours, p_ref = _primal(ours_coef, ours_b, X, Y, C), _primal(ref.coef_, ref.intercept_, X, Y, C)
+    p_ours = squared_hinge_primal(ours.coef_, ours.intercept_, ours.classes_, X, y, C)
+    p_ref = squared_hinge_primal(ref.coef_, ref.intercept_, ref.classes_, X, y, C)
     assert p_ours <= p_ref * (1 + 1e-9)
+    # the objective of the problems as posed: ½|w|² + C Σ slack², written out for the first one
+    pos, Y = ovr_targets(y, ref.classes_)
+    w, b = ref.coef_[0], ref.intercept_[0]
+    one = 0.5 * (w @ w + b * b) + C * (np.maximum(0.0, 1.0 - Y[:, 0] * (X @ w + b)) ** 2).sum()
+    assert one <= p_ref and (len(pos) > 1 or one == pytest.approx(p_ref))
     assert list(ours.classes_) == list(ref.classes_)
     assert (ours.predict(X) == ref.predict(X)).all()
 
@@ -42,7 +40,7 @@ def test_gram_solver_reaches_liblinears_optimum(n_classes, C):
 def test_optimality_condition_holds():
     X, y = _data(3, seed=2)
     K = X @ X.T + 1.0
-    Y = np.where(y[:, None] == np.unique(y)[None], 1.0, -1.0)
+    _, Y = ovr_targets(y, np.unique(y))
     beta, n_iter, ok = squared_hinge_ovr(K, Y, 3.0)
     assert ok and n_iter.shape == (3,) and (n_iter >= 1).all()
     slack = np.maximum(0.0, 1.0 - Y * (K @ beta))

@@ -98,6 +98,25 @@ def squared_hinge_ovr(K: np.ndarray, Y: np.ndarray, C: float, *, max_iter: int =
     return B, n_iter, ok
 
 
+def ovr_targets(y: np.ndarray, classes: np.ndarray) -> Tuple[np.ndarray, np.ndarray]:
+    """The positive class of every binary problem, as LinearSVC poses them (one problem, class
+    ``classes[1]`` positive, for two classes), and the targets ±1, shape (n_samples, problems)."""
+    pos = classes[1:] if len(classes) == 2 else classes
+    return pos, np.where(np.asarray(y)[:, None] == pos[None], 1.0, -1.0)
+
+
+def squared_hinge_primal(coef: np.ndarray, intercept: np.ndarray, classes: np.ndarray, X: np.ndarray,
+                         y: np.ndarray, C: float) -> float:
+    """LinearSVC's primal objective summed over its binary problems (the bias regularised).
+
+    ``coef`` (problems or n_classes, R) and ``intercept`` as LinearSVC or
+    :class:`LinearSVMClassifier` hold them: for two classes the last row is the one problem."""
+    pos, Y = ovr_targets(y, classes)
+    W, b = np.asarray(coef)[-len(pos):], np.asarray(intercept)[-len(pos):]
+    slack = np.maximum(0.0, 1.0 - Y * (X @ W.T + b))
+    return float(0.5 * ((W ** 2).sum() + (b ** 2).sum()) + C * (slack ** 2).sum())
+
+
 class LinearSVMClassifier:
     """One-against-rest linear SVM (squared hinge), no input scaling.
 
@@ -106,7 +125,8 @@ class LinearSVMClassifier:
     C : float
         Regularisation strength.
     max_iter : int
-        Iterations of the dual coordinate descent at most.
+        Iterations of liblinear's dual coordinate descent at most (more samples than dimensions);
+        Newton's method on the Gram matrix takes ``min(max_iter, 100)`` steps at most.
     random_state : int
 
     Attributes
@@ -161,8 +181,7 @@ class LinearSVMClassifier:
         classes = np.unique(y)
         if len(classes) < 2:
             raise ValueError(f"classifier 'linear_svm' needs samples of at least 2 classes; got {len(classes)}")
-        pos = classes[1:] if len(classes) == 2 else classes
-        Y = np.where(y[:, None] == pos[None], 1.0, -1.0)
+        _, Y = ovr_targets(y, classes)
         K = X @ X.T
         K += 1.0
         beta, self.n_iter_, ok = squared_hinge_ovr(K, Y, self.C, max_iter=min(self.max_iter, 100))

@@ -50,6 +50,22 @@ def context_descriptors(points: np.ndarray, context: Sequence[int]) -> np.ndarra
     return np.concatenate([points] + [points[np.clip(idx + int(o), 0, T - 1)] - points for o in context], 1)
 
 
+def standardise(values: np.ndarray) -> np.ndarray:
+    """Per-class values standardised per sequence: minus their mean over the classes, over their
+    standard deviation (plus 1e-9).
+
+    Parameters
+    ----------
+    values : ndarray, shape (n, n_classes) or (n_classes,)
+
+    Returns
+    -------
+    ndarray, the same shape, float64
+    """
+    d = np.asarray(values, np.float64)
+    return (d - d.mean(-1, keepdims=True)) / (d.std(-1, keepdims=True) + 1e-9)
+
+
 def fuse(svm_scores: np.ndarray, distances: np.ndarray, beta: float) -> np.ndarray:
     """SVM scores minus ``beta`` times the class distances standardised per sequence.
 
@@ -61,9 +77,7 @@ def fuse(svm_scores: np.ndarray, distances: np.ndarray, beta: float) -> np.ndarr
     -------
     ndarray, the shape of ``svm_scores``
     """
-    d = np.asarray(distances, np.float64)
-    z = (d - d.mean(-1, keepdims=True)) / (d.std(-1, keepdims=True) + 1e-9)
-    return np.asarray(svm_scores, np.float64) - float(beta) * z
+    return np.asarray(svm_scores, np.float64) - float(beta) * standardise(distances)
 
 
 class FrameBank:

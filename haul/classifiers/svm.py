@@ -120,7 +120,8 @@ class SVMClassifier:
         R = max(X.shape[1], 1)
         if gamma == "auto":
             return self.gamma_factor / R
-        Xs = (X - X.mean(0)) / np.where(X.std(0) > 0, X.std(0), 1.0) if len(X) > 1 else X
+        sd = X.std(0)
+        Xs = (X - X.mean(0)) / np.where(sd > 0, sd, 1.0) if len(X) > 1 else X
         var = float(Xs.var())
         return self.gamma_factor / (R * var) if var > 0 else self.gamma_factor / R
 

@@ -275,6 +275,47 @@ def _canonical(mode):
     return _cached_features(f"/tmp/haul_msr_canon_{mode}.npz", make)
 
 
+@__import__("functools").lru_cache(maxsize=2)
+def _median(width):
+    """Features and positions of every record with each joint coordinate median-filtered over
+    ``width`` frames (odd; the ends clipped): a joint that jumps for a frame or two is put back."""
+    def make():
+        r = width // 2
+        out = []
+        for p in POS[:N]:
+            T = len(p); idx = np.clip(np.arange(T)[:, None] + np.arange(-r, r + 1)[None], 0, T - 1)
+            out.append(np.median(p[idx], axis=1))
+        return out
+    return _cached_features(f"/tmp/haul_msr_median_{width}.npz", make)
+
+
+@__import__("functools").lru_cache(maxsize=4)
+def _rotated(deg):
+    """Features and positions of every record turned by ``deg`` degrees about the vertical (a
+    subject facing the camera a little askew): training copies for the SVM."""
+    def make():
+        a = math.radians(deg); c, s_ = math.cos(a), math.sin(a)
+        Rz = np.array([[c, -s_, 0.0], [s_, c, 0.0], [0.0, 0.0, 1.0]], np.float32)
+        return [p @ Rz.T for p in POS[:N]]
+    return _cached_features(f"/tmp/haul_msr_rot_{deg:g}.npz", make)
+
+
+@__import__("functools").lru_cache(maxsize=2)
+def _body_framed(mode):
+    """Features and positions of every record expressed in every frame's own body frame
+    (``frame``: the full hip/spine axes; ``yaw``: its rotation about the vertical only)."""
+    def make():
+        from haul.skeleton.shared import body_axes, _yaw_only
+        out = []
+        for p in POS[:N]:
+            R = body_axes(p.astype(np.float64))
+            if mode == "yaw":
+                R = np.stack([_yaw_only(r) for r in R])
+            out.append(np.einsum("tji,tkj->tki", R, p.astype(np.float64)))  # p_k @ R_t
+        return out
+    return _cached_features(f"/tmp/haul_msr_bframe_{mode}.npz", make)
+
+
 xi = [x.numpy().astype(np.float32) for x in xi]
 N = len(xi)
 _m = np.load("/tmp/haul_msr_mirror.npz", allow_pickle=False)
@@ -303,6 +344,12 @@ def feats_of(i, o):
         bx, bp = _bone_copies(*o["bones"]); x, pos = bx[i0 - 2 * N], bp[i0 - 2 * N]
     if o.get("canon") and i0 < N:  # canonical bone lengths (originals only)
         cx, cp = _canonical(o["canon"]); x, pos = cx[i0], cp[i0]
+    if o.get("bframe") and i0 < N:  # every frame in its own body frame (originals only)
+        bx, bp = _body_framed(o["bframe"]); x, pos = bx[i0], bp[i0]
+    if o.get("rots") and i0 >= 2 * N:  # a copy turned about the vertical (no crop or speed with it)
+        rx, rp = _rotated(o["rots"][i0 // N - 2]); x, pos = rx[i0 % N], rp[i0 % N]
+    if o.get("median") and i0 < N:  # median-filtered joints (originals only)
+        mx, mp = _median(o["median"]); x, pos = mx[i0], mp[i0]
     if o.get("drop"):
         keep = [k for b, r in BLOCKS.items() if b not in o["drop"] for k in r]; x = x[:, keep]
     if o.get("extra"):
@@ -311,7 +358,7 @@ def feats_of(i, o):
     if o.get("cent"):  # joints' positions minus their mean over the sequence (trajectory shape), as more vectors
         p = pos; ex = np.stack([p[:, J.index(j)] - p[:, J.index(j)].mean(0) for j in o["cent"]], 1)
         x = np.concatenate([x, (o.get("cent_scale", 1.0) * ex).astype(np.float32)], 1)
-    if i0 >= 2 * N and not o.get("bones"):
+    if i0 >= 2 * N and not o.get("bones") and not o.get("rots"):
         k, crops = i0 // N - 2, o.get("crops", [])
         T = x.shape[0]
         if k < len(crops):
@@ -502,7 +549,7 @@ def fold_kernel(o, itr, ite):
     mir, tta = o.get("mirror", 0), o.get("tta", 0)
     fit = np.concatenate([itr, itr + N]) if o.get("mirror_gmm", mir) else itr
     trn = np.concatenate([itr, itr + N]) if mir else itr
-    n_aug = len(o.get("crops", [])) + len(o.get("speeds", [])) + (o["bones"][1] if o.get("bones") else 0)
+    n_aug = len(o.get("crops", [])) + len(o.get("speeds", [])) + (o["bones"][1] if o.get("bones") else 0) + len(o.get("rots", []))
     if n_aug:
         trn = np.concatenate([trn] + [itr + (2 + k) * N for k in range(n_aug)])
     if o.get("bones_gmm"):  # the universal GMMs on the bone copies' frames too

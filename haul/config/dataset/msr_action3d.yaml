@@ -1,11 +1,15 @@
 # MSR Action3D (Li et al., CVPR-W 2010): aXX_sYY_eZZ_skeleton3D.txt, 20 joints in its own order.
 # Cross-subject protocol: train 1,3,5,7,9, test 2,4,6,8,10.
-# All 20 actions: 55.6 % with the default pipeline; 81.5 % with the configuration chosen by
-# leave-one-subject-out CV on the training subjects (experiments/msr_action3d_cv.py):
-#   features=combined encoder.reg_covar=0.01 'encoder.representation=[means,priors,covariances]'
-#   classifier.C=1000 classifier.gamma=5.882352941176471e-07   (= 0.003 / R, R = 5100)
+# Kinect data: this dataset brings its own feature set and classifier, both chosen by
+# leave-one-subject-out over the training subjects 1,3,5,7,9 only (the README's recognition
+# table): features=combined_arms (experiments/msr_action3d_fisher_explore.py) and
+# classifier=fv_nbnn (experiments/msr_action3d_nbnn_fusion.py; 93.8 % against 91.1 % for
+# linear_svm).  On the command line features=... / classifier=... still choose others.
+# The paper's method on this data: encoder=gmm classifier=svm (experiments/msr_action3d_cv.py).
 defaults:
   - dataset_schema
+  - override /features@_global_.features: combined_arms
+  - override /classifier@_global_.classifier: fv_nbnn
   - _self_
 name: msr_action3d
 source: msr_action3d

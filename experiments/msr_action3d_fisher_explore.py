@@ -41,6 +41,9 @@ acceleration: K=16, velocity 10, pyramid 1/2/3, means + variances, power 0.5, in
   vectors (``cent_scale``); ``canon``: every bone of the shared skeleton set to its canonical
   length (the median over the training subjects; ``frame``: per frame, ``seq``: the sequence's
   median length scaled), directions kept, re-chained from the root (Zanfir et al. 2013);
+* ``median``: every joint coordinate median-filtered over that many frames; ``bframe``: every
+  frame expressed in its own body frame (``yaw``: turned about the vertical only; ``frame``: the
+  full hip/spine axes); ``rots``: training copies turned by those degrees about the vertical;
 * ``lsvc``: the app's ``classifier=linear_svm`` (LinearSVC's problem, C=10; sklearn's LinearSVC
   itself with ``loss`` or ``balanced``) instead of one-vs-rest hinge SVMs on the precomputed linear
   kernel (the fast stand-in used for every other row).
@@ -145,6 +148,16 @@ Measured 2026-12-23 (later), on the same base (91.4); none adopted:
     ... + cent wrists / wrists, elbows / wrists, cent_scale 2   90.7 / 90.4 / 90.7
     ... + canon frame / seq                            89.7 / 89.7
         (time inside the GMMs, the hands' trajectory shapes, canonical bone lengths: all below)
+
+Measured 2026-12-23 (stop 23), on the same base (91.4); none adopted:
+
+    ... + median 3 / 5                                 89.3 / 88.0
+    ... + bframe yaw / frame                           86.6 / 81.4
+    ... + rots [-8, 8] / [-15, 15] / [-25, 25]         89.0 / 89.3 / 89.0
+        (joints median-filtered over 3 or 5 frames; every frame in its own body frame, about the
+        vertical or fully, instead of the heading of the first frames; training copies turned
+        about the vertical: the Kinect's jumps, the body's turns and the view all carry more
+        than they cost)
 
 ARM = neck->wrist_l, neck->wrist_r, head->wrist_l, head->wrist_r, root->shoulder_l, root->shoulder_r.
 

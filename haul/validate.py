@@ -301,7 +301,9 @@ def _check_dataset(cfg: DictConfig, registries, task: str) -> None:
 def _known_classes(cfg: DictConfig, cls: Any) -> Optional[List[str]]:
     """The classes a dataset can hold, when known without reading it (``dataset.classes``, synthetic)."""
     if cfg.dataset.classes:
-        return [str(c) for c in cfg.dataset.classes]
+        from haul.data.dataset import expand_classes
+
+        return expand_classes(cfg.dataset.classes, getattr(cls, "subsets", None))
     names = getattr(cls, "known_classes", None)
     if callable(names):
         try:

@@ -119,6 +119,20 @@ def test_msr_action3d_summary_on_real_files(shared_data, tmp_path):
     assert "high_arm_wave" in p.stdout
 
 
+def test_msr_action3d_action_set_by_name(shared_data, tmp_path):
+    """dataset.classes=[AS1] keeps the eight actions of Li et al.'s first subset; a wrong name says
+    which subsets there are."""
+    run_dir = tmp_path / "run"
+    haul(f"hydra.run.dir={run_dir}", "+dataset=msr_action3d", f"dataset.root={shared_data / 'msr-action3d'}",
+         "dataset.classes=[AS1]", "task=summary", cwd=tmp_path)
+    m = json.loads((run_dir / "metrics.json").read_text())["dataset_summary"]
+    assert m["classes"] == sorted(["horizontal_arm_wave", "hammer", "forward_punch", "high_throw", "hand_clap", "bend",
+                                   "tennis_serve", "pickup_throw"])
+    p = haul("+dataset=msr_action3d", f"dataset.root={shared_data / 'msr-action3d'}", "dataset.classes=[AS4]",
+             "task=summary", cwd=tmp_path, check=False)
+    assert p.returncode == 2 and "dataset.classes" in p.stderr and "AS1, AS2, AS3" in p.stderr, p.stderr
+
+
 @pytest.mark.slow
 def test_hdm05_summary_on_real_files(shared_data, tmp_path):
     run_dir = tmp_path / "run"

@@ -423,3 +423,12 @@ def test_handedness_msr_action3d(action3d):
     assert np.median(fwd[:, 1]) > 0.8 and (fwd[:, 1] > 0).mean() > 0.99
     toes = np.concatenate([_toes(r)[..., 1].ravel() for r in recs])
     assert np.median(toes) > 0.03
+
+
+def test_a_subset_name_stands_for_its_labels_in_dataset_classes():
+    from haul.data.dataset import expand_classes
+
+    assert expand_classes(["AS1"], MSR_ACTION3D_SUBSETS) == MSR_ACTION3D_SUBSETS["AS1"]
+    both = expand_classes(["AS1", "AS3", "bend", "draw_x"], MSR_ACTION3D_SUBSETS)  # AS1, AS3 share 3; bend is in AS1
+    assert both[:8] == MSR_ACTION3D_SUBSETS["AS1"] and len(both) == len(set(both)) == 14 and both[-1] == "draw_x"
+    assert expand_classes(["walk", "AS1"], None) == ["walk", "AS1"]  # a source without subsets: names as given

@@ -70,17 +70,30 @@ def make_source(dcfg: DictConfig, registries: Registries, *, progress: bool = Tr
         raise ConfigError("dataset.options", f"source '{dcfg.source}' rejected its options {options}: {exc}") from None
 
 
+def expand_classes(names: Iterable[str], subsets: Optional[Dict[str, Sequence[str]]]) -> List[str]:
+    """``dataset.classes`` with every name of one of the source's subsets (``subsets``, e.g. MSR
+    Action3D's ``AS1``) replaced by its labels, in order, each label once."""
+    out: List[str] = []
+    for n in (str(c) for c in names):
+        for label in (subsets or {}).get(n, [n]):
+            if label not in out:
+                out.append(str(label))
+    return out
+
+
 def load_dataset(dcfg: DictConfig, registries: Registries, *, progress: bool = True) -> Dataset:
-    """Read every record of ``dataset`` and keep the classes named in ``dataset.classes``."""
+    """Read every record of ``dataset`` and keep the classes named in ``dataset.classes`` (a
+    subset's name, such as ``AS1`` of MSR Action3D, stands for its labels)."""
     source = make_source(dcfg, registries, progress=progress)
     ds = Dataset(str(dcfg.name), source.load(), tuple(source.dropped))
     if dcfg.classes:
-        wanted = [str(c) for c in dcfg.classes]
+        wanted = expand_classes(dcfg.classes, getattr(source, "subsets", None))
         unknown = sorted(set(wanted) - set(ds.classes))
         if unknown:
             raise ConfigError(
                 "dataset.classes",
-                f"unknown class(es) {unknown} in dataset '{ds.name}'; known: {', '.join(ds.classes)}",
+                f"unknown class(es) {unknown} in dataset '{ds.name}'; known: {', '.join(ds.classes)}"
+                + (f"; or a subset: {', '.join(getattr(source, 'subsets'))}" if getattr(source, "subsets", None) else ""),
             )
         ds = ds.subset(classes=wanted)
     return ds

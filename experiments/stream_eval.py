@@ -2,7 +2,8 @@
 
 For MSR Action3D (train 1,3,5,7,9; test 2,4,6,8,10) and the synthetic dataset (train 1-4;
 test 5, 6): train ``encoder=fisher features=combined_arms classifier=linear_svm`` (the
-packaged options) on the training subjects, then
+packaged options; ``--classifier fv_nbnn``: the one ``+dataset=msr_action3d`` brings) on the
+training subjects, then
 concatenate every recording of each test subject, in a seeded random order, into one long
 unsegmented sequence, label it window by window (:func:`haul.stream.label_stream`) and score the
 per-frame labels against the true label of each frame.  Window and hop are the app's defaults
@@ -10,7 +11,7 @@ per-frame labels against the true label of each frame.  Window and hop are the a
 
 Usage::
 
-    /work/bin/hpy experiments/stream_eval.py [--window 30 --hop 5] [--out /tmp/stream_eval]
+    /work/bin/hpy experiments/stream_eval.py [--window 30 --hop 5] [--classifier fv_nbnn] [--out /tmp/stream_eval]
 """
 from __future__ import annotations
 
@@ -61,8 +62,10 @@ def main(argv=None) -> int:
     ap.add_argument("--window", type=int, default=d.window)
     ap.add_argument("--hop", type=int, default=d.hop)
     ap.add_argument("--smooth", type=int, default=d.smooth)
+    ap.add_argument("--classifier", default="linear_svm", choices=["linear_svm", "fv_nbnn"])
     ap.add_argument("--out", default="/tmp/haul_stream_eval")
     args = ap.parse_args(argv)
+    cfg = {**CFG, "classifier": group_config("classifier", args.classifier)}
     from threadpoolctl import threadpool_limits
 
     torch.set_num_threads(1)
@@ -71,10 +74,11 @@ def main(argv=None) -> int:
     out_dir.mkdir(parents=True, exist_ok=True)
     reg = build_registries()
     shared = Path(os.environ.get("HAUL_SHARED", Path(__file__).resolve().parents[2] / "shared"))
-    report = {"window": args.window, "hop": args.hop, "smooth": args.smooth, "datasets": {}}
+    report = {"window": args.window, "hop": args.hop, "smooth": args.smooth, "classifier": args.classifier,
+              "datasets": {}}
     for name, recs, train_subj, test_subj in datasets(shared):
         train = [r for r in recs if r.subject in train_subj]
-        rec = Recognizer(OmegaConf.create(CFG), reg)
+        rec = Recognizer(OmegaConf.create(cfg), reg)
         xi = rec.preprocess(train)
         samples = rec.samples(xi, [r.label for r in train], [r.subject for r in train])
         rec.fit(rec.represent(samples, keep=True, fit_on=range(len(samples))), [s.label for s in samples],

@@ -44,6 +44,8 @@ acceleration: K=16, velocity 10, pyramid 1/2/3, means + variances, power 0.5, in
 * ``median``: every joint coordinate median-filtered over that many frames; ``bframe``: every
   frame expressed in its own body frame (``yaw``: turned about the vertical only; ``frame``: the
   full hip/spine axes); ``rots``: training copies turned by those degrees about the vertical;
+* ``nap``: the Fisher vectors' leading ``nap`` within-class axes (``nap_mode`` ``subject``: of the
+  subjects' class means) projected out (:func:`nap`); ``wccn``: those axes scaled instead;
 * ``lsvc``: the app's ``classifier=linear_svm`` (LinearSVC's problem, C=10; sklearn's LinearSVC
   itself with ``loss`` or ``balanced``) instead of one-vs-rest hinge SVMs on the precomputed linear
   kernel (the fast stand-in used for every other row).
@@ -158,6 +160,14 @@ Measured 2026-12-23 (stop 23), on the same base (91.4); none adopted:
         vertical or fully, instead of the heading of the first frames; training copies turned
         about the vertical: the Kinect's jumps, the body's turns and the view all carry more
         than they cost)
+    ... + nap 5 / 20 / 35 / 50 / 65 / 80 / 120 / 160   90.7 / 91.4 / 90.7 / 91.8 / 91.4 / 91.4 / 92.4 / 91.8
+    ... + nap 10 / 30 / 80, nap_mode subject           90.4 / 90.0 / 91.1
+    ... + wccn 0.1 / 0.3 / 1 / 3 / 10 (all axes)       91.4 / 90.7 / 91.4 / 91.1 / 91.1
+        (nuisance attribute projection and within-class covariance normalisation of the Fisher
+        vectors, as for speaker SVMs on GMM supervectors: noisy, within two instances but for
+        nap 120, and fused with the frame bank (msr_action3d_nbnn_fusion.py --lsvc --svm
+        '{"nap": 120}' / '{"nap": 50}' --bank '{}') 93.5 / 93.1 % at best, below the packaged
+        fv_nbnn's 94.2 %)
 
 ARM = neck->wrist_l, neck->wrist_r, head->wrist_l, head->wrist_r, root->shoulder_l, root->shoulder_r.
 
@@ -570,6 +580,8 @@ def fold_kernel(o, itr, ite):
     tst = np.concatenate([ite, ite + N]) if tta else ite
     allx = np.concatenate([trn, tst])
     R = encode_all(o, fit, allx); a = np.arange(len(trn)); b = np.arange(len(trn), len(allx))
+    if o.get("nap"):  # nuisance attribute projection: the top within-class directions taken off
+        R = nap(R, a, trn, o)
     Kf = R @ R.T
     if o.get("ftp"):
         F_ = np.stack([ftp(xi[i], o["ftp"]) for i in allx]); mu, sd = F_[a].mean(0), F_[a].std(0) + 1e-6
@@ -583,6 +595,34 @@ def fold_kernel(o, itr, ite):
     if o.get("rbf"):
         d = np.diag(Kf); Kf = np.exp(-o["rbf"] * (d[:, None] + d[None] - 2 * Kf))
     return R, Kf, a, b, trn
+
+def nap(R, a, trn, o):
+    """``R`` with its ``nap`` leading nuisance directions projected out (Solomonoff et al. 2005,
+    speaker SVMs on GMM supervectors): the principal axes of the training rows ``a``'s deviations
+    from their class means (``nap_mode`` ``within``), or of the subjects' class means from the
+    class means (``subject``: a subject's style), each row then L2-normalised again (``renorm``);
+    with ``wccn`` = a, the axes are scaled instead (within-class covariance normalisation)."""
+    y, subj = L[trn % N], S[trn % N]
+    Ra = R[a].astype(np.float64); D = np.empty_like(Ra)
+    for c in np.unique(y):
+        m = y == c; mu = Ra[m].mean(0)
+        if o.get("nap_mode", "within") == "subject":
+            for s_ in np.unique(subj[m]):
+                k = m & (subj == s_); D[k] = Ra[k].mean(0) - mu
+        else:
+            D[m] = Ra[m] - mu
+    w, V = np.linalg.eigh(D @ D.T)
+    top = np.argsort(w)[::-1][:o["nap"]]
+    top = top[w[top] > 1e-9 * w.max()]
+    U = (D.T @ V[:, top]) / np.sqrt(w[top])  # (R, k) orthonormal
+    if o.get("wccn"):  # soft: each within-class axis scaled by sqrt(lam / (var + lam)), lam = wccn x mean var
+        var = w[top] / len(a); lam = o["wccn"] * var.mean()
+        out = R + ((R.astype(np.float64) @ U) * (np.sqrt(lam / (var + lam)) - 1.0)) @ U.T
+    else:
+        out = R - (R.astype(np.float64) @ U) @ U.T
+    if o.get("renorm", 1):
+        out /= np.linalg.norm(out, axis=1, keepdims=True) + 1e-12
+    return out.astype(R.dtype)
 
 def fold_scores(o, itr, ite, C):
     """Classes and scores (len(ite), classes) of the test records of a fold at ``C``."""

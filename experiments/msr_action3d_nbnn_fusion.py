@@ -79,7 +79,7 @@ against 91.07 % for ``classifier=linear_svm``; the closing note of issue 12 has 
 ``context``, ``pca``, ``time_scale``, ``centers``; ``src``: ``points``, ``pose`` (normalised joint
 positions, velocities, accelerations: Moving Pose, Zanfir et al. 2013) or ``both``; ``agg``: the
 aggregation of the frames' distances (:func:`aggregate`); ``banks``: a
-list of option sets whose standardised distances are summed; ``feats``: only those features'
+list of option sets whose standardised distances are summed; ``metric``, ``wmotion``: below; ``feats``: only those features'
 points, by index among the 30), with the fold's SVM scores cached in /tmp (``--svm JSON``: the
 SVM's row, as changes from ``BASE`` in the keys of ``msr_action3d_fisher_explore.py``).  Measured 2026-12-23 with ``--lsvc``, from the packaged options ({}: pca 64, 128 centres,
 context -6, -3, 3, 6, time 10), columns beta 0 / 0.1 / 0.2 / 0.3 / 0.5 / 1.0 / NBNN alone:
@@ -110,6 +110,24 @@ Measured 2026-12-23 (a later stop), the same columns; none adopted:
     --svm '{"crops": [[0.1, 1], [0, 0.9]]}' with {}     91.8 / 92.4 / 93.8 / 94.2 / 93.8 / 92.1
         (the SVM trained with two cropped copies of every sequence: one more instance alone,
         none fused)
+
+Measured 2026-12-23 (stop 23), the same columns; none adopted:
+
+    metric 1.0 (the packaged row, through the new code) 90.7 / 92.4 / 92.1 / 94.2 / 93.8 / 92.1 / 85.2
+    metric 0.5 / 0.2 / 0.0                          93.5 / 94.2 / 93.8 at best (NBNN alone 83.2 / 81.8 / 82.1)
+        (``metric`` = a: the projected descriptors whitened by the frames' within-class
+        covariance shrunk to a, :func:`_metric_bank`)
+    wmotion 0.25 / 0.5 / 1.0 / -0.25                94.2 / 93.8 / 93.1 / 93.8 at best
+        (``wmotion`` = g: each frame's distances weighted by its joint speed to the power g,
+        :func:`motion_weights`, so that idle frames count less, or more for g < 0)
+    --svm '{"nap": 120}' / '{"nap": 50}' with {}    92.1 / 92.8 / 92.8 / 93.5 / 92.4 / 90.0
+                                                    91.4 / 91.8 / 92.8 / 93.1 / 93.1 / 90.0
+        (the Fisher vectors' leading within-class axes projected out before the SVM, the
+        ``nap`` rows of ``msr_action3d_fisher_explore.py``: more alone, less fused)
+    DTW class distances fused as a third score      94.2 at weight 0, 93.8 and less above it
+        (the frame points standardised and projected on 32 principal axes, DTW in a 30 % band
+        normalised by the path's longest length, the nearest training sequence of each class;
+        DTW 1-NN alone 69.8 %; a one-off script, not kept)
 
 Since this stop ``--lsvc`` runs the app's own ``classifier=linear_svm`` (the same problem as
 LinearSVC, solved on the Gram matrix, :mod:`haul.classifiers.linear`) rather than sklearn's
@@ -231,6 +249,45 @@ def loso_folds(test: bool = False):
     return [(TRAIN, TEST)] if test else [(TRAIN[E.S[TRAIN] != s], TRAIN[E.S[TRAIN] == s]) for s in M.TRAIN]
 
 
+def _metric_bank(alpha: float):
+    """A :class:`haul.classifiers.nbnn.FrameBank` whose projected descriptors are whitened by the
+    frames' within-class covariance, shrunk to ``alpha`` (1: the app's Euclidean metric), at the
+    projected descriptors' own total variance."""
+    from sklearn.cluster import KMeans
+    from haul.classifiers.nbnn import FrameBank, context_descriptors
+
+    class MetricBank(FrameBank):
+        def fit(self, frames, times, y, classes):
+            raw = [context_descriptors(np.asarray(f, np.float64), self.context) for f in frames]
+            X = np.concatenate(raw)
+            mu, sd = X.mean(0), X.std(0) + 1e-6
+            Z = (X - mu) / sd
+            ev, V = np.linalg.eigh(Z.T @ Z)
+            V = V[:, ::-1][:, :self.pca] if self.pca is not None and self.pca < Z.shape[1] else np.eye(Z.shape[1])
+            Zp = Z @ V
+            yf = np.concatenate([[str(v)] * len(r) for v, r in zip(y, raw)])
+            Sw = sum(np.cov(Zp[yf == c].T, bias=True) * (yf == c).sum() for c in np.unique(yf)) / len(Zp)
+            P = Sw.shape[0]
+            Sr = (1 - alpha) * Sw + alpha * np.trace(Sw) / P * np.eye(P)
+            w, U = np.linalg.eigh(Sr)
+            W = U / np.sqrt(w)[None]
+            W *= np.sqrt(np.trace(np.cov(Zp.T)) / np.trace(np.cov((Zp @ W).T)))
+            self.proj_ = np.ascontiguousarray((V / sd[:, None]) @ W, np.float32)
+            self.offset_ = np.ascontiguousarray(((mu / sd) @ V) @ W, np.float32)
+            y = np.asarray([str(v) for v in y])
+            banks = []
+            for c in classes:
+                x = np.concatenate([self._describe(r, t) for r, t, yi in zip(raw, times, y) if yi == str(c)])
+                if self.centers is not None and len(x) > self.centers:
+                    x = KMeans(self.centers, n_init=1, random_state=self.random_state).fit(x).cluster_centers_
+                banks.append(np.asarray(x, np.float32))
+            self.bank_ = np.ascontiguousarray(np.concatenate(banks))
+            self.starts_ = np.cumsum([0] + [len(b) for b in banks[:-1]]).astype(np.int64)
+            self._prepare()
+            return self
+    return MetricBank
+
+
 def bank_distances(o: dict, tr: np.ndarray, te: np.ndarray, cls: np.ndarray) -> np.ndarray:
     """Class distances (len(te), classes ``cls``) of the records ``te`` from the app's
     :class:`haul.classifiers.nbnn.FrameBank` with options ``o`` (``context``, ``pca``,
@@ -240,9 +297,20 @@ def bank_distances(o: dict, tr: np.ndarray, te: np.ndarray, cls: np.ndarray) -> 
     if o.get("feats") is not None:  # a part of the body: those features' points only
         pts = {i: p.reshape(len(p), -1, 9)[:, o["feats"]].reshape(len(p), -1) for i, p in pts.items()}
     tm = {i: np.linspace(0, 1, len(p)) if len(p) > 1 else np.zeros(1) for i, p in pts.items()}
-    fb = FrameBank(**{k: o[k] for k in ("context", "pca", "time_scale", "centers") if k in o}).fit(
+    Bank = FrameBank if o.get("metric") is None else _metric_bank(float(o["metric"]))
+    fb = Bank(**{k: o[k] for k in ("context", "pca", "time_scale", "centers") if k in o}).fit(
         [pts[i] for i in tr], [tm[i] for i in tr], E.L[tr].astype(str), cls)
+    if o.get("wmotion"):  # frames weighted by their joint speed to the power wmotion (idle frames count less)
+        return np.stack([motion_weights(i, float(o["wmotion"])) @ fb.frame_distances(pts[i], tm[i]) for i in te])
     return np.stack([aggregate(fb.frame_distances(pts[i], tm[i]), o.get("agg", "mean")) for i in te])
+
+
+def motion_weights(i: int, gamma: float) -> np.ndarray:
+    """Weights (T,) summing to 1: each frame's summed joint speed of the normalised skeleton (central
+    differences), over its mean, to the power ``gamma`` (0: the plain mean)."""
+    v = np.linalg.norm(E.deriv(E.POS[i].astype(np.float64)), axis=-1).sum(-1)
+    w = (v / max(v.mean(), 1e-12) + 1e-3) ** gamma
+    return w / w.sum()
 
 
 def bank_loso(opts: dict, test: bool = False):

@@ -129,7 +129,7 @@ Measured 2026-12-23 (stop 23), the same columns; none adopted:
         normalised by the path's longest length, the nearest training sequence of each class;
         DTW 1-NN alone 69.8 %; a one-off script, not kept)
 
-Since this stop ``--lsvc`` runs the app's own ``classifier=linear_svm`` (the same problem as
+Since stop 22 ``--lsvc`` runs the app's own ``classifier=linear_svm`` (the same problem as
 LinearSVC, solved on the Gram matrix, :mod:`haul.classifiers.linear`) rather than sklearn's
 LinearSVC: the folds' scores differ by at most 5e-5 and label alike, and the row {} gives the
 figures above but for beta 1.0 (91.8 against 92.1 %, one instance).  The crop row was run before.

@@ -126,7 +126,7 @@ Measured 2026-12-23 (stop 23), the same columns; none adopted:
         ``nap`` rows of ``msr_action3d_fisher_explore.py``: more alone, less fused)
     DTW class distances fused as a third score      94.2 at weight 0, 93.8 and less above it
         (the frame points standardised and projected on 32 principal axes, DTW in a 30 % band
-        normalised by the path's longest length, the nearest training sequence of each class;
+        divided by the sum of the two lengths, the nearest training sequence of each class;
         DTW 1-NN alone 69.8 %; a one-off script, not kept)
 
 Since stop 22 ``--lsvc`` runs the app's own ``classifier=linear_svm`` (the same problem as

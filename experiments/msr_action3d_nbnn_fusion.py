@@ -124,6 +124,10 @@ Measured 2026-12-23 (stop 23), the same columns; none adopted:
                                                     91.4 / 91.8 / 92.8 / 93.1 / 93.1 / 90.0
         (the Fisher vectors' leading within-class axes projected out before the SVM, the
         ``nap`` rows of ``msr_action3d_fisher_explore.py``: more alone, less fused)
+    --svm '{"etime": 1}' with {}                    91.4 / 93.5 / 94.2 / 93.8 / 93.8 / 92.4
+    --svm with root->wrist l, r once more in extra  91.8 / 92.1 / 92.4 / 93.8 / 94.2 / 91.8
+        (the two SVM rows one instance above the base alone in msr_action3d_fisher_explore.py:
+        fused, not above the packaged row)
     DTW class distances fused as a third score      94.2 at weight 0, 93.8 and less above it
         (the frame points standardised and projected on 32 principal axes, DTW in a 30 % band
         divided by the sum of the two lengths, the nearest training sequence of each class;

@@ -79,7 +79,8 @@ against 91.07 % for ``classifier=linear_svm``; the closing note of issue 12 has 
 ``context``, ``pca``, ``time_scale``, ``centers``; ``src``: ``points``, ``pose`` (normalised joint
 positions, velocities, accelerations: Moving Pose, Zanfir et al. 2013) or ``both``; ``agg``: the
 aggregation of the frames' distances (:func:`aggregate`); ``banks``: a
-list of option sets whose standardised distances are summed; ``metric``, ``wmotion``: below; ``feats``: only those features'
+list of option sets whose standardised distances are summed; ``metric``, ``wmotion``,
+``by_subject``: below; ``feats``: only those features'
 points, by index among the 30), with the fold's SVM scores cached in /tmp (``--svm JSON``: the
 SVM's row, as changes from ``BASE`` in the keys of ``msr_action3d_fisher_explore.py``).  Measured 2026-12-23 with ``--lsvc``, from the packaged options ({}: pca 64, 128 centres,
 context -6, -3, 3, 6, time 10), columns beta 0 / 0.1 / 0.2 / 0.3 / 0.5 / 1.0 / NBNN alone:
@@ -128,6 +129,9 @@ Measured 2026-12-23 (stop 23), the same columns; none adopted:
     --svm with root->wrist l, r once more in extra  91.8 / 92.1 / 92.4 / 93.8 / 94.2 / 91.8
         (the two SVM rows one instance above the base alone in msr_action3d_fisher_explore.py:
         fused, not above the packaged row)
+    by_subject, centers 128 / 256 / 512 in all      92.1 / 92.8 / 93.1 at best (NBNN alone 81.1 / 80.1 / 81.4)
+        (``by_subject``: a bank per class and training subject, the class's distance that of its
+        nearest subject: one subject's style kept whole loses to frames pooled over subjects)
     DTW class distances fused as a third score      94.2 at weight 0, 93.8 and less above it
         (the frame points standardised and projected on 32 principal axes, DTW in a 30 % band
         divided by the sum of the two lengths, the nearest training sequence of each class;
@@ -301,6 +305,18 @@ def bank_distances(o: dict, tr: np.ndarray, te: np.ndarray, cls: np.ndarray) -> 
     if o.get("feats") is not None:  # a part of the body: those features' points only
         pts = {i: p.reshape(len(p), -1, 9)[:, o["feats"]].reshape(len(p), -1) for i, p in pts.items()}
     tm = {i: np.linspace(0, 1, len(p)) if len(p) > 1 else np.zeros(1) for i, p in pts.items()}
+    if o.get("by_subject"):  # one bank per (class, subject); a class's distance: its nearest subject's
+        subj = E.S[tr].astype(str)
+        combos = sorted({(c, s_) for c, s_ in zip(E.L[tr].astype(str), subj)})
+        fb = FrameBank(**{k: o[k] for k in ("context", "pca", "time_scale") if k in o},
+                       centers=o.get("centers", 128) // max(1, len(set(subj)))).fit(
+            [pts[i] for i in tr], [tm[i] for i in tr], [f"{c}|{s_}" for c, s_ in zip(E.L[tr].astype(str), subj)],
+            [f"{c}|{s_}" for c, s_ in combos])
+        out = []
+        for i in te:
+            d = fb.frame_distances(pts[i], tm[i]).mean(0, dtype=np.float64)
+            out.append([min(d[k] for k, (c2, _) in enumerate(combos) if c2 == c) for c in cls])
+        return np.asarray(out)
     Bank = FrameBank if o.get("metric") is None else _metric_bank(float(o["metric"]))
     fb = Bank(**{k: o[k] for k in ("context", "pca", "time_scale", "centers") if k in o}).fit(
         [pts[i] for i in tr], [tm[i] for i in tr], E.L[tr].astype(str), cls)

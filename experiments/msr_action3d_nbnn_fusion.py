@@ -115,7 +115,7 @@ Measured 2026-12-23 (a later stop), the same columns; none adopted:
 Measured 2026-12-23 (stop 23), the same columns; none adopted:
 
     metric 1.0 (the packaged row, through the new code) 90.7 / 92.4 / 92.1 / 94.2 / 93.8 / 92.1 / 85.2
-    metric 0.5 / 0.2 / 0.0                          93.5 / 94.2 / 93.8 at best (NBNN alone 83.2 / 81.8 / 82.1)
+    metric 0.5 / 0.2 / 0.0                          93.5 / 94.2 / 93.8 at best (NBNN alone 83.2 / 82.1 / 82.1)
         (``metric`` = a: the projected descriptors whitened by the frames' within-class
         covariance shrunk to a, :func:`_metric_bank`)
     wmotion 0.25 / 0.5 / 1.0 / -0.25                94.2 / 93.8 / 93.1 / 93.8 at best
@@ -261,38 +261,23 @@ def _metric_bank(alpha: float):
     """A :class:`haul.classifiers.nbnn.FrameBank` whose projected descriptors are whitened by the
     frames' within-class covariance, shrunk to ``alpha`` (1: the app's Euclidean metric), at the
     projected descriptors' own total variance."""
-    from sklearn.cluster import KMeans
     from haul.classifiers.nbnn import FrameBank, context_descriptors
 
     class MetricBank(FrameBank):
         def fit(self, frames, times, y, classes):
             raw = [context_descriptors(np.asarray(f, np.float64), self.context) for f in frames]
             X = np.concatenate(raw)
-            mu, sd = X.mean(0), X.std(0) + 1e-6
-            Z = (X - mu) / sd
-            ev, V = np.linalg.eigh(Z.T @ Z)
-            V = V[:, ::-1][:, :self.pca] if self.pca is not None and self.pca < Z.shape[1] else np.eye(Z.shape[1])
-            Zp = Z @ V
+            self._fit_projection(X)
+            Zp = X @ self.proj_.astype(np.float64) - self.offset_
             yf = np.concatenate([[str(v)] * len(r) for v, r in zip(y, raw)])
             Sw = sum(np.cov(Zp[yf == c].T, bias=True) * (yf == c).sum() for c in np.unique(yf)) / len(Zp)
             P = Sw.shape[0]
-            Sr = (1 - alpha) * Sw + alpha * np.trace(Sw) / P * np.eye(P)
-            w, U = np.linalg.eigh(Sr)
+            w, U = np.linalg.eigh((1 - alpha) * Sw + alpha * np.trace(Sw) / P * np.eye(P))
             W = U / np.sqrt(w)[None]
             W *= np.sqrt(np.trace(np.cov(Zp.T)) / np.trace(np.cov((Zp @ W).T)))
-            self.proj_ = np.ascontiguousarray((V / sd[:, None]) @ W, np.float32)
-            self.offset_ = np.ascontiguousarray(((mu / sd) @ V) @ W, np.float32)
-            y = np.asarray([str(v) for v in y])
-            banks = []
-            for c in classes:
-                x = np.concatenate([self._describe(r, t) for r, t, yi in zip(raw, times, y) if yi == str(c)])
-                if self.centers is not None and len(x) > self.centers:
-                    x = KMeans(self.centers, n_init=1, random_state=self.random_state).fit(x).cluster_centers_
-                banks.append(np.asarray(x, np.float32))
-            self.bank_ = np.ascontiguousarray(np.concatenate(banks))
-            self.starts_ = np.cumsum([0] + [len(b) for b in banks[:-1]]).astype(np.int64)
-            self._prepare()
-            return self
+            self.proj_ = np.ascontiguousarray(self.proj_ @ W, np.float32)
+            self.offset_ = np.ascontiguousarray(self.offset_ @ W, np.float32)
+            return self._fit_bank(raw, times, y, classes)
     return MetricBank
 
 

@@ -135,10 +135,12 @@ class FrameBank:
         classes : sequence of str
             The classes, in the order of the distances :meth:`distances` returns.
         """
-        from sklearn.cluster import KMeans
-
         raw = [context_descriptors(np.asarray(f, np.float64), self.context) for f in frames]
-        X = np.concatenate(raw)
+        self._fit_projection(np.concatenate(raw))
+        return self._fit_bank(raw, times, y, classes)
+
+    def _fit_projection(self, X: np.ndarray) -> None:
+        """``proj_`` and ``offset_`` from the training descriptors ``X`` (N, M (1 + len(context)))."""
         mu, sd = X.mean(0), X.std(0) + 1e-6
         Z = (X - mu) / sd
         if self.pca is not None and self.pca < Z.shape[1]:
@@ -148,6 +150,13 @@ class FrameBank:
             V = np.eye(Z.shape[1])
         self.proj_ = np.ascontiguousarray(V / sd[:, None], np.float32)
         self.offset_ = np.ascontiguousarray((mu / sd) @ V, np.float32)
+
+    def _fit_bank(self, raw: Sequence[np.ndarray], times: Sequence[np.ndarray], y: Sequence[str],
+                  classes: Sequence[str]) -> "FrameBank":
+        """The classes' descriptors (k-means centres) through ``proj_``, from every training
+        sample's context descriptors ``raw``."""
+        from sklearn.cluster import KMeans
+
         y = np.asarray([str(v) for v in y])
         banks: List[np.ndarray] = []
         for c in classes:

@@ -132,6 +132,11 @@ Measured 2026-12-23 (stop 23), the same columns; none adopted:
     by_subject, centers 128 / 256 / 512 in all      92.1 / 92.8 / 93.1 at best (NBNN alone 81.1 / 80.1 / 81.4)
         (``by_subject``: a bank per class and training subject, the class's distance that of its
         nearest subject: one subject's style kept whole loses to frames pooled over subjects)
+    banks [{}, time_scale 5, time_scale 20] / [{}, centers 256, centers 192] /
+    [{}, context -8, -4, 4, 8, context -10, -6, -3, 3, 6, 10] / [{}, pca 48, pca 96]
+                                                    94.2 / 94.2 / 93.8 / 94.2 at best (beta 0.1-0.2:
+                                                    three banks' distances summed)
+        (the packaged bank averaged with its LOSO neighbours, to smooth the choice: the same)
     DTW class distances fused as a third score      94.2 at weight 0, 93.8 and less above it
         (the frame points standardised and projected on 32 principal axes, DTW in a 30 % band
         divided by the sum of the two lengths, the nearest training sequence of each class;

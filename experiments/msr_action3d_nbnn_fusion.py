@@ -80,7 +80,7 @@ against 91.07 % for ``classifier=linear_svm``; the closing note of issue 12 has 
 positions, velocities, accelerations: Moving Pose, Zanfir et al. 2013) or ``both``; ``agg``: the
 aggregation of the frames' distances (:func:`aggregate`); ``banks``: a
 list of option sets whose standardised distances are summed; ``metric``, ``wmotion``,
-``by_subject``: below; ``feats``: only those features'
+``by_subject``, ``speeds``: below; ``feats``: only those features'
 points, by index among the 30), with the fold's SVM scores cached in /tmp (``--svm JSON``: the
 SVM's row, as changes from ``BASE`` in the keys of ``msr_action3d_fisher_explore.py``).  Measured 2026-12-23 with ``--lsvc``, from the packaged options ({}: pca 64, 128 centres,
 context -6, -3, 3, 6, time 10), columns beta 0 / 0.1 / 0.2 / 0.3 / 0.5 / 1.0 / NBNN alone:
@@ -137,6 +137,10 @@ Measured 2026-12-23 (stop 23), the same columns; none adopted:
                                                     94.2 / 94.2 / 93.8 / 94.2 at best (beta 0.1-0.2:
                                                     three banks' distances summed)
         (the packaged bank averaged with its LOSO neighbours, to smooth the choice: the same)
+    speeds [0.8, 1.25] / [0.7, 0.85, 1.2, 1.4] / [0.9, 1.1]     93.8 / 93.1 / 93.8 at best (NBNN alone 84.9 / 88.0 / 84.5)
+    speeds [0.8, 1.25], centers 256 / four speeds, centers 256 / 384   93.1 / 92.8 / 92.8 (alone 88.0 / 86.6 / 86.9)
+        (``speeds``: the bank also holds the training sequences played faster or slower,
+        :func:`played_at`: NBNN alone gains up to 8 instances, the fusion loses 1 to 4)
     DTW class distances fused as a third score      94.2 at weight 0, 93.8 and less above it
         (the frame points standardised and projected on 32 principal axes, DTW in a 30 % band
         divided by the sum of the two lengths, the nearest training sequence of each class;
@@ -308,11 +312,28 @@ def bank_distances(o: dict, tr: np.ndarray, te: np.ndarray, cls: np.ndarray) -> 
             out.append([min(d[k] for k, (c2, _) in enumerate(combos) if c2 == c) for c in cls])
         return np.asarray(out)
     Bank = FrameBank if o.get("metric") is None else _metric_bank(float(o["metric"]))
-    fb = Bank(**{k: o[k] for k in ("context", "pca", "time_scale", "centers") if k in o}).fit(
-        [pts[i] for i in tr], [tm[i] for i in tr], E.L[tr].astype(str), cls)
+    fr, ft, fy = [pts[i] for i in tr], [tm[i] for i in tr], list(E.L[tr].astype(str))
+    for sp in o.get("speeds", []):  # training copies played sp times faster, for the bank only
+        for i in tr:
+            q = played_at(pts[i], float(sp))
+            fr.append(q); ft.append(np.linspace(0, 1, len(q))); fy.append(str(E.L[i]))
+    fb = Bank(**{k: o[k] for k in ("context", "pca", "time_scale", "centers") if k in o}).fit(fr, ft, fy, cls)
     if o.get("wmotion"):  # frames weighted by their joint speed to the power wmotion (idle frames count less)
         return np.stack([motion_weights(i, float(o["wmotion"])) @ fb.frame_distances(pts[i], tm[i]) for i in te])
     return np.stack([aggregate(fb.frame_distances(pts[i], tm[i]), o.get("agg", "mean")) for i in te])
+
+
+def played_at(p: np.ndarray, speed: float) -> np.ndarray:
+    """Frame points (T, 30 * 9) of :func:`frame_source` ``points`` played ``speed`` times faster:
+    linearly resampled to ``T / speed`` frames, velocities times ``speed`` and accelerations times
+    ``speed²``."""
+    T = len(p)
+    n = max(int(round(T / speed)), 3)
+    src = np.linspace(0, T - 1, n); lo = np.floor(src).astype(int); hi = np.minimum(lo + 1, T - 1)
+    f = (src - lo)[:, None]
+    q = (p[lo] * (1 - f) + p[hi] * f).reshape(n, -1, 9)
+    q[:, :, 3:6] *= speed; q[:, :, 6:9] *= speed ** 2
+    return q.reshape(n, -1).astype(np.float32)
 
 
 def motion_weights(i: int, gamma: float) -> np.ndarray:

@@ -303,12 +303,7 @@ def _median(width):
     """Features and positions of every record with each joint coordinate median-filtered over
     ``width`` frames (odd; the ends clipped): a joint that jumps for a frame or two is put back."""
     def make():
-        r = width // 2
-        out = []
-        for p in POS[:N]:
-            T = len(p); idx = np.clip(np.arange(T)[:, None] + np.arange(-r, r + 1)[None], 0, T - 1)
-            out.append(np.median(p[idx], axis=1))
-        return out
+        return [np.median(p[windows(len(p), width // 2)], axis=1) for p in POS[:N]]
     return _cached_features(f"/tmp/haul_msr_median_{width}.npz", make)
 
 
@@ -328,12 +323,12 @@ def _body_framed(mode):
     """Features and positions of every record expressed in every frame's own body frame
     (``frame``: the full hip/spine axes; ``yaw``: its rotation about the vertical only)."""
     def make():
-        from haul.skeleton.shared import body_axes, _yaw_only
+        from haul.skeleton.shared import _yaw_only, body_axes, normalise
+        if mode == "frame":  # the app's own body_frame=frame, on positions already centred and scaled
+            return [normalise(p, center="none", scale="none", body_frame="frame") for p in POS[:N]]
         out = []
         for p in POS[:N]:
-            R = body_axes(p.astype(np.float64))
-            if mode == "yaw":
-                R = np.stack([_yaw_only(r) for r in R])
+            R = np.stack([_yaw_only(r) for r in body_axes(p.astype(np.float64))])
             out.append(np.einsum("tji,tkj->tki", R, p.astype(np.float64)))  # p_k @ R_t
         return out
     return _cached_features(f"/tmp/haul_msr_bframe_{mode}.npz", make)
@@ -345,11 +340,14 @@ _m = np.load("/tmp/haul_msr_mirror.npz", allow_pickle=False)
 xi = xi + _split(_m["xi"], _m["lengths"])  # an npz member is read from the file at every access: once here
 XI0 = xi
 
+def windows(T, r):
+    """Frame indices (T, 2 r + 1) of every frame's window of r frames each side, clipped at the ends."""
+    return np.clip(np.arange(T)[:, None] + np.arange(-r, r + 1)[None], 0, T - 1)
+
 def smooth(x, sigma):
     if sigma <= 0: return x
     r = int(math.ceil(3 * sigma)); k = np.exp(-0.5 * (np.arange(-r, r + 1) / sigma) ** 2); k /= k.sum()
-    T = x.shape[0]; idx = np.clip(np.arange(T)[:, None] + np.arange(-r, r + 1)[None], 0, T - 1)
-    return np.einsum("k,tk...->t...", k, x[idx])
+    return np.einsum("k,tk...->t...", k, x[windows(x.shape[0], r)])
 
 def deriv(x):
     T = x.shape[0]

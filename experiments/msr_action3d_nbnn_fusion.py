@@ -306,11 +306,9 @@ def bank_distances(o: dict, tr: np.ndarray, te: np.ndarray, cls: np.ndarray) -> 
                        centers=o.get("centers", 128) // max(1, len(set(subj)))).fit(
             [pts[i] for i in tr], [tm[i] for i in tr], [f"{c}|{s_}" for c, s_ in zip(E.L[tr].astype(str), subj)],
             [f"{c}|{s_}" for c, s_ in combos])
-        out = []
-        for i in te:
-            d = fb.frame_distances(pts[i], tm[i]).mean(0, dtype=np.float64)
-            out.append([min(d[k] for k, (c2, _) in enumerate(combos) if c2 == c) for c in cls])
-        return np.asarray(out)
+        of = [[k for k, (c2, _) in enumerate(combos) if c2 == c] for c in cls]  # each class's banks
+        d = np.stack([fb.frame_distances(pts[i], tm[i]).mean(0, dtype=np.float64) for i in te])
+        return np.stack([d[:, k].min(1) for k in of], 1)
     Bank = FrameBank if o.get("metric") is None else _metric_bank(float(o["metric"]))
     fr, ft, fy = [pts[i] for i in tr], [tm[i] for i in tr], list(E.L[tr].astype(str))
     for sp in o.get("speeds", []):  # training copies played sp times faster, for the bank only
@@ -327,13 +325,11 @@ def played_at(p: np.ndarray, speed: float) -> np.ndarray:
     """Frame points (T, 30 * 9) of :func:`frame_source` ``points`` played ``speed`` times faster:
     linearly resampled to ``T / speed`` frames, velocities times ``speed`` and accelerations times
     ``speed²``."""
-    T = len(p)
-    n = max(int(round(T / speed)), 3)
-    src = np.linspace(0, T - 1, n); lo = np.floor(src).astype(int); hi = np.minimum(lo + 1, T - 1)
-    f = (src - lo)[:, None]
-    q = (p[lo] * (1 - f) + p[hi] * f).reshape(n, -1, 9)
+    from haul.align.dtw import resample
+    n = max(int(round(len(p) / speed)), 3)
+    q = resample(np.asarray(p, np.float32), n).numpy().reshape(n, -1, 9)
     q[:, :, 3:6] *= speed; q[:, :, 6:9] *= speed ** 2
-    return q.reshape(n, -1).astype(np.float32)
+    return q.reshape(n, -1)
 
 
 def motion_weights(i: int, gamma: float) -> np.ndarray:

@@ -87,13 +87,14 @@ def load_dataset(dcfg: DictConfig, registries: Registries, *, progress: bool = T
     source = make_source(dcfg, registries, progress=progress)
     ds = Dataset(str(dcfg.name), source.load(), tuple(source.dropped))
     if dcfg.classes:
-        wanted = expand_classes(dcfg.classes, getattr(source, "subsets", None))
+        subsets = getattr(source, "subsets", None)
+        wanted = expand_classes(dcfg.classes, subsets)
         unknown = sorted(set(wanted) - set(ds.classes))
         if unknown:
             raise ConfigError(
                 "dataset.classes",
                 f"unknown class(es) {unknown} in dataset '{ds.name}'; known: {', '.join(ds.classes)}"
-                + (f"; or a subset: {', '.join(getattr(source, 'subsets'))}" if getattr(source, "subsets", None) else ""),
+                + (f"; or a subset: {', '.join(subsets)}" if subsets else ""),
             )
         ds = ds.subset(classes=wanted)
     return ds

@@ -146,6 +146,16 @@ Measured 2026-12-23 (stop 23), the same columns; none adopted:
         divided by the sum of the two lengths, the nearest training sequence of each class;
         DTW 1-NN alone 69.8 %; a one-off script, not kept)
 
+Measured 2026-12-23 (stop 24), the same columns; none adopted:
+
+    agg margin:0.5 / margin:1 / margin:2            93.5 / 92.8 / 92.1 at best (NBNN alone 84.2 / 82.8 / 80.4)
+        (each frame's distances weighted by its margin, the second-nearest class's distance minus
+        the nearest's, to that power: frames that tell classes apart count more, as the key frames
+        of Moving Pose, Zanfir et al. 2013)
+
+``msr_action3d_sck_fusion.py`` adds a kernel SVM on a sequence compatibility kernel (all pairs of
+frames compared, not only the nearest) as a third score: it does not help either.
+
 Since stop 22 ``--lsvc`` runs the app's own ``classifier=linear_svm`` (the same problem as
 LinearSVC, solved on the Gram matrix, :mod:`haul.classifiers.linear`) rather than sklearn's
 LinearSVC: the folds' scores differ by at most 5e-5 and label alike, and the row {} gives the
@@ -240,7 +250,9 @@ def frame_source(i: int, src: str) -> np.ndarray:
 def aggregate(fd: np.ndarray, agg: str) -> np.ndarray:
     """Class distances (C,) from the frames' squared distances (T, C): ``mean`` (the app's),
     ``sqrt`` (mean distance), ``median``, ``trim:F`` (the mean without each class's worst F of
-    the frames), ``rank`` (mean over the frames of each class's rank among the classes)."""
+    the frames), ``rank`` (mean over the frames of each class's rank among the classes), ``local:K`` (local NBNN),
+    ``margin:P`` (each frame weighted by its margin, second-nearest class minus nearest, to the
+    power P)."""
     fd = np.asarray(fd, np.float64)
     if agg == "mean":
         return fd.mean(0)
@@ -257,6 +269,11 @@ def aggregate(fd: np.ndarray, agg: str) -> np.ndarray:
         k = int(agg[6:])
         bg = np.sort(fd, 1)[:, k:k + 1]
         return np.minimum(fd - bg, 0.0).mean(0)
+    if agg.startswith("margin:"):  # frames weighted by their margin (2nd nearest class - nearest) ** p
+        p = float(agg[7:])
+        s2 = np.sort(fd, 1)
+        w = (s2[:, 1] - s2[:, 0] + 1e-9) ** p
+        return (w / w.sum()) @ fd
     raise ValueError(agg)
 
 

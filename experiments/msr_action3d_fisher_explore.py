@@ -44,6 +44,9 @@ acceleration: K=16, velocity 10, pyramid 1/2/3, means + variances, power 0.5, in
 * ``median``: every joint coordinate median-filtered over that many frames; ``bframe``: every
   frame expressed in its own body frame (``yaw``: turned about the vertical only; ``frame``: the
   full hip/spine axes); ``rots``: training copies turned by those degrees about the vertical;
+* ``tips``: more vectors ``[a, b]`` whose joints may be the Kinect's hand tips ``hand_l``,
+  ``hand_r`` (MSR Action3D's joints 12 and 13, which the shared skeleton leaves out), in the same
+  normalised frame (:func:`_hand_tips`);
 * ``nap``: the Fisher vectors' leading ``nap`` within-class axes (``nap_mode`` ``subject``: of the
   subjects' class means) projected out (:func:`nap`); ``wccn``: those axes scaled instead;
 * ``lsvc``: the app's ``classifier=linear_svm`` (LinearSVC's problem, C=10; sklearn's LinearSVC
@@ -168,6 +171,12 @@ Measured 2026-12-23 (stop 23), on the same base (91.4); none adopted:
         nap 120, and fused with the frame bank (msr_action3d_nbnn_fusion.py --lsvc --svm
         '{"nap": 120}' / '{"nap": 50}' --bank '{}') 93.5 / 93.1 % at best, below the packaged
         fv_nbnn's 94.2 %)
+
+Measured 2026-12-23 (stop 24), on the same base (91.4); none adopted:
+
+    ... + tips wrist->hand l, r / neck->hand l, r / elbow->hand l, r   90.7 / 91.4 / 91.1
+        (the hand tips the shared skeleton leaves out: the hand's direction or its place, nothing
+        the wrists do not carry already)
 
 ARM = neck->wrist_l, neck->wrist_r, head->wrist_l, head->wrist_r, root->shoulder_l, root->shoulder_r.
 
@@ -340,6 +349,35 @@ _m = np.load("/tmp/haul_msr_mirror.npz", allow_pickle=False)
 xi = xi + _split(_m["xi"], _m["lengths"])  # an npz member is read from the file at every access: once here
 XI0 = xi
 
+@__import__("functools").lru_cache(maxsize=1)
+def _hand_tips():
+    """The Kinect's hand tips (``hand_left``, ``hand_right``, which the shared skeleton leaves out)
+    of every original record, (T, 2, 3), in the normalised frame of its shared-skeleton positions:
+    the frame's root taken off, turned by the heading of the first frames, over the body height
+    (as :func:`haul.skeleton.shared.normalise`); cached under /tmp."""
+    path = "/tmp/haul_msr_hand_tips.npz"
+    if not os.path.exists(path):
+        from haul.data.sources.kinect import MsrAction3DSource
+        from haul.registry import build_registries
+        from haul.skeleton.models import SHARED
+        from haul.skeleton.shared import body_height, body_rotation, normalise, to_shared
+        reg = build_registries()
+        tips, check = [], []
+        for r in MsrAction3DSource(ROOT, min_frames=8, progress=False).load():
+            model = reg.skeletons.get(r.skeleton)
+            P = np.asarray(r.uniform_positions(), np.float64)
+            Sh = to_shared(P, model).astype(np.float64)
+            root = Sh[:, SHARED.index("root")]
+            R = body_rotation((Sh - root[:, None])[:10], "heading")
+            h = [model.joints.index(n) for n in ("hand_left", "hand_right")]
+            tips.append(((P[:, h] - root[:, None]) @ R / body_height(Sh)).astype(np.float32))
+            check.append(np.abs(((Sh - root[:, None]) @ R / body_height(Sh)) - normalise(Sh)).max())
+        assert max(check) < 1e-4, max(check)  # the same frame as the app's normalise
+        np.savez(path, tips=np.concatenate(tips), lengths=np.array([len(t) for t in tips]))
+    z = np.load(path, allow_pickle=False)
+    return _split(z["tips"], z["lengths"])
+
+
 def windows(T, r):
     """Frame indices (T, 2 r + 1) of every frame's window of r frames each side, clipped at the ends."""
     return np.clip(np.arange(T)[:, None] + np.arange(-r, r + 1)[None], 0, T - 1)
@@ -373,6 +411,10 @@ def feats_of(i, o):
         mx, mp = _median(o["median"]); x, pos = mx[i0], mp[i0]
     if o.get("drop"):
         keep = [k for b, r in BLOCKS.items() if b not in o["drop"] for k in r]; x = x[:, keep]
+    if o.get("tips") and i0 < N:  # more vectors to or from the hand tips (originals only)
+        p = np.concatenate([pos, _hand_tips()[i0]], 1); JT = J + ["hand_l", "hand_r"]
+        ex = np.stack([p[:, JT.index(b)] - p[:, JT.index(a)] for a, b in o["tips"]], 1)
+        x = np.concatenate([x, ex.astype(np.float32)], 1)
     if o.get("extra"):
         p = pos; ex = np.stack([p[:, J.index(b)] - p[:, J.index(a)] for a, b in o["extra"]], 1)
         x = np.concatenate([x, ex.astype(np.float32)], 1)

@@ -152,6 +152,9 @@ Measured 2026-12-23 (stop 24), the same columns; none adopted:
         (each frame's distances weighted by its margin, the second-nearest class's distance minus
         the nearest's, to that power: frames that tell classes apart count more, as the key frames
         of Moving Pose, Zanfir et al. 2013)
+    the SVM's scores standardised per sequence too, beta 0.1 / 0.2 / 0.3 / 0.5 / 0.7 / 1.0 / 1.5 / 2.0
+                                                    91.4 / 92.1 / 92.4 / 92.1 / 92.8 / 93.1 / 93.8 / 93.1
+        (both scores on one scale before the sum; a one-off script, not kept)
 
 ``msr_action3d_sck_fusion.py`` adds a kernel SVM on a sequence compatibility kernel (all pairs of
 frames compared, not only the nearest) as a third score: it does not help either.

@@ -155,6 +155,9 @@ Measured 2026-12-23 (stop 24), the same columns; none adopted:
     the SVM's scores standardised per sequence too, beta 0.1 / 0.2 / 0.3 / 0.5 / 0.7 / 1.0 / 1.5 / 2.0
                                                     91.4 / 92.1 / 92.4 / 92.1 / 92.8 / 93.1 / 93.8 / 93.1
         (both scores on one scale before the sum; a one-off script, not kept)
+    each class's k nearest descriptors averaged: 128 centres k 3 / 256 centres k 3 / every frame k 5 / k 15
+                                                    93.1 / 93.5 / 93.5 / 92.4 at best (NBNN alone 80.8 / 85.2 / 84.2 / 81.1;
+                                                    k 1 reproduces the packaged row; a one-off script, not kept)
 
 ``msr_action3d_sck_fusion.py`` adds a kernel SVM on a sequence compatibility kernel (all pairs of
 frames compared, not only the nearest) as a third score: it does not help either.

@@ -352,27 +352,21 @@ XI0 = xi
 @__import__("functools").lru_cache(maxsize=1)
 def _hand_tips():
     """The Kinect's hand tips (``hand_left``, ``hand_right``, which the shared skeleton leaves out)
-    of every original record, (T, 2, 3), in the normalised frame of its shared-skeleton positions:
-    the frame's root taken off, turned by the heading of the first frames, over the body height
-    (as :func:`haul.skeleton.shared.normalise`); cached under /tmp."""
+    of every original record, (T, 2, 3), in the normalised frame of its shared-skeleton positions
+    (:func:`haul.skeleton.shared.normalise` of the shared joints with the tips after them: it reads
+    the shared joints by index, so the tips take the same root, heading and scale); cached under /tmp."""
     path = "/tmp/haul_msr_hand_tips.npz"
     if not os.path.exists(path):
         from haul.data.sources.kinect import MsrAction3DSource
         from haul.registry import build_registries
-        from haul.skeleton.models import SHARED
-        from haul.skeleton.shared import body_height, body_rotation, normalise, to_shared
+        from haul.skeleton.shared import normalise, to_shared
         reg = build_registries()
-        tips, check = [], []
+        tips = []
         for r in MsrAction3DSource(ROOT, min_frames=8, progress=False).load():
             model = reg.skeletons.get(r.skeleton)
-            P = np.asarray(r.uniform_positions(), np.float64)
-            Sh = to_shared(P, model).astype(np.float64)
-            root = Sh[:, SHARED.index("root")]
-            R = body_rotation((Sh - root[:, None])[:10], "heading")
+            P = r.uniform_positions()
             h = [model.joints.index(n) for n in ("hand_left", "hand_right")]
-            tips.append(((P[:, h] - root[:, None]) @ R / body_height(Sh)).astype(np.float32))
-            check.append(np.abs(((Sh - root[:, None]) @ R / body_height(Sh)) - normalise(Sh)).max())
-        assert max(check) < 1e-4, max(check)  # the same frame as the app's normalise
+            tips.append(normalise(np.concatenate([to_shared(P, model), P[:, h]], 1))[:, -2:])
         np.savez(path, tips=np.concatenate(tips), lengths=np.array([len(t) for t in tips]))
     z = np.load(path, allow_pickle=False)
     return _split(z["tips"], z["lengths"])

@@ -183,12 +183,10 @@ import time
 
 HERE = os.path.dirname(os.path.abspath(__file__))
 sys.path.insert(0, HERE)
-_argv, sys.argv = sys.argv, sys.argv[:1]  # the explore module reads sys.argv only under __main__
 import numpy as np  # noqa: E402
 
 import msr_action3d_fisher_explore as E  # noqa: E402  (loads and caches MSR Action3D)
 
-sys.argv = _argv
 M = E.M
 #: the base row of msr_action3d_fisher_explore.py (the packaged encoder=fisher, features=combined_arms)
 BASE = {"acc": 10, "drop": ["dir"], "vel": 5, "power": 1,
@@ -208,19 +206,17 @@ ROWS = [  # the first table's rows as FrameBank options (time_scale = lam; the s
     {"pca": 64, "centers": None}, {"pca": 32, "centers": None},
     {"pca": 64, "centers": 256}, {"pca": 64, "centers": 128}, {"pca": 64, "centers": 64}, {"pca": 32, "centers": 256},
 ]
-LSVC = "--lsvc" in sys.argv[1:]
-if LSVC:
-    sys.argv.remove("--lsvc")
+#: the app's classifier=linear_svm on the Fisher vectors (``--lsvc``; another script sets it) rather
+#: than the kernel stand-in
+LSVC = False
 #: the row chosen by LOSO with the kernel stand-in (pca 64, 256 centres, beta 0.5); with --lsvc the
 #: app's packaged classifier=fv_nbnn (128 centres, beta 0.3) was chosen instead
 CHOSEN, CHOSEN_BETA = {"pca": 64, "centers": 256}, 0.5
 
 
 SVM = {}  #: changes of the SVM's row from BASE (``--svm JSON``: e.g. training crops; ``C``)
-if "--svm" in sys.argv[1:]:
-    _i = sys.argv.index("--svm")
-    SVM = json.loads(sys.argv[_i + 1])
-    del sys.argv[_i:_i + 2]
+#: the weights of a third model's standardised scores in :func:`third_score_loso` (1e6: it alone)
+GAMMAS = (0.0, 0.1, 0.2, 0.3, 0.5, 1.0, 1e6)
 
 
 def svm_scores(tr: np.ndarray, te: np.ndarray):
@@ -379,22 +375,59 @@ def bank_loso(opts: dict, test: bool = False):
     return {beta: 100 * c / n for beta, c in correct.items()}
 
 
+def third_score_loso(third, betas=(0.3,), test: bool = False):
+    """Pooled accuracies of the packaged ``fv_nbnn`` fused with third models' scores.
+
+    ``third(tr, te, cls)`` gives, for each of its rows, scores (len(te), len(cls)), higher for
+    likelier classes.  The fused score is the SVM's minus ``beta`` times the packaged bank's
+    standardised distances plus ``gamma`` (:data:`GAMMAS`) times the row's standardised scores.
+
+    Returns
+    -------
+    list of dict
+        Per row of ``third``, ``{(beta, gamma): percent correct}`` over the LOSO folds (``test``:
+        the test subjects).
+    """
+    from haul.classifiers.nbnn import standardise
+    correct, n = None, 0
+    for tr, te in loso_folds(test):
+        cls, sc = svm_scores(tr, te)
+        zd = standardise(bank_distances({}, tr, te, cls))  # the packaged fv_nbnn's bank
+        truth = E.L[te].astype(str)
+        rows = third(tr, te, cls)
+        correct = correct or [dict.fromkeys([(b, g) for b in betas for g in GAMMAS], 0) for _ in rows]
+        for c, s3 in zip(correct, rows):
+            z3 = standardise(s3)
+            for beta, gm in c:
+                c[(beta, gm)] += int((cls[(sc - beta * zd + gm * z3).argmax(1)] == truth).sum())
+        n += len(te)
+    return [{k: 100 * v / n for k, v in c.items()} for c in correct]
+
+
 def row_text(arg: str, r: dict, seconds: float) -> str:
     return f"{arg} " + " ".join(f"{'alone' if b > 100 else b}:{v:.1f}" for b, v in r.items()) + f" [{seconds:.0f}s]"
 
 
 if __name__ == "__main__":
-    if sys.argv[1:2] == ["--bank"]:  # rows of the app's FrameBank, as JSON options
-        for arg in sys.argv[2:]:
+    args = sys.argv[1:]
+    if "--lsvc" in args:
+        LSVC = True
+        args.remove("--lsvc")
+    if "--svm" in args:
+        _i = args.index("--svm")
+        SVM = json.loads(args[_i + 1])
+        del args[_i:_i + 2]
+    if args[:1] == ["--bank"]:  # rows of the app's FrameBank, as JSON options
+        for arg in args[1:]:
             t0 = time.time()
             print(row_text(arg, bank_loso(json.loads(arg)), time.time() - t0), flush=True)
         sys.exit(0)
-    if sys.argv[1:2] == ["--test"]:  # the test subjects, for rows already chosen by LOSO (default CHOSEN)
-        for arg in sys.argv[2:] or [json.dumps(CHOSEN)]:
+    if args[:1] == ["--test"]:  # the test subjects, for rows already chosen by LOSO (default CHOSEN)
+        for arg in args[1:] or [json.dumps(CHOSEN)]:
             t0 = time.time()
             print("test subjects:", row_text(arg, bank_loso(json.loads(arg), test=True), time.time() - t0), flush=True)
         sys.exit(0)
-    rows = ROWS[int(sys.argv[1]):] if sys.argv[1:] else ROWS  # from row N on
+    rows = ROWS[int(args[0]):] if args else ROWS  # from row N on
     for o in rows:
         t0 = time.time()
         print(row_text(json.dumps(o), bank_loso(o), time.time() - t0), flush=True)

@@ -42,32 +42,27 @@ import os
 import sys
 import time
 
-HERE = os.path.dirname(os.path.abspath(__file__))
-sys.path.insert(0, HERE)
-_argv, sys.argv = sys.argv, sys.argv[:1] + ["--lsvc"]
+sys.path.insert(0, os.path.dirname(os.path.abspath(__file__)))
 import numpy as np  # noqa: E402
 import torch  # noqa: E402
 
 import msr_action3d_nbnn_fusion as F  # noqa: E402
-from haul.classifiers.nbnn import FrameBank, context_descriptors, standardise  # noqa: E402
+from haul.classifiers.nbnn import FrameBank, context_descriptors  # noqa: E402
 
-sys.argv = _argv
+F.LSVC = True  # the app's classifier=linear_svm on the Fisher vectors, as the packaged fv_nbnn
 E = F.E
-GAMMAS = (0.0, 0.1, 0.2, 0.3, 0.5, 1.0, 1e6)
-DEFAULTS = dict(g=0.1, C=10.0, time_scale=10.0, context=[-6, -3, 3, 6], pca=64, beta=0.3)
+DEFAULTS = dict(g=0.1, C=10.0, time_scale=10.0, context=[-6, -3, 3, 6], pca=64)
 
 
 def descriptors(o: dict, tr: np.ndarray, idx: np.ndarray):
-    """Projected frame descriptors (with the time column) of the records ``idx``, the projection
-    fitted on the frames of the records ``tr``; and the descriptors' total variance."""
+    """Projected frame descriptors (with the time column) of the records ``idx`` (which hold
+    ``tr``), the projection fitted on the frames of the records ``tr``; and the training
+    descriptors' total variance."""
     fb = FrameBank(context=o["context"], pca=o["pca"], time_scale=o["time_scale"], centers=None)
-    raw = {i: context_descriptors(F.frame_source(int(i), "points").astype(np.float64), fb.context)
-           for i in np.concatenate([tr, idx])}
+    raw = {i: context_descriptors(F.frame_source(int(i), "points").astype(np.float64), fb.context) for i in idx}
     fb._fit_projection(np.concatenate([raw[i] for i in tr]))
-    tm = {i: np.linspace(0, 1, len(r)) if len(r) > 1 else np.zeros(1) for i, r in raw.items()}
-    D = {i: fb._describe(raw[i], tm[i]) for i in idx}
-    Z = np.concatenate([fb._describe(raw[i], tm[i]) for i in tr])
-    return D, float(Z.var(0).sum())
+    D = {i: fb._describe(r, np.linspace(0, 1, len(r)) if len(r) > 1 else np.zeros(1)) for i, r in raw.items()}
+    return D, float(np.concatenate([D[i] for i in tr]).var(0).sum())
 
 
 def sck_gram(D: dict, idx: np.ndarray, gs, V: float) -> dict:
@@ -92,37 +87,26 @@ def sck_gram(D: dict, idx: np.ndarray, gs, V: float) -> dict:
     return res
 
 
-def run(rows, test: bool = False):
-    """Correct percentages per gamma of each row (a dict of changes from DEFAULTS)."""
+def sck_scores(rows):
+    """The third model of :func:`msr_action3d_nbnn_fusion.third_score_loso`: the SCK SVMs' scores
+    of every row (a dict of changes from DEFAULTS), one Gram matrix per kernel width and
+    descriptor setting."""
     rows = [{**DEFAULTS, **r} for r in rows]
-    folds = F.loso_folds(test)
-    correct = [dict.fromkeys(GAMMAS, 0) for _ in rows]
-    for tr, te in folds:
-        cls, sc = F.svm_scores(tr, te)
-        yte = E.L[te].astype(str)
-        base = {}
-        for k, o in enumerate(rows):
+
+    def third(tr, te, cls):
+        idx, grams, out = np.concatenate([tr, te]), {}, []
+        for o in rows:
             key = (o["time_scale"], tuple(o["context"]), o["pca"])
-            if key not in base:
-                idx = np.concatenate([tr, te])
+            if key not in grams:
                 D, V = descriptors(o, tr, idx)
-                base[key] = (D, V, idx, {})
-            D, V, idx, grams = base[key]
-            if o["g"] not in grams:
-                grams.update(sck_gram(D, idx, [r["g"] for r in rows if (r["time_scale"], tuple(r["context"]), r["pca"]) == key and r["g"] not in grams], V))
-            K = grams[o["g"]]
-            n = len(tr)
+                grams[key] = sck_gram(D, idx, sorted({r["g"] for r in rows if
+                                                     (r["time_scale"], tuple(r["context"]), r["pca"]) == key}), V)
+            K, n = grams[key][o["g"]], len(tr)
             c2, s2 = E.ovr(K[:n, :n], E.L[tr].astype(str), K[n:, :n], float(o["C"]))
             assert list(c2) == list(cls)
-            if "nb" not in base:
-                base["nb"] = F.bank_distances({}, tr, te, cls)  # the packaged fv_nbnn's bank
-            fused = sc - o["beta"] * standardise(base["nb"])
-            zs = standardise(s2)
-            for gm in GAMMAS:
-                pred = cls[(s2.argmax(1) if gm > 100 else (fused + gm * zs).argmax(1))]
-                correct[k][gm] += int((pred == yte).sum())
-    n = sum(len(te) for _, te in folds)
-    return [{gm: 100 * c / n for gm, c in cr.items()} for cr in correct]
+            out.append(s2)
+        return out
+    return third
 
 
 if __name__ == "__main__":
@@ -131,8 +115,8 @@ if __name__ == "__main__":
     test = args[:1] == ["--test"]
     args = args[1:] if test else args
     t0 = time.time()
-    res = run([json.loads(a) for a in args], test)
+    res = F.third_score_loso(sck_scores([json.loads(a) for a in args]), test=test)
     for a, r in zip(args, res):
         print(("test subjects: " if test else "") + a + " " +
-              " ".join(f"{'alone' if g > 100 else g}:{v:.1f}" for g, v in r.items()), flush=True)
+              " ".join(f"{'alone' if g > 100 else g}:{v:.1f}" for (_, g), v in r.items()), flush=True)
     print(f"[{time.time() - t0:.0f}s]")

@@ -36,19 +36,15 @@ import os
 import sys
 import time
 
-HERE = os.path.dirname(os.path.abspath(__file__))
-sys.path.insert(0, HERE)
-_argv, sys.argv = sys.argv, sys.argv[:1] + ["--lsvc"]
+sys.path.insert(0, os.path.dirname(os.path.abspath(__file__)))
 import numpy as np  # noqa: E402
 import torch  # noqa: E402
 
 import msr_action3d_nbnn_fusion as F  # noqa: E402
 from haul.align.dtw import resample  # noqa: E402
-from haul.classifiers.nbnn import standardise  # noqa: E402
 
-sys.argv = _argv
-E, M = F.E, F.M
-GAMMAS = (0.0, 0.1, 0.2, 0.3, 0.5, 1.0, 1e6)
+F.LSVC = True  # the app's classifier=linear_svm on the Fisher vectors, as the packaged fv_nbnn
+E, GAMMAS = F.E, F.GAMMAS
 DEFAULTS = dict(T=32, width=64, layers=3, dropout=0.3, epochs=120, lr=3e-3, wd=1e-3, crop=0.8,
                 noise=0.1, seeds=1, batch=32, beta=0.3)
 
@@ -109,18 +105,10 @@ def net_scores(o: dict, tr: np.ndarray, te: np.ndarray, classes: np.ndarray) -> 
 
 
 def run(o: dict, test: bool = False):
-    corr = {}
-    n = 0
-    for tr, te in F.loso_folds(test):
-        cls, sc = F.svm_scores(tr, te)
-        zd = standardise(F.bank_distances({}, tr, te, cls))  # the packaged fv_nbnn's bank
-        zn = standardise(net_scores(o, tr, te, np.asarray(cls)))
-        truth = E.L[te].astype(str)
-        for beta in (0.0, o["beta"]):
-            for gm in GAMMAS:
-                corr[(beta, gm)] = corr.get((beta, gm), 0) + int((cls[(sc - beta * zd + gm * zn).argmax(1)] == truth).sum())
-        n += len(te)
-    return {k: 100 * v / n for k, v in corr.items()}
+    """``{(beta, gamma): percent correct}`` of the net fused with the SVM (beta 0) and with the
+    packaged fv_nbnn (beta ``o["beta"]``)."""
+    third = lambda tr, te, cls: [net_scores(o, tr, te, np.asarray(cls))]  # noqa: E731
+    return F.third_score_loso(third, betas=(0.0, o["beta"]), test=test)[0]
 
 
 if __name__ == "__main__":

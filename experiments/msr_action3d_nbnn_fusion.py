@@ -137,6 +137,12 @@ Measured 2026-12-23 (stop 23), the same columns; none adopted:
                                                     94.2 / 94.2 / 93.8 / 94.2 at best (beta 0.1-0.2:
                                                     three banks' distances summed)
         (the packaged bank averaged with its LOSO neighbours, to smooth the choice: the same)
+    --svm '[{}, {"K": 20}, {"vel": 4}, {"vel": 6}]' with {}   91.4 / 92.1 / 92.4 / 93.1 / 93.8 / 92.1
+    the same SVMs with banks [{}, centers 256, time_scale 30, context -4, -2, 2, 4]
+                                                    91.4 / 93.8 / 93.1 / 91.4 / 90.0 / 88.3 (stop 25)
+        (``--svm`` a list: an ensemble, the SVM rows' scores averaged; the packaged SVM averaged
+        with its LOSO neighbours, alone or with a bank ensemble: one instance above the SVM alone,
+        fused not above the packaged row)
     speeds [0.8, 1.25] / [0.7, 0.85, 1.2, 1.4] / [0.9, 1.1]     93.8 / 93.1 / 93.8 at best (NBNN alone 84.9 / 88.0 / 84.5)
     speeds [0.8, 1.25], centers 256 / four speeds, centers 256 / 384   93.1 / 92.8 / 92.8 (alone 88.0 / 86.6 / 86.9)
         (``speeds``: the bank also holds the training sequences played faster or slower,
@@ -168,11 +174,14 @@ LinearSVC: the folds' scores differ by at most 5e-5 and label alike, and the row
 figures above but for beta 1.0 (91.8 against 92.1 %, one instance).  The crop row was run before.
 
 ``msr_action3d_tcn_fusion.py`` fuses a third model, a small temporal convolutional network on the
-same frame points; it does not help either.
+same frame points; ``msr_action3d_sck_fusion.py`` a sequence compatibility kernel SVM; and
+``msr_action3d_descriptor_fusion.py`` kernel-matrix (Ker-RP, log-covariance) and rank-pooling
+descriptors.  None helps.
 
 Usage of these rows::
 
     /work/bin/hpy experiments/msr_action3d_nbnn_fusion.py --lsvc --bank '{}' '{"time_scale": 5}'
+    /work/bin/hpy experiments/msr_action3d_nbnn_fusion.py --lsvc --svm '[{}, {"K": 20}]' --bank '{}'
 """
 import functools
 import hashlib
@@ -214,21 +223,28 @@ LSVC = False
 CHOSEN, CHOSEN_BETA = {"pca": 64, "centers": 256}, 0.5
 
 
-SVM = {}  #: changes of the SVM's row from BASE (``--svm JSON``: e.g. training crops; ``C``)
+SVM = {}  #: changes of the SVM's row from BASE (``--svm JSON``: e.g. training crops; ``C``; a list: an ensemble)
 #: the weights of a third model's standardised scores in :func:`third_score_loso` (1e6: it alone)
 GAMMAS = (0.0, 0.1, 0.2, 0.3, 0.5, 1.0, 1e6)
 
 
 def svm_scores(tr: np.ndarray, te: np.ndarray):
     """Classes and LinearSVC (C = 10) scores of the records ``te`` from a model trained on ``tr``
-    (the row ``BASE`` with the changes ``SVM``), cached in /tmp by fold and row (the same for every
-    frame-bank row)."""
-    tag = "" if not SVM else "_" + hashlib.sha1(json.dumps(SVM, sort_keys=True).encode()).hexdigest()[:10]
+    (the row ``BASE`` with the changes ``SVM``; a list of such changes: an ensemble, the rows'
+    scores averaged), cached in /tmp by fold and row (the same for every frame-bank row)."""
+    rows = SVM if isinstance(SVM, list) else [SVM]
+    out = [_svm_row_scores(r, tr, te) for r in rows]
+    assert all(list(c) == list(out[0][0]) for c, _ in out)
+    return out[0][0], np.mean([sc for _, sc in out], 0)
+
+
+def _svm_row_scores(row: dict, tr: np.ndarray, te: np.ndarray):
+    tag = "" if not row else "_" + hashlib.sha1(json.dumps(row, sort_keys=True).encode()).hexdigest()[:10]
     path = f"/tmp/haul_nbnn_svm_{'lsvc' if LSVC else 'kernel'}{tag}_{len(tr)}_{int(te[0])}_{len(te)}.npz"
     if os.path.exists(path):
         z = np.load(path, allow_pickle=False)
         return z["cls"], z["sc"]
-    cls, sc = E.fold_scores({**BASE, **SVM, "lsvc": LSVC}, tr, te, float(SVM.get("C", 10.0)))
+    cls, sc = E.fold_scores({**BASE, **row, "lsvc": LSVC}, tr, te, float(row.get("C", 10.0)))
     np.savez(path, cls=np.asarray(cls).astype(str), sc=sc)
     return np.asarray(cls).astype(str), sc
 
@@ -402,6 +418,32 @@ def third_score_loso(third, betas=(0.3,), test: bool = False):
                 c[(beta, gm)] += int((cls[(sc - beta * zd + gm * z3).argmax(1)] == truth).sum())
         n += len(te)
     return [{k: 100 * v / n for k, v in c.items()} for c in correct]
+
+
+def kernel_svm_scores(K: np.ndarray, tr: np.ndarray, cls: np.ndarray, C: float) -> np.ndarray:
+    """Scores (n - len(tr), classes ``cls``) of one-vs-rest hinge SVMs (C) on a precomputed kernel
+    ``K`` (n, n) over the records ``tr`` followed by the test records, for a third model."""
+    n = len(tr)
+    c2, s2 = E.ovr(K[:n, :n], E.L[tr].astype(str), K[n:, :n], C)
+    assert list(c2) == list(cls)
+    return s2
+
+
+def third_main(make_third, args) -> None:
+    """The command line of a third-model script: ``args`` are rows as JSON objects, for
+    ``make_third(rows)`` (the ``third`` of :func:`third_score_loso`); ``--test``: the test
+    subjects; ``--small``: the weights 0 / 0.01 / 0.02 / 0.03 / 0.05 / 0.07."""
+    global GAMMAS
+    test = args[:1] == ["--test"]
+    args = args[1:] if test else args
+    if args[:1] == ["--small"]:
+        GAMMAS, args = (0.0, 0.01, 0.02, 0.03, 0.05, 0.07), args[1:]
+    t0 = time.time()
+    res = third_score_loso(make_third([json.loads(a) for a in args]), test=test)
+    for a, r in zip(args, res):
+        print(("test subjects: " if test else "") + a + " " +
+              " ".join(f"{'alone' if g > 100 else g}:{v:.1f}" for (_, g), v in r.items()), flush=True)
+    print(f"[{time.time() - t0:.0f}s]")
 
 
 def row_text(arg: str, r: dict, seconds: float) -> str:

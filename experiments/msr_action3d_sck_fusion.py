@@ -37,10 +37,8 @@ Usage::
 
     /work/bin/hpy experiments/msr_action3d_sck_fusion.py '{"g": 0.1}' '{"g": 0.25, "C": 100}'
 """
-import json
 import os
 import sys
-import time
 
 sys.path.insert(0, os.path.dirname(os.path.abspath(__file__)))
 import numpy as np  # noqa: E402
@@ -101,22 +99,12 @@ def sck_scores(rows):
                 D, V = descriptors(o, tr, idx)
                 grams[key] = sck_gram(D, idx, sorted({r["g"] for r in rows if
                                                      (r["time_scale"], tuple(r["context"]), r["pca"]) == key}), V)
-            K, n = grams[key][o["g"]], len(tr)
-            c2, s2 = E.ovr(K[:n, :n], E.L[tr].astype(str), K[n:, :n], float(o["C"]))
-            assert list(c2) == list(cls)
-            out.append(s2)
+            K = grams[key][o["g"]]
+            out.append(F.kernel_svm_scores(K, tr, cls, float(o["C"])))
         return out
     return third
 
 
 if __name__ == "__main__":
     torch.set_num_threads(1)
-    args = sys.argv[1:]
-    test = args[:1] == ["--test"]
-    args = args[1:] if test else args
-    t0 = time.time()
-    res = F.third_score_loso(sck_scores([json.loads(a) for a in args]), test=test)
-    for a, r in zip(args, res):
-        print(("test subjects: " if test else "") + a + " " +
-              " ".join(f"{'alone' if g > 100 else g}:{v:.1f}" for (_, g), v in r.items()), flush=True)
-    print(f"[{time.time() - t0:.0f}s]")
+    F.third_main(sck_scores, sys.argv[1:])

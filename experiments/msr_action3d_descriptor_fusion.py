@@ -19,6 +19,11 @@ on the training frames, as running means, signed square roots, and the weights o
 regression (``lam``) of the normalised time on them, forwards and backwards: how the sequence
 evolves, which a pyramid of pooled cells sees only coarsely.
 
+``kernel`` ``fv`` is a part of the body's own SVM instead: the packaged Fisher vectors' blocks of
+the features of ``part`` only (:data:`PARTS`, by index among the 30 ``combined_arms`` features),
+every cell L2-normalised again, the app's ``classifier=linear_svm`` (C = ``C``) on them, as an
+actionlet-like expert for the arm actions that are confused.
+
 * ``vel``: the coordinates' velocities times ``vel`` as more trajectories (0: none);
 * ``levels``: the pyramid (default 1, 2, 3); ``eps``: the regulariser of the logarithm.
 * Fusion: the packaged fv_nbnn score plus ``gamma`` times the SVMs' standardised scores
@@ -39,9 +44,15 @@ fv_nbnn; ``--small``: gamma 0 / 0.01 / 0.02 / 0.03 / 0.05 / 0.07):
     --small {"vel": 5, "g": 2}              94.2 / 94.2 / 93.8 / 93.5 / 93.5 / 93.1
     --small {"kernel": "darwin"}            94.2 / 94.2 / 93.8 / 93.8 / 93.8 / 92.8
 
+    {"kernel": "fv", "part": "arms" / "upper" / "right" / "right_trunk"}
+                                            best fused 92.8 each (gamma 0.1); alone 88.3 / 90.0 /
+                                            85.9 / 88.0; with --small 94.2 at 0.01, then
+                                            93.8 / 94.2 / 93.8 / 93.8 at 0.02
+
 How the coordinates move together (Ker-RP, log-Euclidean covariance) and how the frames evolve
-(rank pooling) are weaker alone than NBNN alone (85.2 %), and with fv_nbnn every weight above
-0.01 loses.  Not adopted; the test subjects were not read.
+(rank pooling) are weaker alone than NBNN alone (85.2 %).  With fv_nbnn no weight is above it, and
+every weight above 0.02 loses.  The same holds for an SVM on the arms' Fisher vectors only, which
+alone is near the whole body's (90.0 % for the upper body against 90.7 %).  Not adopted; the test subjects were not read.
 
 Usage::
 
@@ -57,7 +68,12 @@ import msr_action3d_nbnn_fusion as F  # noqa: E402
 
 F.LSVC = True  # the app's classifier=linear_svm on the Fisher vectors, as the packaged fv_nbnn
 E = F.E
-DEFAULTS = dict(kernel="rbf", g=1.0, vel=0.0, levels=[1, 2, 3], eps=1e-3, C=10.0, lam=1.0)
+_RIGHT, _LEFT, _TRUNK = [4, 5, 13, 14, 19, 22, 23, 25, 27], [2, 3, 11, 12, 19, 20, 21, 24, 26], [0, 1, 10, 28, 29]
+#: feature indices (of the 30 ``combined_arms`` features: ξ 0-9, joint vectors 10-19, velocities
+#: 20-23, the extra arm vectors 24-29) of the parts of the body for ``kernel`` ``fv``
+PARTS = {"arms": sorted(set(_RIGHT + _LEFT)), "upper": sorted(set(_RIGHT + _LEFT + _TRUNK)),
+         "right": _RIGHT, "right_trunk": sorted(set(_RIGHT + _TRUNK))}
+DEFAULTS = dict(kernel="rbf", g=1.0, vel=0.0, levels=[1, 2, 3], eps=1e-3, C=10.0, lam=1.0, part="arms")
 
 
 def trajectories(i: int, o: dict) -> np.ndarray:
@@ -121,6 +137,19 @@ def records_descriptors(o: dict, tr: np.ndarray, idx: np.ndarray) -> np.ndarray:
     return np.stack([descriptor((X[i] - mu) / sd, o) for i in idx])
 
 
+def part_scores(o: dict, tr: np.ndarray, te: np.ndarray, cls: np.ndarray) -> np.ndarray:
+    """Scores (len(te), classes) of the app's linear SVM on the packaged Fisher vectors' blocks of
+    the features ``PARTS[o["part"]]``, every pyramid cell L2-normalised again."""
+    from haul.classifiers.linear import LinearSVMClassifier
+    R, _, a, b, _ = E.fold_kernel({**F.BASE, "lsvc": True}, tr, te)
+    n, C = len(R), 6  # the pyramid 1, 2, 3
+    X = R.reshape(n, C, 30, -1)[:, :, PARTS[o["part"]]].reshape(n, C, -1)
+    X = (X / np.linalg.norm(X, axis=-1, keepdims=True).clip(1e-12)).reshape(n, -1) / np.sqrt(C)
+    m = LinearSVMClassifier(C=float(o["C"])).fit(X[a], E.L[tr].astype(str))
+    assert list(m.classes_) == list(cls)
+    return m.decision_function(X[b])
+
+
 def descriptor_scores(rows):
     """The third model of :func:`msr_action3d_nbnn_fusion.third_score_loso`: the SVMs' scores of
     every row (a dict of changes from DEFAULTS)."""
@@ -129,6 +158,9 @@ def descriptor_scores(rows):
     def third(tr, te, cls):
         idx, out = np.concatenate([tr, te]), []
         for o in rows:
+            if o["kernel"] == "fv":
+                out.append(part_scores(o, tr, te, cls))
+                continue
             R = records_descriptors(o, tr, idx)
             m, s = R[:len(tr)].mean(0), R[:len(tr)].std(0) + 1e-6
             R = (R - m) / s

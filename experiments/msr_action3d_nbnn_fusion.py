@@ -80,7 +80,7 @@ against 91.07 % for ``classifier=linear_svm``; the closing note of issue 12 has 
 positions, velocities, accelerations: Moving Pose, Zanfir et al. 2013) or ``both``; ``agg``: the
 aggregation of the frames' distances (:func:`aggregate`); ``banks``: a
 list of option sets whose standardised distances are summed; ``metric``, ``wmotion``,
-``by_subject``, ``speeds``: below; ``feats``: only those features'
+``by_subject``, ``speeds``, ``mirror``, ``etime``: below; ``feats``: only those features'
 points, by index among the 30), with the fold's SVM scores cached in /tmp (``--svm JSON``: the
 SVM's row, as changes from ``BASE`` in the keys of ``msr_action3d_fisher_explore.py``).  Measured 2026-12-23 with ``--lsvc``, from the packaged options ({}: pca 64, 128 centres,
 context -6, -3, 3, 6, time 10), columns beta 0 / 0.1 / 0.2 / 0.3 / 0.5 / 1.0 / NBNN alone:
@@ -143,6 +143,13 @@ Measured 2026-12-23 (stop 23), the same columns; none adopted:
         (``--svm`` a list: an ensemble, the SVM rows' scores averaged; the packaged SVM averaged
         with its LOSO neighbours, alone or with a bank ensemble: one instance above the SVM alone,
         fused not above the packaged row)
+    --svm '{"C": 3}' / '{"C": 30}' with {}         94.2 / 93.8 at best (beta 0.5 / 0.3; stop 25)
+    mirror, centers 128 / 256                       94.2 / 94.2 at best (NBNN alone 82.1 / 82.8)
+        (``mirror``: the training records' left-right mirrored copies in the bank as well)
+    etime 1 / 0.5 / 1 with time_scale 20            94.2 / 94.2 / 93.5 at best (NBNN alone 85.9 / 85.9 / 85.6)
+    --svm '{"etime": 1}' with etime 1 / 0.5         94.2 / 94.2 at best
+        (``etime``: the frames' time on the axis of cumulative motion, as the ``etime`` of
+        ``msr_action3d_fisher_explore.py``, for the bank: no better matched than by the clock)
     speeds [0.8, 1.25] / [0.7, 0.85, 1.2, 1.4] / [0.9, 1.1]     93.8 / 93.1 / 93.8 at best (NBNN alone 84.9 / 88.0 / 84.5)
     speeds [0.8, 1.25], centers 256 / four speeds, centers 256 / 384   93.1 / 92.8 / 92.8 (alone 88.0 / 86.6 / 86.9)
         (``speeds``: the bank also holds the training sequences played faster or slower,
@@ -333,9 +340,12 @@ def bank_distances(o: dict, tr: np.ndarray, te: np.ndarray, cls: np.ndarray) -> 
     pts = {i: frame_source(i, o.get("src", "points")) for i in np.concatenate([tr, te])}
     if o.get("feats") is not None:  # a part of the body: those features' points only
         pts = {i: p.reshape(len(p), -1, 9)[:, o["feats"]].reshape(len(p), -1) for i, p in pts.items()}
-    tm = {i: np.linspace(0, 1, len(p)) if len(p) > 1 else np.zeros(1) for i, p in pts.items()}
+    if o.get("mirror"):  # the training records' left-right mirrored copies in the bank too
+        tr = np.concatenate([tr, tr + E.N])
+        pts.update({i: frame_source(int(i), o.get("src", "points")) for i in tr})
+    tm = {i: E.motion_times(int(i), o) for i in pts}  # uniform, or with ``etime`` on cumulative motion
     if o.get("by_subject"):  # one bank per (class, subject); a class's distance: its nearest subject's
-        subj = E.S[tr].astype(str)
+        subj = E.S[tr % E.N].astype(str)
         combos = sorted({(c, s_) for c, s_ in zip(E.L[tr].astype(str), subj)})
         fb = FrameBank(**{k: o[k] for k in ("context", "pca", "time_scale") if k in o},
                        centers=o.get("centers", 128) // max(1, len(set(subj)))).fit(
@@ -345,7 +355,7 @@ def bank_distances(o: dict, tr: np.ndarray, te: np.ndarray, cls: np.ndarray) -> 
         d = np.stack([fb.frame_distances(pts[i], tm[i]).mean(0, dtype=np.float64) for i in te])
         return np.stack([d[:, k].min(1) for k in of], 1)
     Bank = FrameBank if o.get("metric") is None else _metric_bank(float(o["metric"]))
-    fr, ft, fy = [pts[i] for i in tr], [tm[i] for i in tr], list(E.L[tr].astype(str))
+    fr, ft, fy = [pts[i] for i in tr], [tm[i] for i in tr], list(E.L[tr % E.N].astype(str))
     for sp in o.get("speeds", []):  # training copies played sp times faster, for the bank only
         for i in tr:
             q = played_at(pts[i], float(sp))

@@ -12,6 +12,8 @@ acceleration: K=16, velocity 10, pyramid 1/2/3, means + variances, power 0.5, in
   more joint vectors ``[a, b]`` (``p_b - p_a`` of the normalised shared skeleton);
 * ``groups``: features modelled jointly by one more GMM; ``seeds`` / ``Ks``: several universal GMMs;
 * ``mirror`` / ``tta``: left-right mirrored training copies / test-time averaging;
+  ``tta_crops`` = w: the test records' ``crops`` copies averaged with weight w (training copies
+  as ``crops`` says);
 * ``crops``: temporally cropped training copies ``[start, end]`` (fractions) for the SVM;
   ``speeds``: training copies played faster or slower (factors; linear resampling);
 * ``ftp``: a temporal-pyramid DCT descriptor added to the kernel; ``rbf``: RBF on the FV kernel;
@@ -612,6 +614,8 @@ def fold_kernel(o, itr, ite):
     if o.get("bones_gmm"):  # the universal GMMs on the bone copies' frames too
         fit = np.concatenate([fit] + [itr + (2 + k) * N for k in range(n_aug)])
     tst = np.concatenate([ite, ite + N]) if tta else ite
+    if o.get("tta_crops"):  # the test records' crop copies too (the crops are the first copies)
+        tst = np.concatenate([ite] + [ite + (2 + k) * N for k in range(len(o["crops"]))])
     allx = np.concatenate([trn, tst])
     R = encode_all(o, fit, allx); a = np.arange(len(trn)); b = np.arange(len(trn), len(allx))
     if o.get("nap"):  # nuisance attribute projection: the top within-class directions taken off
@@ -658,11 +662,22 @@ def nap(R, a, trn, o):
         out /= np.linalg.norm(out, axis=1, keepdims=True) + 1e-12
     return out.astype(R.dtype)
 
+def test_time_average(o, sc, n):
+    """The scores (n, classes) of the n test records from those of their test-time copies: with
+    ``tta``, the sum with the mirrored copy's; with ``tta_crops`` = w, the original's plus w times
+    each ``crops`` copy's, over 1 + w · copies."""
+    if o.get("tta", 0):
+        return sc[:n] + sc[n:]
+    if o.get("tta_crops"):
+        s = sc.reshape(-1, n, sc.shape[-1]); w = o["tta_crops"]
+        return (s[0] + w * s[1:].sum(0)) / (1 + w * (len(s) - 1))
+    return sc
+
 def fold_scores(o, itr, ite, C):
     """Classes and scores (len(ite), classes) of the test records of a fold at ``C``."""
     R, Kf, a, b, trn = fold_kernel(o, itr, ite)
     cls, sc = classify(o, R, Kf, a, b, L[trn % N], C)
-    return cls, (sc[:len(ite)] + sc[len(ite):] if o.get("tta", 0) else sc)
+    return cls, test_time_average(o, sc, len(ite))
 
 def run_fold(o, itr, ite):
     """Accuracy per C; itr/ite index the originals."""
@@ -670,7 +685,7 @@ def run_fold(o, itr, ite):
     for C in CS:
         if o.get("lsvc") and C != 10.0: out[C] = 0; continue
         cls, sc = classify(o, R, Kf, a, b, L[trn % N], C)
-        if o.get("tta", 0): sc = sc[:len(ite)] + sc[len(ite):]
+        sc = test_time_average(o, sc, len(ite))
         out[C] = int((cls[sc.argmax(1)] == L[ite]).sum())
     return out
 

@@ -144,6 +144,11 @@ Measured 2026-12-23 (stop 23), the same columns; none adopted:
         with its LOSO neighbours, alone or with a bank ensemble: one instance above the SVM alone,
         fused not above the packaged row)
     --svm '{"C": 3}' / '{"C": 30}' with {}         94.2 / 93.8 at best (beta 0.5 / 0.3; stop 25)
+    --svm '{"crops": [[0.1, 1], [0, 0.9]], "tta_crops": 0.5}' / "tta_crops": 1 with {}
+                                                    91.4 / 92.4 / 93.5 / 93.8 / 93.8 / 92.1 (with 1 the
+                                                    same, but beta 0: 91.8)
+        (``tta_crops``: the test sequence's two crops scored too and averaged with the whole,
+        against the same crops for training only above: no better)
     mirror, centers 128 / 256                       94.2 / 94.2 at best (NBNN alone 82.1 / 82.8)
         (``mirror``: the training records' left-right mirrored copies in the bank as well)
     etime 1 / 0.5 / 1 with time_scale 20            94.2 / 94.2 / 93.5 at best (NBNN alone 85.9 / 85.9 / 85.6)

@@ -149,6 +149,11 @@ Measured 2026-12-23 (stop 23), the same columns; none adopted:
                                                     same, but beta 0: 91.8)
         (``tta_crops``: the test sequence's two crops scored too and averaged with the whole,
         against the same crops for training only above: no better)
+    --pairs 10 1 100 (the pair SVM's C; columns lam 0 / 0.1 / 0.2 / 0.3 / 0.5 / 1 / 2 / 100)
+        C = 10 / 100:  94.2 / 93.8 / 93.5 / 93.5 / 92.4 / 92.1 / 90.7 / 88.3
+        C = 1:         94.2 / 93.8 / 93.5 / 93.1 / 92.8 / 91.1 / 89.7 / 78.7
+        (:func:`pair_refine_loso`: the fused two best classes decided again by a one-vs-one SVM
+        on their Fisher vectors; every weight on it loses)
     mirror, centers 128 / 256                       94.2 / 94.2 at best (NBNN alone 82.1 / 82.8)
         (``mirror``: the training records' left-right mirrored copies in the bank as well)
     etime 1 / 0.5 / 1 with time_scale 20            94.2 / 94.2 / 93.5 at best (NBNN alone 85.9 / 85.9 / 85.6)
@@ -194,6 +199,7 @@ Usage of these rows::
 
     /work/bin/hpy experiments/msr_action3d_nbnn_fusion.py --lsvc --bank '{}' '{"time_scale": 5}'
     /work/bin/hpy experiments/msr_action3d_nbnn_fusion.py --lsvc --svm '[{}, {"K": 20}]' --bank '{}'
+    /work/bin/hpy experiments/msr_action3d_nbnn_fusion.py --lsvc --pairs 10 1 100
 """
 import functools
 import hashlib
@@ -233,6 +239,7 @@ LSVC = False
 #: the row chosen by LOSO with the kernel stand-in (pca 64, 256 centres, beta 0.5); with --lsvc the
 #: app's packaged classifier=fv_nbnn (128 centres, beta 0.3) was chosen instead
 CHOSEN, CHOSEN_BETA = {"pca": 64, "centers": 256}, 0.5
+CHOSEN_BETA_LSVC = 0.3  #: the packaged fv_nbnn's beta (classifier.beta)
 
 
 SVM = {}  #: changes of the SVM's row from BASE (``--svm JSON``: e.g. training crops; ``C``; a list: an ensemble)
@@ -435,6 +442,37 @@ def third_score_loso(third, betas=(0.3,), test: bool = False):
     return [{k: 100 * v / n for k, v in c.items()} for c in correct]
 
 
+def pair_refine_loso(lams=(0.0, 0.1, 0.2, 0.3, 0.5, 1.0, 2.0, 100.0), C: float = 10.0, test: bool = False) -> dict:
+    """Pooled accuracies of the packaged ``fv_nbnn`` whose two best classes are decided again by a
+    one-vs-one hinge SVM (C) on the Fisher vectors of those two classes' training records only:
+    the first class wins when its fused margin plus ``lam`` times the pair SVM's score is positive.
+
+    Returns
+    -------
+    dict
+        ``{lam: percent correct}`` over the LOSO folds (``test``: the test subjects).
+    """
+    from sklearn.svm import SVC
+
+    from haul.classifiers.nbnn import standardise
+    correct, n = dict.fromkeys(lams, 0), 0
+    for tr, te in loso_folds(test):
+        cls, sc = svm_scores(tr, te)
+        f = sc - CHOSEN_BETA_LSVC * standardise(bank_distances({}, tr, te, cls))
+        R, _, a, b, _ = E.fold_kernel({**BASE, "lsvc": True}, tr, te)
+        K, ytr, truth = R @ R.T, E.L[tr].astype(str), E.L[te].astype(str)
+        for k in range(len(te)):
+            o = np.argsort(-f[k])
+            c1, c2 = cls[o[0]], cls[o[1]]
+            idx = np.flatnonzero((ytr == c1) | (ytr == c2))
+            pair = SVC(kernel="precomputed", C=C).fit(K[np.ix_(a[idx], a[idx])], ytr[idx] == c1)
+            p = pair.decision_function(K[np.ix_([b[k]], a[idx])])[0]  # > 0: c1
+            for lam in lams:
+                correct[lam] += int((c1 if f[k, o[0]] - f[k, o[1]] + lam * p > 0 else c2) == truth[k])
+        n += len(te)
+    return {lam: 100 * c / n for lam, c in correct.items()}
+
+
 def kernel_svm_scores(K: np.ndarray, tr: np.ndarray, cls: np.ndarray, C: float) -> np.ndarray:
     """Scores (n - len(tr), classes ``cls``) of one-vs-rest hinge SVMs (C) on a precomputed kernel
     ``K`` (n, n) over the records ``tr`` followed by the test records, for a third model."""
@@ -474,6 +512,11 @@ if __name__ == "__main__":
         _i = args.index("--svm")
         SVM = json.loads(args[_i + 1])
         del args[_i:_i + 2]
+    if args[:1] == ["--pairs"]:  # (with --lsvc) the two best classes decided again by a pair SVM, C = args[1:]
+        for C in args[1:] or ["10"]:
+            t0 = time.time()
+            print(row_text(f"--pairs C={C}", pair_refine_loso(C=float(C)), time.time() - t0), flush=True)
+        sys.exit(0)
     if args[:1] == ["--bank"]:  # rows of the app's FrameBank, as JSON options
         for arg in args[1:]:
             t0 = time.time()

@@ -141,8 +141,8 @@ def part_scores(o: dict, tr: np.ndarray, te: np.ndarray, cls: np.ndarray) -> np.
     """Scores (len(te), classes) of the app's linear SVM on the packaged Fisher vectors' blocks of
     the features ``PARTS[o["part"]]``, every pyramid cell L2-normalised again."""
     from haul.classifiers.linear import LinearSVMClassifier
-    R, _, a, b, _ = E.fold_kernel({**F.BASE, "lsvc": True}, tr, te)
-    n, C = len(R), 6  # the pyramid 1, 2, 3
+    R, a, b = F.fisher_vectors(tr, te)
+    n, C = len(R), sum(F.BASE.get("pyr", (1, 2, 3)))  # the pyramid's cells
     X = R.reshape(n, C, 30, -1)[:, :, PARTS[o["part"]]].reshape(n, C, -1)
     X = (X / np.linalg.norm(X, axis=-1, keepdims=True).clip(1e-12)).reshape(n, -1) / np.sqrt(C)
     m = LinearSVMClassifier(C=float(o["C"])).fit(X[a], E.L[tr].astype(str))

@@ -239,7 +239,8 @@ LSVC = False
 #: the row chosen by LOSO with the kernel stand-in (pca 64, 256 centres, beta 0.5); with --lsvc the
 #: app's packaged classifier=fv_nbnn (128 centres, beta 0.3) was chosen instead
 CHOSEN, CHOSEN_BETA = {"pca": 64, "centers": 256}, 0.5
-CHOSEN_BETA_LSVC = 0.3  #: the packaged fv_nbnn's beta (classifier.beta)
+#: the packaged fv_nbnn's beta (``classifier.beta``, from the app's structured config)
+PACKAGED_BETA = __import__("haul.schema", fromlist=["NBNNFusionConfig"]).NBNNFusionConfig().beta
 
 
 SVM = {}  #: changes of the SVM's row from BASE (``--svm JSON``: e.g. training crops; ``C``; a list: an ensemble)
@@ -413,7 +414,7 @@ def bank_loso(opts: dict, test: bool = False):
     return {beta: 100 * c / n for beta, c in correct.items()}
 
 
-def third_score_loso(third, betas=(0.3,), test: bool = False):
+def third_score_loso(third, betas=(PACKAGED_BETA,), test: bool = False):
     """Pooled accuracies of the packaged ``fv_nbnn`` fused with third models' scores.
 
     ``third(tr, te, cls)`` gives, for each of its rows, scores (len(te), len(cls)), higher for
@@ -458,19 +459,36 @@ def pair_refine_loso(lams=(0.0, 0.1, 0.2, 0.3, 0.5, 1.0, 2.0, 100.0), C: float =
     correct, n = dict.fromkeys(lams, 0), 0
     for tr, te in loso_folds(test):
         cls, sc = svm_scores(tr, te)
-        f = sc - CHOSEN_BETA_LSVC * standardise(bank_distances({}, tr, te, cls))
-        R, _, a, b, _ = E.fold_kernel({**BASE, "lsvc": True}, tr, te)
+        f = sc - PACKAGED_BETA * standardise(bank_distances({}, tr, te, cls))
+        R, a, b = fisher_vectors(tr, te)
         K, ytr, truth = R @ R.T, E.L[tr].astype(str), E.L[te].astype(str)
+        pairs = {}  # one SVM per pair of classes in the fold
         for k in range(len(te)):
             o = np.argsort(-f[k])
             c1, c2 = cls[o[0]], cls[o[1]]
             idx = np.flatnonzero((ytr == c1) | (ytr == c2))
-            pair = SVC(kernel="precomputed", C=C).fit(K[np.ix_(a[idx], a[idx])], ytr[idx] == c1)
-            p = pair.decision_function(K[np.ix_([b[k]], a[idx])])[0]  # > 0: c1
+            if (c1, c2) not in pairs:
+                pairs[(c1, c2)] = SVC(kernel="precomputed", C=C).fit(K[np.ix_(a[idx], a[idx])], ytr[idx] == c1)
+            p = pairs[(c1, c2)].decision_function(K[np.ix_([b[k]], a[idx])])[0]  # > 0: c1
             for lam in lams:
                 correct[lam] += int((c1 if f[k, o[0]] - f[k, o[1]] + lam * p > 0 else c2) == truth[k])
         n += len(te)
     return {lam: 100 * c / n for lam, c in correct.items()}
+
+
+_FV_FOLD: dict = {}
+
+
+def fisher_vectors(tr: np.ndarray, te: np.ndarray):
+    """The packaged Fisher vectors ``R`` of a fold (``BASE``, the universal GMMs fitted on ``tr``)
+    with the rows ``a`` of the records ``tr`` and ``b`` of ``te``; the last fold's kept, so that
+    several rows of a fold encode it once."""
+    key = (len(tr), int(te[0]), len(te))
+    if key not in _FV_FOLD:
+        R, _, a, b, _ = E.fold_kernel({**BASE, "lsvc": True}, tr, te)
+        _FV_FOLD.clear()
+        _FV_FOLD[key] = R, a, b
+    return _FV_FOLD[key]
 
 
 def kernel_svm_scores(K: np.ndarray, tr: np.ndarray, cls: np.ndarray, C: float) -> np.ndarray:

@@ -43,6 +43,28 @@ def test_distances_are_nbnn_over_every_training_frame():
     assert int(np.argmin(want)) == 1  # the class the query was drawn near
 
 
+@pytest.mark.parametrize("T", [1, 2, 5, 7, 13])
+def test_frame_distances_clamp_offsets_past_both_ends(T):
+    """The test-time path (the projection split per context block, the shifted sums, the
+    product with the bank) gives every frame's squared distance to its nearest centre of each
+    class, as the descriptors of :func:`context_descriptors` do, for sequences shorter and
+    longer than the context offsets (the packaged -6, -3, 3, 6)."""
+    rng = np.random.default_rng(T)
+    frames = [rng.normal(size=(int(rng.integers(4, 12)), 6)) + (i % 2) for i in range(10)]
+    times = [np.linspace(0, 1, len(f)) for f in frames]
+    y = [f"c{i % 2}" for i in range(10)]
+    fb = FrameBank(context=(-6, -3, 3, 6), pca=5, time_scale=3.0, centers=4).fit(frames, times, y, ["c0", "c1"])
+    q = rng.normal(size=(T, 6))
+    t = np.linspace(0, 1, T) if T > 1 else np.zeros(1)
+    desc = fb._describe(context_descriptors(q, fb.context), t).astype(np.float64)
+    bank = fb.bank_.astype(np.float64)
+    d2 = ((desc[:, None, :] - bank[None]) ** 2).sum(-1)  # (T, n_centres)
+    want = np.stack([d2[:, a:b].min(1) for a, b in zip(fb.starts_, list(fb.starts_[1:]) + [len(bank)])], 1)
+    got = fb.frame_distances(q.astype(np.float32), t)
+    assert got.shape == (T, 2) and got.dtype == np.float32
+    np.testing.assert_allclose(got, want, rtol=1e-4, atol=1e-3)
+
+
 def test_centres_and_projection_shapes():
     rng = np.random.default_rng(2)
     frames = [rng.normal(size=(20, 6)) for _ in range(8)]

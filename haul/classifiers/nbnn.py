@@ -50,6 +50,23 @@ def context_descriptors(points: np.ndarray, context: Sequence[int]) -> np.ndarra
     return np.concatenate([points] + [points[np.clip(idx + int(o), 0, T - 1)] - points for o in context], 1)
 
 
+def _add_shifted(z: np.ndarray, y: np.ndarray, offset: int) -> None:
+    """``z[t] += y[clip(t + offset, 0, T - 1)]`` for every frame ``t``, in place, by slices
+    (:func:`context_descriptors`' clamping at the ends).
+
+    z, y : ndarray, shape (T, P)
+    """
+    T = len(z)
+    if offset >= 0:
+        n = max(T - offset, 0)
+        z[:n] += y[T - n:]
+        z[n:] += y[T - 1]
+    else:
+        n = max(T + offset, 0)
+        z[T - n:] += y[:n]
+        z[:T - n] += y[0]
+
+
 def standardise(values: np.ndarray) -> np.ndarray:
     """Per-class values standardised per sequence: minus their mean over the classes, over their
     standard deviation (plus 1e-9).
@@ -217,9 +234,8 @@ class FrameBank:
         q = np.empty((T, P + 2), np.float32)  # [z, time, 1]
         z = q[:, :P]
         np.subtract(Y[:, :P], self.offset_, out=z)
-        idx = np.arange(T)
         for k, o in enumerate(self.context, 1):
-            z += Y[np.clip(idx + o, 0, T - 1), k * P:(k + 1) * P]
+            _add_shifted(z, Y[:, k * P:(k + 1) * P], o)
         q[:, P] = np.asarray(times, np.float32) * np.float32(self.time_scale)
         q[:, P + 1] = 1.0
         d2 = q @ self._bank_t  # |b|² - 2 q·b; + |q|², the same for every class: added below

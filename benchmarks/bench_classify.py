@@ -35,6 +35,7 @@ Usage::
 
     /work/bin/hpy benchmarks/bench_classify.py [--limit 60] [--gmm-limit 20] [--fit-repeat 3] [--svm-repeat 3] [--json out.json]
     /work/bin/hpy benchmarks/bench_classify.py --data hdm05 --features combined   # the app's HDM05 features
+    /work/bin/hpy benchmarks/bench_classify.py --stages   # also what each stage of fast_nbnn costs (stage_costs)
 """
 from __future__ import annotations
 
@@ -195,6 +196,42 @@ def universal_fit(fisher: Recognizer, records, repeat: int, threads=(1, 2)) -> D
     return out
 
 
+def stage_costs(fast: FastRecognizer, records, repeat: int) -> Dict[str, float]:
+    """Wall ms per record that each stage of ``fast`` (a ``classifier=fv_nbnn`` fast path) costs
+    where it runs, between the others: the median of the whole path minus the median of the path
+    with that stage skipped (the SVM product done with one class's weights, the NBNN stage left
+    out, the Fisher vector replaced by a fixed one), all interleaved record by record
+    (:func:`timed`); ``rest`` is what no skip removes (normalisation, features, fusion).  Timed
+    alone, each stage is cheaper: between the others, its data (the SVM's weights are 4 MB
+    at the packaged options) must come back from the shared cache or memory."""
+    import copy
+
+    import haul.fast as hf
+
+    r0 = records[0]
+    pts = fast._linear_values(np.asarray(r0.positions), r0.skeleton, *fast._fold(r0.skeleton), points=True)
+    fixed = hf._encode_points(pts, hf._uniform_times(pts.shape[-1]), fast.gmm, fast.pyramid, fast.parts,
+                              fast.power, fast.intra)
+    no_svm, no_nbnn = copy.copy(fast), copy.copy(fast)
+    no_svm._coef = np.ascontiguousarray(fast._coef[:1])
+    no_nbnn.frames = None
+
+    def without_fv(r):
+        encode, hf._encode_points = hf._encode_points, lambda *a: fixed
+        try:
+            return fast.predict(r.positions, r.skeleton)
+        finally:
+            hf._encode_points = encode
+
+    res = timed({"whole path": lambda r: fast.predict(r.positions, r.skeleton),
+                 "SVM product": lambda r: no_svm.predict(r.positions, r.skeleton),
+                 "NBNN stage": lambda r: no_nbnn.predict(r.positions, r.skeleton),
+                 "Fisher vector": without_fv}, records, repeat)
+    whole = res.pop("whole path")["wall_ms"]
+    out = {k: whole - v["wall_ms"] for k, v in res.items()}
+    return {"whole path": whole, **out, "rest": whole - sum(out.values())}
+
+
 def minirocket_path(reg, train_recs, length: int):
     """A fitted MiniRocket on resampled normalised positions, and its one-record predictor."""
     from aeon.classification.convolution_based import MiniRocketClassifier
@@ -224,6 +261,8 @@ def main(argv=None) -> int:
                     help="auto: MSR Action3D when it is in $HAUL_SHARED, else the synthetic data")
     ap.add_argument("--features", default="combined_arms", help="features option of the fast paths")
     ap.add_argument("--svm-repeat", type=int, default=3, help="linear SVM fits timed per solver")
+    ap.add_argument("--stages", action="store_true",
+                    help="also time what each stage of the fast_nbnn path costs between the others (stage_costs)")
     ap.add_argument("--json", default=None)
     args = ap.parse_args(argv)
     from threadpoolctl import threadpool_limits
@@ -277,9 +316,15 @@ def main(argv=None) -> int:
     for k, v in res.items():
         print(f"{k:12s} {v['wall_ms']:9.2f} {v['cpu_ms']:8.2f} {100 * v['accuracy']:8.1f}% {v['n']:4d}  "
               f"{v['wall_ms'] / res['fast']['wall_ms']:.2f}x, {v['cpu_ms'] / res['fast']['cpu_ms']:.2f}x")
+    stages = None
+    if args.stages:
+        stages = stage_costs(fused, spread(args.limit), args.repeat)
+        print(f"\nfast_nbnn, what each stage costs between the others (wall ms per record, {len(spread(args.limit))} records):")
+        for k, v in stages.items():
+            print(f"  {k:14s} {v:6.2f} ms  {100 * v / stages['whole path']:5.1f} %")
     if args.json:
         Path(args.json).write_text(json.dumps({"dataset": name, "results": res, "universal_fit": fits,
-                                                "svm_fit": svms}, indent=1))
+                                                "svm_fit": svms, "stages": stages}, indent=1))
     return 0
 
 

@@ -176,6 +176,33 @@ def test_app_run_saves_the_frame_bank_and_the_fast_path_agrees(fitted_run):
         rec.predict_reps(reps)
 
 
+def test_bench_stage_costs_skip_one_stage_each_and_leave_the_path_as_it_was(fitted_run):
+    """``benchmarks/bench_classify.py --stages``: each variant skips its own stage on copies,
+    and the fast path labels the same afterwards (timings are not asserted: the machine is shared)."""
+    import importlib.util
+    from pathlib import Path
+
+    import haul.fast as hf
+    from haul.data.synthetic import SyntheticSource
+    from haul.fast import FastRecognizer
+    from haul.model_io import load_model
+    from haul.registry import get_registries
+
+    path = Path(__file__).resolve().parents[1] / "benchmarks" / "bench_classify.py"
+    spec = importlib.util.spec_from_file_location("bench_classify", path)
+    bench = importlib.util.module_from_spec(spec)
+    spec.loader.exec_module(bench)
+    fast = FastRecognizer.from_plain(load_model(fitted_run[1] / "model.pt")["fast"], get_registries())
+    recs = [r for r in SyntheticSource(n_subjects=3, n_reps=1, progress=False).load()
+            if r.label in {"squat", "punch"} and r.subject == "3"]
+    before, encode, coef = fast.predict_records(recs), hf._encode_points, fast._coef
+    out = bench.stage_costs(fast, recs, repeat=1)
+    assert list(out) == ["whole path", "SVM product", "NBNN stage", "Fisher vector", "rest"]
+    assert out["whole path"] > 0 and abs(sum(list(out.values())[1:]) - out["whole path"]) < 1e-9
+    assert hf._encode_points is encode and fast._coef is coef and fast.frames is not None
+    assert fast.predict_records(recs) == before
+
+
 def test_fv_nbnn_needs_a_universal_encoder(tmp_path):
     from tests.test_app import haul
 

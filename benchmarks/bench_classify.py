@@ -306,7 +306,8 @@ def main(argv=None) -> int:
         paths["minirocket"] = minirocket_path(reg, tr, args.length)
     except ImportError:
         print("minirocket: aeon is not installed (pip install 'haul[bench]'); skipped")
-    res = timed(paths, spread(args.limit), args.repeat)  # fast and MiniRocket interleaved, record by record
+    recs = spread(args.limit)  # the records every fast path and MiniRocket are timed on
+    res = timed(paths, recs, args.repeat)  # fast and MiniRocket interleaved, record by record
     t0 = time.perf_counter()
     gmm = train({**BASE, "encoder": group_config("encoder", "gmm"), "classifier": group_config("classifier", "svm")},
                 reg, tr)
@@ -318,8 +319,8 @@ def main(argv=None) -> int:
               f"{v['wall_ms'] / res['fast']['wall_ms']:.2f}x, {v['cpu_ms'] / res['fast']['cpu_ms']:.2f}x")
     stages = None
     if args.stages:
-        stages = stage_costs(fused, spread(args.limit), args.repeat)
-        print(f"\nfast_nbnn, what each stage costs between the others (wall ms per record, {len(spread(args.limit))} records):")
+        stages = stage_costs(fused, recs, args.repeat)
+        print(f"\nfast_nbnn, what each stage costs between the others (wall ms per record, {len(recs)} records):")
         for k, v in stages.items():
             print(f"  {k:14s} {v:6.2f} ms  {100 * v / stages['whole path']:5.1f} %")
     if args.json:

@@ -9,9 +9,38 @@ unsegmented sequence, label it window by window (:func:`haul.stream.label_stream
 per-frame labels against the true label of each frame.  Window and hop are the app's defaults
 (:class:`haul.schema.StreamConfig`) unless given; nothing is tuned on the test subjects.
 
+What a live sensor changes (the defaults change nothing):
+
+* ``--fps F``: the test streams are played at ``F`` frames per second (linear interpolation from
+  the recordings' rate), with the window and hop scaled so that they span the same time, and the
+  recognizer is told the rate (``stream.fps``), so each window is resampled to the model's rate;
+  ``--naive`` does not tell it (the windows are labelled at the stream's rate, as before
+  ``stream.fps`` existed).  Frame accuracy is scored on the stream's frames.
+* ``--lost P``: about a fraction ``P`` of the frames lose the skeleton (all joints zero), in gaps
+  of 1 to ``--gap`` frames at seeded random places, as a Kinect does when the person is occluded
+  or turns away.  Untracked frames are labelled ``untracked``; the accuracy is given over all
+  frames (an untracked frame counts as wrong) and over the tracked frames.
+
+Measured 2026-12-24, ``--classifier fv_nbnn``, one run each (frame-wise accuracy over all frames /
+over the tracked ones; median wall ms per window, one thread):
+
+    options                        MSR Action3D                 synthetic
+    (none)                         76.2 %, 1.35 ms               85.6 %, 1.42 ms
+    --fps 30                       76.1 %, 1.48 ms (window 59)   85.6 % (already at 30 fps)
+    --fps 30 --naive               46.8 %, 1.97 ms               85.6 %
+    --lost 0.1 --gap 15            65.9 / 73.4 %, 1.49 ms        75.9 / 84.4 %, 1.45 ms
+    --lost 0.1 --gap 15, the zero  59.1 / 65.9 %                 73.3 / 81.5 %
+    frames scored as before
+
+(the last row: a one-off run with ``OnlineRecognizer`` labelling each raw window, zero frames
+included, as it did before it knew untracked frames; not kept.)  A 30 fps Kinect against a
+model of 15 fps recordings loses 29 points unless the stream's rate is given.
+
 Usage::
 
     /work/bin/hpy experiments/stream_eval.py [--window 30 --hop 5] [--classifier fv_nbnn] [--out /tmp/stream_eval]
+    /work/bin/hpy experiments/stream_eval.py --classifier fv_nbnn --fps 30 [--naive]
+    /work/bin/hpy experiments/stream_eval.py --classifier fv_nbnn --lost 0.1 --gap 15
 """
 from __future__ import annotations
 
@@ -33,7 +62,9 @@ from haul.fast import FastRecognizer  # noqa: E402
 from haul.recognition import Recognizer  # noqa: E402
 from haul.registry import build_registries  # noqa: E402
 from haul.schema import StreamConfig  # noqa: E402
-from haul.stream import frame_accuracy, label_stream, timeline_png  # noqa: E402
+from haul.data.record import median_fps  # noqa: E402
+from haul.data.resample import resample_even  # noqa: E402
+from haul.stream import UNTRACKED, frame_accuracy, label_stream, timeline_png  # noqa: E402
 
 # the packaged options (haul.schema defaults), features=combined_arms as for Kinect recognition
 CFG = {"skeleton": {"name": "shared", "center": "frame", "scale": "height", "body_frame": "heading", "reference_frames": 10},
@@ -64,6 +95,10 @@ def main(argv=None) -> int:
     ap.add_argument("--smooth", type=int, default=d.smooth)
     ap.add_argument("--classifier", default="linear_svm", choices=["linear_svm", "fv_nbnn"])
     ap.add_argument("--out", default="/tmp/haul_stream_eval")
+    ap.add_argument("--fps", type=float, default=None, help="play the test streams at this rate")
+    ap.add_argument("--naive", action="store_true", help="with --fps: do not tell the recognizer the rate")
+    ap.add_argument("--lost", type=float, default=0.0, help="fraction of frames without a skeleton")
+    ap.add_argument("--gap", type=int, default=15, help="longest gap of --lost, frames")
     args = ap.parse_args(argv)
     cfg = {**CFG, "classifier": group_config("classifier", args.classifier)}
     from threadpoolctl import threadpool_limits
@@ -75,42 +110,69 @@ def main(argv=None) -> int:
     reg = build_registries()
     shared = Path(os.environ.get("HAUL_SHARED", Path(__file__).resolve().parents[2] / "shared"))
     report = {"window": args.window, "hop": args.hop, "smooth": args.smooth, "classifier": args.classifier,
-              "datasets": {}}
+              "fps": args.fps, "naive": args.naive, "lost": args.lost, "gap": args.gap, "datasets": {}}
     for name, recs, train_subj, test_subj in datasets(shared):
         train = [r for r in recs if r.subject in train_subj]
         rec = Recognizer(OmegaConf.create(cfg), reg)
+        rec.fps_ = median_fps(train)  # as the app's label stage does
         xi = rec.preprocess(train)
         samples = rec.samples(xi, [r.label for r in train], [r.subject for r in train])
         rec.fit(rec.represent(samples, keep=True, fit_on=range(len(samples))), [s.label for s in samples],
                 samples=samples)
         fast = FastRecognizer.from_recognizer(rec)
         rng = np.random.default_rng(0)
-        rows, all_pred, all_truth, ms = [], [], [], []
+        rows, all_pred, all_truth, all_tracked, ms = [], [], [], [], []
+        fps0 = float(fast.fps)
+        fps = args.fps or fps0
+        window = int(round((args.window - 1) * fps / fps0)) + 1  # the same span of time
+        hop = max(1, int(round(args.hop * fps / fps0)))
         for s in test_subj:
             mine = [r for r in recs if r.subject == s]
             order = [mine[i] for i in rng.permutation(len(mine))]
             pos = np.concatenate([r.positions for r in order])
-            truth = [r.label for r in order for _ in range(r.n_frames)]
+            truth = np.array([r.label for r in order for _ in range(r.n_frames)])
+            if fps != fps0:  # the same motion at another rate; each frame's truth that of the nearest
+                pos = resample_even(np.arange(len(pos)) / fps0, pos, 1.0 / fps).astype(np.float32)
+                truth = truth[np.minimum(np.rint(np.arange(len(pos)) * fps0 / fps).astype(int), len(truth) - 1)]
+            tracked = np.ones(len(pos), bool)
+            if args.lost > 0:
+                while (~tracked).mean() < args.lost:
+                    a = int(rng.integers(len(pos)))
+                    tracked[a:a + int(rng.integers(1, args.gap + 1))] = False
+                pos = np.where(tracked[:, None, None], pos, 0.0).astype(np.float32)
+            truth = truth.tolist()
             c0 = time.thread_time()
-            res = label_stream(fast, pos, order[0].skeleton, window=args.window, hop=args.hop, smooth=args.smooth)
+            res = label_stream(fast, pos, order[0].skeleton, window=window, hop=hop, smooth=args.smooth,
+                               fps=None if args.naive else fps)
             cpu_ms = 1000 * (time.thread_time() - c0) / len(res["windows"])
             acc = frame_accuracy(res["frame_labels"], truth)
+            acc_tr = frame_accuracy([p for p, k in zip(res["frame_labels"], tracked) if k],
+                                    [t for t, k in zip(truth, tracked) if k])
             rows.append({"subject": s, "frames": len(pos), "recordings": len(order), "windows": len(res["windows"]),
-                         "frame_accuracy": acc, "ms_per_window_median": float(np.median(res["ms_per_window"])),
+                         "frame_accuracy": acc, "frame_accuracy_tracked": acc_tr, "lost": float((~tracked).mean()),
+                         "untracked_labels": int(sum(l == UNTRACKED for l in res["frame_labels"])),
+                         "ms_per_window_median": float(np.median(res["ms_per_window"])),
                          "cpu_ms_per_window_mean": cpu_ms})
             all_pred += res["frame_labels"]
             all_truth += truth
+            all_tracked += tracked.tolist()
             ms += res["ms_per_window"]
             if s == test_subj[0]:
                 timeline_png(out_dir / f"{name}_subject{s}_timeline.png", res["frame_labels"][:600], fast.classes,
-                             truth=truth[:600], fps=float(order[0].fps),
+                             truth=truth[:600], fps=fps,
                              title=f"{name}, test subject {s} (first 600 frames): frame accuracy {100 * acc:.1f}%")
             print(f"{name} subject {s}: {len(order)} recordings, {len(pos)} frames, {len(res['windows'])} windows: "
                   f"frame accuracy {100 * acc:.1f}%, {np.median(res['ms_per_window']):.2f} ms/window (median wall), "
                   f"{cpu_ms:.2f} ms/window (mean CPU)", flush=True)
         total = frame_accuracy(all_pred, all_truth)
-        report["datasets"][name] = {"subjects": rows, "frame_accuracy": total, "ms_per_window_median": float(np.median(ms))}
-        print(f"{name}: frame-wise accuracy {100 * total:.1f}% over {len(all_truth)} frames; "
+        total_tr = frame_accuracy([p for p, k in zip(all_pred, all_tracked) if k],
+                                  [t for t, k in zip(all_truth, all_tracked) if k])
+        report["datasets"][name] = {"subjects": rows, "frame_accuracy": total, "frame_accuracy_tracked": total_tr,
+                                    "fps": fps, "model_fps": fps0, "window": window, "hop": hop,
+                                    "ms_per_window_median": float(np.median(ms))}
+        print(f"{name}: frame-wise accuracy {100 * total:.1f}% over {len(all_truth)} frames "
+              f"({100 * total_tr:.1f}% over the {sum(all_tracked)} tracked); stream at {fps:g} fps, model at {fps0:g}, "
+              f"window {window}, hop {hop}{' (rate not given)' if args.naive else ''}; "
               f"{np.median(ms):.2f} ms per window (median wall)", flush=True)
     (out_dir / "stream_eval.json").write_text(json.dumps(report, indent=1))
     print(f"wrote {out_dir / 'stream_eval.json'}")

@@ -385,8 +385,12 @@ class FastRecognizer:
     """
 
     def __init__(self, cfg: Dict, gmm: Dict[str, np.ndarray], coef: np.ndarray, intercept: np.ndarray,
-                 classes: Sequence[str], registries, frames=None, beta: float = 0.0) -> None:
+                 classes: Sequence[str], registries, frames=None, beta: float = 0.0,
+                 fps: Optional[float] = None) -> None:
         enc = cfg["encoder"]
+        #: frame rate of the training records (Hz; None when unknown): :class:`haul.stream.OnlineRecognizer`
+        #: resamples a stream at another rate to it
+        self.fps = float(fps) if fps else None
         #: the frame bank of ``classifier=fv_nbnn`` (:class:`haul.classifiers.nbnn.FrameBank`), fused with weight beta
         self.frames, self.beta = frames, float(beta)
         self.cfg = cfg
@@ -436,14 +440,15 @@ class FastRecognizer:
         gmm = {"weights": enc.weights_.cpu().numpy(), "means": enc.means_.cpu().numpy(),
                "variances": enc.variances_.cpu().numpy()}
         return cls(cfg, gmm, clf.coef_, clf.intercept_, clf.classes_, rec.registries,
-                   frames=getattr(clf, "frames_", None), beta=getattr(clf, "beta", 0.0))
+                   frames=getattr(clf, "frames_", None), beta=getattr(clf, "beta", 0.0), fps=getattr(rec, "fps_", None))
 
     def to_plain(self) -> Dict:
         """Plain data for a model file: CPU tensors, lists, numbers and strings."""
         var = 1.0 / self.gmm["inv_sd"] ** 2
         t = lambda a: torch.from_numpy(np.ascontiguousarray(a, np.float32))  # noqa: E731
         out = {"config": self.cfg, "classes": list(self.classes), "coef": t(self.coef), "intercept": t(self.intercept),
-               "gmm": {"weights": t(self.gmm["weights"]), "means": t(self.gmm["means"]), "variances": t(var)}}
+               "gmm": {"weights": t(self.gmm["weights"]), "means": t(self.gmm["means"]), "variances": t(var)},
+               "fps": self.fps}
         if self.frames is not None:
             out["nbnn"] = {"beta": self.beta, "frames": self.frames.state_dict()}
         return out
@@ -459,7 +464,8 @@ class FastRecognizer:
 
             frames = FrameBank.from_state_dict(nb["frames"])
         return cls(d["config"], {k: arr(v) for k, v in d["gmm"].items()}, arr(d["coef"]), arr(d["intercept"]),
-                   d["classes"], registries, frames=frames, beta=nb["beta"] if nb is not None else 0.0)
+                   d["classes"], registries, frames=frames, beta=nb["beta"] if nb is not None else 0.0,
+                   fps=d.get("fps"))  # None in model files written before the rate was kept
 
     @staticmethod
     def plain_or_none(rec) -> Optional[Dict]:

@@ -154,6 +154,8 @@ class Recognizer:
         self.classes_: List[str] = []
         self.encoder_ = None
         self.encoded_samples_: List[Dict] = []
+        #: frame rate of the training records (Hz), set by whoever fits on records; None when unknown
+        self.fps_: Optional[float] = None
 
     def new_encoder(self):
         return self.registries.encoders.create(self.cfg.encoder, "encoder", random_state=int(self.cfg.seed),
@@ -252,7 +254,8 @@ class Recognizer:
                 # only a universal encoder (fisher) is needed again to label new data; per-sample
                 # encoders (gmm) refit every new sample, so their training fits are not stored
                 "encoder_state": self.encoder_.state_dict() if self.encoder_ is not None and self.universal else None,
-                "encoded_samples": self.encoded_samples_, "fast": FastRecognizer.plain_or_none(self)}
+                "encoded_samples": self.encoded_samples_, "fast": FastRecognizer.plain_or_none(self),
+                "fps": self.fps_}
 
     @classmethod
     def from_payload(cls, payload: Dict, registries: Registries) -> "Recognizer":
@@ -263,6 +266,7 @@ class Recognizer:
         rec = cls(OmegaConf.create(payload["config"]), registries)
         rec.classifier = payload["classifier"]
         rec.classes_ = list(payload["classes"])
+        rec.fps_ = float(payload["fps"]) if payload.get("fps") else None
         if rec.universal and payload.get("encoder_state"):
             rec.encoder_ = registries.encoders.get(name).from_state_dict(payload["encoder_state"])
         return rec

@@ -158,6 +158,10 @@ class StreamConfig:
     hop: int = 5  # frames between window starts
     smooth: int = 1  # scores averaged over this many consecutive windows (1: none)
     skeleton: Optional[str] = None  # input=-: skeleton model of the frames on stdin (null: the model's training one)
+    up: str = "y"  # input=-: the frames' vertical axis: y (a Kinect's camera space, as every dataset file) or z (haul's)
+    fps: Optional[float] = None  # frame rate of the input (null: input=- at the model's rate, a file at its source's)
+    max_gap: int = 10  # longest run of untracked frames (all zero or NaN) interpolated inside a window
+    min_tracked: float = 0.5  # a window needs a usable run of this fraction of its frames, else it is 'untracked'
 
 
 @dataclass

@@ -24,6 +24,7 @@ Example::
 """
 from __future__ import annotations
 
+import math
 import time
 from collections import deque
 from pathlib import Path
@@ -31,9 +32,14 @@ from typing import Dict, List, Optional, Sequence
 
 import numpy as np
 
+from haul.data.gaps import fill_gaps, frame_validity
 from haul.errors import ConfigError
+from haul.schema import StreamConfig
 
-__all__ = ["OnlineRecognizer", "label_stream", "frame_accuracy", "timeline_png", "window_starts"]
+__all__ = ["OnlineRecognizer", "UNTRACKED", "label_stream", "frame_accuracy", "timeline_png", "window_starts"]
+
+#: the label of a window (and of a frame) without enough tracked skeleton frames
+UNTRACKED = "untracked"
 
 
 def window_starts(T: int, window: int, hop: int) -> List[int]:
@@ -50,18 +56,23 @@ def window_starts(T: int, window: int, hop: int) -> List[int]:
     return starts
 
 
-def label_stream(fast, positions: np.ndarray, skeleton: str, *, window: int, hop: int, smooth: int = 1) -> Dict:
+def label_stream(fast, positions: np.ndarray, skeleton: str, *, window: int, hop: int, smooth: int = 1,
+                 fps: Optional[float] = None, max_gap: int = StreamConfig.max_gap,
+                 min_tracked: float = StreamConfig.min_tracked) -> Dict:
     """Per-window and per-frame labels of one long recording.
 
     Parameters
     ----------
     fast : haul.fast.FastRecognizer
     positions : ndarray, shape (T, J, 3)
-        Raw joint positions of skeleton model ``skeleton``.
+        Raw joint positions of skeleton model ``skeleton`` (haul's z-up frame, as records);
+        a frame with a NaN or all zero is untracked (:class:`OnlineRecognizer`).
     window, hop : int
         Frames per window and between window starts.
     smooth : int
         Average the scores of this many consecutive windows (1: none).
+    fps, max_gap, min_tracked
+        As :class:`OnlineRecognizer`.
 
     Returns
     -------
@@ -72,7 +83,8 @@ def label_stream(fast, positions: np.ndarray, skeleton: str, *, window: int, hop
     T = int(positions.shape[0])
     if T == 0:
         raise ConfigError("input", "the recording has no frame")
-    online = OnlineRecognizer(fast, skeleton, window=window, hop=hop, smooth=smooth)
+    online = OnlineRecognizer(fast, skeleton, window=window, hop=hop, smooth=smooth, fps=fps, max_gap=max_gap,
+                              min_tracked=min_tracked)
     online.extend(positions)
     online.finish()
     windows = [{"start": w["start"], "end": w["end"], "label": w["label"]} for w in online.windows]
@@ -82,6 +94,19 @@ def label_stream(fast, positions: np.ndarray, skeleton: str, *, window: int, hop
 class OnlineRecognizer:
     """Label a live skeleton stream as its frames arrive (module docstring).
 
+    A live sensor loses the skeleton now and then (the person turns away, leaves the field of
+    view, is occluded): a frame with a NaN or with every joint at zero is *untracked*.  Inside a
+    window, runs of at most ``max_gap`` untracked frames are interpolated and the longest usable
+    run is kept, as the dataset sources do with files (:func:`haul.data.gaps.fill_gaps`); a
+    window whose usable run is shorter than ``min_tracked`` of its frames is labelled
+    :data:`UNTRACKED`, with no scores, and the smoothing starts again after it.
+
+    A stream at another frame rate than the model's training records (a Kinect at 30 fps, a
+    model of MSR Action3D at 15 fps) would give velocities and durations the classifier never
+    saw: with ``fps`` given and the model's rate known (``fast.fps``), every window is resampled
+    to the model's rate before it is labelled.  ``window`` and ``hop`` count the stream's own
+    frames.
+
     Parameters
     ----------
     fast : haul.fast.FastRecognizer
@@ -90,6 +115,12 @@ class OnlineRecognizer:
     window, hop, smooth : int
         As :func:`label_stream`: frames per window, frames between window starts, windows
         whose scores are averaged (1: none).
+    fps : float, optional
+        Frame rate of the pushed frames; None: the model's own (no resampling).
+    max_gap : int
+        Longest run of untracked frames interpolated inside a window.
+    min_tracked : float
+        Fraction of a window's frames its usable run must cover (0 < min_tracked <= 1).
 
     Attributes
     ----------
@@ -97,18 +128,36 @@ class OnlineRecognizer:
         Frames pushed so far.
     windows : list of dict
         Every window labelled so far: ``start``, ``end`` (frames ``[start, end)``), ``label``
-        and ``ms`` (wall milliseconds of its labelling).
+        (:data:`UNTRACKED` for a window without enough tracked frames), ``tracked`` (its usable
+        frames) and ``ms`` (wall milliseconds of its labelling).
     """
 
-    def __init__(self, fast, skeleton: str, *, window: int, hop: int, smooth: int = 1) -> None:
+    def __init__(self, fast, skeleton: str, *, window: int, hop: int, smooth: int = 1, fps: Optional[float] = None,
+                 max_gap: int = StreamConfig.max_gap, min_tracked: float = StreamConfig.min_tracked) -> None:
         window_starts(0, int(window), int(hop))  # the same checks of window and hop
         if smooth < 1:
             raise ConfigError("stream.smooth", f"must be >= 1, got {smooth}")
+        if fps is not None and not float(fps) > 0:
+            raise ConfigError("stream.fps", f"must be a positive frame rate in Hz (or null), got {fps}")
+        if int(max_gap) < 0:
+            raise ConfigError("stream.max_gap", f"must be >= 0 frames, got {max_gap}")
+        if not 0.0 < float(min_tracked) <= 1.0:
+            raise ConfigError("stream.min_tracked", f"must be a fraction in (0, 1], got {min_tracked}")
+        if UNTRACKED in fast.classes:
+            raise ConfigError("model", f"the model has a class named {UNTRACKED!r}, the label of windows without a skeleton")
         self.fast, self.skeleton = fast, skeleton
         self.window, self.hop, self.smooth = int(window), int(hop), int(smooth)
+        self.max_gap, self.min_tracked = int(max_gap), float(min_tracked)
+        model_fps = getattr(fast, "fps", None)
+        #: the model's rate over the stream's: windows are resampled by it (1.0: not at all)
+        self.rate = float(model_fps) / float(fps) if fps is not None and model_fps else 1.0
+        if abs(self.rate - 1.0) < 1e-6:
+            self.rate = 1.0
         self._frames: deque = deque(maxlen=self.window)
+        self._valid: deque = deque(maxlen=self.window)
+        self._tracked: List[bool] = []  # every frame pushed: tracked or not
         self._recent: deque = deque(maxlen=self.smooth)  # raw scores of the last windows
-        self._scores: List[np.ndarray] = []  # smoothed scores of every window, for frame_labels
+        self._scores: List[Optional[np.ndarray]] = []  # smoothed scores of every window (None: untracked)
         self._shape: Optional[tuple] = None
         self.n_frames = 0
         self.windows: List[Dict] = []
@@ -125,7 +174,10 @@ class OnlineRecognizer:
             self._shape = frame.shape
         elif frame.shape != self._shape:
             raise ValueError(f"frame {self.n_frames} has shape {frame.shape}, the first had {self._shape}")
+        ok = bool(frame_validity(frame[None])[0])
         self._frames.append(frame)
+        self._valid.append(ok)
+        self._tracked.append(ok)
         self.n_frames += 1
         n, w = self.n_frames, self.window
         if n >= w and (n - w) % self.hop == 0:
@@ -152,26 +204,59 @@ class OnlineRecognizer:
         return None
 
     def frame_labels(self) -> List[str]:
-        """The class of every frame pushed: the highest summed (smoothed) score of the windows
-        that cover it (a frame's label can change while later windows that cover it arrive)."""
+        """The class of every frame pushed: the highest summed (smoothed) score of the labelled
+        windows that cover it (a frame's label can change while later windows that cover it
+        arrive); :data:`UNTRACKED` for an untracked frame and for one that no labelled window covers."""
         acc = np.zeros((self.n_frames, len(self.fast.classes)))
+        covered = np.zeros(self.n_frames, bool)
         for w, sc in zip(self.windows, self._scores):  # the summed (smoothed) scores of the windows over each frame
-            acc[w["start"]:w["end"]] += sc
-        return [self.fast.classes[i] for i in acc.argmax(1)]
+            if sc is not None:
+                acc[w["start"]:w["end"]] += sc
+                covered[w["start"]:w["end"]] = True
+        covered &= np.asarray(self._tracked, bool)
+        return [self.fast.classes[i] if c else UNTRACKED for i, c in zip(acc.argmax(1), covered)]
+
+    def _usable(self) -> Optional[np.ndarray]:
+        """The buffered frames to label, (T', J, 3): gaps filled, resampled to the model's rate;
+        None when too few are tracked."""
+        frames = np.stack(self._frames)
+        valid = np.fromiter(self._valid, bool, len(self._valid))
+        if not valid.all():
+            frames, _ = fill_gaps(frames, valid, self.max_gap)
+            if frames.shape[0] < max(2, math.ceil(self.min_tracked * len(valid) - 1e-9)):
+                return None
+        if self.rate != 1.0:
+            frames = _resampled(frames, max(2, int(round((frames.shape[0] - 1) * self.rate)) + 1))
+        return frames
 
     def _label(self, start: int, end: int) -> Dict:
         """Label the buffered frames ``[start, end)``: ``start``, ``end``, ``label`` (of the
         scores averaged over the last ``smooth`` windows), ``scores`` (those, ndarray of shape
-        (n_classes,)) and ``ms``."""
+        (n_classes,), or None for an untracked window), ``tracked`` and ``ms``."""
         t0 = time.perf_counter()
-        raw = self.fast.score_positions(np.stack(self._frames), self.skeleton)
+        frames = self._usable()
+        if frames is None:
+            self._recent.clear()  # the person was lost: the scores before do not smooth those after
+            sc, label, tracked = None, UNTRACKED, int(sum(self._valid))
+        else:
+            raw = self.fast.score_positions(frames, self.skeleton)
+            self._recent.append(np.asarray(raw, np.float64))
+            sc = np.mean(self._recent, 0) if len(self._recent) > 1 else self._recent[0]
+            label, tracked = self.fast.classes[int(np.argmax(sc))], int(sum(self._valid))
         ms = 1000.0 * (time.perf_counter() - t0)
-        self._recent.append(np.asarray(raw, np.float64))
-        sc = np.mean(self._recent, 0) if len(self._recent) > 1 else self._recent[0]
         self._scores.append(sc)
-        label = self.fast.classes[int(np.argmax(sc))]
-        self.windows.append({"start": int(start), "end": int(end), "label": label, "ms": ms})
-        return {"start": int(start), "end": int(end), "label": label, "scores": sc, "ms": ms}
+        self.windows.append({"start": int(start), "end": int(end), "label": label, "tracked": tracked, "ms": ms})
+        return {"start": int(start), "end": int(end), "label": label, "scores": sc, "tracked": tracked, "ms": ms}
+
+
+def _resampled(frames: np.ndarray, n: int) -> np.ndarray:
+    """``frames`` (T, J, 3) linearly interpolated onto ``n`` evenly spaced instants from the first
+    frame to the last, shape (n, J, 3) (:func:`haul.data.resample.resample_even` in one product)."""
+    T = frames.shape[0]
+    g = np.linspace(0.0, T - 1, n)
+    i = np.minimum(g.astype(np.intp), T - 2)
+    f = (g - i)[:, None, None]
+    return (1.0 - f) * frames[i] + f * frames[i + 1]
 
 
 def frame_accuracy(pred: Sequence[str], truth: Sequence[str]) -> float:

@@ -143,5 +143,7 @@ def test_recognizer_online_labels_a_live_stream_as_task_stream_does(data):
     ref = label_stream(online.fast, pos, rec.skeleton, window=20, hop=5)
     assert [(w["start"], w["end"], w["label"]) for w in got] == [(w["start"], w["end"], w["label"]) for w in ref["windows"]]
     assert online.frame_labels() == ref["frame_labels"]
+    # arrays are taken at 30 fps (as_records): a 60 fps stream is resampled to it
+    assert online.fast.fps == 30.0 and online.rate == 1.0 and rec.online(fps=60.0).rate == 0.5
     with pytest.raises(Exception, match="fast path"):
         haul.ActionRecognizer(encoder="gmm", classifier="svm", K=2).fit(X[:12], y[:12]).online()

@@ -5,6 +5,7 @@ import numpy as np
 import pytest
 from omegaconf import OmegaConf
 
+from haul.data.record import median_fps
 from haul.errors import ConfigError
 from haul.fast import FastRecognizer
 from haul.recognition import Recognizer
@@ -26,6 +27,7 @@ def trained():
     train = [r for r in recs if r.subject in ("1", "2", "3")]
     test = [r for r in recs if r.subject == "4"]
     rec = Recognizer(OmegaConf.create(CFG), get_registries())
+    rec.fps_ = median_fps(train)  # as the app's label stage and ActionRecognizer.fit do
     xi = rec.preprocess(train)
     samples = rec.samples(xi, [r.label for r in train], [r.subject for r in train])
     reps = rec.represent(samples, keep=True, fit_on=range(len(samples)))
@@ -143,18 +145,127 @@ def test_online_recognizer_rejects_frames_of_another_shape(trained):
         online.push(test[0].positions[1])
 
 
+def _y_up(pos):
+    """Frames in haul's z-up frame as a Kinect gives them (camera space, y up): the inverse of
+    ``kinect_to_canonical``."""
+    from haul.data.sources.kinect import kinect_to_canonical
+
+    raw = np.stack([pos[..., 0], pos[..., 2], -pos[..., 1]], -1)
+    np.testing.assert_allclose(kinect_to_canonical(raw), pos, atol=1e-6)
+    return raw
+
+
 def test_stdin_frames_are_parsed_or_refused_with_the_line():
     from haul.errors import DataFormatError
     from haul.tasks.stream import stdin_frames
 
-    good = ["# x y z per joint\n", "1 2 3 4 5 6\n", "\n", "0.5, -1, 2e-3, 4,5,6\n"]
-    frames = list(stdin_frames(good, 2))
-    assert len(frames) == 2 and frames[0].shape == (2, 3)
+    good = ["# x y z per joint\n", "1 2 3 4 5 6\n", "\n", "0.5, -1, 2e-3, 4,5,6\n", "nan 0 0 0 0 0\n"]
+    frames = list(stdin_frames(good, 2, up="z"))
+    assert len(frames) == 3 and frames[0].shape == (2, 3)
     np.testing.assert_array_equal(frames[1], [[0.5, -1, 2e-3], [4, 5, 6]])
+    assert np.isnan(frames[2][0, 0])  # an untracked frame is kept, for the recognizer to skip
+    # the default: a Kinect's camera space, y up, turned into haul's z-up frame as the sources do
+    up = list(stdin_frames(good, 2))
+    np.testing.assert_array_equal(up[1], [[0.5, -2e-3, -1], [4, -6, 5]])
+    np.testing.assert_array_equal(_y_up(up[1]), frames[1])
     for line, what in (("1 2 3 4 5", "5 numbers; expected 6"), ("1 2 3 4 5 x", "'x' is not a number"),
-                       ("1 2 3 4 5 nan", "not finite")):
+                       ("1 2 3 4 5 inf", "infinite or beyond 10 m"), ("1 2 3 4 5 -1e3", "infinite or beyond 10 m")):
         with pytest.raises(DataFormatError, match=f"<stdin>:3: .*{what}"):
             list(stdin_frames(["1 2 3 4 5 6", "# c", line], 2))
+    with pytest.raises(ConfigError, match="stream.up"):
+        list(stdin_frames(good, 2, up="x"))
+
+
+def _with_gaps(pos, gaps):
+    """A copy of ``pos`` with the frames of ``gaps`` ([(start, stop, value)]) untracked."""
+    out = np.array(pos, np.float64)
+    for a, b, v in gaps:
+        out[a:b] = v
+    return out
+
+
+def test_online_recognizer_labels_untracked_frames_and_fills_short_gaps(trained):
+    from haul.data.gaps import fill_gaps, frame_validity
+    from haul.stream import UNTRACKED, OnlineRecognizer
+
+    rec, test = trained
+    fast = FastRecognizer.from_recognizer(rec)
+    pos = np.concatenate([r.positions for r in test])
+    W, H, sk = 30, 5, test[0].skeleton
+    # a short gap of zeros (filled), a NaN frame (filled) and a long gap of zeros (the person left)
+    lost = _with_gaps(pos, [(100, 104, 0.0), (150, 151, np.nan), (200, 200 + 2 * W, 0.0)])
+    valid = frame_validity(lost)
+    assert (~valid).sum() == 4 + 1 + 2 * W
+    got = OnlineRecognizer(fast, sk, window=W, hop=H).extend(lost)
+    partly = 0
+    for w in got:
+        a, b = w["start"], w["end"]
+        assert w["tracked"] == int(valid[a:b].sum())
+        seg, _ = fill_gaps(lost[a:b], valid[a:b], 10)  # what the window is labelled from
+        if len(seg) < W / 2:
+            assert w["label"] == UNTRACKED and w["scores"] is None
+            continue
+        assert np.isfinite(w["scores"]).all()
+        np.testing.assert_allclose(w["scores"], fast.score_positions(seg, sk), rtol=1e-5, atol=1e-5)
+        partly += not valid[a:b].all()
+    assert partly >= 10  # windows with a gap, labelled from their filled frames
+    inside = [w for w in got if w["start"] >= 200 and w["end"] <= 200 + 2 * W]
+    assert inside and all(w["label"] == UNTRACKED and w["tracked"] == 0 for w in inside)
+    # with smoothing: nothing before the first gap changes, and the scores from before the long
+    # gap do not smooth the windows after it
+    ref = OnlineRecognizer(fast, sk, window=W, hop=H, smooth=3).extend(pos)
+    online = OnlineRecognizer(fast, sk, window=W, hop=H, smooth=3)
+    got3 = online.extend(lost)
+    before = [i for i, w in enumerate(got3) if w["end"] <= 100]
+    assert before and [got3[i]["label"] for i in before] == [ref[i]["label"] for i in before]
+    first = next(i for i, w in enumerate(got3) if w["start"] >= 200 and w["scores"] is not None)
+    assert got3[first - 1]["scores"] is None
+    np.testing.assert_allclose(got3[first]["scores"], got[first]["scores"], rtol=1e-6)  # its own window alone
+    labels = online.frame_labels()
+    assert [labels[t] for t in (100, 103, 150, 200, 200 + 2 * W - 1)] == [UNTRACKED] * 5
+    assert UNTRACKED not in (labels[99], labels[104], labels[200 + 2 * W])
+    with pytest.raises(ConfigError, match="stream.min_tracked"):
+        OnlineRecognizer(fast, sk, window=W, hop=H, min_tracked=0)
+
+
+def test_online_recognizer_resamples_a_faster_stream_to_the_models_rate(trained):
+    from haul.data.resample import resample_even
+    from haul.stream import OnlineRecognizer
+
+    rec, test = trained
+    fast = FastRecognizer.from_recognizer(rec)
+    assert fast.fps == 30.0  # the synthetic recordings' rate
+    pos = np.concatenate([r.positions for r in test]).astype(np.float64)
+    fast2 = resample_even(np.arange(len(pos), dtype=np.float64), pos, 0.5)  # the same motion at 60 fps
+    W, H = 30, 5
+    ref = OnlineRecognizer(fast, test[0].skeleton, window=W, hop=H).extend(pos)
+    # 2 W - 1 frames at 60 fps span the W frames of a 30 fps window; resampled, they are those frames
+    online = OnlineRecognizer(fast, test[0].skeleton, window=2 * W - 1, hop=2 * H, fps=60.0)
+    assert online.rate == 0.5
+    got = online.extend(fast2)
+    assert [w["label"] for w in got] == [w["label"] for w in ref]
+    np.testing.assert_allclose(np.array([w["scores"] for w in got]), np.array([w["scores"] for w in ref]),
+                               rtol=1e-5, atol=1e-5)
+    naive = OnlineRecognizer(fast, test[0].skeleton, window=2 * W - 1, hop=2 * H).extend(fast2)  # rate not given
+    assert not np.allclose(np.array([w["scores"] for w in naive]), np.array([w["scores"] for w in ref]), atol=1e-3)
+    assert OnlineRecognizer(fast, test[0].skeleton, window=W, hop=H, fps=30.0).rate == 1.0
+    with pytest.raises(ConfigError, match="stream.fps"):
+        OnlineRecognizer(fast, test[0].skeleton, window=W, hop=H, fps=0.0)
+    fast.fps = None  # a model file from before the rate was kept: no resampling
+    assert OnlineRecognizer(fast, test[0].skeleton, window=W, hop=H, fps=60.0).rate == 1.0
+
+
+def test_model_file_keeps_the_training_frame_rate(trained, tmp_path):
+    from haul.model_io import save_model
+    from haul.tasks.stream import load_fast
+
+    rec, test = trained
+    save_model(tmp_path / "model.pt", rec.payload(), skeleton=test[0].skeleton)
+    fast, skeleton = load_fast(tmp_path / "model.pt", get_registries())
+    assert fast.fps == 30.0 and skeleton == test[0].skeleton
+    plain = FastRecognizer.from_recognizer(rec).to_plain()
+    del plain["fps"]  # as in a file written before
+    assert FastRecognizer.from_plain(plain, get_registries()).fps is None
 
 
 def test_stream_task_labels_frames_from_standard_input(trained, tmp_path):
@@ -166,7 +277,7 @@ def test_stream_task_labels_frames_from_standard_input(trained, tmp_path):
     rec, test = trained
     save_model(tmp_path / "model.pt", rec.payload(), skeleton=test[0].skeleton)
     pos = np.concatenate([r.positions for r in test[:4]])
-    text = "".join(" ".join(f"{v:.5f}" for v in f.reshape(-1)) + "\n" for f in pos)
+    text = "".join(" ".join(f"{v:.5f}" for v in f.reshape(-1)) + "\n" for f in _y_up(pos))  # as a Kinect gives them
     run = tmp_path / "run"
     args = [sys.executable, "-m", "haul", "task=stream", f"model={tmp_path / 'model.pt'}", "input=-",
             "stream.window=30", "stream.hop=10", f"hydra.run.dir={run}"]
@@ -177,7 +288,15 @@ def test_stream_task_labels_frames_from_standard_input(trained, tmp_path):
     assert [(int(a), int(b), c) for a, b, c, _ in shown] == [(w["start"], w["end"], w["label"]) for w in ref["windows"]]
     lines = (run / "frame_labels.csv").read_text().splitlines()
     assert lines[1:] == [f"{i},{l}" for i, l in enumerate(ref["frame_labels"])]
-    assert json.loads((run / "metrics.json").read_text())["frames"] == len(pos)
+    metrics = json.loads((run / "metrics.json").read_text())
+    assert metrics["frames"] == len(pos) and metrics["fps"] == 30.0 and metrics["untracked_frames"] == 0
+    # frames already in haul's frame, with stream.up=z: the same labels
+    zrun = tmp_path / "zrun"
+    ztext = "".join(" ".join(f"{v:.5f}" for v in f.reshape(-1)) + "\n" for f in pos)
+    p = subprocess.run(args[:-1] + ["stream.up=z", f"hydra.run.dir={zrun}"], input=ztext, cwd=tmp_path,
+                       capture_output=True, text=True, timeout=600)
+    assert p.returncode == 0, p.stderr
+    assert (zrun / "frame_labels.csv").read_text() == (run / "frame_labels.csv").read_text()
     # a bad line: exit status 2, one line naming it, and no run folder published
     bad = tmp_path / "bad"
     p = subprocess.run(args[:-1] + [f"hydra.run.dir={bad}"], input=text + "1 2 3\n", cwd=tmp_path,

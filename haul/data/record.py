@@ -100,3 +100,10 @@ class SkeletonRecord:
         """
         times = self.times if self.times is not None and len(positions) == self.n_frames else None
         return replace(self, positions=positions, skeleton=skeleton or self.skeleton, meta=dict(self.meta), times=times)
+
+
+def median_fps(records) -> Optional[float]:
+    """The median frame rate (Hz) of ``records``, or None for none: the rate a model trained on
+    them expects (:attr:`haul.fast.FastRecognizer.fps`)."""
+    rates = [float(r.fps) for r in records]
+    return float(np.median(rates)) if rates else None

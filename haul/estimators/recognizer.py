@@ -7,6 +7,7 @@ import numpy as np
 from omegaconf import DictConfig, OmegaConf
 from sklearn.base import BaseEstimator, ClassifierMixin
 
+from haul.data.record import median_fps
 from haul.estimators._config import APP_GROUPS, as_records, group_config
 from haul.schema import ModeConfig, StreamConfig
 
@@ -125,6 +126,7 @@ class ActionRecognizer(ClassifierMixin, BaseEstimator):
         if len(records) != len(y):
             raise ValueError(f"X has {len(records)} sequences and y {len(y)} labels")
         rec = self.make_recognizer()
+        rec.fps_ = median_fps(records)
         xi = rec.preprocess(records)
         samples = rec.samples(xi, y, [r.subject for r in records])
         reps = rec.represent(samples, keep=True)
@@ -151,7 +153,8 @@ class ActionRecognizer(ClassifierMixin, BaseEstimator):
         return np.array(self.recognizer_.predict_records(as_records(X, self.skeleton)))
 
     def online(self, *, window: int = StreamConfig.window, hop: int = StreamConfig.hop,
-               smooth: int = StreamConfig.smooth, skeleton: Optional[str] = None):
+               smooth: int = StreamConfig.smooth, skeleton: Optional[str] = None, fps: Optional[float] = StreamConfig.fps,
+               max_gap: int = StreamConfig.max_gap, min_tracked: float = StreamConfig.min_tracked):
         """A :class:`haul.stream.OnlineRecognizer` for a live stream of frames (the fast path of
         ``encoder=fisher classifier=linear_svm``, the defaults): ``push(frame)`` with a frame
         of shape (J, 3) returns the window it completes, if any.
@@ -162,6 +165,13 @@ class ActionRecognizer(ClassifierMixin, BaseEstimator):
             As ``task=stream`` (``stream.window``, ``stream.hop``, ``stream.smooth``).
         skeleton : str, optional
             Skeleton model of the frames; default: this estimator's ``skeleton``.
+        fps : float, optional
+            Frame rate of the stream (``stream.fps``); each window is resampled to the rate of
+            the training records.  None: the stream is at that rate.
+        max_gap, min_tracked
+            As ``stream.max_gap``, ``stream.min_tracked``: untracked frames (NaN or all zero)
+            are interpolated over gaps of at most ``max_gap`` frames, and a window with a usable
+            run shorter than ``min_tracked`` of its frames is labelled ``"untracked"``.
         """
         from haul.fast import FastRecognizer
         from haul.stream import OnlineRecognizer
@@ -171,4 +181,5 @@ class ActionRecognizer(ClassifierMixin, BaseEstimator):
 
             raise NotFittedError("ActionRecognizer is not fitted yet: call fit() first")
         fast = FastRecognizer.from_recognizer(self.recognizer_)
-        return OnlineRecognizer(fast, skeleton or self.skeleton, window=window, hop=hop, smooth=smooth)
+        return OnlineRecognizer(fast, skeleton or self.skeleton, window=window, hop=hop, smooth=smooth, fps=fps,
+                                max_gap=max_gap, min_tracked=min_tracked)

@@ -14,6 +14,7 @@ from typing import List, Tuple
 import numpy as np
 
 from haul.data.dataset import Dataset, split
+from haul.data.record import median_fps
 from haul.errors import ConfigError
 from haul.model_io import save_model
 from haul.pipeline.state import State
@@ -108,6 +109,7 @@ def run(ctx, state: State) -> None:
     from haul.estimators.recognizer import ActionRecognizer  # scikit-learn's base, on first use
 
     state.recognizer = ActionRecognizer.from_config(cfg).make_recognizer()
+    state.recognizer.fps_ = median_fps(ds.records)  # one source, one rate: what a stream is resampled to
     if len(ds.classes) < 2:
         ctx.echo(f"{ds.name}: {len(ds)} instances of {len(ds.classes)} class(es); action-label learning needs 2 or more")
         return

@@ -11,23 +11,35 @@ are skipped.  Each window's label is printed to standard output as soon as its l
 read (``start end label ms``), through :class:`haul.stream.OnlineRecognizer`; the files above
 are written at the end of the stream.  For example, from a Kinect bridge::
 
-    kinect_bridge | python -m haul task=stream model=outputs/.../model.pt input=-
+    kinect_bridge | python -m haul task=stream model=outputs/.../model.pt input=- stream.fps=30
+
+The frames are in the sensor's space, y up (``stream.up=y``: a Kinect's camera space, metres, as
+every dataset file haul reads), and turned into haul's z-up frame as the sources turn files;
+``stream.up=z`` takes frames already in haul's frame (a :class:`haul.data.record.SkeletonRecord`'s
+``positions``).  A frame whose numbers are all zero, or hold a ``nan``, has no skeleton (the
+sensor lost the person): short gaps are interpolated, and windows without enough tracked frames
+are labelled ``untracked`` (``stream.max_gap``, ``stream.min_tracked``).  ``stream.fps`` is the
+rate of the input (a file's own rate when null); each window is resampled to the rate the model
+was trained at (``fps`` in ``metrics.json``), so that a 30 fps Kinect meets a model of 15 fps
+recordings at the speeds it learnt.
 """
 from __future__ import annotations
 
 import sys
 from pathlib import Path
-from typing import Iterable, Iterator, List, Tuple
+from typing import Dict, Iterable, Iterator, List, Optional, Tuple
 
 import numpy as np
 from omegaconf import OmegaConf
 
 from haul.data.dataset import make_source
+from haul.data.sanity import MAX_COORD
 from haul.errors import ConfigError, DataFormatError, HaulError
 from haul.fast import FastRecognizer
 from haul.model_io import load_model
 from haul.registry import RegistryError
-from haul.stream import OnlineRecognizer, frame_accuracy, label_stream, timeline_png
+from haul.schema import StreamConfig
+from haul.stream import UNTRACKED, OnlineRecognizer, frame_accuracy, label_stream, timeline_png
 from haul.tasks.context import RunContext
 
 
@@ -43,9 +55,12 @@ def load_fast(path: Path, registries) -> Tuple[FastRecognizer, object]:
         raise HaulError(f"{path}: damaged haul model file (fast path: {type(exc).__name__}: {exc})") from None
 
 
-def stdin_frames(lines: Iterable[str], n_joints: int, name: str = "<stdin>") -> Iterator[np.ndarray]:
-    """Frames (n_joints, 3) from text lines of ``3 n_joints`` numbers each (module docstring);
-    a :class:`haul.errors.DataFormatError` naming the line for anything else."""
+def stdin_frames(lines: Iterable[str], n_joints: int, name: str = "<stdin>", up: str = StreamConfig.up) -> Iterator[np.ndarray]:
+    """Frames (n_joints, 3) in haul's z-up frame from text lines of ``3 n_joints`` numbers each
+    (module docstring; ``up``: the lines' vertical axis, ``y`` or ``z``); a frame with a ``nan``
+    is kept, untracked; a :class:`haul.errors.DataFormatError` naming the line for anything else."""
+    if up not in ("y", "z"):
+        raise ConfigError("stream.up", f"{up!r}; expected y (the sensor's camera space, y up) or z (haul's z-up frame)")
     want = 3 * n_joints
     for i, line in enumerate(lines, 1):
         text = line.strip()
@@ -60,9 +75,11 @@ def stdin_frames(lines: Iterable[str], n_joints: int, name: str = "<stdin>") -> 
                 v[k] = float(f)
             except ValueError:
                 raise DataFormatError(name, i, f"{f!r} is not a number; expected {want} numbers") from None
-        if not np.isfinite(v).all():
-            raise DataFormatError(name, i, f"a coordinate is not finite; expected {want} finite numbers")
-        yield v.reshape(n_joints, 3)
+        if np.isinf(v).any() or (np.abs(np.nan_to_num(v)) > MAX_COORD).any():
+            raise DataFormatError(name, i, f"a coordinate is infinite or beyond {MAX_COORD:g} m; expected {want} "
+                                           "coordinates in metres (nan for an untracked frame)")
+        p = v.reshape(n_joints, 3)
+        yield np.stack([p[:, 0], -p[:, 2], p[:, 1]], 1) if up == "y" else p  # as kinect_to_canonical
 
 
 def _live(ctx: RunContext, fast: FastRecognizer, trained_skeleton) -> None:
@@ -75,7 +92,7 @@ def _live(ctx: RunContext, fast: FastRecognizer, trained_skeleton) -> None:
         model = ctx.registries.skeletons.get(str(name))
     except RegistryError as exc:  # not a registered skeleton model
         raise ConfigError("stream.skeleton", str(exc)) from None
-    online = OnlineRecognizer(fast, str(name), window=int(s.window), hop=int(s.hop), smooth=int(s.smooth))
+    online = OnlineRecognizer(fast, str(name), **_options(s, None))
     out = sys.stdout
 
     def show(w) -> None:
@@ -86,12 +103,21 @@ def _live(ctx: RunContext, fast: FastRecognizer, trained_skeleton) -> None:
     from threadpoolctl import threadpool_limits
 
     with ctx.timer("stream"), threadpool_limits(max(1, int(cfg.threads))):
-        for frame in stdin_frames(sys.stdin, model.n_joints):
+        for frame in stdin_frames(sys.stdin, model.n_joints, up=str(s.up)):
             show(online.push(frame))
         show(online.finish())
     if not online.n_frames:
         raise ConfigError("input", "standard input held no frame")
-    _write(ctx, fast, "<stdin>", online.frame_labels(), online.windows, [w["ms"] for w in online.windows], 0.0)
+    _write(ctx, fast, "<stdin>", online.frame_labels(), online.windows, [w["ms"] for w in online.windows],
+           float(s.fps or fast.fps or 0.0))
+
+
+def _options(s, file_fps: Optional[float]) -> Dict:
+    """The :class:`haul.stream.OnlineRecognizer` keywords of ``cfg.stream`` (``fps``: the input's
+    rate, ``stream.fps`` or else ``file_fps``)."""
+    fps = s.fps if s.fps is not None else file_fps
+    return {"window": int(s.window), "hop": int(s.hop), "smooth": int(s.smooth),
+            "fps": None if fps is None else float(fps), "max_gap": int(s.max_gap), "min_tracked": float(s.min_tracked)}
 
 
 def _write(ctx: RunContext, fast: FastRecognizer, name: str, labels: List[str], windows: List, ms: List[float],
@@ -104,7 +130,10 @@ def _write(ctx: RunContext, fast: FastRecognizer, name: str, labels: List[str], 
     ctx.outputs.write_json("stream.json", {"windows": windows, "ms_per_window": ms})
     ctx.metrics.update({"task": "stream", "model": str(ctx.cfg.model), "input": name, "frames": len(labels),
                         "windows": len(windows), "window": int(s.window), "hop": int(s.hop),
-                        "ms_per_window_median": float(np.median(ms)), "classes": fast.classes})
+                        "ms_per_window_median": float(np.median(ms)), "classes": fast.classes,
+                        "fps": fast.fps, "input_fps": fps or None,
+                        "untracked_frames": sum(l == UNTRACKED for l in labels),
+                        "untracked_windows": sum(w["label"] == UNTRACKED for w in windows)})
 
 
 def run(ctx: RunContext) -> None:
@@ -137,12 +166,12 @@ def run(ctx: RunContext) -> None:
 
     with ctx.timer("stream"), threadpool_limits(max(1, int(cfg.threads))):  # NumPy's BLAS as torch: cfg.threads
         for r in records:  # a file with several segments is streamed segment after segment
-            out = label_stream(fast, r.positions, r.skeleton, window=int(s.window), hop=int(s.hop), smooth=int(s.smooth))
+            out = label_stream(fast, r.positions, r.skeleton, **_options(s, float(r.fps)))
             base = len(labels)
             labels += out["frame_labels"]
             windows += [dict(w, start=w["start"] + base, end=w["end"] + base) for w in out["windows"]]
             ms += out["ms_per_window"]
-    _write(ctx, fast, str(inp), labels, windows, ms, float(records[0].fps))
+    _write(ctx, fast, str(inp), labels, windows, ms, float(s.fps or records[0].fps))
     truth = [r.label for r in records for _ in range(r.n_frames)]
     if all(t in fast.classes for t in truth):  # a labelled file: frame-wise accuracy against its label
         ctx.metrics["frame_accuracy"] = frame_accuracy(labels, truth)

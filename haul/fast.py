@@ -529,7 +529,9 @@ class FastRecognizer:
         return self.classes[int(np.argmax(self.score_positions(positions, skeleton)))]
 
     def predict_records(self, records) -> List[str]:
-        return [self.predict(r.positions, r.skeleton) for r in records]
+        """The label of each record, at the training rate (:attr:`fps`, as
+        :meth:`haul.recognition.Recognizer.predict_records`)."""
+        return [self.predict(r.positions, r.skeleton) for r in (r.at_fps(self.fps) for r in records)]
 
     def timed(self, records, repeat: int = 1) -> Tuple[List[str], List[float]]:
         """Labels and milliseconds per record (median over ``repeat`` runs of each)."""

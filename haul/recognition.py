@@ -239,7 +239,9 @@ class Recognizer:
         return [str(p) for p in self.classifier.predict(reps, **self._frames_kw(samples))]
 
     def predict_records(self, records) -> List[str]:
-        """Label each raw record on its own (in batch mode: a group of one)."""
+        """Label each raw record on its own (in batch mode: a group of one), at the training
+        records' frame rate (:attr:`fps_`; a record at another rate is resampled to it)."""
+        records = [r.at_fps(self.fps_) for r in records]
         xi = self.preprocess(records)
         n = len(records)
         samples = self.samples(xi, ["?"] * n, [f"#{i}" for i in range(n)])

@@ -307,3 +307,25 @@ def test_stream_task_labels_frames_from_standard_input(trained, tmp_path):
     p = subprocess.run(args[:-1] + ["stream.skeleton=kinect21", f"hydra.run.dir={bad}"], input=text, cwd=tmp_path,
                        capture_output=True, text=True, timeout=600)
     assert p.returncode == 2 and "stream.skeleton" in p.stderr and "kinect21" in p.stderr
+
+
+def test_records_at_another_rate_are_labelled_at_the_models(trained):
+    rec, test = trained
+    up = [r.at_fps(60.0) for r in test]  # the same motions at 60 fps
+    assert all(u.fps == 60.0 and abs(u.n_frames - (2 * r.n_frames - 1)) <= 1 for u, r in zip(up, test))
+    assert test[0].at_fps(30.0) is test[0] and test[0].at_fps(None) is test[0]
+    back = [u.at_fps(30.0) for u in up]
+    for b, r in zip(back, test):
+        assert b.fps == 30.0 and b.meta["resampled_from_fps"] == 60.0
+        np.testing.assert_allclose(b.positions, r.positions[: b.n_frames], atol=1e-5)
+    seen = []
+    preprocess = rec.preprocess
+    rec.preprocess = lambda records: seen.extend(records) or preprocess(records)
+    try:
+        labels = rec.predict_records(up)
+    finally:
+        del rec.preprocess
+    assert [s.fps for s in seen] == [30.0] * len(up) and [s.n_frames for s in seen] == [b.n_frames for b in back]
+    assert labels == rec.predict_records(test)
+    fast = FastRecognizer.from_recognizer(rec)
+    assert fast.predict_records(up) == fast.predict_records(back)

@@ -28,12 +28,14 @@ over the tracked ones; median wall ms per window, one thread):
     (none)                         76.2 %, 1.35 ms               85.6 %, 1.42 ms
     --fps 30                       76.1 %, 1.48 ms (window 59)   85.6 % (already at 30 fps)
     --fps 30 --naive               46.8 %, 1.97 ms               85.6 %
-    --lost 0.1 --gap 15            65.9 / 73.4 %, 1.49 ms        75.9 / 84.4 %, 1.45 ms
+    --lost 0.1 --gap 15            65.9 / 73.4 %, 1.37 ms        75.9 / 84.4 %, 1.35 ms
     --lost 0.1 --gap 15, the zero  59.1 / 65.9 %                 73.3 / 81.5 %
     frames scored as before
 
 (the last row: a one-off run with ``OnlineRecognizer`` labelling each raw window, zero frames
-included, as it did before it knew untracked frames; not kept.)  A 30 fps Kinect against a
+included, as it did before it knew untracked frames; not kept.  The --lost row's times are
+those after the gap frames were filled in one product, ``haul.data.gaps._interpolated``: 1.49
+and 1.45 ms before, with the same labels.)  A 30 fps Kinect against a
 model of 15 fps recordings loses 29 points unless the stream's rate is given.
 
 Usage::

@@ -11,7 +11,9 @@ per-frame labels (and the truth, when known) as coloured bands.
 (a Kinect, a socket, ``task=stream input=-``): each window is labelled as soon as its last
 frame is in, with the scores of the windows before it only, and :meth:`OnlineRecognizer.finish`
 adds the last, unaligned window at the end of the stream; :func:`label_stream` is an
-:class:`OnlineRecognizer` fed a whole recording.
+:class:`OnlineRecognizer` fed a whole recording.  Frames without a skeleton (a NaN, or every
+joint at zero) are filled over short gaps or make the window :data:`UNTRACKED`, and a stream at
+another frame rate than the model's is resampled window by window (:class:`OnlineRecognizer`).
 
 Example::
 
@@ -276,7 +278,8 @@ def timeline_png(path: Path, frame_labels: Sequence[str], classes: Sequence[str]
 
     classes = list(classes)
     idx = {c: i for i, c in enumerate(classes)}
-    cmap = ListedColormap(plt.get_cmap("tab20")(np.linspace(0, 1, max(len(classes), 2))))
+    # frames of no class (UNTRACKED) in light grey, not in the first class's colour
+    cmap = ListedColormap(plt.get_cmap("tab20")(np.linspace(0, 1, max(len(classes), 2)))).with_extremes(under="0.85")
     rows = [("predicted", frame_labels)] + ([("truth", truth)] if truth is not None else [])
     fig, axes = plt.subplots(len(rows), 1, figsize=(11, 1.0 + 0.8 * len(rows)), squeeze=False, sharex=True)
     T = len(frame_labels)
@@ -289,6 +292,8 @@ def timeline_png(path: Path, frame_labels: Sequence[str], classes: Sequence[str]
     axes[-1, 0].set_xlabel("seconds" if fps > 0 else "frame")
     present = [c for c in classes if c in set(frame_labels) | set(truth or [])]
     handles = [plt.Rectangle((0, 0), 1, 1, color=cmap(idx[c])) for c in present]
+    if UNTRACKED in set(frame_labels):
+        present, handles = present + [UNTRACKED], handles + [plt.Rectangle((0, 0), 1, 1, color="0.85")]
     fig.legend(handles, present, loc="lower center", ncol=min(len(present), 6), fontsize=7, frameon=False)
     if title:
         axes[0, 0].set_title(title, fontsize=9)

@@ -49,3 +49,26 @@ def test_all_missing_gives_empty():
     x = np.zeros((5, 3, 3), np.float32)
     out, n = fill_gaps(x, frame_validity(x), 3)
     assert out.shape[0] == 0 and n == 0
+
+
+def test_gaps_filled_as_interpolating_each_coordinate_apart():
+    """The gap frames are filled all at once; the values are np.interp's, coordinate by coordinate, bit for bit."""
+    rng = np.random.default_rng(7)
+    checked = 0
+    for _ in range(300):
+        T, J = int(rng.integers(3, 60)), int(rng.integers(1, 21))
+        x = (rng.normal(size=(T, J, 3)) * rng.choice([1e-3, 1.0, 1e3])).astype(np.float32)
+        x[rng.random(T) < rng.random()] = 0.0
+        valid = frame_validity(x)
+        out, n = fill_gaps(x, valid, max_gap=T)  # one run from the first valid frame to the last
+        if not valid.any():
+            assert out.shape[0] == 0
+            continue
+        lo, hi = np.flatnonzero(valid)[[0, -1]]
+        seg, good = x[lo:hi + 1], np.flatnonzero(valid[lo:hi + 1])
+        t = np.arange(hi + 1 - lo)
+        ref = np.stack([np.interp(t, good, seg[good].reshape(len(good), -1)[:, c]) for c in range(3 * J)], 1)
+        assert n == hi + 1 - lo - len(good)
+        assert np.array_equal(out.reshape(len(t), -1), ref.astype(np.float32))
+        checked += n > 0
+    assert checked > 100

@@ -329,3 +329,17 @@ def test_records_at_another_rate_are_labelled_at_the_models(trained):
     assert labels == rec.predict_records(test)
     fast = FastRecognizer.from_recognizer(rec)
     assert fast.predict_records(up) == fast.predict_records(back)
+
+
+def test_timeline_draws_untracked_frames_grey_not_in_a_class_colour(tmp_path):
+    import matplotlib.image as mpimg
+    import matplotlib.pyplot as plt
+
+    from haul.stream import UNTRACKED
+
+    labels = [CLASSES[0]] * 10 + [UNTRACKED] * 90
+    img = mpimg.imread(timeline_png(tmp_path / "u.png", labels, CLASSES))[..., :3]
+    first = np.array(plt.get_cmap("tab20")(0.0)[:3])
+    n_first = int((np.abs(img - first).max(-1) < 0.02).sum())
+    n_grey = int((np.abs(img - 0.85).max(-1) < 0.02).sum())
+    assert n_grey > 5 * n_first > 0  # the untracked 90 % of the band is grey, the class's 10 % in its colour

@@ -66,13 +66,22 @@ def fill_gaps(positions: np.ndarray, valid: np.ndarray, max_gap: int) -> Tuple[n
     seg_valid = valid[lo : hi + 1]
     n_filled = int((~seg_valid).sum())
     if n_filled:
-        t = np.arange(seg.shape[0])
-        flat = seg.reshape(seg.shape[0], -1)
-        good = np.flatnonzero(seg_valid)
-        for c in range(flat.shape[1]):
-            flat[~seg_valid, c] = np.interp(t[~seg_valid], good, flat[good, c])
-        seg = flat.reshape(seg.shape)
+        seg[~seg_valid] = _interpolated(seg, seg_valid)
     return seg, n_filled
+
+
+def _interpolated(seg: np.ndarray, valid: np.ndarray) -> np.ndarray:
+    """The invalid frames of ``seg`` (T, J, 3), linearly interpolated between the valid frames
+    on either side (``valid[0]`` and ``valid[-1]`` are True): every coordinate at once, with
+    :func:`numpy.interp`'s own arithmetic (float64, then cast), so the values are the same as
+    interpolating each coordinate apart."""
+    good = np.flatnonzero(valid)
+    t = np.flatnonzero(~valid)
+    j = np.searchsorted(good, t) - 1  # the valid frame before each gap frame
+    a, b = good[j], good[j + 1]
+    ya, yb = seg[a].astype(np.float64), seg[b].astype(np.float64)
+    slope = (yb - ya) / (b - a).astype(np.float64)[:, None, None]
+    return (slope * (t - a).astype(np.float64)[:, None, None] + ya).astype(seg.dtype)
 
 
 def clean_sequence(

@@ -34,7 +34,7 @@ over the tracked ones; median wall ms per window, one thread):
 
 (the last row: a one-off run with ``OnlineRecognizer`` labelling each raw window, zero frames
 included, as it did before it knew untracked frames; not kept.  The --lost row's times are
-those after the gap frames were filled in one product, ``haul.data.gaps._interpolated``: 1.49
+those after the gap frames were filled in one product (``haul.data.resample.interp_frames``): 1.49
 and 1.45 ms before, with the same labels.)  A 30 fps Kinect against a
 model of 15 fps recordings loses 29 points unless the stream's rate is given.
 

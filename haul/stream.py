@@ -35,6 +35,7 @@ from typing import Dict, List, Optional, Sequence
 import numpy as np
 
 from haul.data.gaps import fill_gaps, frame_validity
+from haul.data.resample import interp_frames
 from haul.errors import ConfigError
 from haul.schema import StreamConfig
 
@@ -156,7 +157,6 @@ class OnlineRecognizer:
         if abs(self.rate - 1.0) < 1e-6:
             self.rate = 1.0
         self._frames: deque = deque(maxlen=self.window)
-        self._valid: deque = deque(maxlen=self.window)
         self._tracked: List[bool] = []  # every frame pushed: tracked or not
         self._recent: deque = deque(maxlen=self.smooth)  # raw scores of the last windows
         self._scores: List[Optional[np.ndarray]] = []  # smoothed scores of every window (None: untracked)
@@ -176,10 +176,8 @@ class OnlineRecognizer:
             self._shape = frame.shape
         elif frame.shape != self._shape:
             raise ValueError(f"frame {self.n_frames} has shape {frame.shape}, the first had {self._shape}")
-        ok = bool(frame_validity(frame[None])[0])
         self._frames.append(frame)
-        self._valid.append(ok)
-        self._tracked.append(ok)
+        self._tracked.append(bool(frame_validity(frame[None])[0]))
         self.n_frames += 1
         n, w = self.n_frames, self.window
         if n >= w and (n - w) % self.hop == 0:
@@ -218,17 +216,18 @@ class OnlineRecognizer:
         covered &= np.asarray(self._tracked, bool)
         return [self.fast.classes[i] if c else UNTRACKED for i, c in zip(acc.argmax(1), covered)]
 
-    def _usable(self) -> Optional[np.ndarray]:
-        """The buffered frames to label, (T', J, 3): gaps filled, resampled to the model's rate;
-        None when too few are tracked."""
+    def _usable(self, valid: np.ndarray) -> Optional[np.ndarray]:
+        """The buffered frames to label, (T', J, 3), given which are tracked (``valid``): gaps
+        filled, resampled to the model's rate; None when too few are tracked."""
         frames = np.stack(self._frames)
-        valid = np.fromiter(self._valid, bool, len(self._valid))
         if not valid.all():
             frames, _ = fill_gaps(frames, valid, self.max_gap)
             if frames.shape[0] < max(2, math.ceil(self.min_tracked * len(valid) - 1e-9)):
                 return None
         if self.rate != 1.0:
-            frames = _resampled(frames, max(2, int(round((frames.shape[0] - 1) * self.rate)) + 1))
+            T = frames.shape[0]
+            n = max(2, int(round((T - 1) * self.rate)) + 1)
+            frames = interp_frames(np.linspace(0.0, T - 1, n), np.arange(T), frames)
         return frames
 
     def _label(self, start: int, end: int) -> Dict:
@@ -236,29 +235,21 @@ class OnlineRecognizer:
         scores averaged over the last ``smooth`` windows), ``scores`` (those, ndarray of shape
         (n_classes,), or None for an untracked window), ``tracked`` and ``ms``."""
         t0 = time.perf_counter()
-        frames = self._usable()
+        valid = np.asarray(self._tracked[start:end], bool)
+        frames = self._usable(valid)
         if frames is None:
             self._recent.clear()  # the person was lost: the scores before do not smooth those after
-            sc, label, tracked = None, UNTRACKED, int(sum(self._valid))
+            sc, label = None, UNTRACKED
         else:
             raw = self.fast.score_positions(frames, self.skeleton)
             self._recent.append(np.asarray(raw, np.float64))
             sc = np.mean(self._recent, 0) if len(self._recent) > 1 else self._recent[0]
-            label, tracked = self.fast.classes[int(np.argmax(sc))], int(sum(self._valid))
+            label = self.fast.classes[int(np.argmax(sc))]
+        tracked = int(valid.sum())
         ms = 1000.0 * (time.perf_counter() - t0)
         self._scores.append(sc)
         self.windows.append({"start": int(start), "end": int(end), "label": label, "tracked": tracked, "ms": ms})
         return {"start": int(start), "end": int(end), "label": label, "scores": sc, "tracked": tracked, "ms": ms}
-
-
-def _resampled(frames: np.ndarray, n: int) -> np.ndarray:
-    """``frames`` (T, J, 3) linearly interpolated onto ``n`` evenly spaced instants from the first
-    frame to the last, shape (n, J, 3) (:func:`haul.data.resample.resample_even` in one product)."""
-    T = frames.shape[0]
-    g = np.linspace(0.0, T - 1, n)
-    i = np.minimum(g.astype(np.intp), T - 2)
-    f = (g - i)[:, None, None]
-    return (1.0 - f) * frames[i] + f * frames[i + 1]
 
 
 def frame_accuracy(pred: Sequence[str], truth: Sequence[str]) -> float:

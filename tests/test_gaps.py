@@ -72,3 +72,23 @@ def test_gaps_filled_as_interpolating_each_coordinate_apart():
         assert np.array_equal(out.reshape(len(t), -1), ref.astype(np.float32))
         checked += n > 0
     assert checked > 100
+
+
+def test_interp_frames_is_np_interp_of_every_coordinate():
+    """The one interpolation of gap filling and resampling: np.interp per coordinate, bit for bit,
+    at sample times, between them and beyond both ends (clamped)."""
+    from haul.data.resample import interp_frames, resample_even
+
+    rng = np.random.default_rng(11)
+    for T in (1, 2, 3, 17, 60):
+        xp = np.cumsum(rng.random(T) + 0.01)
+        fp = (rng.normal(size=(T, 4, 3)) * 100).astype(np.float32)
+        x = np.concatenate([rng.uniform(xp[0] - 1, xp[-1] + 1, 40), xp])
+        got = interp_frames(x, xp, fp)
+        ref = np.stack([np.interp(x, xp, fp.reshape(T, -1)[:, c]) for c in range(12)], 1).reshape(len(x), 4, 3)
+        assert got.shape == ref.shape and np.array_equal(got, ref)
+        if T > 1:
+            even = resample_even(xp, fp, 0.1)
+            grid = xp[0] + 0.1 * np.arange(len(even))
+            assert np.array_equal(even, np.stack([np.interp(grid, xp, fp.reshape(T, -1)[:, c]) for c in range(12)],
+                                                 1).reshape(even.shape))

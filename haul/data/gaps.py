@@ -6,6 +6,8 @@ from typing import Optional, Tuple
 
 import numpy as np
 
+from haul.data.resample import interp_frames
+
 log = logging.getLogger(__name__)
 
 
@@ -66,22 +68,9 @@ def fill_gaps(positions: np.ndarray, valid: np.ndarray, max_gap: int) -> Tuple[n
     seg_valid = valid[lo : hi + 1]
     n_filled = int((~seg_valid).sum())
     if n_filled:
-        seg[~seg_valid] = _interpolated(seg, seg_valid)
+        t = np.arange(seg.shape[0])
+        seg[~seg_valid] = interp_frames(t[~seg_valid], t[seg_valid], seg[seg_valid])
     return seg, n_filled
-
-
-def _interpolated(seg: np.ndarray, valid: np.ndarray) -> np.ndarray:
-    """The invalid frames of ``seg`` (T, J, 3), linearly interpolated between the valid frames
-    on either side (``valid[0]`` and ``valid[-1]`` are True): every coordinate at once, with
-    :func:`numpy.interp`'s own arithmetic (float64, then cast), so the values are the same as
-    interpolating each coordinate apart."""
-    good = np.flatnonzero(valid)
-    t = np.flatnonzero(~valid)
-    j = np.searchsorted(good, t) - 1  # the valid frame before each gap frame
-    a, b = good[j], good[j + 1]
-    ya, yb = seg[a].astype(np.float64), seg[b].astype(np.float64)
-    slope = (yb - ya) / (b - a).astype(np.float64)[:, None, None]
-    return (slope * (t - a).astype(np.float64)[:, None, None] + ya).astype(seg.dtype)
 
 
 def clean_sequence(

@@ -34,6 +34,7 @@ from omegaconf import OmegaConf
 
 from haul.data.dataset import make_source
 from haul.data.sanity import MAX_COORD
+from haul.data.sources.kinect import _to_canonical
 from haul.errors import ConfigError, DataFormatError, HaulError
 from haul.fast import FastRecognizer
 from haul.model_io import load_model
@@ -79,7 +80,7 @@ def stdin_frames(lines: Iterable[str], n_joints: int, name: str = "<stdin>", up:
             raise DataFormatError(name, i, f"a coordinate is infinite or beyond {MAX_COORD:g} m; expected {want} "
                                            "coordinates in metres (nan for an untracked frame)")
         p = v.reshape(n_joints, 3)
-        yield np.stack([p[:, 0], -p[:, 2], p[:, 1]], 1) if up == "y" else p  # as kinect_to_canonical
+        yield _to_canonical(p) if up == "y" else p
 
 
 def _live(ctx: RunContext, fast: FastRecognizer, trained_skeleton) -> None:

@@ -12,10 +12,15 @@ per-frame labels against the true label of each frame.  Window and hop are the a
 What a live sensor changes (the defaults change nothing):
 
 * ``--fps F``: the test streams are played at ``F`` frames per second (linear interpolation from
-  the recordings' rate), with the window and hop scaled so that they span the same time, and the
-  recognizer is told the rate (``stream.fps``), so each window is resampled to the model's rate;
-  ``--naive`` does not tell it (the windows are labelled at the stream's rate, as before
-  ``stream.fps`` existed).  Frame accuracy is scored on the stream's frames.
+  the recordings' rate), and the recognizer is told the rate (``stream.fps``): the window and hop
+  (frames at the model's rate) span the same time in the stream's frames, and each window is
+  resampled to the model's rate.  ``--naive`` does not tell it: the window and hop are scaled
+  here to the same time, and the windows are labelled at the stream's rate, as before
+  ``stream.fps`` existed.  Frame accuracy is scored on the stream's frames.
+* ``--drop P``: the sensor drops about a fraction ``P`` of the frames (seeded, at random); the
+  others carry their times and are put on the model's clock (``OnlineRecognizer.push(frame, t)``,
+  ``stream.timestamps``), or with ``--naive`` are pushed as if evenly spaced.  Each delivered
+  frame is scored (with the label of the nearest frame on the model's clock).
 * ``--lost P``: about a fraction ``P`` of the frames lose the skeleton (all joints zero), in gaps
   of 1 to ``--gap`` frames at seeded random places, as a Kinect does when the person is occluded
   or turns away.  Untracked frames are labelled ``untracked``; the accuracy is given over all
@@ -28,21 +33,30 @@ over the tracked ones; median wall ms per window, one thread):
     (none)                         76.2 %, 1.35 ms               85.6 %, 1.42 ms
     --fps 30                       76.1 %, 1.48 ms (window 59)   85.6 % (already at 30 fps)
     --fps 30 --naive               46.8 %, 1.97 ms               85.6 %
+    --fps 30, window 30, hop 5 of  62.4 %, 1.28 ms               85.6 %
+    the stream's frames (1 s)
     --lost 0.1 --gap 15            65.9 / 73.4 %, 1.37 ms        75.9 / 84.4 %, 1.35 ms
     --lost 0.1 --gap 15, the zero  59.1 / 65.9 %                 73.3 / 81.5 %
     frames scored as before
+    --drop 0.2                     75.8 %, 1.63 ms               85.7 %, 1.92 ms
+    --drop 0.2 --naive             76.3 %, 1.55 ms               86.3 %, 1.36 ms
+    --drop 0.5                     71.5 %, 2.16 ms               86.0 %, 2.11 ms
+    --drop 0.5 --naive             59.9 %, 2.33 ms               82.9 %, 1.83 ms
 
 (the last row: a one-off run with ``OnlineRecognizer`` labelling each raw window, zero frames
 included, as it did before it knew untracked frames; not kept.  The --lost row's times are
 those after the gap frames were filled in one product (``haul.data.resample.interp_frames``): 1.49
 and 1.45 ms before, with the same labels.)  A 30 fps Kinect against a
-model of 15 fps recordings loses 29 points unless the stream's rate is given.
+model of 15 fps recordings loses 29 points unless the stream's rate is given, and 14 when the
+window counts the stream's frames, as it did before it counted the model's (the row before the
+last: a one-off copy of this script, on cd2ba8e, with the rate given and the window not scaled).
 
 Usage::
 
     /work/bin/hpy experiments/stream_eval.py [--window 30 --hop 5] [--classifier fv_nbnn] [--out /tmp/stream_eval]
     /work/bin/hpy experiments/stream_eval.py --classifier fv_nbnn --fps 30 [--naive]
     /work/bin/hpy experiments/stream_eval.py --classifier fv_nbnn --lost 0.1 --gap 15
+    /work/bin/hpy experiments/stream_eval.py --classifier fv_nbnn --drop 0.5 [--naive]
 """
 from __future__ import annotations
 
@@ -51,6 +65,7 @@ import json
 import os
 import sys
 import time
+from typing import Dict
 from pathlib import Path
 
 import numpy as np
@@ -66,7 +81,7 @@ from haul.registry import build_registries  # noqa: E402
 from haul.schema import StreamConfig  # noqa: E402
 from haul.data.record import median_fps  # noqa: E402
 from haul.data.resample import resample_even  # noqa: E402
-from haul.stream import UNTRACKED, frame_accuracy, label_stream, timeline_png  # noqa: E402
+from haul.stream import UNTRACKED, OnlineRecognizer, frame_accuracy, input_frames, label_stream, timeline_png  # noqa: E402
 
 # the packaged options (haul.schema defaults), features=combined_arms as for Kinect recognition
 CFG = {"skeleton": {"name": "shared", "center": "frame", "scale": "height", "body_frame": "heading", "reference_frames": 10},
@@ -89,6 +104,17 @@ def datasets(shared: Path):
     return out
 
 
+def _timed_stream(fast, pos: np.ndarray, times: np.ndarray, skeleton: str, args) -> Dict:
+    """:func:`haul.stream.label_stream` of frames with their times (``OnlineRecognizer.push(frame, t)``):
+    ``frame_labels`` and ``times`` of the frames on the model's clock, ``ms_per_window``, ``windows``."""
+    online = OnlineRecognizer(fast, skeleton, window=args.window, hop=args.hop, smooth=args.smooth)
+    for f, t in zip(pos, times):
+        online.push(f, float(t))
+    online.finish()
+    return {"frame_labels": online.frame_labels(), "times": online.frame_times(), "windows": online.windows,
+            "ms_per_window": [w["ms"] for w in online.windows]}
+
+
 def main(argv=None) -> int:
     d = StreamConfig()
     ap = argparse.ArgumentParser(description=__doc__.split("\n")[0])
@@ -101,6 +127,8 @@ def main(argv=None) -> int:
     ap.add_argument("--naive", action="store_true", help="with --fps: do not tell the recognizer the rate")
     ap.add_argument("--lost", type=float, default=0.0, help="fraction of frames without a skeleton")
     ap.add_argument("--gap", type=int, default=15, help="longest gap of --lost, frames")
+    ap.add_argument("--drop", type=float, default=0.0,
+                    help="fraction of frames the sensor drops; the others carry their times (stream.timestamps)")
     args = ap.parse_args(argv)
     cfg = {**CFG, "classifier": group_config("classifier", args.classifier)}
     from threadpoolctl import threadpool_limits
@@ -126,8 +154,10 @@ def main(argv=None) -> int:
         rows, all_pred, all_truth, all_tracked, ms = [], [], [], [], []
         fps0 = float(fast.fps)
         fps = args.fps or fps0
-        window = int(round((args.window - 1) * fps / fps0)) + 1  # the same span of time
-        hop = max(1, int(round(args.hop * fps / fps0)))
+        # the window and hop count frames at the model's rate; told the rate, the recognizer spans
+        # the same time in the stream's frames, and --naive does it here, without the resampling
+        w_in, h_in = input_frames(args.window, args.hop, fps0, fps)  # in the stream's frames
+        window, hop = (w_in, h_in) if args.naive else (args.window, args.hop)
         for s in test_subj:
             mine = [r for r in recs if r.subject == s]
             order = [mine[i] for i in rng.permutation(len(mine))]
@@ -142,10 +172,23 @@ def main(argv=None) -> int:
                     a = int(rng.integers(len(pos)))
                     tracked[a:a + int(rng.integers(1, args.gap + 1))] = False
                 pos = np.where(tracked[:, None, None], pos, 0.0).astype(np.float32)
-            truth = truth.tolist()
             c0 = time.thread_time()
-            res = label_stream(fast, pos, order[0].skeleton, window=window, hop=hop, smooth=args.smooth,
-                               fps=None if args.naive else fps)
+            if args.drop > 0:  # dropped frames: the others timestamped, or (--naive) pushed as if none were missing
+                keep = rng.random(len(pos)) >= args.drop
+                keep[0] = True
+                pos, tracked, truth = pos[keep], tracked[keep], truth[keep]
+                times = np.flatnonzero(keep) / fps
+                if args.naive:
+                    res = label_stream(fast, pos, order[0].skeleton, window=window, hop=hop, smooth=args.smooth)
+                else:
+                    res = _timed_stream(fast, pos, times, order[0].skeleton, args)
+                    # the frames labelled are on the model's clock: each kept frame gets the nearest one's label
+                    near = np.clip(np.rint((times - res["times"][0]) * fps0).astype(int), 0, len(res["times"]) - 1)
+                    res["frame_labels"] = [res["frame_labels"][k] for k in near]
+            else:
+                res = label_stream(fast, pos, order[0].skeleton, window=window, hop=hop, smooth=args.smooth,
+                                   fps=None if args.naive else fps)
+            truth = truth.tolist()
             cpu_ms = 1000 * (time.thread_time() - c0) / len(res["windows"])
             acc = frame_accuracy(res["frame_labels"], truth)
             acc_tr = frame_accuracy([p for p, k in zip(res["frame_labels"], tracked) if k],
@@ -170,11 +213,11 @@ def main(argv=None) -> int:
         total_tr = frame_accuracy([p for p, k in zip(all_pred, all_tracked) if k],
                                   [t for t, k in zip(all_truth, all_tracked) if k])
         report["datasets"][name] = {"subjects": rows, "frame_accuracy": total, "frame_accuracy_tracked": total_tr,
-                                    "fps": fps, "model_fps": fps0, "window": window, "hop": hop,
+                                    "fps": fps, "model_fps": fps0, "window": w_in, "hop": h_in,
                                     "ms_per_window_median": float(np.median(ms))}
         print(f"{name}: frame-wise accuracy {100 * total:.1f}% over {len(all_truth)} frames "
               f"({100 * total_tr:.1f}% over the {sum(all_tracked)} tracked); stream at {fps:g} fps, model at {fps0:g}, "
-              f"window {window}, hop {hop}{' (rate not given)' if args.naive else ''}; "
+              f"window {w_in}, hop {h_in}{' (rate not given)' if args.naive else ''}; "
               f"{np.median(ms):.2f} ms per window (median wall)", flush=True)
     (out_dir / "stream_eval.json").write_text(json.dumps(report, indent=1))
     print(f"wrote {out_dir / 'stream_eval.json'}")

@@ -476,7 +476,7 @@ class FastRecognizer:
     def positions(self, positions: np.ndarray, skeleton: str) -> np.ndarray:
         """Shared-skeleton, normalised positions of one raw sequence, shape (T, 16, 3)."""
         s = self.cfg["skeleton"]
-        return normalise(to_shared(positions, self._model(skeleton)), center=s["center"], scale=s["scale"],
+        return normalise(to_shared(positions, self.skeleton_model(skeleton)), center=s["center"], scale=s["scale"],
                          body_frame=s["body_frame"], reference_frames=s["reference_frames"])
 
     def features(self, shared: np.ndarray) -> np.ndarray:
@@ -553,7 +553,8 @@ class FastRecognizer:
         """The app's normalisation and extractor, in the encoder's (F, 3, T) layout."""
         return np.ascontiguousarray(self.features(self.positions(positions, skeleton)).transpose(1, 2, 0))
 
-    def _model(self, skeleton: str):
+    def skeleton_model(self, skeleton: str):
+        """The :class:`haul.skeleton.models.SkeletonModel` named ``skeleton`` (of this recognizer's registries)."""
         model = self._models.get(skeleton)
         if model is None:
             model = self._models[skeleton] = self.registries.skeletons.get(skeleton)
@@ -593,7 +594,7 @@ class FastRecognizer:
         lm, s = self.linear, self.cfg["skeleton"]
         fold = None
         if lm is not None and lm.translation_invariant and s["body_frame"] in ("none", "heading", "first"):
-            W = _gather_matrix(self._model(skeleton)).astype(np.float64)
+            W = _gather_matrix(self.skeleton_model(skeleton)).astype(np.float64)
             kron = lambda A: np.ascontiguousarray(np.kron(A @ W, np.eye(3)).T)  # noqa: E731
             fold = (kron(lm.A), kron(np.concatenate([_HEIGHT_SEGMENTS, _LEFT_UP])))
         self._folds[skeleton] = fold

@@ -154,12 +154,16 @@ class NBNNFusionConfig(LinearSVMConfig):
 class StreamConfig:
     """``task=stream``: sliding-window labelling of one long recording (haul.tasks.stream)."""
 
-    window: int = 30  # frames per window
-    hop: int = 5  # frames between window starts
+    window: int = 30  # frames per window, at the model's rate (2 s of a 15 fps model; a 30 fps stream's 59 frames)
+    hop: int = 5  # frames between window starts, at the model's rate
     smooth: int = 1  # scores averaged over this many consecutive windows (1: none)
     skeleton: Optional[str] = None  # input=-: skeleton model of the frames on stdin (null: the model's training one)
-    up: str = "y"  # input=-: the frames' vertical axis: y (a Kinect's camera space, as every dataset file) or z (haul's)
+    up: str = "y"  # input=-: the frames' vertical axis: y (a Kinect's camera space, as every dataset file), -y (y down: Azure Kinect) or z (haul's)
+    units: str = "m"  # input=-: the frames' unit of length: m (Kinect v1, v2) or mm (Azure Kinect)
+    columns: int = 3  # input=-: numbers per joint: 3 (x y z) or 4 (x y z and the sensor's tracking state of the joint)
+    min_state: float = 1.0  # columns=4: a frame with a used joint's state below this has no skeleton (Kinect: 0 not tracked, 1 inferred, 2 tracked)
     fps: Optional[float] = None  # frame rate of the input (null: input=- at the model's rate, a file at its source's)
+    timestamps: bool = False  # input=-: each line starts with the frame's time in seconds (frames put on the model's rate by it)
     max_gap: int = 10  # longest run of untracked frames (all zero or NaN) interpolated inside a window
     min_tracked: float = 0.5  # a window needs a usable run of this fraction of its frames, else it is 'untracked'
 

@@ -30,7 +30,7 @@ import math
 import time
 from collections import deque
 from pathlib import Path
-from typing import Dict, List, Optional, Sequence
+from typing import Dict, List, Optional, Sequence, Tuple
 
 import numpy as np
 
@@ -38,8 +38,10 @@ from haul.data.gaps import fill_gaps, frame_validity
 from haul.data.resample import interp_frames
 from haul.errors import ConfigError
 from haul.schema import StreamConfig
+from haul.skeleton.shared import shared_sources
 
-__all__ = ["OnlineRecognizer", "UNTRACKED", "label_stream", "frame_accuracy", "timeline_png", "window_starts"]
+__all__ = ["FrameClock", "OnlineRecognizer", "UNTRACKED", "label_stream", "frame_accuracy", "input_frames", "rate_ratio", "timeline_png",
+           "window_starts"]
 
 #: the label of a window (and of a frame) without enough tracked skeleton frames
 UNTRACKED = "untracked"
@@ -59,6 +61,23 @@ def window_starts(T: int, window: int, hop: int) -> List[int]:
     return starts
 
 
+def rate_ratio(model_fps: Optional[float], fps: Optional[float]) -> float:
+    """The model's frame rate over a stream's, ``model_fps / fps``; 1.0 when either is unknown or
+    they agree to 1e-6."""
+    rate = float(model_fps) / float(fps) if fps and model_fps else 1.0
+    return 1.0 if abs(rate - 1.0) < 1e-6 else rate
+
+
+def input_frames(window: int, hop: int, model_fps: Optional[float], fps: Optional[float]) -> Tuple[int, int]:
+    """A window and hop of ``window`` and ``hop`` frames at the model's rate ``model_fps``, in
+    frames of a stream at ``fps``: ``round((window - 1) / rate) + 1`` and ``max(1, round(hop / rate))``
+    for ``rate`` = :func:`rate_ratio` (the same span of time); unchanged when either rate is unknown."""
+    rate = rate_ratio(model_fps, fps)
+    if rate == 1.0:
+        return int(window), int(hop)
+    return int(round((int(window) - 1) / rate)) + 1, max(1, int(round(int(hop) / rate)))
+
+
 def label_stream(fast, positions: np.ndarray, skeleton: str, *, window: int, hop: int, smooth: int = 1,
                  fps: Optional[float] = None, max_gap: int = StreamConfig.max_gap,
                  min_tracked: float = StreamConfig.min_tracked) -> Dict:
@@ -71,7 +90,8 @@ def label_stream(fast, positions: np.ndarray, skeleton: str, *, window: int, hop
         Raw joint positions of skeleton model ``skeleton`` (haul's z-up frame, as records);
         a frame with a NaN or all zero is untracked (:class:`OnlineRecognizer`).
     window, hop : int
-        Frames per window and between window starts.
+        Frames per window and between window starts, at the model's rate (as
+        :class:`OnlineRecognizer`; the stream's own frames when ``fps`` is None).
     smooth : int
         Average the scores of this many consecutive windows (1: none).
     fps, max_gap, min_tracked
@@ -94,6 +114,77 @@ def label_stream(fast, positions: np.ndarray, skeleton: str, *, window: int, hop
     return {"frame_labels": online.frame_labels(), "windows": windows, "ms_per_window": [w["ms"] for w in online.windows]}
 
 
+class FrameClock:
+    """Timestamped frames in, frames on an even grid of ``fps`` out: a live sensor's uneven rate
+    and dropped frames put on the model's clock.
+
+    The grid starts at the first frame's time, ``t0 + n / fps``.  A grid time between two
+    received frames gets their linear interpolation (exactly a received frame at its own time),
+    when both are tracked and they are at most ``max_gap + 1`` grid steps apart, the gaps
+    :class:`OnlineRecognizer` fills; otherwise a frame of ``nan`` (untracked).
+
+    Parameters
+    ----------
+    fps : float
+        Rate of the grid (the model's).
+    max_gap : int
+        Longest run of grid frames interpolated between two received frames.
+    """
+
+    def __init__(self, fps: float, max_gap: int = StreamConfig.max_gap) -> None:
+        if not float(fps) > 0:
+            raise ValueError(f"fps must be positive, got {fps}")
+        self.fps, self.max_gap = float(fps), int(max_gap)
+        self.t0: Optional[float] = None
+        self.n = 0  # grid frames given so far
+        self.received = 0
+        self._last: Optional[Tuple[float, np.ndarray, bool]] = None  # time, frame, tracked of the last received
+
+    @property
+    def last_time(self) -> Optional[float]:
+        """Time of the last frame received (None before the first)."""
+        return None if self._last is None else self._last[0]
+
+    def time(self, n) -> np.ndarray:
+        """Time of grid frame(s) ``n``, seconds on the input's clock."""
+        return self.t0 + np.asarray(n, np.float64) / self.fps
+
+    def push(self, t: float, frame: np.ndarray) -> np.ndarray:
+        """The grid frames up to time ``t`` that frame (J, 3) at ``t`` completes, shape (n, J, 3)
+        (n may be 0); ``t`` must be after the last frame's time."""
+        t, frame = float(t), np.asarray(frame, np.float64)
+        if not math.isfinite(t):
+            raise ValueError(f"a frame's time must be a finite number of seconds, got {t}")
+        tracked = bool(frame_validity(frame[None])[0])
+        self.received += 1
+        if self._last is None:
+            self.t0, self.n, self._last = t, 1, (t, frame, tracked)
+            return (frame if tracked else np.full_like(frame, np.nan))[None]
+        tp, fp, kp = self._last
+        if not t > tp:
+            raise ValueError(f"a frame's time {t:g} s is not after the previous frame's {tp:g} s")
+        t0, fps = self.t0, self.fps
+        hi = int(math.floor((t - t0) * fps))  # the last grid time <= t, as time() computes it
+        while t0 + (hi + 1) / fps <= t:
+            hi += 1
+        while hi >= self.n and t0 + hi / fps > t:
+            hi -= 1
+        self._last = (t, frame, tracked)
+        if hi < self.n:
+            return np.empty((0,) + frame.shape)
+        grid = self.time(np.arange(self.n, hi + 1))
+        self.n = hi + 1
+        if kp and tracked and (t - tp) * fps <= self.max_gap + 1 + 1e-9:
+            # interp_frames' arithmetic between the two frames (the frame itself at its own time)
+            out = ((frame - fp) / (t - tp))[None] * (grid - tp)[:, None, None] + fp
+            out[grid >= t] = frame
+            return out
+        out = np.full((len(grid),) + frame.shape, np.nan)
+        if tracked and grid[-1] == t:
+            out[-1] = frame
+        return out
+
+
 class OnlineRecognizer:
     """Label a live skeleton stream as its frames arrive (module docstring).
 
@@ -107,17 +198,20 @@ class OnlineRecognizer:
     A stream at another frame rate than the model's training records (a Kinect at 30 fps, a
     model of MSR Action3D at 15 fps) would give velocities and durations the classifier never
     saw: with ``fps`` given and the model's rate known (``fast.fps``), every window is resampled
-    to the model's rate before it is labelled.  ``window`` and ``hop`` count the stream's own
-    frames.
+    to the model's rate before it is labelled.  ``window`` and ``hop`` count frames at the
+    model's rate, so that a window spans the time it spans on the training recordings at any
+    input rate: with a 15 fps model, ``window=30, hop=5`` on a 30 fps stream are windows of 59 of
+    its frames every 10 (:attr:`window`, :attr:`hop`); without ``fps`` they are the stream's own.
 
     Parameters
     ----------
     fast : haul.fast.FastRecognizer
     skeleton : str
         Skeleton model of the frames (a name of the skeleton registry).
-    window, hop, smooth : int
-        As :func:`label_stream`: frames per window, frames between window starts, windows
-        whose scores are averaged (1: none).
+    window, hop : int
+        Frames per window and between window starts, at the model's rate (above).
+    smooth : int
+        Windows whose scores are averaged (1: none).
     fps : float, optional
         Frame rate of the pushed frames; None: the model's own (no resampling).
     max_gap : int
@@ -127,6 +221,9 @@ class OnlineRecognizer:
 
     Attributes
     ----------
+    window, hop : int
+        The same in the stream's frames: ``round((window - 1) / rate) + 1`` and
+        ``max(1, round(hop / rate))`` for ``rate`` the model's frame rate over the stream's.
     n_frames : int
         Frames pushed so far.
     windows : list of dict
@@ -149,33 +246,74 @@ class OnlineRecognizer:
         if UNTRACKED in fast.classes:
             raise ConfigError("model", f"the model has a class named {UNTRACKED!r}, the label of windows without a skeleton")
         self.fast, self.skeleton = fast, skeleton
-        self.window, self.hop, self.smooth = int(window), int(hop), int(smooth)
+        self.smooth = int(smooth)
         self.max_gap, self.min_tracked = int(max_gap), float(min_tracked)
         model_fps = getattr(fast, "fps", None)
         #: the model's rate over the stream's: windows are resampled by it (1.0: not at all)
-        self.rate = float(model_fps) / float(fps) if fps is not None and model_fps else 1.0
-        if abs(self.rate - 1.0) < 1e-6:
-            self.rate = 1.0
+        self.rate = rate_ratio(model_fps, fps)
+        self.window, self.hop = input_frames(window, hop, model_fps, fps)
         self._frames: deque = deque(maxlen=self.window)
         self._tracked: List[bool] = []  # every frame pushed: tracked or not
         self._recent: deque = deque(maxlen=self.smooth)  # raw scores of the last windows
         self._scores: List[Optional[np.ndarray]] = []  # smoothed scores of every window (None: untracked)
-        self._shape: Optional[tuple] = None
+        model = fast.skeleton_model(skeleton)
+        self._shape = (model.n_joints, 3)
+        self._unused = np.ones(model.n_joints, bool)  # joints the shared skeleton does not use
+        self._unused[shared_sources(model)] = False
         self.n_frames = 0
         self.windows: List[Dict] = []
+        #: the :class:`FrameClock` of timestamped frames (None until a frame with a time is pushed)
+        self.clock: Optional[FrameClock] = None
         self._finished = False
 
-    def push(self, frame: np.ndarray) -> Optional[Dict]:
-        """Add one frame (J, 3); the window it completes, if any (:meth:`_label`'s dict), else None."""
+    def push(self, frame: np.ndarray, t: Optional[float] = None) -> Optional[Dict]:
+        """Add one frame (J, 3); the window it completes, if any (:meth:`_label`'s dict), else None.
+
+        With ``t``, the frame's time in seconds (a sensor's timestamp; every frame then has one,
+        increasing), the frames are put on the model's clock first (:class:`FrameClock`), so an
+        uneven rate and dropped frames are accounted for; the frames and windows counted are
+        then those of the model's rate (:meth:`frame_times`), and when one frame completes more
+        than one window the last is returned (all are in :attr:`windows`)."""
         if self._finished:
             raise RuntimeError("OnlineRecognizer.push after finish()")
         frame = np.asarray(frame, np.float64)
-        if self._shape is None:
-            if frame.ndim != 2 or frame.shape[1] != 3:
-                raise ValueError(f"a frame is (joints, 3) positions, got shape {frame.shape}")
-            self._shape = frame.shape
-        elif frame.shape != self._shape:
-            raise ValueError(f"frame {self.n_frames} has shape {frame.shape}, the first had {self._shape}")
+        if frame.shape != self._shape:
+            raise ValueError(f"frame {self.n_frames} has shape {frame.shape}; a frame of skeleton {self.skeleton} "
+                             f"is {self._shape}")
+        if self._unused.any():  # joints the shared skeleton does not use (weight 0) neither track nor lose a frame
+            frame = frame.copy()
+            frame[self._unused] = 0.0
+        if t is None:
+            if self.clock is not None:
+                raise ValueError("a frame without a time after frames with one")
+            return self._add(frame)
+        if self.clock is None:
+            if self.n_frames:
+                raise ValueError("a frame with a time after frames without one")
+            if self.rate != 1.0:
+                raise ConfigError("stream.fps", "timestamped frames are put on the model's rate by their times; "
+                                                "leave fps null")
+            if not getattr(self.fast, "fps", None):
+                raise ConfigError("model", "timestamped frames need the model's frame rate; this model file does not "
+                                           "keep it (train it again)")
+            self.clock = FrameClock(float(self.fast.fps), self.max_gap)
+        last = None
+        for f in self.clock.push(t, frame):
+            last = self._add(f) or last
+        return last
+
+    @property
+    def scores(self) -> List[Optional[np.ndarray]]:
+        """The (smoothed) class scores of every window in :attr:`windows`, each of shape
+        (n_classes,), or None for an untracked window."""
+        return list(self._scores)
+
+    def frame_times(self) -> Optional[np.ndarray]:
+        """Times of the frames counted, seconds on the input's clock, shape (n_frames,); None when
+        the frames had no times."""
+        return None if self.clock is None else self.clock.time(np.arange(self.n_frames))
+
+    def _add(self, frame: np.ndarray) -> Optional[Dict]:
         self._frames.append(frame)
         self._tracked.append(bool(frame_validity(frame[None])[0]))
         self.n_frames += 1

@@ -104,7 +104,7 @@ def test_a_zero_length_bone_falls_back_to_the_extractor():
     fast = _fast(features="combined")
     r = SyntheticSource(progress=False, n_subjects=1, n_reps=1).load()[0]
     pos = np.array(r.positions, np.float64)
-    model = fast._model(r.skeleton)
+    model = fast.skeleton_model(r.skeleton)
     elbow, wrist = model.index(model.shared_map["elbow_l"]), model.index(model.shared_map["wrist_l"])
     pos[5, wrist] = pos[5, elbow]  # one frame's left forearm of length 0
     fold = fast._fold(r.skeleton)

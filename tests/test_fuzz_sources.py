@@ -52,3 +52,52 @@ def test_every_mutation_is_exercised_on_every_source(shared_data, tmp_path):
         if out.kind not in ("sane", "error"):
             bad.append(f"{source} {desc}: {out.kind}: {out.detail}")
     assert not bad, "\n".join(bad)
+
+
+@pytest.mark.parametrize("columns,timestamps", [(3, False), (4, False), (3, True)])
+def test_corrupted_real_frames_on_standard_input_parse_sane_or_fail_cleanly(columns, timestamps, shared_data):
+    """``task=stream input=-``'s parser on a real MSR Action3D take written one frame per line
+    (``x y z`` or ``x y z c`` per joint, after the frame's time with ``timestamps``, as a bridge
+    would pipe it) and corrupted: every frame it gives is (20, 3) in metres within the bound, or
+    marked untracked with ``nan``, and the times increase; else haul's own one-line error naming
+    ``<stdin>`` and a line of the input."""
+    import io
+    import re
+
+    import numpy as np
+
+    from haul.data.sanity import MAX_COORD
+    from haul.errors import DataFormatError
+    from haul.tasks.stream import stdin_frames
+    from tests.fuzzing import MAX_MESSAGE, MUTATIONS
+
+    rows = np.loadtxt(shared_data / "msr-action3d" / "a02_s02_e01_skeleton3D.txt").reshape(-1, 20, 4)
+    text = "".join((f"{k / 15:.4f} " if timestamps else "") + " ".join(f"{v:.6f}" for v in f[:, :columns].reshape(-1))
+                   + "\n" for k, f in enumerate(rows)).encode()
+
+    @settings(max_examples=150, deadline=None, derandomize=True, database=None)
+    @given(mutations=mutation_lists)
+    def check(mutations):
+        import numpy.random as npr
+
+        data = text
+        for name, seed in mutations:
+            data = MUTATIONS[name](data, npr.default_rng(seed))
+        stream = io.TextIOWrapper(io.BytesIO(data), encoding="utf-8", errors="replace")  # as _live reads stdin
+        n_lines = data.count(b"\n") + data.count(b"\r") + 1
+        try:
+            frames = list(stdin_frames(stream, 20, columns=columns, min_state=0.0, timestamps=timestamps))
+        except DataFormatError as exc:
+            msg = str(exc)
+            m = re.match(r"<stdin>:(\d+): ", msg)
+            assert m and 1 <= int(m.group(1)) <= n_lines and len(msg) <= MAX_MESSAGE and "\n" not in msg, msg
+            return
+        if timestamps:
+            times = np.array([t for t, _ in frames])
+            assert np.isfinite(times).all() and (np.diff(times) > 0).all()
+            frames = [f for _, f in frames]
+        for f in frames:
+            assert f.shape == (20, 3) and f.dtype == np.float64
+            assert np.isnan(f).any() or (np.isfinite(f).all() and np.abs(f).max() <= MAX_COORD)
+
+    check()

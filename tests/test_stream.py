@@ -1,5 +1,6 @@
 """task=stream: window-by-window labelling of a long recording with the fisher fast path."""
 import json
+import os
 
 import numpy as np
 import pytest
@@ -136,7 +137,7 @@ def test_online_recognizer_rejects_frames_of_another_shape(trained):
     rec, test = trained
     online = OnlineRecognizer(FastRecognizer.from_recognizer(rec), test[0].skeleton, window=10, hop=5)
     online.push(test[0].positions[0])
-    with pytest.raises(ValueError, match="frame 1 has shape"):
+    with pytest.raises(ValueError, match="frame 1 has shape .*is \\(20, 3\\)"):
         online.push(test[0].positions[0][:-1])
     with pytest.raises(ConfigError, match="stream.hop"):
         OnlineRecognizer(online.fast, test[0].skeleton, window=10, hop=0)
@@ -169,7 +170,8 @@ def test_stdin_frames_are_parsed_or_refused_with_the_line():
     np.testing.assert_array_equal(up[1], [[0.5, -2e-3, -1], [4, -6, 5]])
     np.testing.assert_array_equal(_y_up(up[1]), frames[1])
     for line, what in (("1 2 3 4 5", "5 numbers; expected 6"), ("1 2 3 4 5 x", "'x' is not a number"),
-                       ("1 2 3 4 5 inf", "infinite or beyond 10 m"), ("1 2 3 4 5 -1e3", "infinite or beyond 10 m")):
+                       ("1 2 3 4 5 inf", "infinite or beyond 10 m"),
+                       ("1 2 3 4 5 1_0", "'1_0' is not a number"), ("1 2 3 4 5 \u0663", "is not a number"), ("1 2 3 4 5 -1e3", "infinite or beyond 10 m")):
         with pytest.raises(DataFormatError, match=f"<stdin>:3: .*{what}"):
             list(stdin_frames(["1 2 3 4 5 6", "# c", line], 2))
     with pytest.raises(ConfigError, match="stream.up"):
@@ -239,16 +241,20 @@ def test_online_recognizer_resamples_a_faster_stream_to_the_models_rate(trained)
     fast2 = resample_even(np.arange(len(pos), dtype=np.float64), pos, 0.5)  # the same motion at 60 fps
     W, H = 30, 5
     ref = OnlineRecognizer(fast, test[0].skeleton, window=W, hop=H).extend(pos)
-    # 2 W - 1 frames at 60 fps span the W frames of a 30 fps window; resampled, they are those frames
-    online = OnlineRecognizer(fast, test[0].skeleton, window=2 * W - 1, hop=2 * H, fps=60.0)
-    assert online.rate == 0.5
+    # window and hop count the model's frames: at 60 fps they are 2 W - 1 and 2 H of the stream's
+    # frames, the span of the W frames of a 30 fps window; resampled, they are those frames
+    online = OnlineRecognizer(fast, test[0].skeleton, window=W, hop=H, fps=60.0)
+    assert online.rate == 0.5 and (online.window, online.hop) == (2 * W - 1, 2 * H)
     got = online.extend(fast2)
     assert [w["label"] for w in got] == [w["label"] for w in ref]
     np.testing.assert_allclose(np.array([w["scores"] for w in got]), np.array([w["scores"] for w in ref]),
                                rtol=1e-5, atol=1e-5)
     naive = OnlineRecognizer(fast, test[0].skeleton, window=2 * W - 1, hop=2 * H).extend(fast2)  # rate not given
     assert not np.allclose(np.array([w["scores"] for w in naive]), np.array([w["scores"] for w in ref]), atol=1e-3)
-    assert OnlineRecognizer(fast, test[0].skeleton, window=W, hop=H, fps=30.0).rate == 1.0
+    same = OnlineRecognizer(fast, test[0].skeleton, window=W, hop=H, fps=30.0)
+    assert same.rate == 1.0 and (same.window, same.hop) == (W, H)
+    slow = OnlineRecognizer(fast, test[0].skeleton, window=W, hop=H, fps=15.0)  # 2 s at 15 fps: 15 frames
+    assert (slow.window, slow.hop) == (round((W - 1) / 2) + 1, round(H / 2))
     with pytest.raises(ConfigError, match="stream.fps"):
         OnlineRecognizer(fast, test[0].skeleton, window=W, hop=H, fps=0.0)
     fast.fps = None  # a model file from before the rate was kept: no resampling
@@ -297,12 +303,34 @@ def test_stream_task_labels_frames_from_standard_input(trained, tmp_path):
                        capture_output=True, text=True, timeout=600)
     assert p.returncode == 0, p.stderr
     assert (zrun / "frame_labels.csv").read_text() == (run / "frame_labels.csv").read_text()
+    # the same motion from an Azure Kinect: 32 joints, millimetres, y down, a confidence per joint
+    cam = _relayout(_y_up(pos), "azure_kinect32")
+    azure = np.stack([-cam[..., 0], -cam[..., 1], cam[..., 2]], -1)
+    arun = tmp_path / "arun"
+    p = subprocess.run(args[:-1] + ["stream.skeleton=azure_kinect32", "stream.up=-y", "stream.units=mm",
+                                    "stream.columns=4", f"hydra.run.dir={arun}"],
+                       input="".join(_lines(azure, np.full(azure.shape[:2], 2.0), scale=1000.0)), cwd=tmp_path,
+                       capture_output=True, text=True, timeout=600)
+    assert p.returncode == 0, p.stderr
+    assert (arun / "frame_labels.csv").read_text() == (run / "frame_labels.csv").read_text()
+    # with a time on each line, on the model's grid: the same labels, with the times
+    trun = tmp_path / "trun"
+    ttext = "".join(f"{2 + k / 30:.6f} {ln}" for k, ln in enumerate(text.splitlines(keepends=True)))
+    p = subprocess.run(args[:-1] + ["stream.timestamps=true", f"hydra.run.dir={trun}"], input=ttext, cwd=tmp_path,
+                       capture_output=True, text=True, timeout=600)
+    assert p.returncode == 0, p.stderr
+    timed = [ln.split() for ln in p.stdout.splitlines() if ln and ln[0].isdigit()]
+    assert [(int(a), int(b), c) for a, b, c, *_ in timed] == [(w["start"], w["end"], w["label"]) for w in ref["windows"]]
+    assert [float(t) for t in timed[1][4:]] == [round(2 + 10 / 30, 3), round(2 + 39 / 30, 3)]  # its first and last frame
+    trows = (trun / "frame_labels.csv").read_text().splitlines()
+    assert trows[0] == "frame,time,label" and [r.split(",")[2] for r in trows[1:]] == ref["frame_labels"]
+    assert json.loads((trun / "metrics.json").read_text())["input_fps"] == pytest.approx(30.0, rel=1e-4)
     # a bad line: exit status 2, one line naming it, and no run folder published
     bad = tmp_path / "bad"
-    p = subprocess.run(args[:-1] + [f"hydra.run.dir={bad}"], input=text + "1 2 3\n", cwd=tmp_path,
-                       capture_output=True, text=True, timeout=600)
-    assert p.returncode == 2
-    assert f"<stdin>:{len(pos) + 1}: 3 numbers; expected 60" in p.stderr
+    p = subprocess.run(args[:-1] + [f"hydra.run.dir={bad}"], input=text.encode() + b"1 2 3\xff\n", cwd=tmp_path,
+                       capture_output=True, timeout=600, env={**os.environ, "LC_ALL": "C.UTF-8"})  # not UTF-8
+    assert p.returncode == 2, p.stderr
+    assert f"<stdin>:{len(pos) + 1}: 3 numbers; expected 60" in p.stderr.decode()
     assert not (bad / "frame_labels.csv").exists()
     p = subprocess.run(args[:-1] + ["stream.skeleton=kinect21", f"hydra.run.dir={bad}"], input=text, cwd=tmp_path,
                        capture_output=True, text=True, timeout=600)
@@ -343,3 +371,191 @@ def test_timeline_draws_untracked_frames_grey_not_in_a_class_colour(tmp_path):
     n_first = int((np.abs(img - first).max(-1) < 0.02).sum())
     n_grey = int((np.abs(img - 0.85).max(-1) < 0.02).sum())
     assert n_grey > 5 * n_first > 0  # the untracked 90 % of the band is grey, the class's 10 % in its colour
+
+
+def _relayout(pos, layout):
+    """``pos`` (T, 20, 3) of the Kinect v1 layout (``kinect20``) laid out as the Kinect v2
+    (``kinect25``) or the Azure Kinect (``azure_kinect32``) gives the same person: the joints
+    both have at the same places, the others made up near them (the features do not use them)."""
+    from haul.skeleton.models import MODELS
+
+    k20, model = MODELS["kinect20"], MODELS[layout]
+    j = {n: pos[:, k20.index(n)] for n in k20.joints}
+    j.update(spine_base=j["hip_center"], spine_mid=j["spine"], spine_shoulder=j["shoulder_center"],
+             pelvis=j["hip_center"], spine_navel=j["spine"],
+             spine_chest=(j["spine"] + j["shoulder_center"]) / 2)
+    j["neck"] = j["shoulder_center"] if layout == "azure_kinect32" else (j["shoulder_center"] + j["head"]) / 2
+    for side in ("left", "right"):
+        hand, wrist = j[f"hand_{side}"], j[f"wrist_{side}"]
+        j[f"hand_tip_{side}"] = 1.5 * hand - 0.5 * wrist
+        j[f"thumb_{side}"] = (hand + wrist) / 2
+        j[f"clavicle_{side}"] = (j["shoulder_center"] + j[f"shoulder_{side}"]) / 2
+        j[f"eye_{side}"] = j[f"ear_{side}"] = j["head"] + 0.05
+    j["nose"] = j["head"] + 0.03
+    return np.stack([j[n] for n in model.joints], 1)
+
+
+def _lines(frames, state=None, scale=1.0):
+    """Text lines of frames (T, J, 3), with a tracking state column (T, J) when given."""
+    out = []
+    for t, f in enumerate(frames):
+        cols = [f * scale] if state is None else [f * scale, state[t][:, None]]
+        out.append(" ".join(f"{v:.6f}" for v in np.concatenate(cols, 1).reshape(-1)) + "\n")
+    return out
+
+
+def test_stdin_frames_of_kinect_v2_and_azure_kinect_come_out_in_haul_frame_and_metres():
+    from haul.errors import DataFormatError
+    from haul.skeleton.models import MODELS
+    from haul.skeleton.shared import shared_sources
+    from haul.tasks.stream import stdin_frames
+
+    rng = np.random.default_rng(0)
+    cam = rng.normal(0, 0.3, (5, 20, 3)) + [0, 0, 2.5]  # a Kinect's camera space: y up, metres
+    ref = np.stack(list(stdin_frames(_lines(cam), 20)))
+    # the Azure Kinect: millimetres, y down (x right, z forward): a half turn about z of the same
+    # space (a rotation: a mirror would not give the same frames)
+    azure = np.stack([-cam[..., 0], -cam[..., 1], cam[..., 2]], -1)
+    got = np.stack(list(stdin_frames(_lines(azure, scale=1000.0), 20, up="-y", units="mm")))
+    np.testing.assert_allclose(got, ref, atol=1e-6)
+    with pytest.raises(DataFormatError, match="beyond 10 m.*in m "):
+        list(stdin_frames(_lines(azure, scale=1000.0), 20, up="-y"))  # millimetres read as metres
+    # a tracking state per joint: a used joint below min_state loses the frame, an unused one does not
+    k25 = MODELS["kinect25"]
+    pos = _relayout(cam, "kinect25")
+    state = np.full((5, 25), 2.0)
+    state[1, k25.index("wrist_left")] = 0  # not tracked: used by the features
+    state[2, k25.index("elbow_right")] = 1  # inferred: kept
+    state[3, k25.index("hand_tip_left")] = 0  # not tracked, but not used
+    lines = _lines(pos, state)
+    lines[4] = lines[4].replace(lines[4].split()[k25.index("thumb_right") * 4], "nan", 1)  # nan in an unused joint
+    frames = list(stdin_frames(lines, 25, columns=4, required=shared_sources(k25)))
+    assert [bool(np.isnan(f).all()) for f in frames] == [False, True, False, False, False]
+    thumb = k25.index("thumb_right")  # kept as it came: OnlineRecognizer does not use it
+    assert np.isnan(frames[4][thumb]).any() and np.isfinite(np.delete(frames[4], thumb, 0)).all()
+    np.testing.assert_allclose(frames[3], np.stack(list(stdin_frames(_lines(pos), 25)))[3], atol=1e-6)
+    # every joint required when not said: the unused hand tip loses frame 3 too
+    assert np.isnan(list(stdin_frames(lines[:4], 25, columns=4))[3]).all()
+    with pytest.raises(DataFormatError, match="<stdin>:1: 75 numbers; expected 100 \\(x y z state of 25 joints\\)"):
+        list(stdin_frames(_lines(pos[:1]), 25, columns=4))
+    bad = lines[0].split()
+    bad[3] = "nan"
+    with pytest.raises(DataFormatError, match="tracking state is not a finite number"):
+        list(stdin_frames([" ".join(bad)], 25, columns=4))
+    # a time first on each line, increasing
+    timed = [f"{0.5 + k / 30:.6f} {ln}" for k, ln in enumerate(_lines(cam))]
+    got = list(stdin_frames(timed, 20, timestamps=True))
+    np.testing.assert_allclose([t for t, _ in got], 0.5 + np.arange(5) / 30, atol=1e-6)
+    np.testing.assert_allclose(np.stack([f for _, f in got]), ref, atol=1e-6)
+    for bad, what in ((timed[2].replace(timed[2].split()[0], timed[1].split()[0], 1), "time '0.533333' is not after"),
+                      ("nan" + timed[2][8:], "time 'nan' is not a finite number"), (timed[2].split(" ", 1)[1], "60 numbers; expected 61")):
+        with pytest.raises(DataFormatError, match=f"<stdin>:3: {what}"):
+            list(stdin_frames(timed[:2] + [bad], 20, timestamps=True))
+    for key, kw in (("stream.units", {"units": "cm"}), ("stream.columns", {"columns": 5}), ("stream.up", {"up": "-z"})):
+        with pytest.raises(ConfigError, match=key):
+            list(stdin_frames(lines, 25, **kw))
+
+
+@pytest.mark.parametrize("layout", ["kinect25", "azure_kinect32"])
+def test_a_kinect_v2_or_azure_kinect_stream_gets_the_labels_of_the_same_kinect_v1_frames(trained, layout):
+    """A model trained on Kinect v1 recordings labels the same motion streamed by a newer sensor
+    through the shared skeleton: the joints they share are all it uses."""
+    from haul.stream import OnlineRecognizer
+
+    rec, test = trained
+    assert test[0].skeleton == "kinect20"
+    fast = FastRecognizer.from_recognizer(rec)
+    pos = np.concatenate([r.positions for r in test[:4]])
+    pos[40:45] = 0.0  # the person lost for five frames
+    ref = OnlineRecognizer(fast, "kinect20", window=30, hop=10).extend(pos)
+    # joints the shared skeleton does not use: nan in some frames, not zero in the lost ones
+    from haul.skeleton.models import MODELS
+    from haul.skeleton.shared import shared_sources
+
+    newer = _relayout(pos, layout)
+    unused = np.setdiff1d(np.arange(newer.shape[1]), shared_sources(MODELS[layout]))
+    newer[10:20, unused[0]] = np.nan
+    newer[40:45, unused] = 0.3
+    online = OnlineRecognizer(fast, layout, window=30, hop=10)
+    got = online.extend(newer)
+    assert [w["label"] for w in got] == [w["label"] for w in ref]
+    np.testing.assert_allclose([w["scores"] for w in got], [w["scores"] for w in ref], rtol=1e-4, atol=1e-4)
+    assert len({w["label"] for w in ref}) > 1
+    assert online._tracked == [not 40 <= t < 45 for t in range(len(pos))]
+
+
+def test_frame_clock_puts_timestamped_frames_on_the_models_grid():
+    from haul.stream import FrameClock
+
+    clock = FrameClock(30.0, max_gap=10)
+    f = lambda v: np.full((2, 3), float(v))  # noqa: E731
+    assert clock.push(0.0, f(1)).tolist() == [f(1).tolist()]
+    assert clock.push(1 / 60, f(2)).shape == (0, 2, 3)  # faster than the grid: no grid time passed
+    assert clock.push(2 / 60, f(3))[:, 0, 0].tolist() == [3.0]  # exactly on the grid: the frame itself
+    np.testing.assert_allclose(clock.push(0.1, f(6))[:, 0, 0], [4.5, 6.0])  # a dropped frame: interpolated
+    hole = clock.push(1.0, f(9))  # 0.9 s without a frame: more than max_gap + 1 grid steps
+    assert hole.shape == (27, 2, 3) and np.isnan(hole[:-1]).all() and hole[-1].tolist() == f(9).tolist()
+    assert not np.isnan(clock.push(1.0 + 1 / 30, f(10))).any()
+    assert np.isnan(clock.push(1.1, np.zeros((2, 3)))).all()  # an untracked frame: no interpolation to it
+    np.testing.assert_allclose(clock.time([0, 30]), [0.0, 1.0])
+    with pytest.raises(ValueError, match="not after the previous"):
+        clock.push(1.1, f(11))
+    with pytest.raises(ValueError, match="finite"):
+        clock.push(float("nan"), f(11))
+
+
+def test_timestamped_frames_are_labelled_on_the_models_clock(trained):
+    """Times that are the model's grid give the windows of the plain stream; a 60 fps stream with
+    its times gives them too; dropped frames are interpolated over by their times, as lost frames
+    are; pushed without times, the same frames give other scores."""
+    from haul.data.resample import resample_even
+    from haul.stream import OnlineRecognizer
+
+    rec, test = trained
+    fast = FastRecognizer.from_recognizer(rec)
+    sk = test[0].skeleton
+    pos = np.concatenate([r.positions for r in test[:5]]).astype(np.float64)
+    T = len(pos)
+    ref = OnlineRecognizer(fast, sk, window=30, hop=5).extend(pos)
+
+    def timed(frames, times, **kw):
+        online = OnlineRecognizer(fast, sk, window=30, hop=5, **kw)
+        for f, t in zip(frames, times):
+            online.push(f, t)
+        return online
+
+    def same(a, b, tol):
+        """``a`` an OnlineRecognizer, ``b`` the windows of :meth:`OnlineRecognizer.extend`."""
+        assert [(w["start"], w["end"], w["label"]) for w in a.windows] == [(w["start"], w["end"], w["label"]) for w in b]
+        np.testing.assert_allclose(a.scores, [w["scores"] for w in b], rtol=tol, atol=tol)
+
+    on_grid = timed(pos, 5.0 + np.arange(T) / 30.0)
+    same(on_grid, ref, 0.0)
+    np.testing.assert_allclose(on_grid.frame_times()[[0, -1]], [5.0, 5.0 + (T - 1) / 30.0])
+    p60 = resample_even(np.arange(T) / 30.0, pos, 1 / 60.0)
+    same(timed(p60, np.arange(len(p60)) / 60.0), ref, 0.0)
+    # 15 % of the frames dropped, one at a time and none first or last in a window (there the lost
+    # frame is cut off the window, not interpolated): interpolated by time, as lost frames are by index
+    rng = np.random.default_rng(1)
+    drop = (rng.random(T) < 0.15) & np.isin(np.arange(T) % 5, [1, 2, 3])
+    drop[1:] &= ~drop[:-1]
+    keep = ~drop
+    lost = pos.copy()
+    lost[drop] = np.nan
+    got = timed(pos[keep], np.flatnonzero(keep) / 30.0)
+    assert got.n_frames == T and "untracked" not in got.frame_labels()[:got.windows[-1]["end"]]
+    same(got, OnlineRecognizer(fast, sk, window=30, hop=5).extend(lost), 1e-4)
+    naive = OnlineRecognizer(fast, sk, window=30, hop=5).extend(pos[keep])  # the drops unknown
+    assert len(naive) < len(ref)
+    # a hole of 2 s: untracked windows, then the stream again
+    hole = np.flatnonzero((np.arange(T) < 100) | (np.arange(T) >= 160))
+    online = timed(pos[hole], hole / 30.0)
+    assert online.n_frames == T  # the hole counted on the model's clock, as untracked frames
+    # a window is untracked when fewer than half its frames are on one side of the hole
+    want = [max(min(w["end"], 100) - w["start"], w["end"] - max(w["start"], 160)) < 15 for w in online.windows]
+    assert [w["label"] == "untracked" for w in online.windows] == want and sum(want) >= 8
+    assert online.scores[0] is not None and np.allclose(online.scores[0], ref[0]["scores"])
+    with pytest.raises(ValueError, match="without a time"):
+        online.push(pos[0])
+    with pytest.raises(ConfigError, match="stream.fps"):
+        OnlineRecognizer(fast, sk, window=30, hop=5, fps=60.0).push(pos[0], 0.0)

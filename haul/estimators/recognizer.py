@@ -162,12 +162,14 @@ class ActionRecognizer(ClassifierMixin, BaseEstimator):
         Parameters
         ----------
         window, hop, smooth : int
-            As ``task=stream`` (``stream.window``, ``stream.hop``, ``stream.smooth``).
+            As ``task=stream`` (``stream.window``, ``stream.hop``, ``stream.smooth``); the window
+            and hop count frames at the training records' rate.
         skeleton : str, optional
             Skeleton model of the frames; default: this estimator's ``skeleton``.
         fps : float, optional
             Frame rate of the stream (``stream.fps``); each window is resampled to the rate of
-            the training records.  None: the stream is at that rate.
+            the training records.  None: the stream is at that rate, or its frames come with
+            their times (``push(frame, t)``, put on that rate by them).
         max_gap, min_tracked
             As ``stream.max_gap``, ``stream.min_tracked``: untracked frames (NaN or all zero)
             are interpolated over gaps of at most ``max_gap`` frames, and a window with a usable

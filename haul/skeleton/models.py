@@ -155,6 +155,38 @@ MSR_ACTION3D_ORDER = (
 )
 MSR_ACTION3D = _model("msr_action3d20", MSR_ACTION3D_ORDER, KINECT_PARENTS, KINECT_TO_SHARED)
 
+# --- Kinect v2 (Kinect for Windows SDK 2.0 ``JointType``, also NTU RGB+D), 25 joints ------------------
+# The 20 joints of the first Kinect, renamed (spine_base = hip_center, spine_mid = spine,
+# spine_shoulder = shoulder_center), plus the neck proper and the hand tips and thumbs.
+KINECT_V2_PARENTS = {
+    "spine_base": "", "spine_mid": "spine_base", "neck": "spine_shoulder", "head": "neck",
+    "shoulder_left": "spine_shoulder", "elbow_left": "shoulder_left", "wrist_left": "elbow_left",
+    "hand_left": "wrist_left",
+    "shoulder_right": "spine_shoulder", "elbow_right": "shoulder_right", "wrist_right": "elbow_right",
+    "hand_right": "wrist_right",
+    "hip_left": "spine_base", "knee_left": "hip_left", "ankle_left": "knee_left", "foot_left": "ankle_left",
+    "hip_right": "spine_base", "knee_right": "hip_right", "ankle_right": "knee_right", "foot_right": "ankle_right",
+    "spine_shoulder": "spine_mid", "hand_tip_left": "hand_left", "thumb_left": "wrist_left",
+    "hand_tip_right": "hand_right", "thumb_right": "wrist_right",
+}
+KINECT_V2_TO_SHARED = {**KINECT_TO_SHARED, "root": "spine_base", "spine": "spine_mid", "neck": "spine_shoulder"}
+KINECT25 = _model("kinect25", list(KINECT_V2_PARENTS), KINECT_V2_PARENTS, KINECT_V2_TO_SHARED)
+
+# --- Azure Kinect Body Tracking SDK (``k4abt_joint_id_t``), 32 joints; the shared neck is its neck ----
+AZURE_KINECT_PARENTS = {
+    "pelvis": "", "spine_navel": "pelvis", "spine_chest": "spine_navel", "neck": "spine_chest",
+    "clavicle_left": "spine_chest", "shoulder_left": "clavicle_left", "elbow_left": "shoulder_left",
+    "wrist_left": "elbow_left", "hand_left": "wrist_left", "hand_tip_left": "hand_left", "thumb_left": "wrist_left",
+    "clavicle_right": "spine_chest", "shoulder_right": "clavicle_right", "elbow_right": "shoulder_right",
+    "wrist_right": "elbow_right", "hand_right": "wrist_right", "hand_tip_right": "hand_right",
+    "thumb_right": "wrist_right",
+    "hip_left": "pelvis", "knee_left": "hip_left", "ankle_left": "knee_left", "foot_left": "ankle_left",
+    "hip_right": "pelvis", "knee_right": "hip_right", "ankle_right": "knee_right", "foot_right": "ankle_right",
+    "head": "neck", "nose": "head", "eye_left": "head", "ear_left": "head", "eye_right": "head", "ear_right": "head",
+}
+AZURE_KINECT_TO_SHARED = {**KINECT_TO_SHARED, "root": "pelvis", "spine": "spine_navel", "neck": "neck"}
+AZURE32 = _model("azure_kinect32", list(AZURE_KINECT_PARENTS), AZURE_KINECT_PARENTS, AZURE_KINECT_TO_SHARED)
+
 # --- Acclaim ASF bones of HDM05 and CMU (31 joints with the root) -------------------------------
 # A joint named after a bone is the bone's end point (e.g. ``lfemur`` = left knee).
 MOCAP_PARENTS = {
@@ -188,10 +220,20 @@ MOCAP_TO_SHARED = {
 }
 MOCAP31 = _model("mocap31", list(MOCAP_PARENTS), MOCAP_PARENTS, MOCAP_TO_SHARED)
 
-MODELS: Dict[str, SkeletonModel] = {m.name: m for m in (SHARED, KINECT20, MSR_ACTION3D, MOCAP31)}
+MODELS: Dict[str, SkeletonModel] = {m.name: m for m in (SHARED, KINECT20, MSR_ACTION3D, KINECT25, AZURE32, MOCAP31)}
+
+#: where each layout comes from (the registry's one-line docs, ``task=list``)
+_SOURCES = {
+    "shared": "the shared skeleton of the paper's Fig. 3(d), the joints Kinect, MoCap and NAO have in common",
+    "kinect20": "Kinect v1 SDK order (MSR Daily Activity 3D, UTKinect)",
+    "msr_action3d20": "MSR Action3D's own order of the Kinect v1 joints",
+    "kinect25": "Kinect v2 SDK JointType order (as in NTU RGB+D)",
+    "azure_kinect32": "Azure Kinect Body Tracking SDK order (k4abt_joint_id_t)",
+    "mocap31": "Acclaim ASF bones with the root (HDM05, CMU)",
+}
 
 
 def register(reg) -> None:
     """Add the built-in skeleton models to ``reg.skeletons``."""
     for m in MODELS.values():
-        reg.skeletons.add(m.name, m, doc=f"{m.n_joints} joints")
+        reg.skeletons.add(m.name, m, doc=f"{m.n_joints} joints: {_SOURCES[m.name]}")

@@ -50,6 +50,12 @@ def to_shared(positions: np.ndarray, model: SkeletonModel) -> np.ndarray:
     return np.matmul(W, np.asarray(positions, dtype=np.float32))  # (16, J) @ (T, J, 3) -> (T, 16, 3)
 
 
+def shared_sources(model: SkeletonModel) -> np.ndarray:
+    """Indices of the joints of ``model`` that make up the shared skeleton (the others, such as
+    a Kinect v2's hand tips, are not used), ascending, shape (n,)."""
+    return np.flatnonzero(_gather_matrix(model).any(0))
+
+
 _GATHER: dict = {}
 
 

@@ -2,7 +2,8 @@
 
 Needs a model.pt from a run with ``encoder=fisher classifier=linear_svm`` or ``classifier=fv_nbnn`` (its fast path).
 Writes ``frame_labels.csv`` (frame, label), ``stream.json`` (windows and timings) and
-``timeline.png``; the window and hop are ``stream.window`` / ``stream.hop`` (frames).
+``timeline.png``; the window and hop are ``stream.window`` / ``stream.hop`` (frames at the model's
+rate: the same time at any input rate; ``window_input_frames`` in ``metrics.json``).
 
 ``input=-`` reads a live stream from standard input instead, one frame per line: the ``x y z``
 of every joint of skeleton model ``stream.skeleton`` (default: the model's training skeleton),
@@ -16,31 +17,42 @@ are written at the end of the stream.  For example, from a Kinect bridge::
 The frames are in the sensor's space, y up (``stream.up=y``: a Kinect's camera space, metres, as
 every dataset file haul reads), and turned into haul's z-up frame as the sources turn files;
 ``stream.up=z`` takes frames already in haul's frame (a :class:`haul.data.record.SkeletonRecord`'s
-``positions``).  A frame whose numbers are all zero, or hold a ``nan``, has no skeleton (the
-sensor lost the person): short gaps are interpolated, and windows without enough tracked frames
-are labelled ``untracked`` (``stream.max_gap``, ``stream.min_tracked``).  ``stream.fps`` is the
+``positions``), ``stream.up=-y`` a camera space with y down (the Azure Kinect's), and
+``stream.units=mm`` millimetres.  ``stream.skeleton`` may be another sensor's layout than the
+model's (``kinect25``: Kinect v2; ``azure_kinect32``): the model sees the shared skeleton's joints.
+With ``stream.columns=4`` every joint has a fourth number, the sensor's tracking state, and a
+frame in which a joint of the shared skeleton is below ``stream.min_state`` is a lost frame.
+With ``stream.timestamps=true`` each line starts with the frame's time in seconds, and the frames
+are put on the model's rate by their times (:class:`haul.stream.FrameClock`: dropped frames and an
+uneven rate); each window's line then ends with the times of its first and last frame.  A
+frame whose numbers are all zero, or hold a ``nan``, has no skeleton (the sensor lost the
+person): short gaps are interpolated, and windows without enough tracked frames are labelled
+``untracked`` (``stream.max_gap``, ``stream.min_tracked``).  ``stream.fps`` is the
 rate of the input (a file's own rate when null); each window is resampled to the rate the model
 was trained at (``fps`` in ``metrics.json``), so that a 30 fps Kinect meets a model of 15 fps
 recordings at the speeds it learnt.
 """
 from __future__ import annotations
 
+import math
 import sys
 from pathlib import Path
-from typing import Dict, Iterable, Iterator, List, Optional, Tuple
+from typing import Dict, Iterable, Iterator, List, Optional, Sequence, Tuple
 
 import numpy as np
 from omegaconf import OmegaConf
 
 from haul.data.dataset import make_source
 from haul.data.sanity import MAX_COORD
+from haul.data.textio import is_number, quote
 from haul.data.sources.kinect import _to_canonical
 from haul.errors import ConfigError, DataFormatError, HaulError
 from haul.fast import FastRecognizer
 from haul.model_io import load_model
 from haul.registry import RegistryError
 from haul.schema import StreamConfig
-from haul.stream import UNTRACKED, OnlineRecognizer, frame_accuracy, label_stream, timeline_png
+from haul.skeleton.shared import shared_sources
+from haul.stream import UNTRACKED, OnlineRecognizer, frame_accuracy, input_frames, label_stream, timeline_png
 from haul.tasks.context import RunContext
 
 
@@ -56,31 +68,91 @@ def load_fast(path: Path, registries) -> Tuple[FastRecognizer, object]:
         raise HaulError(f"{path}: damaged haul model file (fast path: {type(exc).__name__}: {exc})") from None
 
 
-def stdin_frames(lines: Iterable[str], n_joints: int, name: str = "<stdin>", up: str = StreamConfig.up) -> Iterator[np.ndarray]:
-    """Frames (n_joints, 3) in haul's z-up frame from text lines of ``3 n_joints`` numbers each
-    (module docstring; ``up``: the lines' vertical axis, ``y`` or ``z``); a frame with a ``nan``
-    is kept, untracked; a :class:`haul.errors.DataFormatError` naming the line for anything else."""
-    if up not in ("y", "z"):
-        raise ConfigError("stream.up", f"{up!r}; expected y (the sensor's camera space, y up) or z (haul's z-up frame)")
-    want = 3 * n_joints
+#: ``stream.up``: the turn of a line's (x, y, z) into a Kinect's camera space (y up), or None for
+#: frames already in haul's z-up frame.  ``-y`` is a camera with y down (the Azure Kinect's depth
+#: camera: x right, y down, z forward), turned half a turn about its z axis: a rotation, so left
+#: and right stay the subject's own.
+_UP = {"y": np.array([1.0, 1.0, 1.0]), "-y": np.array([-1.0, -1.0, 1.0]), "z": None}
+#: ``stream.units``: metres per unit of the lines' coordinates
+_UNITS = {"m": 1.0, "mm": 1e-3}
+
+
+def stdin_frames(lines: Iterable[str], n_joints: int, name: str = "<stdin>", up: str = StreamConfig.up,
+                 units: str = StreamConfig.units, columns: int = StreamConfig.columns,
+                 min_state: float = StreamConfig.min_state, required: Optional[Sequence[int]] = None,
+                 timestamps: bool = StreamConfig.timestamps) -> Iterator:
+    """Frames in haul's z-up frame, metres, from text lines of ``columns`` numbers per joint.
+
+    Parameters
+    ----------
+    lines : iterable of str
+        One frame per line (module docstring); blank lines and ``#`` comments are skipped.
+    n_joints : int
+        Joints per frame, J.
+    up : {"y", "-y", "z"}
+        The lines' vertical axis (``_UP``).
+    units : {"m", "mm"}
+    columns : {3, 4}
+        ``x y z`` per joint, or ``x y z state``: the sensor's tracking state of the joint (a
+        Kinect's 0 not tracked, 1 inferred, 2 tracked; an Azure Kinect's confidence 0 none,
+        1 low, 2 medium, 3 high).
+    min_state : float
+        With ``columns=4``, a frame in which a joint of ``required`` has a lower state has no
+        skeleton: it comes out all ``nan``, for the recognizer to fill or skip as a lost frame.
+    required : sequence of int, optional
+        The joints the features use (default: every joint).
+    timestamps : bool
+        Each line starts with the frame's time in seconds, increasing from line to line.
+
+    Yields
+    ------
+    ndarray, shape (J, 3), float64; or (float, ndarray) with ``timestamps``: the time and the frame
+        A frame with a ``nan`` is kept, untracked; anything else wrong raises a
+        :class:`haul.errors.DataFormatError` naming the line.
+    """
+    for key, value, allowed in (("stream.up", up, _UP), ("stream.units", units, _UNITS), ("stream.columns", columns, (3, 4))):
+        if value not in allowed:
+            raise ConfigError(key, f"{value!r}; expected one of {', '.join(map(str, allowed))}"
+                              + (" (y: a Kinect's camera space, y up; -y: y down, as the Azure Kinect; z: haul's z-up frame)"
+                                 if key == "stream.up" else ""))
+    lead = 1 if timestamps else 0
+    want, turn, scale = lead + columns * n_joints, _UP[up], _UNITS[units]
+    need = np.arange(n_joints) if required is None else np.asarray(required, np.int64)
+    what = ("the time, then " if timestamps else "") + ("x y z" if columns == 3 else "x y z state")
+    last = -math.inf
     for i, line in enumerate(lines, 1):
         text = line.strip()
         if not text or text.startswith("#"):
             continue
         fields = text.replace(",", " ").split()
         if len(fields) != want:
-            raise DataFormatError(name, i, f"{len(fields)} numbers; expected {want} (x y z of {n_joints} joints)")
-        v = np.empty(want)
-        for k, f in enumerate(fields):
-            try:
-                v[k] = float(f)
-            except ValueError:
-                raise DataFormatError(name, i, f"{f!r} is not a number; expected {want} numbers") from None
-        if np.isinf(v).any() or (np.abs(np.nan_to_num(v)) > MAX_COORD).any():
+            raise DataFormatError(name, i, f"{len(fields)} numbers; expected {want} ({what} of {n_joints} joints)")
+        bad = next((f for f in fields if not is_number(f)), None)  # ASCII decimals only, as the sources read files
+        if bad is not None:
+            raise DataFormatError(name, i, f"{quote(bad)} is not a number; expected {want} numbers")
+        v = np.array([float(f) for f in fields])
+        if timestamps:
+            t = float(v[0])
+            if not math.isfinite(t):
+                raise DataFormatError(name, i, f"time {fields[0]!r} is not a finite number; expected the frame's "
+                                               "time in seconds first")
+            if not t > last:
+                raise DataFormatError(name, i, f"time {fields[0]!r} is not after the previous frame's ({last:g} s); "
+                                               "expected increasing times in seconds")
+            last = t
+        v = v[lead:].reshape(n_joints, columns)
+        p = v[:, :3] * scale
+        if np.isinf(p).any() or (np.abs(np.nan_to_num(p)) > MAX_COORD).any():
             raise DataFormatError(name, i, f"a coordinate is infinite or beyond {MAX_COORD:g} m; expected {want} "
-                                           "coordinates in metres (nan for an untracked frame)")
-        p = v.reshape(n_joints, 3)
-        yield _to_canonical(p) if up == "y" else p
+                                           f"numbers, coordinates in {units} (nan for an untracked frame)")
+        if columns == 4:
+            state = v[need, 3]
+            if not np.isfinite(state).all():
+                raise DataFormatError(name, i, "a joint's tracking state is not a finite number; expected x y z state")
+            if (state < min_state).any():
+                p = np.full_like(p, np.nan)  # a joint the features need is lost: the frame has no skeleton
+        p = p if turn is None else _to_canonical(p * turn)
+        yield (last, p) if timestamps else p
 
 
 def _live(ctx: RunContext, fast: FastRecognizer, trained_skeleton) -> None:
@@ -93,24 +165,40 @@ def _live(ctx: RunContext, fast: FastRecognizer, trained_skeleton) -> None:
         model = ctx.registries.skeletons.get(str(name))
     except RegistryError as exc:  # not a registered skeleton model
         raise ConfigError("stream.skeleton", str(exc)) from None
+    timed = bool(s.timestamps)
+    if timed and s.fps is not None:
+        raise ConfigError("stream.fps", "with stream.timestamps=true the frames' times give their rate; leave stream.fps null")
     online = OnlineRecognizer(fast, str(name), **_options(s, None))
     out = sys.stdout
+    shown = 0
 
-    def show(w) -> None:
-        if w is not None:
-            out.write(f"{w['start']} {w['end']} {w['label']} {w['ms']:.2f}\n")
+    def show() -> None:  # the windows completed since the last call, one line each
+        nonlocal shown
+        for w in online.windows[shown:]:
+            times = f" {online.clock.time(w['start']):.3f} {online.clock.time(w['end'] - 1):.3f}" if timed else ""
+            out.write(f"{w['start']} {w['end']} {w['label']} {w['ms']:.2f}{times}\n")
+        if len(online.windows) > shown:
             out.flush()
+        shown = len(online.windows)
 
     from threadpoolctl import threadpool_limits
 
+    if hasattr(sys.stdin, "reconfigure"):  # a byte that is not UTF-8 is a bad number on its line, not a crash
+        sys.stdin.reconfigure(errors="replace")
     with ctx.timer("stream"), threadpool_limits(max(1, int(cfg.threads))):
-        for frame in stdin_frames(sys.stdin, model.n_joints, up=str(s.up)):
-            show(online.push(frame))
-        show(online.finish())
+        for item in stdin_frames(sys.stdin, model.n_joints, up=str(s.up), units=str(s.units), columns=int(s.columns),
+                                 min_state=float(s.min_state), required=shared_sources(model), timestamps=timed):
+            online.push(*((item[1], item[0]) if timed else (item,)))
+            show()
+        online.finish()
+        show()
     if not online.n_frames:
         raise ConfigError("input", "standard input held no frame")
-    _write(ctx, fast, "<stdin>", online.frame_labels(), online.windows, [w["ms"] for w in online.windows],
-           float(s.fps or fast.fps or 0.0))
+    fps = float(s.fps or fast.fps or 0.0)
+    if timed and online.clock.received > 1:  # the rate the frames came at
+        fps = (online.clock.received - 1) / (online.clock.last_time - online.clock.t0)
+    _write(ctx, fast, "<stdin>", online.frame_labels(), online.windows, [w["ms"] for w in online.windows], fps,
+           times=online.frame_times())
 
 
 def _options(s, file_fps: Optional[float]) -> Dict:
@@ -122,15 +210,29 @@ def _options(s, file_fps: Optional[float]) -> Dict:
 
 
 def _write(ctx: RunContext, fast: FastRecognizer, name: str, labels: List[str], windows: List, ms: List[float],
-           fps: float) -> None:
-    """frame_labels.csv, timeline.png, stream.json and the metrics of a labelled stream."""
+           fps: float, times: Optional[np.ndarray] = None) -> None:
+    """frame_labels.csv, timeline.png, stream.json and the metrics of a labelled stream.
+
+    ``fps`` is the input's rate; ``times`` those of the frames labelled when they are timestamped
+    frames put on the model's rate (a ``time`` column; the frames and windows are then the
+    model's)."""
     s = ctx.cfg.stream
-    ctx.outputs.write_text("frame_labels.csv", "frame,label\n" + "".join(f"{i},{l}\n" for i, l in enumerate(labels)))
-    timeline_png(ctx.outputs.path("timeline.png"), labels, fast.classes, fps=fps,
-                 title=f"{Path(name).name}: {len(windows)} windows of {s.window} frames, hop {s.hop}")
+    if times is None:
+        rows = "frame,label\n" + "".join(f"{i},{l}\n" for i, l in enumerate(labels))
+        frame_fps = fps
+        win, hop = input_frames(int(s.window), int(s.hop), fast.fps, fps or None)
+    else:
+        rows = "frame,time,label\n" + "".join(f"{i},{t:.4f},{l}\n" for i, (t, l) in enumerate(zip(times, labels)))
+        frame_fps, win, hop = float(fast.fps), int(s.window), int(s.hop)
+    ctx.outputs.write_text("frame_labels.csv", rows)
+    timeline_png(ctx.outputs.path("timeline.png"), labels, fast.classes, fps=frame_fps,
+                 title=f"{Path(name).name}: {len(windows)} windows of {win} frames, hop {hop}")
     ctx.outputs.write_json("stream.json", {"windows": windows, "ms_per_window": ms})
     ctx.metrics.update({"task": "stream", "model": str(ctx.cfg.model), "input": name, "frames": len(labels),
                         "windows": len(windows), "window": int(s.window), "hop": int(s.hop),
+                        "window_input_frames": win, "hop_input_frames": hop,
+                        "window_s": (win - 1) / frame_fps if frame_fps else None,
+                        "timestamps": times is not None,
                         "ms_per_window_median": float(np.median(ms)), "classes": fast.classes,
                         "fps": fast.fps, "input_fps": fps or None,
                         "untracked_frames": sum(l == UNTRACKED for l in labels),

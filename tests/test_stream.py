@@ -498,6 +498,11 @@ def test_frame_clock_puts_timestamped_frames_on_the_models_grid():
     assert not np.isnan(clock.push(1.0 + 1 / 30, f(10))).any()
     assert np.isnan(clock.push(1.1, np.zeros((2, 3)))).all()  # an untracked frame: no interpolation to it
     np.testing.assert_allclose(clock.time([0, 30]), [0.0, 1.0])
+    rng = np.random.default_rng(0)  # a received frame on the grid is itself, bit for bit, not a ratio of itself
+    a, b = rng.normal(size=(2, 20, 3))
+    exact = FrameClock(30.0)
+    exact.push(0.0, a)
+    assert np.array_equal(exact.push(0.1, b)[-1], b) and not np.array_equal((b - a) / 0.1 * 0.1 + a, b)
     with pytest.raises(ValueError, match="not after the previous"):
         clock.push(1.1, f(11))
     with pytest.raises(ValueError, match="finite"):

@@ -65,7 +65,6 @@ import json
 import os
 import sys
 import time
-from typing import Dict
 from pathlib import Path
 
 import numpy as np
@@ -81,7 +80,7 @@ from haul.registry import build_registries  # noqa: E402
 from haul.schema import StreamConfig  # noqa: E402
 from haul.data.record import median_fps  # noqa: E402
 from haul.data.resample import resample_even  # noqa: E402
-from haul.stream import UNTRACKED, OnlineRecognizer, frame_accuracy, input_frames, label_stream, timeline_png  # noqa: E402
+from haul.stream import UNTRACKED, frame_accuracy, input_frames, label_stream, timeline_png  # noqa: E402
 
 # the packaged options (haul.schema defaults), features=combined_arms as for Kinect recognition
 CFG = {"skeleton": {"name": "shared", "center": "frame", "scale": "height", "body_frame": "heading", "reference_frames": 10},
@@ -102,17 +101,6 @@ def datasets(shared: Path):
                     {"1", "3", "5", "7", "9"}, ["2", "4", "6", "8", "10"]))
     out.append(("synthetic", SyntheticSource(progress=False).load(), {"1", "2", "3", "4"}, ["5", "6"]))
     return out
-
-
-def _timed_stream(fast, pos: np.ndarray, times: np.ndarray, skeleton: str, args) -> Dict:
-    """:func:`haul.stream.label_stream` of frames with their times (``OnlineRecognizer.push(frame, t)``):
-    ``frame_labels`` and ``times`` of the frames on the model's clock, ``ms_per_window``, ``windows``."""
-    online = OnlineRecognizer(fast, skeleton, window=args.window, hop=args.hop, smooth=args.smooth)
-    for f, t in zip(pos, times):
-        online.push(f, float(t))
-    online.finish()
-    return {"frame_labels": online.frame_labels(), "times": online.frame_times(), "windows": online.windows,
-            "ms_per_window": [w["ms"] for w in online.windows]}
 
 
 def main(argv=None) -> int:
@@ -181,7 +169,8 @@ def main(argv=None) -> int:
                 if args.naive:
                     res = label_stream(fast, pos, order[0].skeleton, window=window, hop=hop, smooth=args.smooth)
                 else:
-                    res = _timed_stream(fast, pos, times, order[0].skeleton, args)
+                    res = label_stream(fast, pos, order[0].skeleton, window=window, hop=hop, smooth=args.smooth,
+                                       times=times)
                     # the frames labelled are on the model's clock: each kept frame gets the nearest one's label
                     near = np.clip(np.rint((times - res["times"][0]) * fps0).astype(int), 0, len(res["times"]) - 1)
                     res["frame_labels"] = [res["frame_labels"][k] for k in near]

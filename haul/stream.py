@@ -80,7 +80,7 @@ def input_frames(window: int, hop: int, model_fps: Optional[float], fps: Optiona
 
 def label_stream(fast, positions: np.ndarray, skeleton: str, *, window: int, hop: int, smooth: int = 1,
                  fps: Optional[float] = None, max_gap: int = StreamConfig.max_gap,
-                 min_tracked: float = StreamConfig.min_tracked) -> Dict:
+                 min_tracked: float = StreamConfig.min_tracked, times: Optional[np.ndarray] = None) -> Dict:
     """Per-window and per-frame labels of one long recording.
 
     Parameters
@@ -96,22 +96,32 @@ def label_stream(fast, positions: np.ndarray, skeleton: str, *, window: int, hop
         Average the scores of this many consecutive windows (1: none).
     fps, max_gap, min_tracked
         As :class:`OnlineRecognizer`.
+    times : ndarray, shape (T,), optional
+        Each frame's time in seconds, increasing (a sensor's timestamps): the frames are put on
+        the model's clock first (``OnlineRecognizer.push(frame, t)``; ``fps`` must be None).
 
     Returns
     -------
     dict
-        ``frame_labels`` (list of T str), ``windows`` (list of {start, end, label}),
-        ``ms_per_window`` (list of float: wall milliseconds of each window's labelling).
+        ``frame_labels`` (list of str, one per frame counted: T, or with ``times`` those of the
+        model's clock), ``windows`` (list of {start, end, label}), ``ms_per_window`` (list of
+        float: wall milliseconds of each window's labelling) and ``times``
+        (:meth:`OnlineRecognizer.frame_times`: None without ``times``).
     """
     T = int(positions.shape[0])
     if T == 0:
         raise ConfigError("input", "the recording has no frame")
     online = OnlineRecognizer(fast, skeleton, window=window, hop=hop, smooth=smooth, fps=fps, max_gap=max_gap,
                               min_tracked=min_tracked)
-    online.extend(positions)
+    if times is None:
+        online.extend(positions)
+    else:
+        for f, t in zip(positions, times):
+            online.push(f, float(t))
     online.finish()
     windows = [{"start": w["start"], "end": w["end"], "label": w["label"]} for w in online.windows]
-    return {"frame_labels": online.frame_labels(), "windows": windows, "ms_per_window": [w["ms"] for w in online.windows]}
+    return {"frame_labels": online.frame_labels(), "windows": windows, "ms_per_window": [w["ms"] for w in online.windows],
+            "times": online.frame_times()}
 
 
 class FrameClock:
@@ -175,10 +185,7 @@ class FrameClock:
         grid = self.time(np.arange(self.n, hi + 1))
         self.n = hi + 1
         if kp and tracked and (t - tp) * fps <= self.max_gap + 1 + 1e-9:
-            # interp_frames' arithmetic between the two frames (the frame itself at its own time)
-            out = ((frame - fp) / (t - tp))[None] * (grid - tp)[:, None, None] + fp
-            out[grid >= t] = frame
-            return out
+            return interp_frames(grid, np.array([tp, t]), np.stack([fp, frame]))  # the frame itself at its own time
         out = np.full((len(grid),) + frame.shape, np.nan)
         if tracked and grid[-1] == t:
             out[-1] = frame

@@ -536,6 +536,9 @@ def test_timestamped_frames_are_labelled_on_the_models_clock(trained):
 
     on_grid = timed(pos, 5.0 + np.arange(T) / 30.0)
     same(on_grid, ref, 0.0)
+    whole = label_stream(fast, pos, sk, window=30, hop=5, times=5.0 + np.arange(T) / 30.0)  # the same, in one call
+    on_grid.finish()
+    assert whole["frame_labels"] == on_grid.frame_labels() and np.array_equal(whole["times"], on_grid.frame_times())
     np.testing.assert_allclose(on_grid.frame_times()[[0, -1]], [5.0, 5.0 + (T - 1) / 30.0])
     p60 = resample_even(np.arange(T) / 30.0, pos, 1 / 60.0)
     same(timed(p60, np.arange(len(p60)) / 60.0), ref, 0.0)

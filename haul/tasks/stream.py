@@ -188,7 +188,8 @@ def _live(ctx: RunContext, fast: FastRecognizer, trained_skeleton) -> None:
     with ctx.timer("stream"), threadpool_limits(max(1, int(cfg.threads))):
         for item in stdin_frames(sys.stdin, model.n_joints, up=str(s.up), units=str(s.units), columns=int(s.columns),
                                  min_state=float(s.min_state), required=shared_sources(model), timestamps=timed):
-            online.push(*((item[1], item[0]) if timed else (item,)))
+            frame, t = (item[1], item[0]) if timed else (item, None)
+            online.push(frame, t)
             show()
         online.finish()
         show()

@@ -14,6 +14,8 @@ adds the last, unaligned window at the end of the stream; :func:`label_stream` i
 :class:`OnlineRecognizer` fed a whole recording.  Frames without a skeleton (a NaN, or every
 joint at zero) are filled over short gaps or make the window :data:`UNTRACKED`, and a stream at
 another frame rate than the model's is resampled window by window (:class:`OnlineRecognizer`).
+:class:`MultiBodyRecognizer` keeps one :class:`OnlineRecognizer` per body id, for a sensor that
+tracks several people at once.
 
 Example::
 
@@ -30,7 +32,7 @@ import math
 import time
 from collections import deque
 from pathlib import Path
-from typing import Dict, List, Optional, Sequence, Tuple
+from typing import Dict, List, Mapping, Optional, Sequence, Tuple
 
 import numpy as np
 
@@ -40,7 +42,7 @@ from haul.errors import ConfigError
 from haul.schema import StreamConfig
 from haul.skeleton.shared import shared_sources
 
-__all__ = ["FrameClock", "OnlineRecognizer", "UNTRACKED", "label_stream", "frame_accuracy", "input_frames", "rate_ratio", "timeline_png",
+__all__ = ["FrameClock", "MultiBodyRecognizer", "OnlineRecognizer", "UNTRACKED", "label_stream", "frame_accuracy", "input_frames", "rate_ratio", "timeline_png",
            "window_starts"]
 
 #: the label of a window (and of a frame) without enough tracked skeleton frames
@@ -397,15 +399,85 @@ class OnlineRecognizer:
         return {"start": int(start), "end": int(end), "label": label, "scores": sc, "tracked": tracked, "ms": ms}
 
 
+class MultiBodyRecognizer:
+    """Label every person a sensor tracks: one :class:`OnlineRecognizer` per body id.
+
+    A Kinect tracks up to six people at once, and its body tracker gives each frame's bodies
+    with an id that stays with a person while they are tracked (a Kinect v2's 64-bit tracking
+    id, an Azure Kinect's body id).  Each id gets its own recognizer, made with the same
+    options when the id is first seen, so one person's frames never enter another's windows.
+
+    Without times, a body's frames are taken as consecutive frames of its own stream (at
+    ``fps``): the frames in which a sensor did not see it are closed up.  With times
+    (``push(body, frame, t)``) every body is put on the model's clock from its first time, so
+    the time it was not seen is a hole, filled or :data:`UNTRACKED` as a lost frame.
+
+    Parameters
+    ----------
+    fast, skeleton, window, hop, smooth, fps, max_gap, min_tracked
+        As :class:`OnlineRecognizer`, for every body.
+
+    Attributes
+    ----------
+    bodies : dict of str to OnlineRecognizer
+        The recognizer of every body id seen, in the order they were first seen.
+    windows : list of dict
+        Every window labelled so far, of all bodies, in the order they were labelled: the
+        windows of :attr:`OnlineRecognizer.windows` with a ``body`` key.
+    """
+
+    def __init__(self, fast, skeleton: str, **options) -> None:
+        OnlineRecognizer(fast, skeleton, **options)  # the options' checks, before any body is seen
+        self.fast, self.skeleton, self.options = fast, skeleton, options
+        self.bodies: Dict[str, OnlineRecognizer] = {}
+        self.windows: List[Dict] = []
+        self._finished = False
+
+    def push(self, body, frame: np.ndarray, t: Optional[float] = None) -> List[Dict]:
+        """Add one frame (J, 3) of body ``body`` (any id; kept as ``str(body)``), at time ``t``
+        (seconds) when the frames have times; the windows it completes (usually none or one),
+        each with its ``body``."""
+        if self._finished:
+            raise RuntimeError("MultiBodyRecognizer.push after finish()")
+        key = str(body)
+        online = self.bodies.get(key)
+        if online is None:
+            online = self.bodies[key] = OnlineRecognizer(self.fast, self.skeleton, **self.options)
+        n = len(online.windows)
+        online.push(frame, t)
+        return self._new(key, online, n)
+
+    def finish(self) -> List[Dict]:
+        """End of the stream: :meth:`OnlineRecognizer.finish` of every body; the last windows it
+        adds."""
+        self._finished = True
+        out = []
+        for key, online in self.bodies.items():
+            n = len(online.windows)
+            online.finish()
+            out += self._new(key, online, n)
+        return out
+
+    def _new(self, key: str, online: OnlineRecognizer, n: int) -> List[Dict]:
+        new = [dict(w, body=key) for w in online.windows[n:]]
+        self.windows += new
+        return new
+
+
 def frame_accuracy(pred: Sequence[str], truth: Sequence[str]) -> float:
     """Fraction of frames whose label is right (frames with an empty truth are skipped)."""
     pairs = [(p, t) for p, t in zip(pred, truth) if t]
     return float(np.mean([p == t for p, t in pairs])) if pairs else float("nan")
 
 
-def timeline_png(path: Path, frame_labels: Sequence[str], classes: Sequence[str], *,
-                 truth: Optional[Sequence[str]] = None, fps: float = 0.0, title: str = "") -> Path:
-    """Per-frame labels as coloured bands (one row, two with ``truth``), legend by class."""
+def timeline_png(path: Path, frame_labels, classes: Sequence[str], *,
+                 truth: Optional[Sequence[str]] = None, fps: float = 0.0, title: str = "",
+                 starts: Optional[Mapping[str, float]] = None) -> Path:
+    """Per-frame labels as coloured bands (one row, two with ``truth``), legend by class.
+
+    ``frame_labels`` is a sequence of str, or a mapping of row names to sequences (one row each:
+    the bodies of a :class:`MultiBodyRecognizer`); ``starts`` gives a row's first frame's place
+    on the axis (seconds with ``fps``, else frames; default 0)."""
     import matplotlib
 
     matplotlib.use("Agg", force=True)
@@ -416,19 +488,22 @@ def timeline_png(path: Path, frame_labels: Sequence[str], classes: Sequence[str]
     idx = {c: i for i, c in enumerate(classes)}
     # frames of no class (UNTRACKED) in light grey, not in the first class's colour
     cmap = ListedColormap(plt.get_cmap("tab20")(np.linspace(0, 1, max(len(classes), 2)))).with_extremes(under="0.85")
-    rows = [("predicted", frame_labels)] + ([("truth", truth)] if truth is not None else [])
+    rows = list(frame_labels.items()) if isinstance(frame_labels, Mapping) else [("predicted", frame_labels)]
+    rows += [("truth", truth)] if truth is not None else []
+    starts = dict(starts or {})
+    span = [(starts.get(name, 0.0), starts.get(name, 0.0) + (len(labs) / fps if fps > 0 else len(labs))) for name, labs in rows]
     fig, axes = plt.subplots(len(rows), 1, figsize=(11, 1.0 + 0.8 * len(rows)), squeeze=False, sharex=True)
-    T = len(frame_labels)
-    x_end = T / fps if fps > 0 else T
-    for ax, (name, labs) in zip(axes[:, 0], rows):
+    for ax, (name, labs), (x0, x1) in zip(axes[:, 0], rows, span):
         ax.imshow(np.array([[idx.get(l, -1) for l in labs]], float), aspect="auto", cmap=cmap, vmin=0,
-                  vmax=max(len(classes) - 1, 1), extent=(0, x_end, 0, 1), interpolation="nearest")
+                  vmax=max(len(classes) - 1, 1), extent=(x0, x1, 0, 1), interpolation="nearest")
         ax.set_yticks([])
         ax.set_ylabel(name, rotation=0, ha="right", va="center")
+    axes[-1, 0].set_xlim(min(a for a, _ in span), max(b for _, b in span))
     axes[-1, 0].set_xlabel("seconds" if fps > 0 else "frame")
-    present = [c for c in classes if c in set(frame_labels) | set(truth or [])]
+    seen = set().union(*(set(labs) for _, labs in rows))
+    present = [c for c in classes if c in seen]
     handles = [plt.Rectangle((0, 0), 1, 1, color=cmap(idx[c])) for c in present]
-    if UNTRACKED in set(frame_labels):
+    if UNTRACKED in seen:
         present, handles = present + [UNTRACKED], handles + [plt.Rectangle((0, 0), 1, 1, color="0.85")]
     fig.legend(handles, present, loc="lower center", ncol=min(len(present), 6), fontsize=7, frameon=False)
     if title:

@@ -145,5 +145,16 @@ def test_recognizer_online_labels_a_live_stream_as_task_stream_does(data):
     assert online.frame_labels() == ref["frame_labels"]
     # arrays are taken at 30 fps (as_records): a 60 fps stream is resampled to it
     assert online.fast.fps == 30.0 and online.rate == 1.0 and rec.online(fps=60.0).rate == 0.5
+    # two people: each body's windows are its stream's alone
+    multi = rec.online(window=20, hop=5, bodies=True)
+    other = np.concatenate(X[5:8])
+    for k in range(max(len(pos), len(other))):
+        for body, frames in ((3, pos), (8, other)):
+            if k < len(frames):
+                multi.push(body, frames[k])
+    multi.finish()
+    assert [(w["start"], w["end"], w["label"]) for w in multi.windows if w["body"] == "3"] == \
+        [(w["start"], w["end"], w["label"]) for w in ref["windows"]]
+    assert multi.bodies["3"].frame_labels() == ref["frame_labels"] and multi.bodies["8"].n_frames == len(other)
     with pytest.raises(Exception, match="fast path"):
         haul.ActionRecognizer(encoder="gmm", classifier="svm", K=2).fit(X[:12], y[:12]).online()

@@ -54,13 +54,15 @@ def test_every_mutation_is_exercised_on_every_source(shared_data, tmp_path):
     assert not bad, "\n".join(bad)
 
 
-@pytest.mark.parametrize("columns,timestamps", [(3, False), (4, False), (3, True)])
-def test_corrupted_real_frames_on_standard_input_parse_sane_or_fail_cleanly(columns, timestamps, shared_data):
+@pytest.mark.parametrize("columns,timestamps,bodies", [(3, False, False), (4, False, False), (3, True, False),
+                                                      (3, True, True)])
+def test_corrupted_real_frames_on_standard_input_parse_sane_or_fail_cleanly(columns, timestamps, bodies, shared_data):
     """``task=stream input=-``'s parser on a real MSR Action3D take written one frame per line
-    (``x y z`` or ``x y z c`` per joint, after the frame's time with ``timestamps``, as a bridge
-    would pipe it) and corrupted: every frame it gives is (20, 3) in metres within the bound, or
-    marked untracked with ``nan``, and the times increase; else haul's own one-line error naming
-    ``<stdin>`` and a line of the input."""
+    (``x y z`` or ``x y z c`` per joint, after the frame's time with ``timestamps`` and a body id
+    with ``bodies``: two bodies taking turns, as a bridge would pipe them) and corrupted: every
+    frame it gives is (20, 3) in metres within the bound, or marked untracked with ``nan``, the
+    times increase (each body's; all of them never decrease) and the body ids are integers;
+    else haul's own one-line error naming ``<stdin>`` and a line of the input."""
     import io
     import re
 
@@ -72,8 +74,8 @@ def test_corrupted_real_frames_on_standard_input_parse_sane_or_fail_cleanly(colu
     from tests.fuzzing import MAX_MESSAGE, MUTATIONS
 
     rows = np.loadtxt(shared_data / "msr-action3d" / "a02_s02_e01_skeleton3D.txt").reshape(-1, 20, 4)
-    text = "".join((f"{k / 15:.4f} " if timestamps else "") + " ".join(f"{v:.6f}" for v in f[:, :columns].reshape(-1))
-                   + "\n" for k, f in enumerate(rows)).encode()
+    text = "".join((f"{(k // 2) / 15:.4f} " if timestamps else "") + (f"{(1, 72057594037931101)[k % 2]} " if bodies else "")
+                   + " ".join(f"{v:.6f}" for v in f[:, :columns].reshape(-1)) + "\n" for k, f in enumerate(rows)).encode()
 
     @settings(max_examples=150, deadline=None, derandomize=True, database=None)
     @given(mutations=mutation_lists)
@@ -86,16 +88,20 @@ def test_corrupted_real_frames_on_standard_input_parse_sane_or_fail_cleanly(colu
         stream = io.TextIOWrapper(io.BytesIO(data), encoding="utf-8", errors="replace")  # as _live reads stdin
         n_lines = data.count(b"\n") + data.count(b"\r") + 1
         try:
-            frames = list(stdin_frames(stream, 20, columns=columns, min_state=0.0, timestamps=timestamps))
+            frames = list(stdin_frames(stream, 20, columns=columns, min_state=0.0, timestamps=timestamps, bodies=bodies))
         except DataFormatError as exc:
             msg = str(exc)
             m = re.match(r"<stdin>:(\d+): ", msg)
             assert m and 1 <= int(m.group(1)) <= n_lines and len(msg) <= MAX_MESSAGE and "\n" not in msg, msg
             return
+        ids = [item[-2] for item in frames] if bodies else [None] * len(frames)
+        assert all(b is None or (b.isdigit() and b == str(int(b))) for b in ids)
         if timestamps:
-            times = np.array([t for t, _ in frames])
-            assert np.isfinite(times).all() and (np.diff(times) > 0).all()
-            frames = [f for _, f in frames]
+            times = np.array([item[0] for item in frames])
+            assert np.isfinite(times).all() and (np.diff(times) >= 0).all()
+            for b in set(ids):
+                assert (np.diff(times[[i == b for i in ids]]) > 0).all()
+        frames = [item[-1] for item in frames] if (timestamps or bodies) else frames
         for f in frames:
             assert f.shape == (20, 3) and f.dtype == np.float64
             assert np.isnan(f).any() or (np.isfinite(f).all() and np.abs(f).max() <= MAX_COORD)

@@ -325,6 +325,27 @@ def test_stream_task_labels_frames_from_standard_input(trained, tmp_path):
     trows = (trun / "frame_labels.csv").read_text().splitlines()
     assert trows[0] == "frame,time,label" and [r.split(",")[2] for r in trows[1:]] == ref["frame_labels"]
     assert json.loads((trun / "metrics.json").read_text())["input_fps"] == pytest.approx(30.0, rel=1e-4)
+    # two people, their lines interleaved by time, each with its body id: each labelled as if alone
+    other = np.concatenate([r.positions for r in test[4:7]])
+    kv2 = "72057594037931101"
+    olines = [f"{3 + k / 30:.6f} {kv2} " + " ".join(f"{v:.5f}" for v in f.reshape(-1)) for k, f in enumerate(_y_up(other))]
+    both = sorted([ln.replace(" ", " 5 ", 1) for ln in ttext.splitlines()] + olines, key=lambda ln: float(ln.split()[0]))
+    brun = tmp_path / "brun"
+    p = subprocess.run(args[:-1] + ["stream.timestamps=true", "stream.bodies=true", f"hydra.run.dir={brun}"],
+                       input="\n".join(both) + "\n", cwd=tmp_path, capture_output=True, text=True, timeout=600)
+    assert p.returncode == 0, p.stderr
+    shown = [ln.split() for ln in p.stdout.splitlines() if ln and ln[0].isdigit()]
+    oref = label_stream(FastRecognizer.from_recognizer(rec), other, test[0].skeleton, window=30, hop=10,
+                        times=3 + np.arange(len(other)) / 30)
+    for body, r in (("5", ref), (kv2, oref)):
+        assert [(int(a), int(b), c) for bd, a, b, c, *_ in shown if bd == body] == \
+            [(w["start"], w["end"], w["label"]) for w in r["windows"]]
+    brows = (brun / "frame_labels.csv").read_text().splitlines()
+    assert brows[0] == "body,frame,time,label"
+    assert [r.split(",", 1)[1] for r in brows[1:] if r.startswith("5,")] == trows[1:]
+    assert [r.split(",")[3] for r in brows[1:] if r.startswith(kv2 + ",")] == oref["frame_labels"]
+    bm = json.loads((brun / "metrics.json").read_text())["bodies"]
+    assert list(bm) == ["5", kv2] and bm[kv2]["frames"] == len(other) and bm[kv2]["first_time"] == 3.0
     # a bad line: exit status 2, one line naming it, and no run folder published
     bad = tmp_path / "bad"
     p = subprocess.run(args[:-1] + [f"hydra.run.dir={bad}"], input=text.encode() + b"1 2 3\xff\n", cwd=tmp_path,
@@ -335,6 +356,70 @@ def test_stream_task_labels_frames_from_standard_input(trained, tmp_path):
     p = subprocess.run(args[:-1] + ["stream.skeleton=kinect21", f"hydra.run.dir={bad}"], input=text, cwd=tmp_path,
                        capture_output=True, text=True, timeout=600)
     assert p.returncode == 2 and "stream.skeleton" in p.stderr and "kinect21" in p.stderr
+
+
+def test_stdin_frames_with_body_ids_keep_each_id_exact_and_each_bodys_times_increasing():
+    from haul.errors import DataFormatError
+    from haul.tasks.stream import stdin_frames
+
+    kv2 = "72057594037931101"  # a Kinect v2 tracking id: beyond a float's 2**53, kept digit for digit
+    lines = [f"0.0 {kv2} 1 2 3 4 5 6", "0.0 007 1 2 3 4 5 7", "0.033 7 1 2 3 4 5 8", f"0.033 {kv2} 1 2 3 4 5 9"]
+    got = list(stdin_frames(lines, 2, up="z", timestamps=True, bodies=True))
+    assert [(t, b) for t, b, _ in got] == [(0.0, kv2), (0.0, "7"), (0.033, "7"), (0.033, kv2)]
+    assert [f[1, 2] for *_, f in got] == [6, 7, 8, 9]
+    plain = list(stdin_frames([ln.split(" ", 1)[1] for ln in lines], 2, up="z", bodies=True))  # without times
+    assert [b for b, _ in plain] == [kv2, "7", "7", kv2] and np.array_equal(plain[2][1], got[2][2])
+    for bad, what in (("0.033 7 1 2 3 4 5 9", "body 7's previous frame's \\(0.033 s\\)"),
+                      ("0.02 9 1 2 3 4 5 9", "not after the previous frame's \\(0.033 s\\)"),
+                      ("0.05 -1 1 2 3 4 5 9", "body id '-1' is not a non-negative integer"),
+                      ("0.05 1.5 1 2 3 4 5 9", "body id '1.5'"), ("0.05 1" + "0" * 20 + " 1 2 3 4 5 9", "at most 20 digits"),
+                      ("0.05 1 2 3 4 5 9", "7 numbers; expected 8 \\(the time, then the body id, then x y z of 2 joints")):
+        with pytest.raises(DataFormatError, match=f"<stdin>:5: .*{what}"):
+            list(stdin_frames(lines + [bad], 2, up="z", timestamps=True, bodies=True))
+
+
+def test_every_body_is_labelled_apart_as_if_it_were_alone(trained):
+    """Two people in front of one sensor, their lines interleaved as a body tracker writes them:
+    each body's windows and scores are those of its frames streamed alone, with times and without;
+    a body that leaves and comes back has the hole of its own clock."""
+    from haul.stream import MultiBodyRecognizer, OnlineRecognizer
+
+    rec, test = trained
+    fast = FastRecognizer.from_recognizer(rec)
+    sk = test[0].skeleton
+    a = np.concatenate([r.positions for r in test[:4]]).astype(np.float64)
+    b = np.concatenate([r.positions for r in test[4:9]]).astype(np.float64)
+    kw = dict(window=30, hop=5, smooth=2)
+    # body "b" enters 1 s after "a", is not seen from frame 60 to 99 of its own, and stays longer
+    ta = 10.0 + np.arange(len(a)) / 30.0
+    kb = np.flatnonzero((np.arange(len(b)) < 60) | (np.arange(len(b)) >= 100))
+    tb = 11.0 + kb / 30.0
+    events = sorted([(t, 0, i) for i, t in enumerate(ta)] + [(t, 1, i) for i, t in zip(kb, tb)])
+    for timed in (False, True):
+        multi = MultiBodyRecognizer(fast, sk, **kw)
+        done = []
+        for t, who, i in events:
+            done += multi.push("ab"[who], (a, b)[who][i], t if timed else None)
+        done += multi.finish()
+        assert list(multi.bodies) == ["a", "b"] and done == multi.windows
+        for key, frames, times in (("a", a, ta), ("b", b[kb], tb)):
+            alone = OnlineRecognizer(fast, sk, **kw)
+            for f, t in zip(frames, times):
+                alone.push(f, t if timed else None)
+            alone.finish()
+            got = multi.bodies[key]
+            assert [(w["start"], w["end"], w["label"], w["tracked"]) for w in alone.windows] == \
+                [(w["start"], w["end"], w["label"], w["tracked"]) for w in multi.windows if w["body"] == key]
+            assert [s is None for s in alone.scores] == [s is None for s in got.scores]
+            np.testing.assert_array_equal([s for s in alone.scores if s is not None],
+                                          [s for s in got.scores if s is not None])
+            assert alone.frame_labels() == got.frame_labels()
+        hole = "untracked" in multi.bodies["b"].frame_labels()
+        assert hole == timed  # only its clock knows that it was away
+    with pytest.raises(ConfigError, match="stream.hop"):
+        MultiBodyRecognizer(fast, sk, window=30, hop=0)
+    with pytest.raises(RuntimeError, match="after finish"):
+        multi.push("a", a[0], 99.0)
 
 
 def test_records_at_another_rate_are_labelled_at_the_models(trained):

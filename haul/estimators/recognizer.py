@@ -154,10 +154,13 @@ class ActionRecognizer(ClassifierMixin, BaseEstimator):
 
     def online(self, *, window: int = StreamConfig.window, hop: int = StreamConfig.hop,
                smooth: int = StreamConfig.smooth, skeleton: Optional[str] = None, fps: Optional[float] = StreamConfig.fps,
-               max_gap: int = StreamConfig.max_gap, min_tracked: float = StreamConfig.min_tracked):
+               max_gap: int = StreamConfig.max_gap, min_tracked: float = StreamConfig.min_tracked,
+               bodies: bool = StreamConfig.bodies):
         """A :class:`haul.stream.OnlineRecognizer` for a live stream of frames (the fast path of
         ``encoder=fisher classifier=linear_svm``, the defaults): ``push(frame)`` with a frame
-        of shape (J, 3) returns the window it completes, if any.
+        of shape (J, 3) returns the window it completes, if any.  With ``bodies``, a
+        :class:`haul.stream.MultiBodyRecognizer` (``stream.bodies``): ``push(body_id, frame)``
+        labels every person a sensor tracks apart.
 
         Parameters
         ----------
@@ -176,12 +179,13 @@ class ActionRecognizer(ClassifierMixin, BaseEstimator):
             run shorter than ``min_tracked`` of its frames is labelled ``"untracked"``.
         """
         from haul.fast import FastRecognizer
-        from haul.stream import OnlineRecognizer
+        from haul.stream import MultiBodyRecognizer, OnlineRecognizer
 
         if not hasattr(self, "recognizer_"):
             from sklearn.exceptions import NotFittedError
 
             raise NotFittedError("ActionRecognizer is not fitted yet: call fit() first")
         fast = FastRecognizer.from_recognizer(self.recognizer_)
-        return OnlineRecognizer(fast, skeleton or self.skeleton, window=window, hop=hop, smooth=smooth, fps=fps,
-                                max_gap=max_gap, min_tracked=min_tracked)
+        return (MultiBodyRecognizer if bodies else OnlineRecognizer)(
+            fast, skeleton or self.skeleton, window=window, hop=hop, smooth=smooth, fps=fps, max_gap=max_gap,
+            min_tracked=min_tracked)

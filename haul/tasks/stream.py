@@ -24,7 +24,10 @@ With ``stream.columns=4`` every joint has a fourth number, the sensor's tracking
 frame in which a joint of the shared skeleton is below ``stream.min_state`` is a lost frame.
 With ``stream.timestamps=true`` each line starts with the frame's time in seconds, and the frames
 are put on the model's rate by their times (:class:`haul.stream.FrameClock`: dropped frames and an
-uneven rate); each window's line then ends with the times of its first and last frame.  A
+uneven rate); each window's line then ends with the times of its first and last frame.  With
+``stream.bodies=true`` each line is one body's frame, its id (an integer) after the time: every
+person the sensor tracks is labelled apart (:class:`haul.stream.MultiBodyRecognizer`), each
+window's line starts with the body's id, and ``frame_labels.csv`` has a ``body`` column.  A
 frame whose numbers are all zero, or hold a ``nan``, has no skeleton (the sensor lost the
 person): short gaps are interpolated, and windows without enough tracked frames are labelled
 ``untracked`` (``stream.max_gap``, ``stream.min_tracked``).  ``stream.fps`` is the
@@ -52,7 +55,7 @@ from haul.model_io import load_model
 from haul.registry import RegistryError
 from haul.schema import StreamConfig
 from haul.skeleton.shared import shared_sources
-from haul.stream import UNTRACKED, OnlineRecognizer, frame_accuracy, input_frames, label_stream, timeline_png
+from haul.stream import UNTRACKED, MultiBodyRecognizer, OnlineRecognizer, frame_accuracy, input_frames, label_stream, timeline_png
 from haul.tasks.context import RunContext
 
 
@@ -80,7 +83,7 @@ _UNITS = {"m": 1.0, "mm": 1e-3}
 def stdin_frames(lines: Iterable[str], n_joints: int, name: str = "<stdin>", up: str = StreamConfig.up,
                  units: str = StreamConfig.units, columns: int = StreamConfig.columns,
                  min_state: float = StreamConfig.min_state, required: Optional[Sequence[int]] = None,
-                 timestamps: bool = StreamConfig.timestamps) -> Iterator:
+                 timestamps: bool = StreamConfig.timestamps, bodies: bool = StreamConfig.bodies) -> Iterator:
     """Frames in haul's z-up frame, metres, from text lines of ``columns`` numbers per joint.
 
     Parameters
@@ -102,11 +105,18 @@ def stdin_frames(lines: Iterable[str], n_joints: int, name: str = "<stdin>", up:
     required : sequence of int, optional
         The joints the features use (default: every joint).
     timestamps : bool
-        Each line starts with the frame's time in seconds, increasing from line to line.
+        Each line starts with the frame's time in seconds, increasing from line to line (with
+        ``bodies``: increasing from each body's line to its next, and never decreasing, as the
+        bodies of one sensor frame share its time).
+    bodies : bool
+        Each line holds one body's frame, its id (a non-negative integer of at most 20 digits,
+        a Kinect v2's 64-bit tracking id) after the time, or first without times.
 
     Yields
     ------
-    ndarray, shape (J, 3), float64; or (float, ndarray) with ``timestamps``: the time and the frame
+    ndarray, shape (J, 3), float64; or, with ``timestamps`` or ``bodies``, a tuple of those of
+    the time (float) and the body id (str, its digits without leading zeros) that are on, then
+    the frame: ``(t, frame)``, ``(body, frame)`` or ``(t, body, frame)``
         A frame with a ``nan`` is kept, untracked; anything else wrong raises a
         :class:`haul.errors.DataFormatError` naming the line.
     """
@@ -115,11 +125,12 @@ def stdin_frames(lines: Iterable[str], n_joints: int, name: str = "<stdin>", up:
             raise ConfigError(key, f"{value!r}; expected one of {', '.join(map(str, allowed))}"
                               + (" (y: a Kinect's camera space, y up; -y: y down, as the Azure Kinect; z: haul's z-up frame)"
                                  if key == "stream.up" else ""))
-    lead = 1 if timestamps else 0
+    lead = int(bool(timestamps)) + int(bool(bodies))
     want, turn, scale = lead + columns * n_joints, _UP[up], _UNITS[units]
     need = np.arange(n_joints) if required is None else np.asarray(required, np.int64)
-    what = ("the time, then " if timestamps else "") + ("x y z" if columns == 3 else "x y z state")
-    last = -math.inf
+    what = ", then ".join((["the time"] if timestamps else []) + (["the body id"] if bodies else [])
+                          + ["x y z" if columns == 3 else "x y z state"])
+    last, last_of = -math.inf, {}  # the last line's time, and each body's
     for i, line in enumerate(lines, 1):
         text = line.strip()
         if not text or text.startswith("#"):
@@ -127,20 +138,30 @@ def stdin_frames(lines: Iterable[str], n_joints: int, name: str = "<stdin>", up:
         fields = text.replace(",", " ").split()
         if len(fields) != want:
             raise DataFormatError(name, i, f"{len(fields)} numbers; expected {want} ({what} of {n_joints} joints)")
+        body = None
+        if bodies:
+            tok = fields.pop(int(bool(timestamps)))
+            if not (tok.isascii() and tok.isdigit() and len(tok) <= 20):
+                raise DataFormatError(name, i, f"body id {quote(tok)} is not a non-negative integer of at most 20 digits; "
+                                               f"expected {what}")
+            body = str(int(tok))
         bad = next((f for f in fields if not is_number(f)), None)  # ASCII decimals only, as the sources read files
         if bad is not None:
-            raise DataFormatError(name, i, f"{quote(bad)} is not a number; expected {want} numbers")
+            raise DataFormatError(name, i, f"{quote(bad)} is not a number; expected {want} numbers ({what})")
         v = np.array([float(f) for f in fields])
         if timestamps:
             t = float(v[0])
             if not math.isfinite(t):
                 raise DataFormatError(name, i, f"time {fields[0]!r} is not a finite number; expected the frame's "
                                                "time in seconds first")
-            if not t > last:
-                raise DataFormatError(name, i, f"time {fields[0]!r} is not after the previous frame's ({last:g} s); "
-                                               "expected increasing times in seconds")
-            last = t
-        v = v[lead:].reshape(n_joints, columns)
+            before = last_of.get(body, -math.inf)
+            if not (t > before and t >= last):
+                whose = f"body {body}'s previous frame's ({before:g} s)" if t <= before and bodies else \
+                    f"the previous frame's ({last:g} s)"
+                raise DataFormatError(name, i, f"time {fields[0]!r} is not after {whose}; expected increasing times in "
+                                               "seconds" + (" (the bodies of one frame at the same time)" if bodies else ""))
+            last = last_of[body] = t
+        v = v[int(bool(timestamps)):].reshape(n_joints, columns)
         p = v[:, :3] * scale
         if np.isinf(p).any() or (np.abs(np.nan_to_num(p)) > MAX_COORD).any():
             raise DataFormatError(name, i, f"a coordinate is infinite or beyond {MAX_COORD:g} m; expected {want} "
@@ -152,11 +173,13 @@ def stdin_frames(lines: Iterable[str], n_joints: int, name: str = "<stdin>", up:
             if (state < min_state).any():
                 p = np.full_like(p, np.nan)  # a joint the features need is lost: the frame has no skeleton
         p = p if turn is None else _to_canonical(p * turn)
-        yield (last, p) if timestamps else p
+        head = ((last,) if timestamps else ()) + ((body,) if bodies else ())
+        yield head + (p,) if head else p
 
 
 def _live(ctx: RunContext, fast: FastRecognizer, trained_skeleton) -> None:
-    """``input=-``: label the frames of standard input as they arrive."""
+    """``input=-``: label the frames of standard input as they arrive (with ``stream.bodies``,
+    every body apart: :class:`haul.stream.MultiBodyRecognizer`)."""
     cfg, s = ctx.cfg, ctx.cfg.stream
     name = s.skeleton or trained_skeleton
     if not name:
@@ -165,18 +188,20 @@ def _live(ctx: RunContext, fast: FastRecognizer, trained_skeleton) -> None:
         model = ctx.registries.skeletons.get(str(name))
     except RegistryError as exc:  # not a registered skeleton model
         raise ConfigError("stream.skeleton", str(exc)) from None
-    timed = bool(s.timestamps)
+    timed, multi = bool(s.timestamps), bool(s.bodies)
     if timed and s.fps is not None:
         raise ConfigError("stream.fps", "with stream.timestamps=true the frames' times give their rate; leave stream.fps null")
-    online = OnlineRecognizer(fast, str(name), **_options(s, None))
+    online = (MultiBodyRecognizer if multi else OnlineRecognizer)(fast, str(name), **_options(s, None))
     out = sys.stdout
     shown = 0
 
     def show() -> None:  # the windows completed since the last call, one line each
         nonlocal shown
         for w in online.windows[shown:]:
-            times = f" {online.clock.time(w['start']):.3f} {online.clock.time(w['end'] - 1):.3f}" if timed else ""
-            out.write(f"{w['start']} {w['end']} {w['label']} {w['ms']:.2f}{times}\n")
+            clock = online.bodies[w["body"]].clock if multi else online.clock
+            times = f" {clock.time(w['start']):.3f} {clock.time(w['end'] - 1):.3f}" if timed else ""
+            body = f"{w['body']} " if multi else ""
+            out.write(f"{body}{w['start']} {w['end']} {w['label']} {w['ms']:.2f}{times}\n")
         if len(online.windows) > shown:
             out.flush()
         shown = len(online.windows)
@@ -187,19 +212,26 @@ def _live(ctx: RunContext, fast: FastRecognizer, trained_skeleton) -> None:
         sys.stdin.reconfigure(errors="replace")
     with ctx.timer("stream"), threadpool_limits(max(1, int(cfg.threads))):
         for item in stdin_frames(sys.stdin, model.n_joints, up=str(s.up), units=str(s.units), columns=int(s.columns),
-                                 min_state=float(s.min_state), required=shared_sources(model), timestamps=timed):
-            frame, t = (item[1], item[0]) if timed else (item, None)
-            online.push(frame, t)
+                                 min_state=float(s.min_state), required=shared_sources(model), timestamps=timed,
+                                 bodies=multi):
+            *head, frame = item if isinstance(item, tuple) else (item,)
+            t = head[0] if timed else None
+            if multi:
+                online.push(head[-1], frame, t)
+            else:
+                online.push(frame, t)
             show()
         online.finish()
         show()
-    if not online.n_frames:
+    streams = online.bodies if multi else {None: online}
+    if not any(o.n_frames for o in streams.values()):
         raise ConfigError("input", "standard input held no frame")
     fps = float(s.fps or fast.fps or 0.0)
-    if timed and online.clock.received > 1:  # the rate the frames came at
-        fps = (online.clock.received - 1) / (online.clock.last_time - online.clock.t0)
-    _write(ctx, fast, "<stdin>", online.frame_labels(), online.windows, [w["ms"] for w in online.windows], fps,
-           times=online.frame_times())
+    busiest = max(streams.values(), key=lambda o: o.n_frames)
+    if timed and busiest.clock.received > 1:  # the rate the frames came at (of the body seen longest)
+        fps = (busiest.clock.received - 1) / (busiest.clock.last_time - busiest.clock.t0)
+    _write(ctx, fast, "<stdin>", {b: o.frame_labels() for b, o in streams.items()}, online.windows,
+           [w["ms"] for w in online.windows], fps, times={b: o.frame_times() for b, o in streams.items()} if timed else None)
 
 
 def _options(s, file_fps: Optional[float]) -> Dict:
@@ -210,34 +242,57 @@ def _options(s, file_fps: Optional[float]) -> Dict:
             "fps": None if fps is None else float(fps), "max_gap": int(s.max_gap), "min_tracked": float(s.min_tracked)}
 
 
-def _write(ctx: RunContext, fast: FastRecognizer, name: str, labels: List[str], windows: List, ms: List[float],
-           fps: float, times: Optional[np.ndarray] = None) -> None:
+def _write(ctx: RunContext, fast: FastRecognizer, name: str, labels, windows: List, ms: List[float],
+           fps: float, times=None) -> None:
     """frame_labels.csv, timeline.png, stream.json and the metrics of a labelled stream.
 
-    ``fps`` is the input's rate; ``times`` those of the frames labelled when they are timestamped
-    frames put on the model's rate (a ``time`` column; the frames and windows are then the
-    model's)."""
+    ``labels`` is the label of every frame (list of str), or a dict of body id to those of
+    that body's frames (``stream.bodies``: a ``body`` column and a timeline row per body; the
+    key None is a stream without bodies).  ``fps`` is the input's rate; ``times`` (an array,
+    or a dict as ``labels``) the times of the frames labelled when they are timestamped frames
+    put on the model's rate (a ``time`` column; the frames and windows are then the model's)."""
     s = ctx.cfg.stream
-    if times is None:
-        rows = "frame,label\n" + "".join(f"{i},{l}\n" for i, l in enumerate(labels))
+    per = labels if isinstance(labels, dict) else {None: labels}
+    when = times if isinstance(times, dict) or times is None else {None: times}
+    multi = list(per) != [None]
+    head = ("body," if multi else "") + ("frame,label" if when is None else "frame,time,label")
+    rows = [head + "\n"]
+    for b, labs in per.items():
+        lead = f"{b}," if multi else ""
+        if when is None:
+            rows += [f"{lead}{i},{l}\n" for i, l in enumerate(labs)]
+        else:
+            rows += [f"{lead}{i},{t:.4f},{l}\n" for i, (t, l) in enumerate(zip(when[b], labs))]
+    if when is None:
         frame_fps = fps
         win, hop = input_frames(int(s.window), int(s.hop), fast.fps, fps or None)
     else:
-        rows = "frame,time,label\n" + "".join(f"{i},{t:.4f},{l}\n" for i, (t, l) in enumerate(zip(times, labels)))
         frame_fps, win, hop = float(fast.fps), int(s.window), int(s.hop)
-    ctx.outputs.write_text("frame_labels.csv", rows)
-    timeline_png(ctx.outputs.path("timeline.png"), labels, fast.classes, fps=frame_fps,
-                 title=f"{Path(name).name}: {len(windows)} windows of {win} frames, hop {hop}")
+    ctx.outputs.write_text("frame_labels.csv", "".join(rows))
+    all_labels = [l for labs in per.values() for l in labs]
+    title = f"{Path(name).name}: {len(windows)} windows of {win} frames, hop {hop}"
+    if multi:  # a row per body, on the input's clock when the frames have times
+        t0 = min((when[b][0] for b in per if len(per[b])), default=0.0) if when is not None else 0.0
+        starts = {f"body {b}": float(when[b][0] - t0) for b in per if len(per[b])} if when is not None else None
+        timeline_png(ctx.outputs.path("timeline.png"), {f"body {b}": labs for b, labs in per.items()}, fast.classes,
+                     fps=frame_fps, title=title, starts=starts)
+    else:
+        timeline_png(ctx.outputs.path("timeline.png"), all_labels, fast.classes, fps=frame_fps, title=title)
     ctx.outputs.write_json("stream.json", {"windows": windows, "ms_per_window": ms})
-    ctx.metrics.update({"task": "stream", "model": str(ctx.cfg.model), "input": name, "frames": len(labels),
+    ctx.metrics.update({"task": "stream", "model": str(ctx.cfg.model), "input": name, "frames": len(all_labels),
                         "windows": len(windows), "window": int(s.window), "hop": int(s.hop),
                         "window_input_frames": win, "hop_input_frames": hop,
                         "window_s": (win - 1) / frame_fps if frame_fps else None,
-                        "timestamps": times is not None,
+                        "timestamps": when is not None,
                         "ms_per_window_median": float(np.median(ms)), "classes": fast.classes,
                         "fps": fast.fps, "input_fps": fps or None,
-                        "untracked_frames": sum(l == UNTRACKED for l in labels),
+                        "untracked_frames": sum(l == UNTRACKED for l in all_labels),
                         "untracked_windows": sum(w["label"] == UNTRACKED for w in windows)})
+    if multi:
+        ctx.metrics["bodies"] = {b: {"frames": len(labs), "windows": sum(w["body"] == b for w in windows),
+                                     "untracked_windows": sum(w["body"] == b and w["label"] == UNTRACKED for w in windows),
+                                     **({"first_time": float(when[b][0])} if when is not None and len(labs) else {})}
+                                 for b, labs in per.items()}
 
 
 def run(ctx: RunContext) -> None:

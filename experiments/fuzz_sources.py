@@ -1,6 +1,6 @@
 """Fuzz every file source with corrupted copies of real files and print a table of outcomes.
 
-For each source (msr, msr_action3d, utkinect, hdm05, cmu, csv) it builds ``--n`` variants: the
+For each source (msr, msr_action3d, utkinect, hdm05, cmu, csv, ntu_rgbd) it builds ``--n`` variants: the
 real input files of that source (from ``$HAUL_SHARED/data``; UTKinect and CSV files are written
 from real MSR Action3D frames), one of them corrupted by one to three mutations of
 ``tests/fuzzing.py`` (truncation, byte flips, deleted / duplicated / swapped lines, huge, NaN and

@@ -11,9 +11,9 @@ def register(reg) -> None:
     from haul import align, features, playback, robots
     from haul.classifiers import linear, nbnn, svm
     from haul.data import synthetic
-    from haul.data.sources import kinect, mocap
+    from haul.data.sources import kinect, mocap, ntu
     from haul.encoders import fisher, gmm
     from haul.skeleton import models
 
-    for module in (synthetic, kinect, mocap, models, features, align, gmm, fisher, svm, linear, nbnn, robots, playback):
+    for module in (synthetic, kinect, mocap, ntu, models, features, align, gmm, fisher, svm, linear, nbnn, robots, playback):
         module.register(reg)

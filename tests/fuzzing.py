@@ -2,7 +2,8 @@
 ``experiments/fuzz_sources.py``.
 
 A *case* puts the real input files of one source into a fresh folder (``../shared/data`` files, or
-files written from real MSR Action3D data in UTKinect's and the CSV plugin's formats), applies a
+files written from real MSR Action3D data in UTKinect's and the CSV plugin's formats, and a written
+NTU RGB+D sample, since no NTU file is in ``../shared``), applies a
 list of mutations to one of them, loads the folder with the source, and sorts the outcome into
 
 * ``sane``: records whose positions have the right shape, are finite float32 within the source's
@@ -33,7 +34,7 @@ from haul.skeleton.models import MODELS
 #: Longest acceptable error message.
 MAX_MESSAGE = 300
 OUTCOMES = ("sane", "error", "bad_error", "crash", "wrong", "hang")
-SOURCES = ("msr", "msr_action3d", "utkinect", "hdm05", "cmu", "csv")
+SOURCES = ("msr", "msr_action3d", "utkinect", "hdm05", "cmu", "csv", "ntu_rgbd")
 
 #: Errors about a whole file, where no line number applies.
 FILE_LEVEL = re.compile(
@@ -266,6 +267,86 @@ def write_csv(shared_data: Path, root: Path) -> None:
     (root / "wave__3__1.csv").write_text(header + "\n" + "\n".join(rows) + "\n")
 
 
+# A standing subject facing the sensor, 3 m away: Kinect v2 camera frame (metres, x to the sensor's
+# left, y up, z depth), so the subject's left is -x.  The 25 joints of ``kinect25``.
+_NTU_BODY = {
+    "spine_base": (0.0, -0.05, 0.0), "spine_mid": (0.0, 0.25, -0.02), "neck": (0.0, 0.52, -0.02),
+    "head": (0.0, 0.66, -0.03), "shoulder_left": (-0.18, 0.43, -0.01), "elbow_left": (-0.24, 0.17, 0.0),
+    "wrist_left": (-0.26, -0.06, -0.02), "hand_left": (-0.27, -0.13, -0.03), "shoulder_right": (0.18, 0.43, -0.01),
+    "elbow_right": (0.24, 0.17, 0.0), "wrist_right": (0.26, -0.06, -0.02), "hand_right": (0.27, -0.13, -0.03),
+    "hip_left": (-0.08, -0.1, 0.0), "knee_left": (-0.09, -0.52, 0.01), "ankle_left": (-0.09, -0.9, 0.03),
+    "foot_left": (-0.1, -0.95, -0.07), "hip_right": (0.08, -0.1, 0.0), "knee_right": (0.09, -0.52, 0.01),
+    "ankle_right": (0.09, -0.9, 0.03), "foot_right": (0.1, -0.95, -0.07), "spine_shoulder": (0.0, 0.45, -0.02),
+    "hand_tip_left": (-0.28, -0.21, -0.04), "thumb_left": (-0.24, -0.15, -0.06),
+    "hand_tip_right": (0.28, -0.21, -0.04), "thumb_right": (0.24, -0.15, -0.06),
+}
+#: Joints whose orientation NTU writes as ``0 0 0 0`` (the ends of the chains).
+_NTU_LEAVES = ("head", "foot_left", "foot_right", "hand_tip_left", "thumb_left", "hand_tip_right", "thumb_right")
+NTU_MAIN_ID, NTU_OTHER_ID = "72057594037931101", "72057594037931117"
+
+
+def ntu_pose(t: int, offset=(0.1, 0.0, 3.0), wave: float = 1.0) -> np.ndarray:
+    """The standing subject at frame ``t`` (30 fps), shape (25, 3): with ``wave`` the right forearm
+    is raised (turned about the elbow in the frontal plane) and waves twice a second."""
+    names = MODELS["kinect25"].joints
+    p = np.array([_NTU_BODY[j] for j in names])
+    if wave:
+        th = wave * (2.6 + 0.45 * np.sin(2 * np.pi * t / 15.0))
+        c, s = np.cos(th), np.sin(th)
+        e = names.index("elbow_right")
+        for j in ("wrist_right", "hand_right", "hand_tip_right", "thumb_right"):
+            k = names.index(j)
+            dx, dy = p[k, 0] - p[e, 0], p[k, 1] - p[e, 1]
+            p[k, 0], p[k, 1] = p[e, 0] + c * dx - s * dy, p[e, 1] + s * dx + c * dy
+    return p + np.asarray(offset) + 0.002 * np.sin(0.7 * t + np.arange(25))[:, None]  # sensor jitter
+
+
+def ntu_text(frames, ending: str = "\r\n") -> str:
+    """``.skeleton`` text; ``frames`` is a list of lists of ``(body_id, xyz (25, 3), states (25,))``."""
+    names = MODELS["kinect25"].joints
+    out = [str(len(frames))]
+    for bodies in frames:
+        out.append(str(len(bodies)))
+        for body_id, xyz, states in bodies:
+            out += [f"{body_id} 0 1 1 1 1 0 0.1269217 -0.0532843 2", "25"]
+            for j, ((x, y, z), st) in enumerate(zip(xyz, states)):
+                quat = "0 0 0 0" if names[j] in _NTU_LEAVES else "-0.2700585 0.04900676 0.9586614 -0.07349324"
+                dx, dy = 256 - 365 * x / z, 212 - 365 * y / z
+                cx, cy = 960 - 1060 * x / z, 540 - 1060 * y / z
+                out.append(f"{x:.7g} {y:.7g} {z:.7g} {dx:.6g} {dy:.6g} {cx:.7g} {cy:.7g} {quat} {int(st)}")
+    return ending.join(out) + ending
+
+
+def ntu_sample(n_frames: int = 40):
+    """A realistic sample: the actor waving; a second body standing still in frames 5..30 (one
+    frame with two bodies, listed first); nobody in frame 12; the right elbow (a joint the shared
+    skeleton uses) not tracked in frame 20 and a hand tip (unused) in frame 25; the feet inferred."""
+    frames = []
+    for t in range(n_frames):
+        states = np.full(25, 2)
+        states[[MODELS["kinect25"].index("foot_left"), MODELS["kinect25"].index("foot_right")]] = 1
+        if t == 20:
+            states[MODELS["kinect25"].index("elbow_right")] = 0
+        if t == 25:
+            states[MODELS["kinect25"].index("hand_tip_left")] = 0
+        bodies = [] if t == 12 else [(NTU_MAIN_ID, ntu_pose(t), states)]
+        if 5 <= t <= 30 and t != 12:
+            other = (NTU_OTHER_ID, ntu_pose(t, offset=(-0.9, 0.02, 3.6), wave=0.0), np.full(25, 2))
+            bodies = [other] + bodies if t == 7 else bodies + [other]
+        frames.append(bodies)
+    return frames
+
+
+def write_ntu(root: Path, rng: Optional[np.random.Generator] = None) -> List[Path]:
+    """A written NTU RGB+D sample (:func:`ntu_sample`) and a file with no skeleton at all."""
+    rng = rng or np.random.default_rng(0)
+    main = root / "S001C002P003R002A013.skeleton"
+    main.write_text(ntu_text(ntu_sample(int(rng.integers(30, 50))), ending=["\r\n", "\n"][int(rng.integers(2))]))
+    empty = root / "S017C003P040R001A060.skeleton"
+    empty.write_text(ntu_text([[] for _ in range(10)]))
+    return [main, empty]
+
+
 def build(source: str, shared_data: Path, root: Path, rng: np.random.Generator) -> List[Path]:
     """Put the real inputs of ``source`` into ``root``; return the files that may be corrupted."""
     root.mkdir(parents=True, exist_ok=True)
@@ -294,18 +375,23 @@ def build(source: str, shared_data: Path, root: Path, rng: np.random.Generator) 
     if source == "csv":
         write_csv(shared_data, root)
         return [root / "wave__3__1.csv"]
+    if source == "ntu_rgbd":
+        main, empty = write_ntu(root, rng)
+        return [main, main, main, empty]
     raise KeyError(source)
 
 
 def make_source(source: str, root: Path):
     from haul.data.sources.kinect import MsrAction3DSource, MsrDailySource, UTKinectSource
     from haul.data.sources.mocap import CmuSource, Hdm05Source
-    from haul_csv.source import CsvSource
+    from haul.data.sources.ntu import NtuRgbdSource
 
+    if source == "csv":
+        from haul_csv.source import CsvSource
     cls = {
         "msr": MsrDailySource, "msr_action3d": MsrAction3DSource, "utkinect": UTKinectSource,
-        "hdm05": Hdm05Source, "cmu": CmuSource, "csv": CsvSource,
-    }[source]
+        "hdm05": Hdm05Source, "cmu": CmuSource, "ntu_rgbd": NtuRgbdSource,
+    }.get(source) or CsvSource
     kw = {"downsample": 4} if source in ("hdm05", "cmu") else {}
     return cls(root, progress=False, min_frames=3, **kw)
 

@@ -25,7 +25,7 @@ def test_list_shows_every_registry(tmp_path):
     out = haul("task=list", cwd=tmp_path).stdout
     for kind in ("sources", "skeletons", "features", "aligners", "encoders", "classifiers", "robots", "playback"):
         assert f"{kind} (config group:" in out
-    for name in ("synthetic", "msr", "msr_action3d", "utkinect", "hdm05", "cmu", "kinect20", "mocap31", "gmm", "svm"):
+    for name in ("synthetic", "msr", "msr_action3d", "utkinect", "ntu_rgbd", "hdm05", "cmu", "kinect20", "mocap31", "gmm", "svm"):
         assert f"  {name} " in out or f"  {name}\n" in out
 
 

@@ -29,8 +29,8 @@ def test_unknown_name_lists_known():
 def test_every_kind_has_a_registry_and_core_components():
     reg = build_registries(load_plugins=False)
     assert set(reg.kinds()) == set(KINDS)
-    assert {"synthetic", "msr", "msr_action3d", "utkinect", "hdm05", "cmu"} <= set(reg.sources.names())
-    assert {"kinect20", "msr_action3d20", "mocap31", "shared"} <= set(reg.skeletons.names())
+    assert {"synthetic", "msr", "msr_action3d", "utkinect", "ntu_rgbd", "hdm05", "cmu"} <= set(reg.sources.names())
+    assert {"kinect20", "msr_action3d20", "kinect25", "mocap31", "shared"} <= set(reg.skeletons.names())
     assert "limb_diff" in reg.features and "dtw" in reg.aligners
     assert "gmm" in reg.encoders and "svm" in reg.classifiers
 

@@ -26,8 +26,22 @@ What a live sensor changes (the defaults change nothing):
   or turns away.  Untracked frames are labelled ``untracked``; the accuracy is given over all
   frames (an untracked frame counts as wrong) and over the tracked frames.
 
-Measured 2026-12-24, ``--classifier fv_nbnn``, one run each (frame-wise accuracy over all frames /
-over the tracked ones; median wall ms per window, one thread):
+Measured 2026-12-24, ``--classifier fv_nbnn``, one run each, with ``stream.switch`` 0.75 s, the
+default chosen by ``stream_cv.py`` on the training subjects (frame-wise accuracy over all frames
+/ over the tracked ones; median wall ms per window, one thread):
+
+    options                        MSR Action3D                 synthetic
+    (none)                         77.7 %, 1.26 ms               94.0 %, 1.19 ms
+    --fps 30                       77.9 %, 1.39 ms (window 59)   94.0 % (already at 30 fps)
+    --fps 30 --naive               46.1 %, 1.62 ms               94.0 %
+    --lost 0.1 --gap 15            66.4 / 74.0 %, 1.26 ms        79.9 / 88.8 %, 1.18 ms
+    --drop 0.2                     77.5 %, 1.23 ms               93.9 %, 1.19 ms
+    --drop 0.2 --naive             76.0 %, 1.21 ms               91.2 %, 1.19 ms
+    --drop 0.5                     73.6 %, 1.25 ms               93.6 %, 1.20 ms
+    --drop 0.5 --naive             55.3 %, 1.23 ms               76.4 %, 1.21 ms
+
+and before, each frame its best class (``--switch 0``; the first row rerun with it the same day:
+76.2 %, 1.20 ms and 85.6 %, 1.20 ms):
 
     options                        MSR Action3D                 synthetic
     (none)                         76.2 %, 1.35 ms               85.6 %, 1.42 ms
@@ -53,7 +67,7 @@ last: a one-off copy of this script, on cd2ba8e, with the rate given and the win
 
 Usage::
 
-    /work/bin/hpy experiments/stream_eval.py [--window 30 --hop 5] [--classifier fv_nbnn] [--out /tmp/stream_eval]
+    /work/bin/hpy experiments/stream_eval.py [--window 30 --hop 5] [--switch 0.75] [--classifier fv_nbnn] [--out /tmp/stream_eval]
     /work/bin/hpy experiments/stream_eval.py --classifier fv_nbnn --fps 30 [--naive]
     /work/bin/hpy experiments/stream_eval.py --classifier fv_nbnn --lost 0.1 --gap 15
     /work/bin/hpy experiments/stream_eval.py --classifier fv_nbnn --drop 0.5 [--naive]
@@ -109,6 +123,7 @@ def main(argv=None) -> int:
     ap.add_argument("--window", type=int, default=d.window)
     ap.add_argument("--hop", type=int, default=d.hop)
     ap.add_argument("--smooth", type=int, default=d.smooth)
+    ap.add_argument("--switch", type=float, default=d.switch, help="stream.switch (0: each frame its best class)")
     ap.add_argument("--classifier", default="linear_svm", choices=["linear_svm", "fv_nbnn"])
     ap.add_argument("--out", default="/tmp/haul_stream_eval")
     ap.add_argument("--fps", type=float, default=None, help="play the test streams at this rate")
@@ -127,7 +142,7 @@ def main(argv=None) -> int:
     out_dir.mkdir(parents=True, exist_ok=True)
     reg = build_registries()
     shared = Path(os.environ.get("HAUL_SHARED", Path(__file__).resolve().parents[2] / "shared"))
-    report = {"window": args.window, "hop": args.hop, "smooth": args.smooth, "classifier": args.classifier,
+    report = {"window": args.window, "hop": args.hop, "smooth": args.smooth, "switch": args.switch, "classifier": args.classifier,
               "fps": args.fps, "naive": args.naive, "lost": args.lost, "gap": args.gap, "datasets": {}}
     for name, recs, train_subj, test_subj in datasets(shared):
         train = [r for r in recs if r.subject in train_subj]
@@ -167,16 +182,17 @@ def main(argv=None) -> int:
                 pos, tracked, truth = pos[keep], tracked[keep], truth[keep]
                 times = np.flatnonzero(keep) / fps
                 if args.naive:
-                    res = label_stream(fast, pos, order[0].skeleton, window=window, hop=hop, smooth=args.smooth)
+                    res = label_stream(fast, pos, order[0].skeleton, window=window, hop=hop, smooth=args.smooth,
+                                       switch=args.switch)
                 else:
                     res = label_stream(fast, pos, order[0].skeleton, window=window, hop=hop, smooth=args.smooth,
-                                       times=times)
+                                       switch=args.switch, times=times)
                     # the frames labelled are on the model's clock: each kept frame gets the nearest one's label
                     near = np.clip(np.rint((times - res["times"][0]) * fps0).astype(int), 0, len(res["times"]) - 1)
                     res["frame_labels"] = [res["frame_labels"][k] for k in near]
             else:
                 res = label_stream(fast, pos, order[0].skeleton, window=window, hop=hop, smooth=args.smooth,
-                                   fps=None if args.naive else fps)
+                                   fps=None if args.naive else fps, switch=args.switch)
             truth = truth.tolist()
             cpu_ms = 1000 * (time.thread_time() - c0) / len(res["windows"])
             acc = frame_accuracy(res["frame_labels"], truth)

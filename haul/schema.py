@@ -167,6 +167,7 @@ class StreamConfig:
     bodies: bool = False  # input=-: each line is one body's frame, its id (an integer) after the time: every person tracked labelled apart
     max_gap: int = 10  # longest run of untracked frames (all zero or NaN) interpolated inside a window
     min_tracked: float = 0.5  # a window needs a usable run of this fraction of its frames, else it is 'untracked'
+    switch: float = 0.75  # frame labels: a change of class costs this many seconds of the median lead (0: each frame its best class; experiments/stream_cv.py)
 
 
 @dataclass

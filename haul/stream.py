@@ -42,8 +42,8 @@ from haul.errors import ConfigError
 from haul.schema import StreamConfig
 from haul.skeleton.shared import shared_sources
 
-__all__ = ["FrameClock", "MultiBodyRecognizer", "OnlineRecognizer", "UNTRACKED", "label_stream", "frame_accuracy", "input_frames", "rate_ratio", "timeline_png",
-           "window_starts"]
+__all__ = ["FrameClock", "MultiBodyRecognizer", "OnlineRecognizer", "UNTRACKED", "label_stream", "frame_accuracy", "input_frames", "rate_ratio", "switch_path",
+           "timeline_png", "window_starts"]
 
 #: the label of a window (and of a frame) without enough tracked skeleton frames
 UNTRACKED = "untracked"
@@ -82,7 +82,8 @@ def input_frames(window: int, hop: int, model_fps: Optional[float], fps: Optiona
 
 def label_stream(fast, positions: np.ndarray, skeleton: str, *, window: int, hop: int, smooth: int = 1,
                  fps: Optional[float] = None, max_gap: int = StreamConfig.max_gap,
-                 min_tracked: float = StreamConfig.min_tracked, times: Optional[np.ndarray] = None) -> Dict:
+                 min_tracked: float = StreamConfig.min_tracked, switch: float = StreamConfig.switch,
+                 times: Optional[np.ndarray] = None) -> Dict:
     """Per-window and per-frame labels of one long recording.
 
     Parameters
@@ -96,7 +97,7 @@ def label_stream(fast, positions: np.ndarray, skeleton: str, *, window: int, hop
         :class:`OnlineRecognizer`; the stream's own frames when ``fps`` is None).
     smooth : int
         Average the scores of this many consecutive windows (1: none).
-    fps, max_gap, min_tracked
+    fps, max_gap, min_tracked, switch
         As :class:`OnlineRecognizer`.
     times : ndarray, shape (T,), optional
         Each frame's time in seconds, increasing (a sensor's timestamps): the frames are put on
@@ -114,7 +115,7 @@ def label_stream(fast, positions: np.ndarray, skeleton: str, *, window: int, hop
     if T == 0:
         raise ConfigError("input", "the recording has no frame")
     online = OnlineRecognizer(fast, skeleton, window=window, hop=hop, smooth=smooth, fps=fps, max_gap=max_gap,
-                              min_tracked=min_tracked)
+                              min_tracked=min_tracked, switch=switch)
     if times is None:
         online.extend(positions)
     else:
@@ -194,6 +195,34 @@ class FrameClock:
         return out
 
 
+def switch_path(scores: np.ndarray, penalty: float) -> np.ndarray:
+    """The class of every frame that maximises the frames' summed scores minus ``penalty`` for
+    every change of class (Viterbi), shape (T,); each frame's argmax for ``penalty`` 0.
+
+    Parameters
+    ----------
+    scores : ndarray, shape (T, n_classes)
+    penalty : float
+        The score a change of class costs, in units of the scores times frames.
+    """
+    scores = np.asarray(scores, np.float64)
+    if penalty <= 0.0 or len(scores) < 2:
+        return scores.argmax(1)
+    T, C = scores.shape
+    back = np.empty((T, C), np.int64)
+    v, stay = scores[0].copy(), np.arange(C)
+    for t in range(1, T):
+        j = int(v.argmax())
+        switch = v[j] - penalty
+        back[t] = np.where(v >= switch, stay, j)
+        v = np.maximum(v, switch) + scores[t]
+    path = np.empty(T, np.int64)
+    path[-1] = int(v.argmax())
+    for t in range(T - 1, 0, -1):
+        path[t - 1] = back[t, path[t]]
+    return path
+
+
 class OnlineRecognizer:
     """Label a live skeleton stream as its frames arrive (module docstring).
 
@@ -227,6 +256,9 @@ class OnlineRecognizer:
         Longest run of untracked frames interpolated inside a window.
     min_tracked : float
         Fraction of a window's frames its usable run must cover (0 < min_tracked <= 1).
+    switch : float
+        Seconds of a typical lead that a change of class costs when the frames' labels are
+        made (:meth:`frame_labels`); 0: each frame its best class.
 
     Attributes
     ----------
@@ -242,7 +274,8 @@ class OnlineRecognizer:
     """
 
     def __init__(self, fast, skeleton: str, *, window: int, hop: int, smooth: int = 1, fps: Optional[float] = None,
-                 max_gap: int = StreamConfig.max_gap, min_tracked: float = StreamConfig.min_tracked) -> None:
+                 max_gap: int = StreamConfig.max_gap, min_tracked: float = StreamConfig.min_tracked,
+                 switch: float = StreamConfig.switch) -> None:
         window_starts(0, int(window), int(hop))  # the same checks of window and hop
         if smooth < 1:
             raise ConfigError("stream.smooth", f"must be >= 1, got {smooth}")
@@ -252,12 +285,15 @@ class OnlineRecognizer:
             raise ConfigError("stream.max_gap", f"must be >= 0 frames, got {max_gap}")
         if not 0.0 < float(min_tracked) <= 1.0:
             raise ConfigError("stream.min_tracked", f"must be a fraction in (0, 1], got {min_tracked}")
+        if not (math.isfinite(float(switch)) and float(switch) >= 0.0):
+            raise ConfigError("stream.switch", f"must be a number of seconds >= 0, got {switch}")
         if UNTRACKED in fast.classes:
             raise ConfigError("model", f"the model has a class named {UNTRACKED!r}, the label of windows without a skeleton")
         self.fast, self.skeleton = fast, skeleton
         self.smooth = int(smooth)
-        self.max_gap, self.min_tracked = int(max_gap), float(min_tracked)
+        self.max_gap, self.min_tracked, self.switch = int(max_gap), float(min_tracked), float(switch)
         model_fps = getattr(fast, "fps", None)
+        self._fps = fps if fps is not None else model_fps  # the rate of the frames pushed (None: unknown)
         #: the model's rate over the stream's: windows are resampled by it (1.0: not at all)
         self.rate = rate_ratio(model_fps, fps)
         self.window, self.hop = input_frames(window, hop, model_fps, fps)
@@ -350,18 +386,41 @@ class OnlineRecognizer:
             return self._label(max(n - w, 0), n)
         return None
 
-    def frame_labels(self) -> List[str]:
-        """The class of every frame pushed: the highest summed (smoothed) score of the labelled
-        windows that cover it (a frame's label can change while later windows that cover it
-        arrive); :data:`UNTRACKED` for an untracked frame and for one that no labelled window covers."""
+    def frame_scores(self) -> np.ndarray:
+        """The (smoothed) scores of the labelled windows that cover each frame, averaged, shape
+        (n_frames, n_classes); ``nan`` for an untracked frame and for one that no labelled window
+        covers."""
         acc = np.zeros((self.n_frames, len(self.fast.classes)))
-        covered = np.zeros(self.n_frames, bool)
-        for w, sc in zip(self.windows, self._scores):  # the summed (smoothed) scores of the windows over each frame
+        count = np.zeros(self.n_frames)
+        for w, sc in zip(self.windows, self._scores):
             if sc is not None:
                 acc[w["start"]:w["end"]] += sc
-                covered[w["start"]:w["end"]] = True
-        covered &= np.asarray(self._tracked, bool)
-        return [self.fast.classes[i] if c else UNTRACKED for i, c in zip(acc.argmax(1), covered)]
+                count[w["start"]:w["end"]] += 1
+        ok = (count > 0) & np.asarray(self._tracked, bool)
+        out = np.full_like(acc, np.nan)
+        out[ok] = acc[ok] / count[ok, None]
+        return out
+
+    def frame_labels(self) -> List[str]:
+        """The class of every frame pushed: the best of :meth:`frame_scores` (a frame's label can
+        change while later windows that cover it arrive); :data:`UNTRACKED` for an untracked frame
+        and for one that no labelled window covers.
+
+        With ``switch`` > 0 the labels of each run of labelled frames are the path of
+        :func:`switch_path`, a change of class costing ``switch`` seconds of the stream's median
+        lead of the best class over the second (the frames' rate: ``fps``, or the model's); a
+        class must then lead for longer than a moment to take over, as actions last seconds."""
+        sc = self.frame_scores()
+        ok = ~np.isnan(sc[:, 0]) if len(sc) else np.zeros(0, bool)
+        best = np.zeros(self.n_frames, np.int64)
+        best[ok] = sc[ok].argmax(1)
+        if self.switch > 0 and ok.sum() > 1:
+            top = np.sort(sc[ok], 1)
+            penalty = self.switch * float(self._fps or self.fast.fps or 30.0) * float(np.median(top[:, -1] - top[:, -2]))
+            edges = np.flatnonzero(np.diff(np.concatenate([[0], ok.astype(np.int8), [0]])))
+            for a, b in zip(edges[::2], edges[1::2]):  # each run of labelled frames
+                best[a:b] = switch_path(sc[a:b], penalty)
+        return [self.fast.classes[i] if k else UNTRACKED for i, k in zip(best, ok)]
 
     def _usable(self, valid: np.ndarray) -> Optional[np.ndarray]:
         """The buffered frames to label, (T', J, 3), given which are tracked (``valid``): gaps
@@ -414,7 +473,7 @@ class MultiBodyRecognizer:
 
     Parameters
     ----------
-    fast, skeleton, window, hop, smooth, fps, max_gap, min_tracked
+    fast, skeleton, window, hop, smooth, fps, max_gap, min_tracked, switch
         As :class:`OnlineRecognizer`, for every body.
 
     Attributes

@@ -89,19 +89,61 @@ def test_stream_task_end_to_end(trained, tmp_path):
     assert (run / "timeline.png").stat().st_size > 1000
 
 
-def _sliding_reference(fast, pos, skeleton, window, hop, smooth):
+def _viterbi(scores, penalty):
+    """The best path of ``scores`` (T, C) with ``penalty`` per change of class, the textbook
+    way: every pair of classes at every frame."""
+    T, C = scores.shape
+    v, back = scores[0].copy(), np.zeros((T, C), int)
+    trans = -penalty * (1 - np.eye(C))  # trans[i, j]: from class i to class j
+    for t in range(1, T):
+        cand = v[:, None] + trans
+        back[t] = cand.argmax(0)
+        v = cand.max(0) + scores[t]
+    path = [int(v.argmax())]
+    for t in range(T - 1, 0, -1):
+        path.append(int(back[t, path[-1]]))
+    return path[::-1]
+
+
+def _sliding_reference(fast, pos, skeleton, window, hop, smooth, switch=0.0):
     """Windows and per-frame labels of a recording the direct way: every window of
     window_starts scored on its own, the scores of the last ``smooth`` windows averaged, every
-    frame given the highest sum over the windows that cover it."""
+    frame given the highest mean over the windows that cover it, or with ``switch`` the best
+    path over those means, a change of class costing ``switch`` seconds of the median lead."""
     T = len(pos)
     starts = window_starts(T, window, hop)
     raw = np.array([fast.score_positions(pos[s:s + window], skeleton) for s in starts], np.float64)
     S = np.stack([raw[max(0, i - smooth + 1):i + 1].mean(0) for i in range(len(raw))])
-    acc = np.zeros((T, S.shape[1]))
+    acc, count = np.zeros((T, S.shape[1])), np.zeros(T)
     for s, sc in zip(starts, S):
         acc[s:s + window] += sc
+        count[s:s + window] += 1
+    mean = acc / count[:, None]
+    top = np.sort(mean, 1)
+    path = _viterbi(mean, switch * fast.fps * np.median(top[:, -1] - top[:, -2])) if switch else mean.argmax(1)
     windows = [{"start": s, "end": min(s + window, T), "label": fast.classes[int(np.argmax(sc))]} for s, sc in zip(starts, S)]
-    return {"windows": windows, "frame_labels": [fast.classes[i] for i in acc.argmax(1)]}
+    return {"windows": windows, "frame_labels": [fast.classes[i] for i in path]}
+
+
+def test_switch_path_is_the_best_path():
+    from itertools import product
+
+    from haul.stream import switch_path
+
+    rng = np.random.default_rng(0)
+    for _ in range(30):
+        T, C = int(rng.integers(1, 8)), int(rng.integers(1, 4))
+        sc, pen = rng.normal(size=(T, C)), float(rng.choice([0.0, 0.3, 1.0, 3.0]))
+
+        def value(p):
+            return sc[np.arange(T), p].sum() - pen * np.count_nonzero(np.diff(p))
+
+        best = max(value(np.array(p)) for p in product(range(C), repeat=T))
+        got = switch_path(sc, pen)
+        assert got.shape == (T,) and np.isclose(value(got), best)
+        assert list(got) == _viterbi(sc, pen)
+    assert list(switch_path(np.array([[1.0, 0], [0, 1.1], [1.0, 0]]), 0.0)) == [0, 1, 0]
+    assert list(switch_path(np.array([[1.0, 0], [0, 1.1], [1.0, 0]]), 1.0)) == [0, 0, 0]  # a blip costs two changes
 
 
 @pytest.mark.parametrize("window,hop,smooth", [(40, 10, 1), (30, 7, 3), (25, 5, 2)])
@@ -112,8 +154,8 @@ def test_online_recognizer_gives_the_windows_and_frame_labels_of_sliding_windows
     fast = FastRecognizer.from_recognizer(rec)
     pos = np.concatenate([r.positions for r in test])
     for T in (len(pos), window + 3 * hop, window + 3 * hop + 1, window - 4):  # unaligned, aligned, short
-        ref = _sliding_reference(fast, pos[:T], test[0].skeleton, window, hop, smooth)
-        online = OnlineRecognizer(fast, test[0].skeleton, window=window, hop=hop, smooth=smooth)
+        ref = _sliding_reference(fast, pos[:T], test[0].skeleton, window, hop, smooth, switch=0.75)
+        online = OnlineRecognizer(fast, test[0].skeleton, window=window, hop=hop, smooth=smooth)  # switch 0.75
         live = []
         for t in range(T):
             w = online.push(pos[t])
@@ -129,6 +171,13 @@ def test_online_recognizer_gives_the_windows_and_frame_labels_of_sliding_windows
         assert online.finish() is None  # once
         out = label_stream(fast, pos[:T], test[0].skeleton, window=window, hop=hop, smooth=smooth)
         assert out["windows"] == ref["windows"] and out["frame_labels"] == ref["frame_labels"]
+    # each frame its best class: the highest mean of the windows over it
+    plain = OnlineRecognizer(fast, test[0].skeleton, window=window, hop=hop, smooth=smooth, switch=0.0)
+    plain.extend(pos)
+    plain.finish()
+    ref = _sliding_reference(fast, pos, test[0].skeleton, window, hop, smooth)
+    assert plain.frame_labels() == ref["frame_labels"] != label_stream(fast, pos, test[0].skeleton, window=window, hop=hop,
+                                                                      smooth=smooth)["frame_labels"]
 
 
 def test_online_recognizer_rejects_frames_of_another_shape(trained):

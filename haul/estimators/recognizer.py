@@ -155,7 +155,7 @@ class ActionRecognizer(ClassifierMixin, BaseEstimator):
     def online(self, *, window: int = StreamConfig.window, hop: int = StreamConfig.hop,
                smooth: int = StreamConfig.smooth, skeleton: Optional[str] = None, fps: Optional[float] = StreamConfig.fps,
                max_gap: int = StreamConfig.max_gap, min_tracked: float = StreamConfig.min_tracked,
-               bodies: bool = StreamConfig.bodies):
+               switch: float = StreamConfig.switch, bodies: bool = StreamConfig.bodies):
         """A :class:`haul.stream.OnlineRecognizer` for a live stream of frames (the fast path of
         ``encoder=fisher classifier=linear_svm``, the defaults): ``push(frame)`` with a frame
         of shape (J, 3) returns the window it completes, if any.  With ``bodies``, a
@@ -177,6 +177,9 @@ class ActionRecognizer(ClassifierMixin, BaseEstimator):
             As ``stream.max_gap``, ``stream.min_tracked``: untracked frames (NaN or all zero)
             are interpolated over gaps of at most ``max_gap`` frames, and a window with a usable
             run shorter than ``min_tracked`` of its frames is labelled ``"untracked"``.
+        switch : float
+            As ``stream.switch``: the seconds of a typical lead a change of class costs in
+            ``frame_labels()`` (0: each frame its best class).
         """
         from haul.fast import FastRecognizer
         from haul.stream import MultiBodyRecognizer, OnlineRecognizer
@@ -188,4 +191,4 @@ class ActionRecognizer(ClassifierMixin, BaseEstimator):
         fast = FastRecognizer.from_recognizer(self.recognizer_)
         return (MultiBodyRecognizer if bodies else OnlineRecognizer)(
             fast, skeleton or self.skeleton, window=window, hop=hop, smooth=smooth, fps=fps, max_gap=max_gap,
-            min_tracked=min_tracked)
+            min_tracked=min_tracked, switch=switch)

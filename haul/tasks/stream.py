@@ -1,8 +1,9 @@
 """``task=stream model=PATH input=FILE``: label a long, unsegmented recording window by window.
 
 Needs a model.pt from a run with ``encoder=fisher classifier=linear_svm`` or ``classifier=fv_nbnn`` (its fast path).
-Writes ``frame_labels.csv`` (frame, label), ``stream.json`` (windows and timings) and
-``timeline.png``; the window and hop are ``stream.window`` / ``stream.hop`` (frames at the model's
+Writes ``frame_labels.csv`` (frame, label: the best path of the covering windows' scores, a
+change of class costing ``stream.switch`` seconds of the median lead), ``stream.json`` (windows
+and timings) and ``timeline.png``; the window and hop are ``stream.window`` / ``stream.hop`` (frames at the model's
 rate: the same time at any input rate; ``window_input_frames`` in ``metrics.json``).
 
 ``input=-`` reads a live stream from standard input instead, one frame per line: the ``x y z``
@@ -239,7 +240,8 @@ def _options(s, file_fps: Optional[float]) -> Dict:
     rate, ``stream.fps`` or else ``file_fps``)."""
     fps = s.fps if s.fps is not None else file_fps
     return {"window": int(s.window), "hop": int(s.hop), "smooth": int(s.smooth),
-            "fps": None if fps is None else float(fps), "max_gap": int(s.max_gap), "min_tracked": float(s.min_tracked)}
+            "fps": None if fps is None else float(fps), "max_gap": int(s.max_gap), "min_tracked": float(s.min_tracked),
+            "switch": float(s.switch)}
 
 
 def _write(ctx: RunContext, fast: FastRecognizer, name: str, labels, windows: List, ms: List[float],

@@ -1,0 +1,198 @@
+"""The online recognizer's window, hop, smoothing and frame weighting, chosen by
+leave-one-subject-out on the training subjects only (``stream_eval.py`` then reports the chosen
+setting on the held-out test subjects).
+
+For each training subject in turn: train the recognizer of ``stream_eval.py`` (``--classifier``,
+default ``fv_nbnn``, the one ``+dataset=msr_action3d`` brings) on the other training subjects,
+concatenate the held-out subject's recordings in a seeded random order into one unsegmented
+stream, and label it as :class:`haul.stream.OnlineRecognizer` does for every setting of the grid.
+The raw scores of every window start (hop 1) are computed once per window length with the fast
+path (:meth:`haul.fast.FastRecognizer.score_positions`); a hop, a smoothing and a weighting are
+then the same arithmetic as ``OnlineRecognizer`` on them (checked against
+:func:`haul.stream.label_stream` for the packaged setting on every fold, to 1e-9 in the scores).
+
+* ``window``, ``hop``, ``smooth``: ``stream.window``, ``stream.hop``, ``stream.smooth``.
+* ``weight``: how a window's (smoothed) scores count for the frames it covers when the frames'
+  labels are made: ``flat`` (every frame alike, the packaged rule) or ``triangle`` (in proportion
+  to the distance from the window's nearer end, + 1: a frame near a window's edge is more often
+  in the next or the previous action than one at its centre).
+
+* ``switch``: the frames' labels are the best path under a cost per change of class
+  (:func:`haul.stream.switch_path`), ``0``: each frame its best class; a number: the cost in
+  score x frames; ``"Ns"``: N seconds at the stream's rate of the stream's median lead of the
+  best class over the second (``stream.switch``: the same for any score scale and rate).
+
+Measured 2026-12-24, ``--classifier fv_nbnn``, one run (pooled frame-wise accuracy over the
+held-out training subjects' streams: MSR Action3D 1, 3, 5, 7, 9, 11 277 frames; synthetic 1-4,
+24 791 frames; 6 x 2 x 2 x 2 x 14 = 672 settings; columns window hop smooth weight switch):
+
+    MSR Action3D                             synthetic
+    30 5 1 flat     0       74.68 (packaged) 30 5 1 flat     0       83.83 (packaged)
+    40 5 1 triangle 0.5s    78.49 (best)     30 5 1 flat     30      93.27 (best)
+    40 5 1 triangle 0.35s   78.37            30 5 1 flat     0.75s   93.27
+    40 5 1 triangle 3       78.21            30 5 1 flat     1.0s    93.27
+    30 5 1 flat     0.5s    76.63            30 5 1 flat     0.5s    92.44
+    30 5 1 flat     0.75s   75.87            30 5 1 flat     1.5s    93.03
+    window 20 / 30 / 40 / 50 / 60 / 75, best of each:
+    72.85 / 77.49 / 78.49 / 76.00 / 70.69 / 62.90   93.15 / 93.27 / 92.82 / 91.35 / 88.75 / 81.73
+
+Ranked by the mean of the two datasets, the best rows are 30 2 1 flat 0.75s and 30 5 1
+triangle 0.75s (84.78 %), then 30 5 1 flat 0.75s (84.57 %) and 0.5s (84.54 %), against 79.26 %
+for the packaged row.  What carries it is the switch cost (+1.2 and +9.4 points at the packaged
+window, hop, smoothing and weight); the window, hop and weight that are best for one dataset
+are not for the other (MSR Action3D 40 frames and the triangle, synthetic 30 and flat), so they
+stay as they were, and ``stream.switch`` is 0.75 s.  On the held-out test subjects
+(``stream_eval.py --classifier fv_nbnn``, once): MSR Action3D 77.7 % (76.2 % with
+``--switch 0``), synthetic 94.0 % (85.6 %).
+
+Usage::
+
+    /work/bin/hpy experiments/stream_cv.py [--data msr_action3d|synthetic] [--classifier fv_nbnn]
+"""
+from __future__ import annotations
+
+import argparse
+import itertools
+import json
+import os
+import sys
+import time
+from pathlib import Path
+
+import numpy as np
+import torch
+from omegaconf import OmegaConf
+
+sys.path.insert(0, os.path.dirname(os.path.abspath(__file__)))
+sys.path.insert(0, os.path.join(os.path.dirname(os.path.abspath(__file__)), ".."))
+
+from stream_eval import CFG, datasets  # noqa: E402
+
+from haul.data.record import median_fps  # noqa: E402
+from haul.estimators._config import group_config  # noqa: E402
+from haul.fast import FastRecognizer  # noqa: E402
+from haul.recognition import Recognizer  # noqa: E402
+from haul.registry import build_registries  # noqa: E402
+from haul.stream import label_stream, switch_path, window_starts  # noqa: E402
+
+WINDOWS = (20, 30, 40, 50, 60, 75)
+HOPS = (2, 5)
+SMOOTHS = (1, 2)
+WEIGHTS = ("flat", "triangle")
+#: switch penalties of the Viterbi decoding (0: each frame its argmax), in score x frames
+SWITCH = (0.0, 1.0, 3.0, 10.0, 30.0, 100.0)
+#: the same in seconds at the stream's rate of the stream's median top-two margin: a penalty of
+#: ``s * fps * median(top1 - top2)``, the same for any score scale and frame rate
+SWITCH_S = (0.1, 0.2, 0.35, 0.5, 0.75, 1.0, 1.5, 2.0)
+
+
+def profile(weight: str, n: int) -> np.ndarray:
+    """A window's weight on each of its ``n`` frames."""
+    if weight == "flat":
+        return np.ones(n)
+    k = np.arange(n)
+    return np.minimum(k, n - 1 - k) + 1.0
+
+
+def frame_scores(raw: np.ndarray, T: int, window: int, hop: int, smooth: int, weight: str) -> np.ndarray:
+    """Scores of every frame of a fully tracked stream of ``T`` frames, shape (T, n_classes): the
+    weighted mean of the (smoothed) scores of the windows that cover it, from ``raw``, shape
+    (T - window + 1, n_classes): the raw scores of the window starting at each frame.  Its
+    argmax is :meth:`haul.stream.OnlineRecognizer.frame_labels` for the flat weight."""
+    starts = window_starts(T, window, hop)
+    acc, wsum = np.zeros((T, raw.shape[1])), np.zeros(T)
+    for k, s in enumerate(starts):
+        sc = raw[starts[max(0, k - smooth + 1):k + 1]].mean(0)
+        e = min(s + window, T)
+        p = profile(weight, e - s)
+        acc[s:e] += p[:, None] * sc
+        wsum[s:e] += p
+    return acc / wsum[:, None]
+
+
+def margin(scores: np.ndarray) -> float:
+    """The median over frames of the top score minus the second."""
+    top = np.sort(scores, 1)
+    return float(np.median(top[:, -1] - top[:, -2]))
+
+
+def fold_rows(fast, pos, skeleton, truth, classes):
+    """Frame accuracy of every setting of the grid on one stream."""
+    T = len(pos)
+    idx = np.array([classes.index(t) for t in truth])
+    out = {}
+    for w in WINDOWS:
+        raw = np.stack([fast.score_positions(pos[s:s + w], skeleton) for s in range(max(T - w, 0) + 1)])
+        for hop, sm, wt in itertools.product(HOPS, SMOOTHS, WEIGHTS):
+            sc = frame_scores(raw, T, w, hop, sm, wt)
+            for lam in SWITCH:
+                out[(w, hop, sm, wt, lam)] = switch_path(sc, lam) == idx
+            m = margin(sc)
+            for sec in SWITCH_S:
+                out[(w, hop, sm, wt, f"{sec}s")] = switch_path(sc, sec * fast.fps * m) == idx
+    return out
+
+
+def main(argv=None) -> int:
+    ap = argparse.ArgumentParser(description=__doc__.split("\n")[0])
+    ap.add_argument("--data", default=None, help="one dataset only (msr_action3d or synthetic)")
+    ap.add_argument("--classifier", default="fv_nbnn", choices=["linear_svm", "fv_nbnn"])
+    ap.add_argument("--out", default="/tmp/haul_stream_cv", help="folder of the pooled accuracies (JSON)")
+    args = ap.parse_args(argv)
+    from threadpoolctl import threadpool_limits
+
+    torch.set_num_threads(1)
+    threadpool_limits(1)
+    cfg = {**CFG, "classifier": group_config("classifier", args.classifier)}
+    reg = build_registries()
+    shared = Path(os.environ.get("HAUL_SHARED", Path(__file__).resolve().parents[2] / "shared"))
+    for name, recs, train_subj, _test in datasets(shared):
+        if args.data and name != args.data:
+            continue
+        pooled = {}
+        for h in sorted(train_subj, key=int):
+            t0 = time.perf_counter()
+            train = [r for r in recs if r.subject in train_subj and r.subject != h]
+            rec = Recognizer(OmegaConf.create(cfg), reg)
+            rec.fps_ = median_fps(train)
+            xi = rec.preprocess(train)
+            samples = rec.samples(xi, [r.label for r in train], [r.subject for r in train])
+            rec.fit(rec.represent(samples, keep=True, fit_on=range(len(samples))), [s.label for s in samples],
+                    samples=samples)
+            fast = FastRecognizer.from_recognizer(rec)
+            mine = [r.at_fps(fast.fps) for r in recs if r.subject == h]
+            order = [mine[i] for i in np.random.default_rng(int(h)).permutation(len(mine))]
+            pos = np.concatenate([r.positions for r in order]).astype(np.float64)
+            truth = [r.label for r in order for _ in range(r.n_frames)]
+            rows = fold_rows(fast, pos, order[0].skeleton, truth, list(fast.classes))
+            for key, sw in (((30, 5, 1, "flat", 0.0), 0.0), ((30, 5, 1, "flat", "0.75s"), 0.75)):  # through the app
+                ref = label_stream(fast, pos, order[0].skeleton, window=30, hop=5, switch=sw)
+                lib = np.array(ref["frame_labels"]) == np.array(truth)
+                assert np.array_equal(rows[key], lib), f"subject {h}: the emulation of {key} differs from label_stream"
+                if sw == 0.0:
+                    base = lib
+                else:
+                    packaged = lib
+            for key, ok in rows.items():
+                pooled.setdefault(key, []).append(ok)
+            print(f"{name} held-out subject {h}: {len(order)} recordings, {len(pos)} frames, each frame its best "
+                  f"class {100 * base.mean():.1f} %, stream.switch 0.75 {100 * packaged.mean():.1f} %, best {100 * max(v.mean() for v in rows.values()):.1f} % "
+                  f"({time.perf_counter() - t0:.0f} s)", flush=True)
+        acc = {k: float(np.concatenate(v).mean()) for k, v in pooled.items()}
+        print(f"\n{name}: pooled LOSO frame accuracy, window hop smooth weight switch")
+        for key in sorted(acc, key=acc.get, reverse=True)[:20]:
+            print(f"  {key[0]:3d} {key[1]:2d} {key[2]:2d} {key[3]:9s} {key[4]!s:>5} {100 * acc[key]:.2f} %")
+        print(f"  before (30, 5, 1, flat, 0): {100 * acc[(30, 5, 1, 'flat', 0.0)]:.2f} %; packaged (30, 5, 1, flat, 0.75s): "
+              f"{100 * acc[(30, 5, 1, 'flat', '0.75s')]:.2f} %")
+        for w in WINDOWS:
+            print(f"  window {w}: best {100 * max(v for k, v in acc.items() if k[0] == w):.2f} %; hop 5 smooth 1 flat, "
+                  "switch " + ", ".join(f"{lam}: {100 * acc[(w, 5, 1, 'flat', lam)]:.2f}"
+                                        for lam in SWITCH + tuple(f"{x}s" for x in SWITCH_S)))
+        out = Path(args.out)
+        out.mkdir(parents=True, exist_ok=True)
+        (out / f"{name}.json").write_text(json.dumps({"|".join(map(str, k)): v for k, v in acc.items()}, indent=0))
+    return 0
+
+
+if __name__ == "__main__":
+    sys.exit(main())

@@ -53,6 +53,21 @@ def test_register_and_config():
     assert MUTUAL_ACTIONS == tuple(range(50, 61)) + tuple(range(106, 121))
 
 
+def test_cross_view_and_cross_setup_configs_split_by_camera_and_setup(tmp_path):
+    from omegaconf import OmegaConf
+
+    for name, key, train, test in (("ntu_cv", "camera", [2, 3], [1]),
+                                   ("ntu120_xset", "setup", list(range(2, 33, 2)), list(range(1, 32, 2)))):
+        cfg = OmegaConf.load(REPO / "haul" / "config" / "dataset" / f"{name}.yaml")
+        assert cfg.options.split_by == key and list(cfg.train_subjects) == train and list(cfg.test_subjects) == test
+    sample(tmp_path)  # S001C002P003R002A013
+    by = {k: load(tmp_path, split_by=k)[0] for k in ("performer", "camera", "setup")}
+    assert [by[k].subject for k in ("performer", "camera", "setup")] == ["3", "2", "1"]
+    assert all(r.meta["performer"] == 3 and r.take == "S001C002R002" for r in by.values())
+    with pytest.raises(ConfigError, match="dataset.options.split_by.*performer, camera, setup"):
+        NtuRgbdSource(None, split_by="view")
+
+
 @pytest.mark.parametrize("opts", [{"version": 90}, {"version": True}, {"min_state": 3}, {"min_state": "2"}])
 def test_bad_options(opts):
     with pytest.raises(ConfigError, match="dataset.options"):
@@ -250,3 +265,8 @@ def test_app_summary_of_a_small_ntu_folder(tmp_path):
     assert m["name"] == "ntu" and m["instances"] == 3 and m["classes"] == ["A013", "A050"]
     assert m["subjects"] == ["1", "3", "4"] and len(m["dropped"]) == 1 and "A001" in m["dropped"][0]
     assert "A013" in p.stdout
+    # the cross-view protocol: the cameras are the split's subjects (NTU 60's files only)
+    cv_dir = tmp_path / "cv"
+    haul(f"hydra.run.dir={cv_dir}", "+dataset=ntu_cv", f"dataset.root={root}", "task=summary", cwd=tmp_path)
+    m = json.loads((cv_dir / "metrics.json").read_text())["dataset_summary"]
+    assert m["name"] == "ntu_cv" and m["subjects"] == ["1", "2", "3"] and m["instances"] == 3

@@ -3,7 +3,7 @@
 # two-person actions A050-A060, A106-A120).  Split: NTU RGB+D 60's cross-subject protocol, training
 # performers 1, 2, 4, 5, 8, 9, 13-19, 25, 27, 28, 31, 34, 35, 38, test the other 20 of 1..40 (NTU 120's
 # performers 41-106 are in neither list: set both lists for its own cross-subject split).  The
-# cross-view protocol (train cameras 2, 3, test camera 1) is not available: haul splits by subject only.
+# cross-view protocol is +dataset=ntu_cv, NTU 120's cross-setup +dataset=ntu120_xset.
 defaults:
   - dataset_schema
   - _self_
@@ -15,5 +15,6 @@ train_subjects: [1, 2, 4, 5, 8, 9, 13, 14, 15, 16, 17, 18, 19, 25, 27, 28, 31, 3
 test_subjects: [3, 6, 7, 10, 11, 12, 20, 21, 22, 23, 24, 26, 29, 30, 32, 33, 36, 37, 39, 40]
 protocol: split
 # options (defaults in NtuRgbdSource): version: 120 (every file; 60 keeps NTU RGB+D 60's setups
-# S001-S017 and actions A001-A060), min_state: 1 (a used joint not tracked loses its frame; 2: inferred too)
+# S001-S017 and actions A001-A060), min_state: 1 (a used joint not tracked loses its frame; 2: inferred too),
+# split_by: performer (the number that is the records' subject: performer, camera or setup)
 options: {}

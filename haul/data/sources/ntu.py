@@ -257,8 +257,12 @@ class NtuRgbdSource(SkeletonSource):
     ``untracked_frames`` (chosen body present but a used joint below ``min_state``) and
     ``mutual`` (a two-person action).
 
-    The evaluation split is by performer (``dataset.train_subjects``); NTU's cross-view split
-    (cameras 2, 3 against camera 1) has no config key, since haul splits by subject only.
+    haul splits the data by the records' ``subject`` (``dataset.train_subjects``,
+    ``dataset.test_subjects``, ``protocol=loso``); ``split_by`` says what that is, so each of
+    NTU's protocols is a dataset config: cross-subject (``+dataset=ntu``, by performer),
+    cross-view (``+dataset=ntu_cv``: ``split_by: camera``, cameras 2, 3 against camera 1) and
+    NTU 120's cross-setup (``+dataset=ntu120_xset``: ``split_by: setup``, even setups against
+    odd).  The performer is always in ``meta["performer"]``.
 
     Parameters
     ----------
@@ -268,6 +272,9 @@ class NtuRgbdSource(SkeletonSource):
     min_state : int (``dataset.options.min_state``)
         Lowest tracking state of a used joint in a usable frame: 1 (default) keeps inferred
         joints and loses frames with an untracked one, 2 keeps tracked joints only, 0 every frame.
+    split_by : {"performer", "camera", "setup"} (``dataset.options.split_by``)
+        The number of the file name that becomes the record's ``subject``, the key of the
+        split (default: the performer).
     """
 
     name = "ntu_rgbd"
@@ -279,12 +286,20 @@ class NtuRgbdSource(SkeletonSource):
     fps = 30.0
     skeleton = "kinect25"
 
-    def __init__(self, root=None, *, version: int = 120, min_state: int = 1, **kwargs) -> None:
+    #: ``split_by`` values and the file-name field each one reads
+    SPLIT_BY = {"performer": "subject", "camera": "camera", "setup": "setup"}
+
+    def __init__(self, root=None, *, version: int = 120, min_state: int = 1, split_by: str = "performer",
+                 **kwargs) -> None:
         super().__init__(root, **kwargs)
         if isinstance(version, bool) or version not in N_ACTIONS:
             raise ConfigError("dataset.options.version", f"{version!r}; expected 60 or 120 (NTU RGB+D 60 or 120)")
         if isinstance(min_state, bool) or min_state not in (0, 1, 2):
             raise ConfigError("dataset.options.min_state", f"{min_state!r}; expected a tracking state 0, 1 or 2")
+        if split_by not in self.SPLIT_BY:
+            raise ConfigError("dataset.options.split_by", f"{split_by!r}; expected one of {', '.join(self.SPLIT_BY)} "
+                                                          "(the number that splits training from test data)")
+        self.split_by = split_by
         self.version = int(version)
         self.min_state = int(min_state)
         self._used = shared_sources(KINECT25)
@@ -349,12 +364,13 @@ class NtuRgbdSource(SkeletonSource):
             return []
         info.update(
             setup=name["setup"], camera=name["camera"], replication=name["replication"], action=name["action"],
+            performer=name["subject"],
             body_id=body_id, bodies=list(present), multi_body_frames=int(sum(len(f) > 1 for f in frames)),
             empty_frames=int(sum(len(f) == 0 for f in frames)), untracked_frames=int((found & ~tracked).sum()),
             mutual=name["action"] in MUTUAL_ACTIONS,
         )
         take = f"S{name['setup']:03d}C{name['camera']:03d}R{name['replication']:03d}"
-        return [SkeletonRecord(seg, self.fps, self.skeleton, action_label(name["action"]), str(name["subject"]),
+        return [SkeletonRecord(seg, self.fps, self.skeleton, action_label(name["action"]), str(name[self.SPLIT_BY[self.split_by]]),
                                take, str(path), info)]
 
 

@@ -164,6 +164,7 @@ class StreamConfig:
     min_state: float = 1.0  # columns=4: a frame with a used joint's state below this has no skeleton (Kinect: 0 not tracked, 1 inferred, 2 tracked)
     fps: Optional[float] = None  # frame rate of the input (null: input=- at the model's rate, a file at its source's)
     timestamps: bool = False  # input=-: each line starts with the frame's time in seconds (frames put on the model's rate by it)
+    format: str = "text"  # input=-: each window on stdout as text (start end label ms) or jsonl (a JSON object with its scores)
     bodies: bool = False  # input=-: each line is one body's frame, its id (an integer) after the time: every person tracked labelled apart
     max_gap: int = 10  # longest run of untracked frames (all zero or NaN) interpolated inside a window
     min_tracked: float = 0.5  # a window needs a usable run of this fraction of its frames, else it is 'untracked'

@@ -395,6 +395,16 @@ def test_stream_task_labels_frames_from_standard_input(trained, tmp_path):
     assert [r.split(",")[3] for r in brows[1:] if r.startswith(kv2 + ",")] == oref["frame_labels"]
     bm = json.loads((brun / "metrics.json").read_text())["bodies"]
     assert list(bm) == ["5", kv2] and bm[kv2]["frames"] == len(other) and bm[kv2]["first_time"] == 3.0
+    # the same windows as JSON objects, with their scores, for a program reading the pipe
+    p = subprocess.run(args[:-1] + ["stream.timestamps=true", "stream.bodies=true", "stream.format=jsonl",
+                                    f"hydra.run.dir={tmp_path / 'jrun'}"],
+                       input="\n".join(both) + "\n", cwd=tmp_path, capture_output=True, text=True, timeout=600)
+    assert p.returncode == 0, p.stderr
+    objs = [json.loads(ln) for ln in p.stdout.splitlines() if ln.startswith("{")]
+    assert [(o["body"], o["start"], o["end"], o["label"], f"{o['t_start']:.3f}", f"{o['t_end']:.3f}") for o in objs] == \
+        [(bd, int(a), int(b), c, t0, t1) for bd, a, b, c, _, t0, t1 in shown]
+    assert all(max(o["scores"], key=o["scores"].get) == o["label"] and set(o["scores"]) == set(rec.classes_)
+               for o in objs)
     # a bad line: exit status 2, one line naming it, and no run folder published
     bad = tmp_path / "bad"
     p = subprocess.run(args[:-1] + [f"hydra.run.dir={bad}"], input=text.encode() + b"1 2 3\xff\n", cwd=tmp_path,
@@ -405,6 +415,9 @@ def test_stream_task_labels_frames_from_standard_input(trained, tmp_path):
     p = subprocess.run(args[:-1] + ["stream.skeleton=kinect21", f"hydra.run.dir={bad}"], input=text, cwd=tmp_path,
                        capture_output=True, text=True, timeout=600)
     assert p.returncode == 2 and "stream.skeleton" in p.stderr and "kinect21" in p.stderr
+    p = subprocess.run(args[:-1] + ["stream.format=xml", f"hydra.run.dir={bad}"], input=text, cwd=tmp_path,
+                       capture_output=True, text=True, timeout=600)
+    assert p.returncode == 2 and "stream.format" in p.stderr and "jsonl" in p.stderr
 
 
 def test_stdin_frames_with_body_ids_keep_each_id_exact_and_each_bodys_times_increasing():

@@ -10,8 +10,9 @@ rate: the same time at any input rate; ``window_input_frames`` in ``metrics.json
 of every joint of skeleton model ``stream.skeleton`` (default: the model's training skeleton),
 in its joint order, separated by spaces or commas; blank lines and lines starting with ``#``
 are skipped.  Each window's label is printed to standard output as soon as its last frame is
-read (``start end label ms``), through :class:`haul.stream.OnlineRecognizer`; the files above
-are written at the end of the stream.  For example, from a Kinect bridge::
+read (``start end label ms``; with ``stream.format=jsonl`` a JSON object per line, with the
+window's class scores: :func:`_window_json`), through :class:`haul.stream.OnlineRecognizer`; the
+files above are written at the end of the stream.  For example, from a Kinect bridge::
 
     kinect_bridge | python -m haul task=stream model=outputs/.../model.pt input=- stream.fps=30
 
@@ -38,6 +39,7 @@ recordings at the speeds it learnt.
 """
 from __future__ import annotations
 
+import json
 import math
 import sys
 from pathlib import Path
@@ -190,17 +192,24 @@ def _live(ctx: RunContext, fast: FastRecognizer, trained_skeleton) -> None:
     except RegistryError as exc:  # not a registered skeleton model
         raise ConfigError("stream.skeleton", str(exc)) from None
     timed, multi = bool(s.timestamps), bool(s.bodies)
+    if s.format not in ("text", "jsonl"):
+        raise ConfigError("stream.format", f"{s.format!r}; expected text (start end label ms per line) or jsonl "
+                                           "(a JSON object per window)")
     if timed and s.fps is not None:
         raise ConfigError("stream.fps", "with stream.timestamps=true the frames' times give their rate; leave stream.fps null")
     online = (MultiBodyRecognizer if multi else OnlineRecognizer)(fast, str(name), **_options(s, None))
     out = sys.stdout
-    shown = 0
+    shown, of_body = 0, {}
 
     def show() -> None:  # the windows completed since the last call, one line each
         nonlocal shown
         for w in online.windows[shown:]:
-            clock = online.bodies[w["body"]].clock if multi else online.clock
-            times = f" {clock.time(w['start']):.3f} {clock.time(w['end'] - 1):.3f}" if timed else ""
+            one = online.bodies[w["body"]] if multi else online
+            k = of_body[w.get("body")] = of_body.get(w.get("body"), -1) + 1  # the window's index in its body's
+            if s.format == "jsonl":
+                out.write(json.dumps(_window_json(w, one, k, timed)) + "\n")
+                continue
+            times = f" {one.clock.time(w['start']):.3f} {one.clock.time(w['end'] - 1):.3f}" if timed else ""
             body = f"{w['body']} " if multi else ""
             out.write(f"{body}{w['start']} {w['end']} {w['label']} {w['ms']:.2f}{times}\n")
         if len(online.windows) > shown:
@@ -233,6 +242,22 @@ def _live(ctx: RunContext, fast: FastRecognizer, trained_skeleton) -> None:
         fps = (busiest.clock.received - 1) / (busiest.clock.last_time - busiest.clock.t0)
     _write(ctx, fast, "<stdin>", {b: o.frame_labels() for b, o in streams.items()}, online.windows,
            [w["ms"] for w in online.windows], fps, times={b: o.frame_times() for b, o in streams.items()} if timed else None)
+
+
+def _window_json(w: Dict, online: OnlineRecognizer, k: int, timed: bool) -> Dict:
+    """``stream.format=jsonl``: window ``w``, the ``k``-th of ``online``, as one JSON object:
+    ``body`` (with ``stream.bodies``), ``start``, ``end`` (frames ``[start, end)``), ``t_start``,
+    ``t_end`` (with ``stream.timestamps``: seconds of its first and last frame), ``label``,
+    ``tracked``, ``ms`` and ``scores`` (class to score, null for an untracked window)."""
+    sc = online.scores[k]
+    obj = {"body": w["body"]} if "body" in w else {}
+    obj.update(start=w["start"], end=w["end"])
+    if timed:
+        obj.update(t_start=round(float(online.clock.time(w["start"])), 6),
+                   t_end=round(float(online.clock.time(w["end"] - 1)), 6))
+    obj.update(label=w["label"], tracked=w["tracked"], ms=round(w["ms"], 3),
+               scores=None if sc is None else {c: round(float(v), 6) for c, v in zip(online.fast.classes, sc)})
+    return obj
 
 
 def _options(s, file_fps: Optional[float]) -> Dict:

@@ -520,6 +520,25 @@ def test_timeline_draws_untracked_frames_grey_not_in_a_class_colour(tmp_path):
     assert n_grey > 5 * n_first > 0  # the untracked 90 % of the band is grey, the class's 10 % in its colour
 
 
+def test_timeline_puts_each_body_on_its_own_row_from_its_first_time(tmp_path):
+    import matplotlib.image as mpimg
+    import matplotlib.pyplot as plt
+
+    # body "a" from 0 s to 10 s in the first class, body "b" from 5 s to 10 s in the last
+    rows = {"body a": [CLASSES[0]] * 300, "body b": [CLASSES[-1]] * 150}
+    img = mpimg.imread(timeline_png(tmp_path / "b.png", rows, CLASSES, fps=30.0, starts={"body b": 5.0}))[..., :3]
+    first = np.array(plt.get_cmap("tab20")(0.0)[:3])
+    last = np.array(plt.get_cmap("tab20")(1.0)[:3])
+    ya, xa = np.nonzero(np.abs(img - first).max(-1) < 0.02)
+    yb, xb = np.nonzero(np.abs(img - last).max(-1) < 0.02)
+    band_a, band_b = np.abs(ya - np.median(ya)) < 5, np.abs(yb - np.median(yb)) < 5  # each band's middle, not the legend
+    assert ya[band_a].max() < yb[band_b].min()  # two rows, "a" above "b"
+    left, right = np.percentile(xa[band_a], [1, 99])
+    # "b" starts half way along "a"'s 10 s and ends with it
+    assert abs(np.percentile(xb[band_b], 1) - (left + right) / 2) < 0.03 * (right - left)
+    assert abs(np.percentile(xb[band_b], 99) - right) < 0.03 * (right - left)
+
+
 def _relayout(pos, layout):
     """``pos`` (T, 20, 3) of the Kinect v1 layout (``kinect20``) laid out as the Kinect v2
     (``kinect25``) or the Azure Kinect (``azure_kinect32``) gives the same person: the joints

@@ -206,7 +206,11 @@ def switch_path(scores: np.ndarray, penalty: float) -> np.ndarray:
         The score a change of class costs, in units of the scores times frames.
     """
     scores = np.asarray(scores, np.float64)
-    if penalty <= 0.0 or len(scores) < 2:
+    if scores.ndim != 2:
+        raise ValueError(f"scores must be of shape (T, n_classes), got {scores.shape}")
+    if not (math.isfinite(penalty) and penalty >= 0.0):
+        raise ValueError(f"penalty must be a finite number >= 0, got {penalty}")
+    if penalty == 0.0 or len(scores) < 2:
         return scores.argmax(1)
     T, C = scores.shape
     back = np.empty((T, C), np.int64)
@@ -353,6 +357,11 @@ class OnlineRecognizer:
         (n_classes,), or None for an untracked window."""
         return list(self._scores)
 
+    def window_scores(self, k: int) -> Optional[np.ndarray]:
+        """The (smoothed) class scores of window ``k`` of :attr:`windows` (:attr:`scores` ``[k]``,
+        without copying the list)."""
+        return self._scores[k]
+
     def frame_times(self) -> Optional[np.ndarray]:
         """Times of the frames counted, seconds on the input's clock, shape (n_frames,); None when
         the frames had no times."""
@@ -402,14 +411,17 @@ class OnlineRecognizer:
         return out
 
     def frame_labels(self) -> List[str]:
-        """The class of every frame pushed: the best of :meth:`frame_scores` (a frame's label can
-        change while later windows that cover it arrive); :data:`UNTRACKED` for an untracked frame
-        and for one that no labelled window covers.
+        """The class of every frame pushed; :data:`UNTRACKED` for an untracked frame and for one
+        that no labelled window covers.
 
-        With ``switch`` > 0 the labels of each run of labelled frames are the path of
-        :func:`switch_path`, a change of class costing ``switch`` seconds of the stream's median
-        lead of the best class over the second (the frames' rate: ``fps``, or the model's); a
-        class must then lead for longer than a moment to take over, as actions last seconds."""
+        With ``switch`` 0, each frame's best class in :meth:`frame_scores`.  With ``switch`` > 0,
+        the labelled frames' labels are the path of :func:`switch_path` over them in order (the
+        untracked frames left out), a change of class costing ``switch`` seconds of the stream's
+        median lead of the best class over the second, at the rate of the frames pushed
+        (``fps``; else the model's, else 30 fps); a class must then lead for longer than a moment
+        to take over, as actions last seconds.  The labels are of the stream so far: a later
+        window can change those of the frames it covers, and with ``switch`` > 0 those of earlier
+        frames too."""
         sc = self.frame_scores()
         ok = ~np.isnan(sc[:, 0]) if len(sc) else np.zeros(0, bool)
         best = np.zeros(self.n_frames, np.int64)
@@ -417,9 +429,7 @@ class OnlineRecognizer:
         if self.switch > 0 and ok.sum() > 1:
             top = np.sort(sc[ok], 1)
             penalty = self.switch * float(self._fps or self.fast.fps or 30.0) * float(np.median(top[:, -1] - top[:, -2]))
-            edges = np.flatnonzero(np.diff(np.concatenate([[0], ok.astype(np.int8), [0]])))
-            for a, b in zip(edges[::2], edges[1::2]):  # each run of labelled frames
-                best[a:b] = switch_path(sc[a:b], penalty)
+            best[ok] = switch_path(sc[ok], penalty)
         return [self.fast.classes[i] if k else UNTRACKED for i, k in zip(best, ok)]
 
     def _usable(self, valid: np.ndarray) -> Optional[np.ndarray]:
@@ -495,7 +505,7 @@ class MultiBodyRecognizer:
     def push(self, body, frame: np.ndarray, t: Optional[float] = None) -> List[Dict]:
         """Add one frame (J, 3) of body ``body`` (any id; kept as ``str(body)``), at time ``t``
         (seconds) when the frames have times; the windows it completes (usually none or one),
-        each with its ``body``."""
+        each as :meth:`OnlineRecognizer.push` gives it (with its ``scores``) and its ``body``."""
         if self._finished:
             raise RuntimeError("MultiBodyRecognizer.push after finish()")
         key = str(body)
@@ -518,9 +528,11 @@ class MultiBodyRecognizer:
         return out
 
     def _new(self, key: str, online: OnlineRecognizer, n: int) -> List[Dict]:
+        """The windows of body ``key`` after its ``n`` first, with their body: kept in
+        :attr:`windows`, and returned with their scores too."""
         new = [dict(w, body=key) for w in online.windows[n:]]
         self.windows += new
-        return new
+        return [dict(w, scores=online.window_scores(n + i)) for i, w in enumerate(new)]
 
 
 def frame_accuracy(pred: Sequence[str], truth: Sequence[str]) -> float:
@@ -548,6 +560,8 @@ def timeline_png(path: Path, frame_labels, classes: Sequence[str], *,
     # frames of no class (UNTRACKED) in light grey, not in the first class's colour
     cmap = ListedColormap(plt.get_cmap("tab20")(np.linspace(0, 1, max(len(classes), 2)))).with_extremes(under="0.85")
     rows = list(frame_labels.items()) if isinstance(frame_labels, Mapping) else [("predicted", frame_labels)]
+    if not rows:
+        raise ValueError("timeline_png needs at least one row of frame labels")
     rows += [("truth", truth)] if truth is not None else []
     starts = dict(starts or {})
     span = [(starts.get(name, 0.0), starts.get(name, 0.0) + (len(labs) / fps if fps > 0 else len(labs))) for name, labs in rows]

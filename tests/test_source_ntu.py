@@ -46,7 +46,7 @@ def test_register_and_config():
     register(reg)
     assert reg.sources.get("ntu_rgbd") is NtuRgbdSource and NtuRgbdSource.description
     cfg = OmegaConf.load(REPO / "haul" / "config" / "dataset" / "ntu.yaml")
-    assert cfg.source == "ntu_rgbd" and cfg.protocol == "split"
+    assert cfg.source == "ntu_rgbd" and cfg.protocol == "split" and cfg.options.version == 60  # the split's release
     train = [1, 2, 4, 5, 8, 9, 13, 14, 15, 16, 17, 18, 19, 25, 27, 28, 31, 34, 35, 38]  # NTU 60 cross-subject
     assert list(cfg.train_subjects) == train
     assert sorted(cfg.test_subjects) == sorted(set(range(1, 41)) - set(train))
@@ -63,7 +63,8 @@ def test_cross_view_and_cross_setup_configs_split_by_camera_and_setup(tmp_path):
     sample(tmp_path)  # S001C002P003R002A013
     by = {k: load(tmp_path, split_by=k)[0] for k in ("performer", "camera", "setup")}
     assert [by[k].subject for k in ("performer", "camera", "setup")] == ["3", "2", "1"]
-    assert all(r.meta["performer"] == 3 and r.take == "S001C002R002" for r in by.values())
+    assert [by[k].take for k in ("performer", "camera", "setup")] == ["S001C002R002", "S001P003R002", "C002P003R002"]
+    assert all(r.meta["performer"] == 3 for r in by.values())
     with pytest.raises(ConfigError, match="dataset.options.split_by.*performer, camera, setup"):
         NtuRgbdSource(None, split_by="view")
 

@@ -144,6 +144,10 @@ def test_switch_path_is_the_best_path():
         assert list(got) == _viterbi(sc, pen)
     assert list(switch_path(np.array([[1.0, 0], [0, 1.1], [1.0, 0]]), 0.0)) == [0, 1, 0]
     assert list(switch_path(np.array([[1.0, 0], [0, 1.1], [1.0, 0]]), 1.0)) == [0, 0, 0]  # a blip costs two changes
+    with pytest.raises(ValueError, match="shape"):
+        switch_path(np.zeros(5), 1.0)
+    with pytest.raises(ValueError, match="finite"):
+        switch_path(np.zeros((5, 2)), float("nan"))
 
 
 @pytest.mark.parametrize("window,hop,smooth", [(40, 10, 1), (30, 7, 3), (25, 5, 2)])
@@ -463,7 +467,11 @@ def test_every_body_is_labelled_apart_as_if_it_were_alone(trained):
         for t, who, i in events:
             done += multi.push("ab"[who], (a, b)[who][i], t if timed else None)
         done += multi.finish()
-        assert list(multi.bodies) == ["a", "b"] and done == multi.windows
+        assert list(multi.bodies) == ["a", "b"] and [{k: v for k, v in w.items() if k != "scores"} for w in done] == multi.windows
+        for key in "ab":  # what push gives has the scores of each window, as OnlineRecognizer.push
+            mine = [w["scores"] for w in done if w["body"] == key]
+            assert [s is None for s in mine] == [s is None for s in multi.bodies[key].scores]
+            assert all(s is None or np.array_equal(s, r) for s, r in zip(mine, multi.bodies[key].scores))
         for key, frames, times in (("a", a, ta), ("b", b[kb], tb)):
             alone = OnlineRecognizer(fast, sk, **kw)
             for f, t in zip(frames, times):
@@ -537,6 +545,8 @@ def test_timeline_puts_each_body_on_its_own_row_from_its_first_time(tmp_path):
     # "b" starts half way along "a"'s 10 s and ends with it
     assert abs(np.percentile(xb[band_b], 1) - (left + right) / 2) < 0.03 * (right - left)
     assert abs(np.percentile(xb[band_b], 99) - right) < 0.03 * (right - left)
+    with pytest.raises(ValueError, match="at least one row"):
+        timeline_png(tmp_path / "e.png", {}, CLASSES)
 
 
 def _relayout(pos, layout):

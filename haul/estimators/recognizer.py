@@ -180,6 +180,9 @@ class ActionRecognizer(ClassifierMixin, BaseEstimator):
         switch : float
             As ``stream.switch``: the seconds of a typical lead a change of class costs in
             ``frame_labels()`` (0: each frame its best class).
+        bodies : bool
+            As ``stream.bodies``: a :class:`haul.stream.MultiBodyRecognizer`, one recognizer per
+            body id (``push(body_id, frame)``), for a sensor that tracks several people.
         """
         from haul.fast import FastRecognizer
         from haul.stream import MultiBodyRecognizer, OnlineRecognizer

@@ -249,7 +249,7 @@ def _window_json(w: Dict, online: OnlineRecognizer, k: int, timed: bool) -> Dict
     ``body`` (with ``stream.bodies``), ``start``, ``end`` (frames ``[start, end)``), ``t_start``,
     ``t_end`` (with ``stream.timestamps``: seconds of its first and last frame), ``label``,
     ``tracked``, ``ms`` and ``scores`` (class to score, null for an untracked window)."""
-    sc = online.scores[k]
+    sc = online.window_scores(k)
     obj = {"body": w["body"]} if "body" in w else {}
     obj.update(start=w["start"], end=w["end"])
     if timed:

@@ -14,7 +14,8 @@ classes: null
 train_subjects: [1, 2, 4, 5, 8, 9, 13, 14, 15, 16, 17, 18, 19, 25, 27, 28, 31, 34, 35, 38]
 test_subjects: [3, 6, 7, 10, 11, 12, 20, 21, 22, 23, 24, 26, 29, 30, 32, 33, 36, 37, 39, 40]
 protocol: split
-# options (defaults in NtuRgbdSource): version: 120 (every file; 60 keeps NTU RGB+D 60's setups
-# S001-S017 and actions A001-A060), min_state: 1 (a used joint not tracked loses its frame; 2: inferred too),
+# options (defaults in NtuRgbdSource): version: 60 here (NTU RGB+D 60's setups S001-S017 and actions
+# A001-A060, the files this split is defined on; 120: every file), min_state: 1 (a used joint not tracked loses its frame; 2: inferred too),
 # split_by: performer (the number that is the records' subject: performer, camera or setup)
-options: {}
+options:
+  version: 60

@@ -250,8 +250,9 @@ class NtuRgbdSource(SkeletonSource):
     (NTU lists about 300 such samples with missing skeletons) gives no record and a warning.
 
     Records: ``positions`` (T, 25, 3) canonical frame, skeleton ``kinect25``, label the action
-    class id ``"A001"`` .. ``"A120"`` (:func:`action_label`), subject ``str(int(ppp))``, take
-    ``"SsssCcccRrrr"``; ``meta`` holds the gap info of :func:`haul.data.gaps.clean_sequence`
+    class id ``"A001"`` .. ``"A120"`` (:func:`action_label`), subject ``str(int(ppp))`` (the
+    number ``split_by`` names), take the file name's other numbers but the action
+    (``"SsssCcccRrrr"``; ``"SsssPpppRrrr"`` by camera); ``meta`` holds the gap info of :func:`haul.data.gaps.clean_sequence`
     plus ``setup``, ``camera``, ``replication``, ``action`` (numbers), ``body_id`` (the chosen
     one), ``bodies`` (tracking ids seen), ``multi_body_frames``, ``empty_frames``,
     ``untracked_frames`` (chosen body present but a used joint below ``min_state``) and
@@ -369,7 +370,9 @@ class NtuRgbdSource(SkeletonSource):
             empty_frames=int(sum(len(f) == 0 for f in frames)), untracked_frames=int((found & ~tracked).sum()),
             mutual=name["action"] in MUTUAL_ACTIONS,
         )
-        take = f"S{name['setup']:03d}C{name['camera']:03d}R{name['replication']:03d}"
+        # the take: the file name's numbers but the action and the one that is the subject
+        take = "".join(f"{k}{name[f]:03d}" for k, f in (("S", "setup"), ("C", "camera"), ("P", "subject"), ("R", "replication"))
+                       if f != self.SPLIT_BY[self.split_by])
         return [SkeletonRecord(seg, self.fps, self.skeleton, action_label(name["action"]), str(name[self.SPLIT_BY[self.split_by]]),
                                take, str(path), info)]
 

@@ -34,13 +34,15 @@ default chosen by ``stream_cv.py`` on the training subjects (frame-wise accuracy
     (none)                         77.7 %, 1.26 ms               94.0 %, 1.19 ms
     --fps 30                       77.9 %, 1.39 ms (window 59)   94.0 % (already at 30 fps)
     --fps 30 --naive               46.1 %, 1.62 ms               94.0 %
-    --lost 0.1 --gap 15            66.4 / 74.0 %, 1.26 ms        79.9 / 88.8 %, 1.18 ms
+    --lost 0.1 --gap 15            67.8 / 75.5 %, 1.41 ms        82.5 / 91.7 %, 1.37 ms
     --drop 0.2                     77.5 %, 1.23 ms               93.9 %, 1.19 ms
     --drop 0.2 --naive             76.0 %, 1.21 ms               91.2 %, 1.19 ms
-    --drop 0.5                     73.6 %, 1.25 ms               93.6 %, 1.20 ms
+    --drop 0.5                     73.6 %, 1.25 ms               93.7 %, 1.20 ms
     --drop 0.5 --naive             55.3 %, 1.23 ms               76.4 %, 1.21 ms
 
-and before, each frame its best class (``--switch 0``; the first row rerun with it the same day:
+(the --lost and --drop 0.5 rows after the review commit, which decodes the frame labels over
+the untracked frames; before it, with each run of tracked frames decoded apart: 66.4 / 74.0 and
+79.9 / 88.8 %, and 93.6 % for the synthetic --drop 0.5), and before, each frame its best class (``--switch 0``; the first row rerun with it the same day:
 76.2 %, 1.20 ms and 85.6 %, 1.20 ms):
 
     options                        MSR Action3D                 synthetic

@@ -60,6 +60,11 @@ def test_cross_view_and_cross_setup_configs_split_by_camera_and_setup(tmp_path):
                                    ("ntu120_xset", "setup", list(range(2, 33, 2)), list(range(1, 32, 2)))):
         cfg = OmegaConf.load(REPO / "haul" / "config" / "dataset" / f"{name}.yaml")
         assert cfg.options.split_by == key and list(cfg.train_subjects) == train and list(cfg.test_subjects) == test
+    xsub = OmegaConf.load(REPO / "haul" / "config" / "dataset" / "ntu120_xsub.yaml")
+    ntu60 = OmegaConf.load(REPO / "haul" / "config" / "dataset" / "ntu.yaml").train_subjects
+    # NTU 120's cross-subject training performers: NTU 60's 20 and 33 of 41..106, 53 of the 106
+    assert len(xsub.train_subjects) == 53 and list(xsub.train_subjects)[:20] == list(ntu60)
+    assert xsub.test_subjects is None and xsub.options.version == 120 and "split_by" not in xsub.options
     sample(tmp_path)  # S001C002P003R002A013
     by = {k: load(tmp_path, split_by=k)[0] for k in ("performer", "camera", "setup")}
     assert [by[k].subject for k in ("performer", "camera", "setup")] == ["3", "2", "1"]

@@ -2,7 +2,7 @@
 # Labels are NTU's class ids A001..A120; the main actor of each sample is kept (one body, also in the
 # two-person actions A050-A060, A106-A120).  Split: NTU RGB+D 60's cross-subject protocol, training
 # performers 1, 2, 4, 5, 8, 9, 13-19, 25, 27, 28, 31, 34, 35, 38, test the other 20 of 1..40 (NTU 120's
-# performers 41-106 are in neither list: set both lists for its own cross-subject split).  The
+# performers 41-106 are in neither list: +dataset=ntu120_xsub is its own cross-subject split).  The
 # cross-view protocol is +dataset=ntu_cv, NTU 120's cross-setup +dataset=ntu120_xset.
 defaults:
   - dataset_schema

@@ -263,7 +263,7 @@ class NtuRgbdSource(SkeletonSource):
     NTU's protocols is a dataset config: cross-subject (``+dataset=ntu``, by performer),
     cross-view (``+dataset=ntu_cv``: ``split_by: camera``, cameras 2, 3 against camera 1) and
     NTU 120's cross-setup (``+dataset=ntu120_xset``: ``split_by: setup``, even setups against
-    odd).  The performer is always in ``meta["performer"]``.
+    odd) and cross-subject (``+dataset=ntu120_xsub``: its 53 training performers).  The performer is always in ``meta["performer"]``.
 
     Parameters
     ----------

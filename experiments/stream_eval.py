@@ -42,7 +42,10 @@ default chosen by ``stream_cv.py`` on the training subjects (frame-wise accuracy
 
 (the --lost and --drop 0.5 rows after the review commit, which decodes the frame labels over
 the untracked frames; before it, with each run of tracked frames decoded apart: 66.4 / 74.0 and
-79.9 / 88.8 %, and 93.6 % for the synthetic --drop 0.5), and before, each frame its best class (``--switch 0``; the first row rerun with it the same day:
+79.9 / 88.8 %, and 93.6 % for the synthetic --drop 0.5).  Seen live (each frame scored by the
+last window label printed when it came, :func:`live_labels`; not with --drop), the first row
+gives 45.6 % (MSR Action3D) and 65.6 % (synthetic), one run (2026-12-24): a window's label
+speaks of its whole span, 2 s (1 s) behind the last frame.  And before, each frame its best class (``--switch 0``; the first row rerun with it the same day:
 76.2 %, 1.20 ms and 85.6 %, 1.20 ms):
 
     options                        MSR Action3D                 synthetic
@@ -105,6 +108,21 @@ CFG = {"skeleton": {"name": "shared", "center": "frame", "scale": "height", "bod
        "mode": {"name": "individual"}, "seed": 0, "device": "cpu"}
 
 
+def live_labels(windows, n: int) -> list:
+    """The label on screen at each of ``n`` frames as a person watching the live output sees it:
+    that of the last window printed by then (a window is printed when its last frame is in);
+    None before the first."""
+    out, k = [None] * n, 0
+    ends = sorted((w["end"], i) for i, w in enumerate(windows))
+    shown = None
+    for t in range(n):
+        while k < len(ends) and ends[k][0] - 1 <= t:
+            shown = windows[ends[k][1]]["label"]
+            k += 1
+        out[t] = shown
+    return out
+
+
 def datasets(shared: Path):
     from haul.data.synthetic import SyntheticSource
 
@@ -156,7 +174,7 @@ def main(argv=None) -> int:
                 samples=samples)
         fast = FastRecognizer.from_recognizer(rec)
         rng = np.random.default_rng(0)
-        rows, all_pred, all_truth, all_tracked, ms = [], [], [], [], []
+        rows, all_pred, all_truth, all_tracked, ms, live_pairs = [], [], [], [], [], []
         fps0 = float(fast.fps)
         fps = args.fps or fps0
         # the window and hop count frames at the model's rate; told the rate, the recognizer spans
@@ -198,6 +216,11 @@ def main(argv=None) -> int:
             truth = truth.tolist()
             cpu_ms = 1000 * (time.thread_time() - c0) / len(res["windows"])
             acc = frame_accuracy(res["frame_labels"], truth)
+            # as seen live: each frame scored by the label on screen when it came (not with --drop,
+            # whose windows count the model's frames)
+            shown = live_labels(res["windows"], len(truth)) if args.drop <= 0 else []
+            seen = [(p, t) for p, t in zip(shown, truth) if p is not None]
+            live_pairs += seen
             acc_tr = frame_accuracy([p for p, k in zip(res["frame_labels"], tracked) if k],
                                     [t for t, k in zip(truth, tracked) if k])
             rows.append({"subject": s, "frames": len(pos), "recordings": len(order), "windows": len(res["windows"]),
@@ -219,13 +242,17 @@ def main(argv=None) -> int:
         total = frame_accuracy(all_pred, all_truth)
         total_tr = frame_accuracy([p for p, k in zip(all_pred, all_tracked) if k],
                                   [t for t, k in zip(all_truth, all_tracked) if k])
+        live = float(np.mean([p == t for p, t in live_pairs])) if live_pairs else None
         report["datasets"][name] = {"subjects": rows, "frame_accuracy": total, "frame_accuracy_tracked": total_tr,
+                                    "live_frame_accuracy": live,
                                     "fps": fps, "model_fps": fps0, "window": w_in, "hop": h_in,
                                     "ms_per_window_median": float(np.median(ms))}
         print(f"{name}: frame-wise accuracy {100 * total:.1f}% over {len(all_truth)} frames "
               f"({100 * total_tr:.1f}% over the {sum(all_tracked)} tracked); stream at {fps:g} fps, model at {fps0:g}, "
               f"window {w_in}, hop {h_in}{' (rate not given)' if args.naive else ''}; "
-              f"{np.median(ms):.2f} ms per window (median wall)", flush=True)
+              f"{np.median(ms):.2f} ms per window (median wall)"
+              + (f"; as seen live (the last label printed at each frame): {100 * live:.1f}%" if live is not None else ""),
+              flush=True)
     (out_dir / "stream_eval.json").write_text(json.dumps(report, indent=1))
     print(f"wrote {out_dir / 'stream_eval.json'}")
     return 0

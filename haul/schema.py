@@ -166,6 +166,7 @@ class StreamConfig:
     timestamps: bool = False  # input=-: each line starts with the frame's time in seconds (frames put on the model's rate by it)
     format: str = "text"  # input=-: each window on stdout as text (start end label ms) or jsonl (a JSON object with its scores)
     bodies: bool = False  # input=-: each line is one body's frame, its id (an integer) after the time: every person tracked labelled apart
+    body_timeout: Optional[float] = 5.0  # bodies with timestamps: a body not seen for this many seconds has left (its last window labelled then; its id seen again is a new body, ID#2); null: never
     max_gap: int = 10  # longest run of untracked frames (all zero or NaN) interpolated inside a window
     min_tracked: float = 0.5  # a window needs a usable run of this fraction of its frames, else it is 'untracked'
     switch: float = 0.75  # frame labels: a change of class costs this many seconds of the median lead (0: each frame its best class; experiments/stream_cv.py)

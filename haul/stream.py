@@ -481,25 +481,38 @@ class MultiBodyRecognizer:
     (``push(body, frame, t)``) every body is put on the model's clock from its first time, so
     the time it was not seen is a hole, filled or :data:`UNTRACKED` as a lost frame.
 
+    A person who walks away is no longer reported by the sensor.  With times and ``expire``,
+    a body not seen for ``expire`` seconds of the other bodies' times has left: its stream is
+    finished then (its last window labelled, not at the end of the whole stream), and its id
+    seen again later is a new body, ``ID#2`` (then ``ID#3``, ...).
+
     Parameters
     ----------
     fast, skeleton, window, hop, smooth, fps, max_gap, min_tracked, switch
         As :class:`OnlineRecognizer`, for every body.
+    expire : float, optional
+        Seconds after which a body not seen has left (only for frames with times); None: never.
 
     Attributes
     ----------
     bodies : dict of str to OnlineRecognizer
-        The recognizer of every body id seen, in the order they were first seen.
+        The recognizer of every body seen, in the order they were first seen, by id (``ID#2``
+        for an id seen again after it left).
     windows : list of dict
         Every window labelled so far, of all bodies, in the order they were labelled: the
         windows of :attr:`OnlineRecognizer.windows` with a ``body`` key.
     """
 
-    def __init__(self, fast, skeleton: str, **options) -> None:
+    def __init__(self, fast, skeleton: str, *, expire: Optional[float] = StreamConfig.body_timeout, **options) -> None:
         OnlineRecognizer(fast, skeleton, **options)  # the options' checks, before any body is seen
+        if expire is not None and not (math.isfinite(float(expire)) and float(expire) > 0):
+            raise ConfigError("stream.body_timeout", f"must be a positive number of seconds (or null), got {expire}")
         self.fast, self.skeleton, self.options = fast, skeleton, options
+        self.expire = None if expire is None else float(expire)
         self.bodies: Dict[str, OnlineRecognizer] = {}
         self.windows: List[Dict] = []
+        self._key: Dict[str, str] = {}  # each id's current body
+        self._seen: Dict[str, float] = {}  # the bodies not left yet with times: the last time each was seen
         self._finished = False
 
     def push(self, body, frame: np.ndarray, t: Optional[float] = None) -> List[Dict]:
@@ -508,24 +521,40 @@ class MultiBodyRecognizer:
         each as :meth:`OnlineRecognizer.push` gives it (with its ``scores``) and its ``body``."""
         if self._finished:
             raise RuntimeError("MultiBodyRecognizer.push after finish()")
-        key = str(body)
+        out = []
+        if t is not None and self.expire is not None:  # the bodies not seen for too long have left
+            for k in [k for k, last in self._seen.items() if float(t) - last > self.expire]:
+                del self._seen[k]
+                out += self._end(k)
+        raw = str(body)
+        key = self._key.get(raw, raw)
+        if key in self.bodies and self.bodies[key]._finished:  # it left, and is back: a new body
+            key = f"{raw}#{sum(k == raw or k.startswith(raw + '#') for k in self.bodies) + 1}"
+        self._key[raw] = key
         online = self.bodies.get(key)
         if online is None:
             online = self.bodies[key] = OnlineRecognizer(self.fast, self.skeleton, **self.options)
         n = len(online.windows)
         online.push(frame, t)
-        return self._new(key, online, n)
+        if t is not None:
+            self._seen[key] = float(t)
+        return out + self._new(key, online, n)
 
     def finish(self) -> List[Dict]:
         """End of the stream: :meth:`OnlineRecognizer.finish` of every body; the last windows it
         adds."""
         self._finished = True
         out = []
-        for key, online in self.bodies.items():
-            n = len(online.windows)
-            online.finish()
-            out += self._new(key, online, n)
+        for key in self.bodies:
+            out += self._end(key)
         return out
+
+    def _end(self, key: str) -> List[Dict]:
+        """:meth:`OnlineRecognizer.finish` of body ``key``: its last windows."""
+        online = self.bodies[key]
+        n = len(online.windows)
+        online.finish()
+        return self._new(key, online, n)
 
     def _new(self, key: str, online: OnlineRecognizer, n: int) -> List[Dict]:
         """The windows of body ``key`` after its ``n`` first, with their body: kept in

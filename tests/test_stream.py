@@ -424,6 +424,46 @@ def test_stream_task_labels_frames_from_standard_input(trained, tmp_path):
     assert p.returncode == 2 and "stream.format" in p.stderr and "jsonl" in p.stderr
 
 
+def test_a_body_not_seen_for_body_timeout_seconds_has_left_and_its_id_again_is_a_new_body(trained):
+    from haul.stream import MultiBodyRecognizer, OnlineRecognizer
+
+    rec, test = trained
+    fast = FastRecognizer.from_recognizer(rec)
+    sk = test[0].skeleton
+    a = np.concatenate([r.positions for r in test[:6]]).astype(np.float64)  # in front of the sensor throughout
+    b = np.concatenate([r.positions for r in test[6:9]]).astype(np.float64)
+    ta = np.arange(len(a)) / 30.0
+    first, back = b[:72], b[72:]  # "b" walks away after 72 frames (its windows end at 70: one more at its end) and comes back 6 s later, same id
+    tb = np.concatenate([np.arange(72) / 30.0, 71 / 30.0 + 6.0 + np.arange(len(back)) / 30.0])
+    assert tb[-1] < ta[-1]
+    events = sorted([(t, 0, i) for i, t in enumerate(ta)] + [(t, 1, i) for i, t in enumerate(tb)])
+    multi = MultiBodyRecognizer(fast, sk, window=30, hop=5, expire=5.0)
+    when = {}
+    for t, who, i in events:
+        for w in multi.push("ab"[who], (a, b)[who][i], t):
+            when.setdefault(w["body"], []).append(t)
+    multi.finish()
+    assert list(multi.bodies) == ["a", "b", "b#2"]
+    # b's last window came as soon as it had been away 5 s, not at the end of the stream
+    last_b = [w for w in multi.windows if w["body"] == "b"][-1]
+    assert last_b["end"] == 72 and 71 / 30.0 + 5.0 < when["b"][-1] <= 71 / 30.0 + 5.0 + 1 / 30.0 + 1e-9
+    for key, frames, times in (("b", first, tb[:72]), ("b#2", back, tb[72:])):
+        alone = OnlineRecognizer(fast, sk, window=30, hop=5)
+        for f, t in zip(frames, times):
+            alone.push(f, t)
+        alone.finish()
+        assert [(w["start"], w["end"], w["label"]) for w in alone.windows] == \
+            [(w["start"], w["end"], w["label"]) for w in multi.windows if w["body"] == key]
+    # never expiring, "b" is one body with a 6 s hole
+    keep = MultiBodyRecognizer(fast, sk, window=30, hop=5, expire=None)
+    for t, who, i in events:
+        keep.push("ab"[who], (a, b)[who][i], t)
+    keep.finish()
+    assert list(keep.bodies) == ["a", "b"] and keep.bodies["b"].frame_labels().count("untracked") >= 6 * 30 - 10
+    with pytest.raises(ConfigError, match="stream.body_timeout"):
+        MultiBodyRecognizer(fast, sk, window=30, hop=5, expire=0)
+
+
 def test_stdin_frames_with_body_ids_keep_each_id_exact_and_each_bodys_times_increasing():
     from haul.errors import DataFormatError
     from haul.tasks.stream import stdin_frames

@@ -182,7 +182,8 @@ class ActionRecognizer(ClassifierMixin, BaseEstimator):
             ``frame_labels()`` (0: each frame its best class).
         bodies : bool
             As ``stream.bodies``: a :class:`haul.stream.MultiBodyRecognizer`, one recognizer per
-            body id (``push(body_id, frame)``), for a sensor that tracks several people.
+            body id (``push(body_id, frame)``), for a sensor that tracks several people; a body
+            not seen for ``stream.body_timeout`` seconds of timestamped frames has left.
         """
         from haul.fast import FastRecognizer
         from haul.stream import MultiBodyRecognizer, OnlineRecognizer

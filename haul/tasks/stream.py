@@ -29,7 +29,9 @@ are put on the model's rate by their times (:class:`haul.stream.FrameClock`: dro
 uneven rate); each window's line then ends with the times of its first and last frame.  With
 ``stream.bodies=true`` each line is one body's frame, its id (an integer) after the time: every
 person the sensor tracks is labelled apart (:class:`haul.stream.MultiBodyRecognizer`), each
-window's line starts with the body's id, and ``frame_labels.csv`` has a ``body`` column.  A
+window's line starts with the body's id, and ``frame_labels.csv`` has a ``body`` column; with
+times, a body not seen for ``stream.body_timeout`` seconds has left (its last window labelled
+then; its id again is a new body, ``ID#2``).  A
 frame whose numbers are all zero, or hold a ``nan``, has no skeleton (the sensor lost the
 person): short gaps are interpolated, and windows without enough tracked frames are labelled
 ``untracked`` (``stream.max_gap``, ``stream.min_tracked``).  ``stream.fps`` is the
@@ -197,7 +199,8 @@ def _live(ctx: RunContext, fast: FastRecognizer, trained_skeleton) -> None:
                                            "(a JSON object per window)")
     if timed and s.fps is not None:
         raise ConfigError("stream.fps", "with stream.timestamps=true the frames' times give their rate; leave stream.fps null")
-    online = (MultiBodyRecognizer if multi else OnlineRecognizer)(fast, str(name), **_options(s, None))
+    extra = {"expire": None if s.body_timeout is None else float(s.body_timeout)} if multi else {}
+    online = (MultiBodyRecognizer if multi else OnlineRecognizer)(fast, str(name), **_options(s, None), **extra)
     out = sys.stdout
     shown, of_body = 0, {}
 

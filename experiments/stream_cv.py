@@ -73,7 +73,7 @@ from haul.estimators._config import group_config  # noqa: E402
 from haul.fast import FastRecognizer  # noqa: E402
 from haul.recognition import Recognizer  # noqa: E402
 from haul.registry import build_registries  # noqa: E402
-from haul.stream import label_stream, switch_path, window_starts  # noqa: E402
+from haul.stream import label_stream, switch_path, switch_penalty, window_starts  # noqa: E402
 
 WINDOWS = (20, 30, 40, 50, 60, 75)
 HOPS = (2, 5)
@@ -110,12 +110,6 @@ def frame_scores(raw: np.ndarray, T: int, window: int, hop: int, smooth: int, we
     return acc / wsum[:, None]
 
 
-def margin(scores: np.ndarray) -> float:
-    """The median over frames of the top score minus the second."""
-    top = np.sort(scores, 1)
-    return float(np.median(top[:, -1] - top[:, -2]))
-
-
 def fold_rows(fast, pos, skeleton, truth, classes):
     """Frame accuracy of every setting of the grid on one stream."""
     T = len(pos)
@@ -127,9 +121,8 @@ def fold_rows(fast, pos, skeleton, truth, classes):
             sc = frame_scores(raw, T, w, hop, sm, wt)
             for lam in SWITCH:
                 out[(w, hop, sm, wt, lam)] = switch_path(sc, lam) == idx
-            m = margin(sc)
             for sec in SWITCH_S:
-                out[(w, hop, sm, wt, f"{sec}s")] = switch_path(sc, sec * fast.fps * m) == idx
+                out[(w, hop, sm, wt, f"{sec}s")] = switch_path(sc, switch_penalty(sc, sec, fast.fps)) == idx
     return out
 
 

@@ -42,7 +42,7 @@ from haul.errors import ConfigError
 from haul.schema import StreamConfig
 from haul.skeleton.shared import shared_sources
 
-__all__ = ["FrameClock", "MultiBodyRecognizer", "OnlineRecognizer", "UNTRACKED", "label_stream", "frame_accuracy", "input_frames", "rate_ratio", "switch_path",
+__all__ = ["FrameClock", "MultiBodyRecognizer", "OnlineRecognizer", "UNTRACKED", "label_stream", "frame_accuracy", "input_frames", "rate_ratio", "switch_path", "switch_penalty",
            "timeline_png", "window_starts"]
 
 #: the label of a window (and of a frame) without enough tracked skeleton frames
@@ -158,6 +158,11 @@ class FrameClock:
         """Time of the last frame received (None before the first)."""
         return None if self._last is None else self._last[0]
 
+    @property
+    def received_fps(self) -> Optional[float]:
+        """The mean rate the frames were received at, frames per second (None before two)."""
+        return (self.received - 1) / (self._last[0] - self.t0) if self.received > 1 else None
+
     def time(self, n) -> np.ndarray:
         """Time of grid frame(s) ``n``, seconds on the input's clock."""
         return self.t0 + np.asarray(n, np.float64) / self.fps
@@ -225,6 +230,14 @@ def switch_path(scores: np.ndarray, penalty: float) -> np.ndarray:
     for t in range(T - 1, 0, -1):
         path[t - 1] = back[t, path[t]]
     return path
+
+
+def switch_penalty(scores: np.ndarray, seconds: float, fps: float) -> float:
+    """The :func:`switch_path` penalty of ``stream.switch``: ``seconds`` at ``fps`` of the median
+    lead of the best class over the second in ``scores``, shape (T, n_classes) (so the same for
+    any scale of the scores and any frame rate)."""
+    top = np.sort(np.asarray(scores, np.float64), 1)
+    return float(seconds) * float(fps) * float(np.median(top[:, -1] - top[:, -2]))
 
 
 class OnlineRecognizer:
@@ -352,6 +365,11 @@ class OnlineRecognizer:
         return last
 
     @property
+    def finished(self) -> bool:
+        """Whether :meth:`finish` was called (no frame can be pushed any more)."""
+        return self._finished
+
+    @property
     def scores(self) -> List[Optional[np.ndarray]]:
         """The (smoothed) class scores of every window in :attr:`windows`, each of shape
         (n_classes,), or None for an untracked window."""
@@ -427,9 +445,7 @@ class OnlineRecognizer:
         best = np.zeros(self.n_frames, np.int64)
         best[ok] = sc[ok].argmax(1)
         if self.switch > 0 and ok.sum() > 1:
-            top = np.sort(sc[ok], 1)
-            penalty = self.switch * float(self._fps or self.fast.fps or 30.0) * float(np.median(top[:, -1] - top[:, -2]))
-            best[ok] = switch_path(sc[ok], penalty)
+            best[ok] = switch_path(sc[ok], switch_penalty(sc[ok], self.switch, self._fps or self.fast.fps or 30.0))
         return [self.fast.classes[i] if k else UNTRACKED for i, k in zip(best, ok)]
 
     def _usable(self, valid: np.ndarray) -> Optional[np.ndarray]:
@@ -528,7 +544,7 @@ class MultiBodyRecognizer:
                 out += self._end(k)
         raw = str(body)
         key = self._key.get(raw, raw)
-        if key in self.bodies and self.bodies[key]._finished:  # it left, and is back: a new body
+        if key in self.bodies and self.bodies[key].finished:  # it left, and is back: a new body
             key = f"{raw}#{sum(k == raw or k.startswith(raw + '#') for k in self.bodies) + 1}"
         self._key[raw] = key
         online = self.bodies.get(key)

@@ -130,8 +130,8 @@ def stdin_frames(lines: Iterable[str], n_joints: int, name: str = "<stdin>", up:
             raise ConfigError(key, f"{value!r}; expected one of {', '.join(map(str, allowed))}"
                               + (" (y: a Kinect's camera space, y up; -y: y down, as the Azure Kinect; z: haul's z-up frame)"
                                  if key == "stream.up" else ""))
-    lead = int(bool(timestamps)) + int(bool(bodies))
-    want, turn, scale = lead + columns * n_joints, _UP[up], _UNITS[units]
+    nt = 1 if timestamps else 0  # numbers before the body id
+    want, turn, scale = nt + (1 if bodies else 0) + columns * n_joints, _UP[up], _UNITS[units]
     need = np.arange(n_joints) if required is None else np.asarray(required, np.int64)
     what = ", then ".join((["the time"] if timestamps else []) + (["the body id"] if bodies else [])
                           + ["x y z" if columns == 3 else "x y z state"])
@@ -145,7 +145,7 @@ def stdin_frames(lines: Iterable[str], n_joints: int, name: str = "<stdin>", up:
             raise DataFormatError(name, i, f"{len(fields)} numbers; expected {want} ({what} of {n_joints} joints)")
         body = None
         if bodies:
-            tok = fields.pop(int(bool(timestamps)))
+            tok = fields.pop(nt)
             if not (tok.isascii() and tok.isdigit() and len(tok) <= 20):
                 raise DataFormatError(name, i, f"body id {quote(tok)} is not a non-negative integer of at most 20 digits; "
                                                f"expected {what}")
@@ -166,7 +166,7 @@ def stdin_frames(lines: Iterable[str], n_joints: int, name: str = "<stdin>", up:
                 raise DataFormatError(name, i, f"time {fields[0]!r} is not after {whose}; expected increasing times in "
                                                "seconds" + (" (the bodies of one frame at the same time)" if bodies else ""))
             last = last_of[body] = t
-        v = v[int(bool(timestamps)):].reshape(n_joints, columns)
+        v = v[nt:].reshape(n_joints, columns)
         p = v[:, :3] * scale
         if np.isinf(p).any() or (np.abs(np.nan_to_num(p)) > MAX_COORD).any():
             raise DataFormatError(name, i, f"a coordinate is infinite or beyond {MAX_COORD:g} m; expected {want} "
@@ -241,8 +241,8 @@ def _live(ctx: RunContext, fast: FastRecognizer, trained_skeleton) -> None:
         raise ConfigError("input", "standard input held no frame")
     fps = float(s.fps or fast.fps or 0.0)
     busiest = max(streams.values(), key=lambda o: o.n_frames)
-    if timed and busiest.clock.received > 1:  # the rate the frames came at (of the body seen longest)
-        fps = (busiest.clock.received - 1) / (busiest.clock.last_time - busiest.clock.t0)
+    if timed and busiest.clock.received_fps:  # the rate the frames came at (of the body seen longest)
+        fps = busiest.clock.received_fps
     _write(ctx, fast, "<stdin>", {b: o.frame_labels() for b, o in streams.items()}, online.windows,
            [w["ms"] for w in online.windows], fps, times={b: o.frame_times() for b, o in streams.items()} if timed else None)
 

@@ -126,11 +126,48 @@ def fold_rows(fast, pos, skeleton, truth, classes):
     return out
 
 
+#: the grid of ``--live``: window, hop, smoothing of the label printed when a window completes
+LIVE_WINDOWS = (10, 15, 20, 30, 40)
+LIVE_HOPS = (1, 2, 5)
+LIVE_SMOOTHS = (1, 2, 3)
+
+
+def live_correct(raw: np.ndarray, T: int, window: int, hop: int, smooth: int, idx: np.ndarray) -> np.ndarray:
+    """As seen live: whether the label on screen at each frame of a fully tracked stream of ``T``
+    frames is right, shape (T',) for the frames from the first window's last one on (before it
+    nothing is shown: ``stream_eval.live_labels`` skips them too).  The label on screen is that
+    of the last window printed, each window printed with its last frame, its label the argmax of
+    the mean raw scores of it and the ``smooth - 1`` windows before (``raw``: the raw scores of
+    the window starting at each frame, shape (T - window + 1, n_classes); ``idx``: the true
+    class index of every frame)."""
+    starts = window_starts(T, window, hop)
+    shown = np.full(T, -1)
+    for k, s0 in enumerate(starts):
+        lab = int(raw[starts[max(0, k - smooth + 1):k + 1]].mean(0).argmax())
+        shown[min(s0 + window, T) - 1:] = lab  # from its last frame on, until the next window's
+    seen = shown >= 0
+    return shown[seen] == idx[seen]
+
+
+def live_rows(fast, pos, skeleton, truth, classes):
+    """Live frame accuracy (:func:`live_correct`) of every setting of the ``--live`` grid on one stream."""
+    T = len(pos)
+    idx = np.array([classes.index(t) for t in truth])
+    out = {}
+    for w in LIVE_WINDOWS:
+        raw = np.stack([fast.score_positions(pos[s:s + w], skeleton) for s in range(max(T - w, 0) + 1)])
+        for hop, sm in itertools.product(LIVE_HOPS, LIVE_SMOOTHS):
+            out[(w, hop, sm)] = live_correct(raw, T, w, hop, sm, idx)
+    return out
+
+
 def main(argv=None) -> int:
     ap = argparse.ArgumentParser(description=__doc__.split("\n")[0])
     ap.add_argument("--data", default=None, help="one dataset only (msr_action3d or synthetic)")
     ap.add_argument("--classifier", default="fv_nbnn", choices=["linear_svm", "fv_nbnn"])
     ap.add_argument("--out", default="/tmp/haul_stream_cv", help="folder of the pooled accuracies (JSON)")
+    ap.add_argument("--live", action="store_true",
+                    help="the labels as seen live (the last one printed at each frame), grid LIVE_*, instead")
     args = ap.parse_args(argv)
     from threadpoolctl import threadpool_limits
 
@@ -157,6 +194,21 @@ def main(argv=None) -> int:
             order = [mine[i] for i in np.random.default_rng(int(h)).permutation(len(mine))]
             pos = np.concatenate([r.positions for r in order]).astype(np.float64)
             truth = [r.label for r in order for _ in range(r.n_frames)]
+            if args.live:
+                rows = live_rows(fast, pos, order[0].skeleton, truth, list(fast.classes))
+                ref = label_stream(fast, pos, order[0].skeleton, window=30, hop=5)  # the packaged printed labels
+                shown = np.full(len(pos), "", object)
+                for w in ref["windows"]:
+                    shown[w["end"] - 1:] = w["label"]
+                seen = shown != ""
+                assert np.array_equal(rows[(30, 5, 1)], shown[seen] == np.array(truth, object)[seen]), \
+                    f"subject {h}: the live emulation differs from label_stream's windows"
+                for key, ok in rows.items():
+                    pooled.setdefault(key, []).append(ok)
+                print(f"{name} held-out subject {h}: {len(pos)} frames, live (30, 5, 1) "
+                      f"{100 * rows[(30, 5, 1)].mean():.1f} %, best {100 * max(v.mean() for v in rows.values()):.1f} % "
+                      f"({time.perf_counter() - t0:.0f} s)", flush=True)
+                continue
             rows = fold_rows(fast, pos, order[0].skeleton, truth, list(fast.classes))
             for key, sw in (((30, 5, 1, "flat", 0.0), 0.0), ((30, 5, 1, "flat", "0.75s"), 0.75)):  # through the app
                 ref = label_stream(fast, pos, order[0].skeleton, window=30, hop=5, switch=sw)
@@ -172,6 +224,16 @@ def main(argv=None) -> int:
                   f"class {100 * base.mean():.1f} %, stream.switch 0.75 {100 * packaged.mean():.1f} %, best {100 * max(v.mean() for v in rows.values()):.1f} % "
                   f"({time.perf_counter() - t0:.0f} s)", flush=True)
         acc = {k: float(np.concatenate(v).mean()) for k, v in pooled.items()}
+        if args.live:
+            print(f"\n{name}: pooled LOSO frame accuracy as seen live, window hop smooth")
+            for key in sorted(acc, key=acc.get, reverse=True)[:15]:
+                print(f"  {key[0]:3d} {key[1]:2d} {key[2]:2d} {100 * acc[key]:.2f} %")
+            print(f"  packaged (30, 5, 1): {100 * acc[(30, 5, 1)]:.2f} %; hop 5 smooth 1 by window: "
+                  + ", ".join(f"{w}: {100 * acc[(w, 5, 1)]:.2f}" for w in LIVE_WINDOWS))
+            out = Path(args.out)
+            out.mkdir(parents=True, exist_ok=True)
+            (out / f"{name}_live.json").write_text(json.dumps({"|".join(map(str, k)): v for k, v in acc.items()}, indent=0))
+            continue
         print(f"\n{name}: pooled LOSO frame accuracy, window hop smooth weight switch")
         for key in sorted(acc, key=acc.get, reverse=True)[:20]:
             print(f"  {key[0]:3d} {key[1]:2d} {key[2]:2d} {key[3]:9s} {key[4]!s:>5} {100 * acc[key]:.2f} %")

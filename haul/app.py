@@ -164,7 +164,7 @@ def main() -> None:
     """
     register_configs()
     register_resolvers()
-    haul_help.register_resolver()  # ${haul_help:...} in the --help template
+    haul_help.register_resolver(haul_help.wants_help(sys.argv[1:]))  # ${haul_help:...} in the --help template
     rc = haul_help.group_help(sys.argv[1:])  # --help GROUP
     if rc is not None:
         sys.exit(rc)

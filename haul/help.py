@@ -150,13 +150,26 @@ def _resolve(what: str) -> str:
     return text.replace("$", "$$")  # the help template goes through string.Template
 
 
-def register_resolver() -> None:
-    """Make ``${haul_help:groups}`` and ``${haul_help:tasks}`` available to the help template."""
-    OmegaConf.register_new_resolver(RESOLVER, _resolve, replace=True)
+def _unlisted(what: str) -> str:
+    return f"(python -m haul --help lists the {what})"
+
+
+def register_resolver(listing: bool = True) -> None:
+    """Make ``${haul_help:groups}`` and ``${haul_help:tasks}`` available to the help template.
+
+    Hydra resolves the template while it merges the configs of every run, and listing the groups
+    walks the whole search path (about a second); so with ``listing`` False (a run without
+    ``--help``: :func:`wants_help`) the resolver gives a one-line pointer to ``--help`` instead."""
+    OmegaConf.register_new_resolver(RESOLVER, _resolve if listing else _unlisted, replace=True)
+
+
+def wants_help(argv: Sequence[str]) -> bool:
+    """Whether the command line asks for Hydra's help page (``--help`` or ``-h``)."""
+    return any(a in ("--help", "-h") for a in argv)
 
 
 def _wants_group_help(argv: Sequence[str]) -> Optional[str]:
-    if not any(a in ("--help", "-h") for a in argv):
+    if not wants_help(argv):
         return None
     bare = [a for a in argv if not a.startswith("-") and "=" not in a]
     return bare[0] if bare else None

@@ -327,9 +327,45 @@ def test_model_file_keeps_the_training_frame_rate(trained, tmp_path):
     assert FastRecognizer.from_plain(plain, get_registries()).fps is None
 
 
-def test_stream_task_labels_frames_from_standard_input(trained, tmp_path):
+def _stdin_run(args, data, tmp_path, monkeypatch, capsys):
+    """``haul ARGS`` in this process with ``data`` (str, or bytes: decoded as UTF-8, as a pipe
+    is) on standard input; (exit status, stdout, stderr), as ``subprocess.run`` would give them.
+    The console itself (a real pipe) is the first run of the test below."""
+    import io
+    import sys
+
+    from hydra.core.global_hydra import GlobalHydra
+
+    from haul import app
+
+    raw = data.encode() if isinstance(data, str) else data
+    monkeypatch.chdir(tmp_path)
+    monkeypatch.setattr(sys, "argv", ["haul", *args])
+    monkeypatch.setattr(sys, "stdin", io.TextIOWrapper(io.BytesIO(raw), encoding="utf-8"))
+    monkeypatch.delenv("HYDRA_FULL_ERROR", raising=False)
+    monkeypatch.setenv("HAUL_DATASET_DEFAULTED", "0")  # main() sets it; monkeypatch restores it afterwards
+    capsys.readouterr()
+    GlobalHydra.instance().clear()
+    try:
+        app.main()
+        code = 0
+    except SystemExit as exc:
+        code = exc.code
+    finally:
+        GlobalHydra.instance().clear()
+        os.environ.pop("HYDRA_FULL_ERROR", None)
+    out = capsys.readouterr()
+    return code, out.out, out.err
+
+
+def test_stream_task_labels_frames_from_standard_input(trained, tmp_path, monkeypatch, capsys):
     import subprocess
     import sys
+    from types import SimpleNamespace
+
+    def run_in(argv, input, **_):  # the later runs in this process (a subprocess each took 5 s)
+        code, out, err = _stdin_run(argv[3:], input, tmp_path, monkeypatch, capsys)
+        return SimpleNamespace(returncode=code, stdout=out, stderr=err if isinstance(input, str) else err.encode())
 
     from haul.model_io import save_model
 
@@ -352,7 +388,7 @@ def test_stream_task_labels_frames_from_standard_input(trained, tmp_path):
     # frames already in haul's frame, with stream.up=z: the same labels
     zrun = tmp_path / "zrun"
     ztext = "".join(" ".join(f"{v:.5f}" for v in f.reshape(-1)) + "\n" for f in pos)
-    p = subprocess.run(args[:-1] + ["stream.up=z", f"hydra.run.dir={zrun}"], input=ztext, cwd=tmp_path,
+    p = run_in(args[:-1] + ["stream.up=z", f"hydra.run.dir={zrun}"], input=ztext, cwd=tmp_path,
                        capture_output=True, text=True, timeout=600)
     assert p.returncode == 0, p.stderr
     assert (zrun / "frame_labels.csv").read_text() == (run / "frame_labels.csv").read_text()
@@ -360,7 +396,7 @@ def test_stream_task_labels_frames_from_standard_input(trained, tmp_path):
     cam = _relayout(_y_up(pos), "azure_kinect32")
     azure = np.stack([-cam[..., 0], -cam[..., 1], cam[..., 2]], -1)
     arun = tmp_path / "arun"
-    p = subprocess.run(args[:-1] + ["stream.skeleton=azure_kinect32", "stream.up=-y", "stream.units=mm",
+    p = run_in(args[:-1] + ["stream.skeleton=azure_kinect32", "stream.up=-y", "stream.units=mm",
                                     "stream.columns=4", f"hydra.run.dir={arun}"],
                        input="".join(_lines(azure, np.full(azure.shape[:2], 2.0), scale=1000.0)), cwd=tmp_path,
                        capture_output=True, text=True, timeout=600)
@@ -369,7 +405,7 @@ def test_stream_task_labels_frames_from_standard_input(trained, tmp_path):
     # with a time on each line, on the model's grid: the same labels, with the times
     trun = tmp_path / "trun"
     ttext = "".join(f"{2 + k / 30:.6f} {ln}" for k, ln in enumerate(text.splitlines(keepends=True)))
-    p = subprocess.run(args[:-1] + ["stream.timestamps=true", f"hydra.run.dir={trun}"], input=ttext, cwd=tmp_path,
+    p = run_in(args[:-1] + ["stream.timestamps=true", f"hydra.run.dir={trun}"], input=ttext, cwd=tmp_path,
                        capture_output=True, text=True, timeout=600)
     assert p.returncode == 0, p.stderr
     timed = [ln.split() for ln in p.stdout.splitlines() if ln and ln[0].isdigit()]
@@ -384,7 +420,7 @@ def test_stream_task_labels_frames_from_standard_input(trained, tmp_path):
     olines = [f"{3 + k / 30:.6f} {kv2} " + " ".join(f"{v:.5f}" for v in f.reshape(-1)) for k, f in enumerate(_y_up(other))]
     both = sorted([ln.replace(" ", " 5 ", 1) for ln in ttext.splitlines()] + olines, key=lambda ln: float(ln.split()[0]))
     brun = tmp_path / "brun"
-    p = subprocess.run(args[:-1] + ["stream.timestamps=true", "stream.bodies=true", f"hydra.run.dir={brun}"],
+    p = run_in(args[:-1] + ["stream.timestamps=true", "stream.bodies=true", f"hydra.run.dir={brun}"],
                        input="\n".join(both) + "\n", cwd=tmp_path, capture_output=True, text=True, timeout=600)
     assert p.returncode == 0, p.stderr
     shown = [ln.split() for ln in p.stdout.splitlines() if ln and ln[0].isdigit()]
@@ -400,7 +436,7 @@ def test_stream_task_labels_frames_from_standard_input(trained, tmp_path):
     bm = json.loads((brun / "metrics.json").read_text())["bodies"]
     assert list(bm) == ["5", kv2] and bm[kv2]["frames"] == len(other) and bm[kv2]["first_time"] == 3.0
     # the same windows as JSON objects, with their scores, for a program reading the pipe
-    p = subprocess.run(args[:-1] + ["stream.timestamps=true", "stream.bodies=true", "stream.format=jsonl",
+    p = run_in(args[:-1] + ["stream.timestamps=true", "stream.bodies=true", "stream.format=jsonl",
                                     f"hydra.run.dir={tmp_path / 'jrun'}"],
                        input="\n".join(both) + "\n", cwd=tmp_path, capture_output=True, text=True, timeout=600)
     assert p.returncode == 0, p.stderr
@@ -411,15 +447,15 @@ def test_stream_task_labels_frames_from_standard_input(trained, tmp_path):
                for o in objs)
     # a bad line: exit status 2, one line naming it, and no run folder published
     bad = tmp_path / "bad"
-    p = subprocess.run(args[:-1] + [f"hydra.run.dir={bad}"], input=text.encode() + b"1 2 3\xff\n", cwd=tmp_path,
+    p = run_in(args[:-1] + [f"hydra.run.dir={bad}"], input=text.encode() + b"1 2 3\xff\n", cwd=tmp_path,
                        capture_output=True, timeout=600, env={**os.environ, "LC_ALL": "C.UTF-8"})  # not UTF-8
     assert p.returncode == 2, p.stderr
     assert f"<stdin>:{len(pos) + 1}: 3 numbers; expected 60" in p.stderr.decode()
     assert not (bad / "frame_labels.csv").exists()
-    p = subprocess.run(args[:-1] + ["stream.skeleton=kinect21", f"hydra.run.dir={bad}"], input=text, cwd=tmp_path,
+    p = run_in(args[:-1] + ["stream.skeleton=kinect21", f"hydra.run.dir={bad}"], input=text, cwd=tmp_path,
                        capture_output=True, text=True, timeout=600)
     assert p.returncode == 2 and "stream.skeleton" in p.stderr and "kinect21" in p.stderr
-    p = subprocess.run(args[:-1] + ["stream.format=xml", f"hydra.run.dir={bad}"], input=text, cwd=tmp_path,
+    p = run_in(args[:-1] + ["stream.format=xml", f"hydra.run.dir={bad}"], input=text, cwd=tmp_path,
                        capture_output=True, text=True, timeout=600)
     assert p.returncode == 2 and "stream.format" in p.stderr and "jsonl" in p.stderr
 

@@ -45,9 +45,31 @@ stay as they were, and ``stream.switch`` is 0.75 s.  On the held-out test subjec
 (``stream_eval.py --classifier fv_nbnn``, once): MSR Action3D 77.7 % (76.2 % with
 ``--switch 0``), synthetic 94.0 % (85.6 %).
 
+``--live`` scores instead the labels as seen live: the label on screen at each frame is that of
+the last window printed by then, a window printed as its last frame comes (:func:`live_correct`,
+checked against :func:`haul.stream.label_stream`'s live windows and
+:func:`haul.stream.live_labels` for the two settings below on every fold).  Measured 2026-12-24,
+one run, pooled over the same streams (window hop smooth):
+
+    MSR Action3D                        synthetic
+    30 5 1   45.11 (printed before)     30 5 1   67.49 (printed before)
+    20 1 1   50.07 (best)               15 1 1   76.11 (best)
+    20 2 1   49.46                      15 1 2   75.95
+    20 1 2   49.38                      20 1 1   74.99
+    30 1 1   49.05                      10 1 1   75.29
+    15 1 1   47.18
+    hop 5, smooth 1, window 10 / 15 / 20 / 30 / 40:
+    40.55 / 44.84 / 47.08 / 45.11 / 37.34    74.76 / 74.96 / 73.33 / 67.49 / 59.64
+
+Ranked by the mean of the two datasets, 20 1 1 is best (62.53 %; 15 1 1: 61.65 %), against 56.30 %
+for the windows printed before: so ``stream.live_window`` is 20 and ``stream.live_hop`` 1 (the
+frame labels keep window 30, hop 5: with window 20 they lose 4.6 points on MSR Action3D, above).
+On the held-out test subjects (``stream_eval.py --classifier fv_nbnn``, once): 51.9 % (45.6 %
+before) and 74.6 % (65.6 %).
+
 Usage::
 
-    /work/bin/hpy experiments/stream_cv.py [--data msr_action3d|synthetic] [--classifier fv_nbnn]
+    /work/bin/hpy experiments/stream_cv.py [--data msr_action3d|synthetic] [--classifier fv_nbnn] [--live]
 """
 from __future__ import annotations
 
@@ -73,7 +95,7 @@ from haul.estimators._config import group_config  # noqa: E402
 from haul.fast import FastRecognizer  # noqa: E402
 from haul.recognition import Recognizer  # noqa: E402
 from haul.registry import build_registries  # noqa: E402
-from haul.stream import label_stream, switch_path, switch_penalty, window_starts  # noqa: E402
+from haul.stream import label_stream, live_labels, switch_path, switch_penalty, window_starts  # noqa: E402
 
 WINDOWS = (20, 30, 40, 50, 60, 75)
 HOPS = (2, 5)
@@ -84,6 +106,12 @@ SWITCH = (0.0, 1.0, 3.0, 10.0, 30.0, 100.0)
 #: the same in seconds at the stream's rate of the stream's median top-two margin: a penalty of
 #: ``s * fps * median(top1 - top2)``, the same for any score scale and frame rate
 SWITCH_S = (0.1, 0.2, 0.35, 0.5, 0.75, 1.0, 1.5, 2.0)
+
+
+def window_scores(fast, pos, skeleton, w: int) -> np.ndarray:
+    """Raw scores of the window of ``w`` frames starting at every frame of ``pos``, shape
+    (T - w + 1, n_classes) (one window for a stream shorter than ``w``)."""
+    return np.stack([fast.score_positions(pos[s:s + w], skeleton) for s in range(max(len(pos) - w, 0) + 1)])
 
 
 def profile(weight: str, n: int) -> np.ndarray:
@@ -116,7 +144,7 @@ def fold_rows(fast, pos, skeleton, truth, classes):
     idx = np.array([classes.index(t) for t in truth])
     out = {}
     for w in WINDOWS:
-        raw = np.stack([fast.score_positions(pos[s:s + w], skeleton) for s in range(max(T - w, 0) + 1)])
+        raw = window_scores(fast, pos, skeleton, w)
         for hop, sm, wt in itertools.product(HOPS, SMOOTHS, WEIGHTS):
             sc = frame_scores(raw, T, w, hop, sm, wt)
             for lam in SWITCH:
@@ -135,7 +163,7 @@ LIVE_SMOOTHS = (1, 2, 3)
 def live_correct(raw: np.ndarray, T: int, window: int, hop: int, smooth: int, idx: np.ndarray) -> np.ndarray:
     """As seen live: whether the label on screen at each frame of a fully tracked stream of ``T``
     frames is right, shape (T',) for the frames from the first window's last one on (before it
-    nothing is shown: ``stream_eval.live_labels`` skips them too).  The label on screen is that
+    nothing is shown: :func:`haul.stream.live_labels`, which ``stream_eval.py`` uses, skips them too).  The label on screen is that
     of the last window printed, each window printed with its last frame, its label the argmax of
     the mean raw scores of it and the ``smooth - 1`` windows before (``raw``: the raw scores of
     the window starting at each frame, shape (T - window + 1, n_classes); ``idx``: the true
@@ -155,7 +183,7 @@ def live_rows(fast, pos, skeleton, truth, classes):
     idx = np.array([classes.index(t) for t in truth])
     out = {}
     for w in LIVE_WINDOWS:
-        raw = np.stack([fast.score_positions(pos[s:s + w], skeleton) for s in range(max(T - w, 0) + 1)])
+        raw = window_scores(fast, pos, skeleton, w)
         for hop, sm in itertools.product(LIVE_HOPS, LIVE_SMOOTHS):
             out[(w, hop, sm)] = live_correct(raw, T, w, hop, sm, idx)
     return out
@@ -196,16 +224,15 @@ def main(argv=None) -> int:
             truth = [r.label for r in order for _ in range(r.n_frames)]
             if args.live:
                 rows = live_rows(fast, pos, order[0].skeleton, truth, list(fast.classes))
-                ref = label_stream(fast, pos, order[0].skeleton, window=30, hop=5)  # the packaged printed labels
-                shown = np.full(len(pos), "", object)
-                for w in ref["windows"]:
-                    shown[w["end"] - 1:] = w["label"]
-                seen = shown != ""
-                assert np.array_equal(rows[(30, 5, 1)], shown[seen] == np.array(truth, object)[seen]), \
-                    f"subject {h}: the live emulation differs from label_stream's windows"
+                for key in ((30, 5, 1), (20, 1, 1)):  # the printed labels before stream.live_window, and with it
+                    ref = label_stream(fast, pos, order[0].skeleton, window=30, hop=5, live_window=key[0], live_hop=key[1])
+                    shown = np.array(live_labels(ref["live_windows"], len(pos)), object)
+                    seen = shown != None  # noqa: E711 (elementwise)
+                    assert np.array_equal(rows[key], shown[seen] == np.array(truth, object)[seen]), \
+                        f"subject {h}: the live emulation of {key} differs from label_stream's live windows"
                 for key, ok in rows.items():
                     pooled.setdefault(key, []).append(ok)
-                print(f"{name} held-out subject {h}: {len(pos)} frames, live (30, 5, 1) "
+                print(f"{name} held-out subject {h}: {len(pos)} frames, live (30, 5, 1) before "
                       f"{100 * rows[(30, 5, 1)].mean():.1f} %, best {100 * max(v.mean() for v in rows.values()):.1f} % "
                       f"({time.perf_counter() - t0:.0f} s)", flush=True)
                 continue
@@ -228,7 +255,8 @@ def main(argv=None) -> int:
             print(f"\n{name}: pooled LOSO frame accuracy as seen live, window hop smooth")
             for key in sorted(acc, key=acc.get, reverse=True)[:15]:
                 print(f"  {key[0]:3d} {key[1]:2d} {key[2]:2d} {100 * acc[key]:.2f} %")
-            print(f"  packaged (30, 5, 1): {100 * acc[(30, 5, 1)]:.2f} %; hop 5 smooth 1 by window: "
+            print(f"  printed before stream.live_window (30, 5, 1): {100 * acc[(30, 5, 1)]:.2f} %; packaged (20, 1, 1): "
+                  f"{100 * acc[(20, 1, 1)]:.2f} %; hop 5 smooth 1 by window: "
                   + ", ".join(f"{w}: {100 * acc[(w, 5, 1)]:.2f}" for w in LIVE_WINDOWS))
             out = Path(args.out)
             out.mkdir(parents=True, exist_ok=True)

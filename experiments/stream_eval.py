@@ -43,9 +43,13 @@ default chosen by ``stream_cv.py`` on the training subjects (frame-wise accuracy
 (the --lost and --drop 0.5 rows after the review commit, which decodes the frame labels over
 the untracked frames; before it, with each run of tracked frames decoded apart: 66.4 / 74.0 and
 79.9 / 88.8 %, and 93.6 % for the synthetic --drop 0.5).  Seen live (each frame scored by the
-last window label printed when it came, :func:`live_labels`; not with --drop), the first row
-gives 45.6 % (MSR Action3D) and 65.6 % (synthetic), one run (2026-12-24): a window's label
-speaks of its whole span, 2 s (1 s) behind the last frame.  And before, each frame its best class (``--switch 0``; the first row rerun with it the same day:
+last window label printed when it came, :func:`haul.stream.live_labels`; not with --drop), the
+first row gave 45.6 % (MSR Action3D) and 65.6 % (synthetic), one run (2026-12-24), when the printed
+windows were those of the frame labels: a window's label speaks of its whole span, 2 s (1 s)
+behind the last frame.  With ``stream.live_window`` 20 and ``stream.live_hop`` 1, chosen by
+``stream_cv.py --live`` on the training subjects, the printed windows are 20 frames every frame:
+**51.9 %** and **74.6 %**, 1.44 and 1.22 ms per live window, the frame labels unchanged (77.7 and
+94.0 %), one run (2026-12-24; ``--live-window 0``: the printed windows as before).  And before, each frame its best class (``--switch 0``; the first row rerun with it the same day:
 76.2 %, 1.20 ms and 85.6 %, 1.20 ms):
 
     options                        MSR Action3D                 synthetic
@@ -99,28 +103,13 @@ from haul.registry import build_registries  # noqa: E402
 from haul.schema import StreamConfig  # noqa: E402
 from haul.data.record import median_fps  # noqa: E402
 from haul.data.resample import resample_even  # noqa: E402
-from haul.stream import UNTRACKED, frame_accuracy, input_frames, label_stream, timeline_png  # noqa: E402
+from haul.stream import UNTRACKED, frame_accuracy, input_frames, label_stream, live_labels, timeline_png  # noqa: E402
 
 # the packaged options (haul.schema defaults), features=combined_arms as for Kinect recognition
 CFG = {"skeleton": {"name": "shared", "center": "frame", "scale": "height", "body_frame": "heading", "reference_frames": 10},
        "features": group_config("features", "combined_arms"), "aligner": {"name": "dtw", "length": 200},
        "encoder": group_config("encoder", "fisher"), "classifier": group_config("classifier", "linear_svm"),
        "mode": {"name": "individual"}, "seed": 0, "device": "cpu"}
-
-
-def live_labels(windows, n: int) -> list:
-    """The label on screen at each of ``n`` frames as a person watching the live output sees it:
-    that of the last window printed by then (a window is printed when its last frame is in);
-    None before the first."""
-    out, k = [None] * n, 0
-    ends = sorted((w["end"], i) for i, w in enumerate(windows))
-    shown = None
-    for t in range(n):
-        while k < len(ends) and ends[k][0] - 1 <= t:
-            shown = windows[ends[k][1]]["label"]
-            k += 1
-        out[t] = shown
-    return out
 
 
 def datasets(shared: Path):
@@ -144,6 +133,9 @@ def main(argv=None) -> int:
     ap.add_argument("--hop", type=int, default=d.hop)
     ap.add_argument("--smooth", type=int, default=d.smooth)
     ap.add_argument("--switch", type=float, default=d.switch, help="stream.switch (0: each frame its best class)")
+    ap.add_argument("--live-window", type=int, default=d.live_window,
+                    help="stream.live_window (0: the windows above, as before stream.live_window)")
+    ap.add_argument("--live-hop", type=int, default=d.live_hop, help="stream.live_hop")
     ap.add_argument("--classifier", default="linear_svm", choices=["linear_svm", "fv_nbnn"])
     ap.add_argument("--out", default="/tmp/haul_stream_eval")
     ap.add_argument("--fps", type=float, default=None, help="play the test streams at this rate")
@@ -174,13 +166,19 @@ def main(argv=None) -> int:
                 samples=samples)
         fast = FastRecognizer.from_recognizer(rec)
         rng = np.random.default_rng(0)
-        rows, all_pred, all_truth, all_tracked, ms, live_pairs = [], [], [], [], [], []
+        rows, all_pred, all_truth, all_tracked, ms, live_pairs, live_ms = [], [], [], [], [], [], []
         fps0 = float(fast.fps)
         fps = args.fps or fps0
         # the window and hop count frames at the model's rate; told the rate, the recognizer spans
         # the same time in the stream's frames, and --naive does it here, without the resampling
         w_in, h_in = input_frames(args.window, args.hop, fps0, fps)  # in the stream's frames
         window, hop = (w_in, h_in) if args.naive else (args.window, args.hop)
+        lw = args.live_window or None
+        if lw is None:
+            live_opts = {"live_window": None}
+        else:
+            lw_in, lh_in = input_frames(lw, args.live_hop, fps0, fps)
+            live_opts = {"live_window": lw_in, "live_hop": lh_in} if args.naive else {"live_window": lw, "live_hop": args.live_hop}
         for s in test_subj:
             mine = [r for r in recs if r.subject == s]
             order = [mine[i] for i in rng.permutation(len(mine))]
@@ -203,22 +201,24 @@ def main(argv=None) -> int:
                 times = np.flatnonzero(keep) / fps
                 if args.naive:
                     res = label_stream(fast, pos, order[0].skeleton, window=window, hop=hop, smooth=args.smooth,
-                                       switch=args.switch)
+                                       switch=args.switch, **live_opts)
                 else:
                     res = label_stream(fast, pos, order[0].skeleton, window=window, hop=hop, smooth=args.smooth,
-                                       switch=args.switch, times=times)
+                                       switch=args.switch, times=times, **live_opts)
                     # the frames labelled are on the model's clock: each kept frame gets the nearest one's label
                     near = np.clip(np.rint((times - res["times"][0]) * fps0).astype(int), 0, len(res["times"]) - 1)
                     res["frame_labels"] = [res["frame_labels"][k] for k in near]
             else:
                 res = label_stream(fast, pos, order[0].skeleton, window=window, hop=hop, smooth=args.smooth,
-                                   fps=None if args.naive else fps, switch=args.switch)
+                                   fps=None if args.naive else fps, switch=args.switch, **live_opts)
             truth = truth.tolist()
-            cpu_ms = 1000 * (time.thread_time() - c0) / len(res["windows"])
+            # CPU per window scored: the frame labels' windows and the live ones (when they are others)
+            cpu_ms = 1000 * (time.thread_time() - c0) / (len(res["windows"]) + (len(res["live_windows"]) if lw else 0))
             acc = frame_accuracy(res["frame_labels"], truth)
             # as seen live: each frame scored by the label on screen when it came (not with --drop,
             # whose windows count the model's frames)
-            shown = live_labels(res["windows"], len(truth)) if args.drop <= 0 else []
+            shown = live_labels(res["live_windows"], len(truth)) if args.drop <= 0 else []
+            live_ms += res["ms_per_live_window"]
             seen = [(p, t) for p, t in zip(shown, truth) if p is not None]
             live_pairs += seen
             acc_tr = frame_accuracy([p for p, k in zip(res["frame_labels"], tracked) if k],
@@ -238,20 +238,22 @@ def main(argv=None) -> int:
                              title=f"{name}, test subject {s} (first 600 frames): frame accuracy {100 * acc:.1f}%")
             print(f"{name} subject {s}: {len(order)} recordings, {len(pos)} frames, {len(res['windows'])} windows: "
                   f"frame accuracy {100 * acc:.1f}%, {np.median(res['ms_per_window']):.2f} ms/window (median wall), "
-                  f"{cpu_ms:.2f} ms/window (mean CPU)", flush=True)
+                  f"{cpu_ms:.2f} ms per window scored, live ones too (mean CPU)", flush=True)
         total = frame_accuracy(all_pred, all_truth)
         total_tr = frame_accuracy([p for p, k in zip(all_pred, all_tracked) if k],
                                   [t for t, k in zip(all_truth, all_tracked) if k])
         live = float(np.mean([p == t for p, t in live_pairs])) if live_pairs else None
         report["datasets"][name] = {"subjects": rows, "frame_accuracy": total, "frame_accuracy_tracked": total_tr,
-                                    "live_frame_accuracy": live,
+                                    "live_frame_accuracy": live, "live_window": lw, "live_hop": args.live_hop,
+                                    "ms_per_live_window_median": float(np.median(live_ms)) if live_ms else None,
                                     "fps": fps, "model_fps": fps0, "window": w_in, "hop": h_in,
                                     "ms_per_window_median": float(np.median(ms))}
         print(f"{name}: frame-wise accuracy {100 * total:.1f}% over {len(all_truth)} frames "
               f"({100 * total_tr:.1f}% over the {sum(all_tracked)} tracked); stream at {fps:g} fps, model at {fps0:g}, "
               f"window {w_in}, hop {h_in}{' (rate not given)' if args.naive else ''}; "
               f"{np.median(ms):.2f} ms per window (median wall)"
-              + (f"; as seen live (the last label printed at each frame): {100 * live:.1f}%" if live is not None else ""),
+              + (f"; as seen live (the last label printed at each frame, live window {lw or args.window}): {100 * live:.1f}%, "
+                 f"{np.median(live_ms):.2f} ms per live window" if live is not None else ""),
               flush=True)
     (out_dir / "stream_eval.json").write_text(json.dumps(report, indent=1))
     print(f"wrote {out_dir / 'stream_eval.json'}")

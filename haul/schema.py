@@ -157,6 +157,8 @@ class StreamConfig:
     window: int = 30  # frames per window, at the model's rate (2 s of a 15 fps model; a 30 fps stream's 59 frames)
     hop: int = 5  # frames between window starts, at the model's rate
     smooth: int = 1  # scores averaged over this many consecutive windows (1: none)
+    live_window: Optional[int] = 20  # the label printed as the frames come: of the last window of this many frames (model's rate), shorter than window so that it follows a change sooner; null: the windows above (experiments/stream_cv.py --live)
+    live_hop: int = 1  # frames between the printed windows' starts, at the model's rate
     skeleton: Optional[str] = None  # input=-: skeleton model of the frames on stdin (null: the model's training one)
     up: str = "y"  # input=-: the frames' vertical axis: y (a Kinect's camera space, as every dataset file), -y (y down: Azure Kinect) or z (haul's)
     units: str = "m"  # input=-: the frames' unit of length: m (Kinect v1, v2) or mm (Azure Kinect)

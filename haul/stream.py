@@ -28,8 +28,10 @@ Example::
 """
 from __future__ import annotations
 
+import itertools
 import math
 import time
+from array import array
 from collections import deque
 from pathlib import Path
 from typing import Dict, List, Mapping, Optional, Sequence, Tuple
@@ -42,19 +44,20 @@ from haul.errors import ConfigError
 from haul.schema import StreamConfig
 from haul.skeleton.shared import shared_sources
 
-__all__ = ["FrameClock", "MultiBodyRecognizer", "OnlineRecognizer", "UNTRACKED", "label_stream", "frame_accuracy", "input_frames", "rate_ratio", "switch_path", "switch_penalty",
-           "timeline_png", "window_starts"]
+__all__ = ["FrameClock", "MultiBodyRecognizer", "OnlineRecognizer", "UNTRACKED", "label_stream", "frame_accuracy", "input_frames",
+           "live_labels", "rate_ratio", "switch_path", "switch_penalty", "timeline_png", "window_starts"]
 
 #: the label of a window (and of a frame) without enough tracked skeleton frames
 UNTRACKED = "untracked"
 
 
-def window_starts(T: int, window: int, hop: int) -> List[int]:
-    """Start frames of the windows over ``T`` frames (the last window ends at ``T``)."""
+def window_starts(T: int, window: int, hop: int, keys: Tuple[str, str] = ("stream.window", "stream.hop")) -> List[int]:
+    """Start frames of the windows over ``T`` frames (the last window ends at ``T``); ``keys``:
+    the config keys of ``window`` and ``hop`` an error names."""
     if window < 2:
-        raise ConfigError("stream.window", f"must be >= 2 frames, got {window}")
+        raise ConfigError(keys[0], f"must be >= 2 frames, got {window}")
     if hop < 1:
-        raise ConfigError("stream.hop", f"must be >= 1 frame, got {hop}")
+        raise ConfigError(keys[1], f"must be >= 1 frame, got {hop}")
     if T <= window:
         return [0]
     starts = list(range(0, T - window + 1, hop))
@@ -83,6 +86,7 @@ def input_frames(window: int, hop: int, model_fps: Optional[float], fps: Optiona
 def label_stream(fast, positions: np.ndarray, skeleton: str, *, window: int, hop: int, smooth: int = 1,
                  fps: Optional[float] = None, max_gap: int = StreamConfig.max_gap,
                  min_tracked: float = StreamConfig.min_tracked, switch: float = StreamConfig.switch,
+                 live_window: Optional[int] = StreamConfig.live_window, live_hop: int = StreamConfig.live_hop,
                  times: Optional[np.ndarray] = None) -> Dict:
     """Per-window and per-frame labels of one long recording.
 
@@ -97,7 +101,7 @@ def label_stream(fast, positions: np.ndarray, skeleton: str, *, window: int, hop
         :class:`OnlineRecognizer`; the stream's own frames when ``fps`` is None).
     smooth : int
         Average the scores of this many consecutive windows (1: none).
-    fps, max_gap, min_tracked, switch
+    fps, max_gap, min_tracked, switch, live_window, live_hop
         As :class:`OnlineRecognizer`.
     times : ndarray, shape (T,), optional
         Each frame's time in seconds, increasing (a sensor's timestamps): the frames are put on
@@ -108,14 +112,16 @@ def label_stream(fast, positions: np.ndarray, skeleton: str, *, window: int, hop
     dict
         ``frame_labels`` (list of str, one per frame counted: T, or with ``times`` those of the
         model's clock), ``windows`` (list of {start, end, label}), ``ms_per_window`` (list of
-        float: wall milliseconds of each window's labelling) and ``times``
+        float: wall milliseconds of each window's labelling), ``live_windows`` and
+        ``ms_per_live_window`` (the same of :attr:`OnlineRecognizer.live_windows`, whose labels a
+        live stream shows as its frames come: :func:`live_labels`) and ``times``
         (:meth:`OnlineRecognizer.frame_times`: None without ``times``).
     """
     T = int(positions.shape[0])
     if T == 0:
         raise ConfigError("input", "the recording has no frame")
     online = OnlineRecognizer(fast, skeleton, window=window, hop=hop, smooth=smooth, fps=fps, max_gap=max_gap,
-                              min_tracked=min_tracked, switch=switch)
+                              min_tracked=min_tracked, switch=switch, live_window=live_window, live_hop=live_hop)
     if times is None:
         online.extend(positions)
     else:
@@ -123,8 +129,25 @@ def label_stream(fast, positions: np.ndarray, skeleton: str, *, window: int, hop
             online.push(f, float(t))
     online.finish()
     windows = [{"start": w["start"], "end": w["end"], "label": w["label"]} for w in online.windows]
+    live = [{"start": w["start"], "end": w["end"], "label": w["label"]} for w in online.live_windows]
     return {"frame_labels": online.frame_labels(), "windows": windows, "ms_per_window": [w["ms"] for w in online.windows],
+            "live_windows": live, "ms_per_live_window": [w["ms"] for w in online.live_windows],
             "times": online.frame_times()}
+
+
+def live_labels(windows: Sequence[Mapping], n: int) -> List[Optional[str]]:
+    """The label on screen at each of ``n`` frames for a person watching a live stream's output:
+    that of the last of ``windows`` (dicts with ``end`` and ``label``: :attr:`OnlineRecognizer.live_windows`)
+    printed by then, a window being printed as its last frame comes; None before the first."""
+    out: List[Optional[str]] = [None] * n
+    ends = sorted((int(w["end"]), i) for i, w in enumerate(windows))
+    k, shown = 0, None
+    for t in range(n):
+        while k < len(ends) and ends[k][0] - 1 <= t:
+            shown = windows[ends[k][1]]["label"]
+            k += 1
+        out[t] = shown
+    return out
 
 
 class FrameClock:
@@ -276,6 +299,13 @@ class OnlineRecognizer:
     switch : float
         Seconds of a typical lead that a change of class costs when the frames' labels are
         made (:meth:`frame_labels`); 0: each frame its best class.
+    live_window, live_hop : int
+        The windows whose labels are shown as the frames come (:attr:`live_windows`): a window of
+        ``live_window`` frames every ``live_hop`` frames (at the model's rate, as ``window``),
+        labelled by its own scores alone.  Shorter than ``window``, so that the label on screen
+        follows a change of action sooner; the frame labels (:meth:`frame_labels`) keep the
+        longer windows, which they see on both sides of a frame.  ``live_window`` None: the
+        live windows are :attr:`windows`.
 
     Attributes
     ----------
@@ -288,12 +318,21 @@ class OnlineRecognizer:
         Every window labelled so far: ``start``, ``end`` (frames ``[start, end)``), ``label``
         (:data:`UNTRACKED` for a window without enough tracked frames), ``tracked`` (its usable
         frames) and ``ms`` (wall milliseconds of its labelling).
+    live_windows : list of dict
+        The same of the live windows (``live_window``), each labelled as its last frame comes:
+        what a live display shows (:attr:`live_label`, :func:`live_labels`).  There is one per
+        frame or two, so they are kept as packed numbers (about 30 bytes and 4 per class each;
+        their scores as float32), and this list is made on each access: in a loop, use
+        :attr:`n_live` and :meth:`live_window_at`.
     """
 
     def __init__(self, fast, skeleton: str, *, window: int, hop: int, smooth: int = 1, fps: Optional[float] = None,
                  max_gap: int = StreamConfig.max_gap, min_tracked: float = StreamConfig.min_tracked,
-                 switch: float = StreamConfig.switch) -> None:
+                 switch: float = StreamConfig.switch, live_window: Optional[int] = StreamConfig.live_window,
+                 live_hop: int = StreamConfig.live_hop) -> None:
         window_starts(0, int(window), int(hop))  # the same checks of window and hop
+        if live_window is not None:
+            window_starts(0, int(live_window), int(live_hop), ("stream.live_window", "stream.live_hop"))
         if smooth < 1:
             raise ConfigError("stream.smooth", f"must be >= 1, got {smooth}")
         if fps is not None and not float(fps) > 0:
@@ -314,7 +353,13 @@ class OnlineRecognizer:
         #: the model's rate over the stream's: windows are resampled by it (1.0: not at all)
         self.rate = rate_ratio(model_fps, fps)
         self.window, self.hop = input_frames(window, hop, model_fps, fps)
-        self._frames: deque = deque(maxlen=self.window)
+        #: the live windows in the stream's frames (as :attr:`window`, :attr:`hop`); None: :attr:`windows`
+        self.live_window, self.live_hop = (None, None) if live_window is None else \
+            input_frames(live_window, live_hop, model_fps, fps)
+        self._frames: deque = deque(maxlen=max(self.window, self.live_window or 0))
+        # the live windows, packed: start, end, label index (-1: untracked), tracked frames, ms; scores float32
+        self._live_cols = (array("q"), array("q"), array("h"), array("l"), array("f"))
+        self._live_scores = array("f")
         self._tracked: List[bool] = []  # every frame pushed: tracked or not
         self._recent: deque = deque(maxlen=self.smooth)  # raw scores of the last windows
         self._scores: List[Optional[np.ndarray]] = []  # smoothed scores of every window (None: untracked)
@@ -380,6 +425,39 @@ class OnlineRecognizer:
         without copying the list)."""
         return self._scores[k]
 
+    @property
+    def n_live(self) -> int:
+        """Live windows so far."""
+        return len(self.windows) if self.live_window is None else len(self._live_cols[0])
+
+    def live_window_at(self, k: int) -> Dict:
+        """Live window ``k`` (``start``, ``end``, ``label``, ``tracked``, ``ms``), as in :attr:`windows`."""
+        if self.live_window is None:
+            return self.windows[k]
+        start, end, label, tracked, ms = (c[k] for c in self._live_cols)
+        return {"start": start, "end": end, "label": UNTRACKED if label < 0 else self.fast.classes[label],
+                "tracked": tracked, "ms": float(ms)}
+
+    @property
+    def live_windows(self) -> List[Dict]:
+        """The live windows so far (class docstring); :attr:`windows` when ``live_window`` is None."""
+        return self.windows if self.live_window is None else [self.live_window_at(k) for k in range(self.n_live)]
+
+    def live_window_scores(self, k: int) -> Optional[np.ndarray]:
+        """The class scores of live window ``k``, shape (n_classes,) (float32 numbers as float64);
+        None for an untracked window."""
+        if self.live_window is None:
+            return self._scores[k]
+        if self._live_cols[2][k] < 0:
+            return None
+        C = len(self.fast.classes)
+        return np.asarray(self._live_scores[k * C:(k + 1) * C], np.float64)
+
+    @property
+    def live_label(self) -> Optional[str]:
+        """The label to show now: that of the last live window (None before the first)."""
+        return self.live_window_at(self.n_live - 1)["label"] if self.n_live else None
+
     def frame_times(self) -> Optional[np.ndarray]:
         """Times of the frames counted, seconds on the input's clock, shape (n_frames,); None when
         the frames had no times."""
@@ -389,10 +467,11 @@ class OnlineRecognizer:
         self._frames.append(frame)
         self._tracked.append(bool(frame_validity(frame[None])[0]))
         self.n_frames += 1
-        n, w = self.n_frames, self.window
-        if n >= w and (n - w) % self.hop == 0:
-            return self._label(n - w, n)
-        return None
+        n, w, lw = self.n_frames, self.window, self.live_window
+        out = self._label(n - w, n) if n >= w and (n - w) % self.hop == 0 else None
+        if lw is not None and n >= lw and (n - lw) % self.live_hop == 0:
+            self._label_live(n - lw, n)
+        return out
 
     def extend(self, frames: np.ndarray) -> List[Dict]:
         """:meth:`push` every frame of ``frames`` (T, J, 3); the windows they complete."""
@@ -451,7 +530,8 @@ class OnlineRecognizer:
     def _usable(self, valid: np.ndarray) -> Optional[np.ndarray]:
         """The buffered frames to label, (T', J, 3), given which are tracked (``valid``): gaps
         filled, resampled to the model's rate; None when too few are tracked."""
-        frames = np.stack(self._frames)
+        buf = self._frames  # the buffer ends on the window's last frame
+        frames = np.stack(list(itertools.islice(buf, len(buf) - len(valid), len(buf))))
         if not valid.all():
             frames, _ = fill_gaps(frames, valid, self.max_gap)
             if frames.shape[0] < max(2, math.ceil(self.min_tracked * len(valid) - 1e-9)):
@@ -467,21 +547,36 @@ class OnlineRecognizer:
         scores averaged over the last ``smooth`` windows), ``scores`` (those, ndarray of shape
         (n_classes,), or None for an untracked window), ``tracked`` and ``ms``."""
         t0 = time.perf_counter()
-        valid = np.asarray(self._tracked[start:end], bool)
-        frames = self._usable(valid)
-        if frames is None:
+        raw, tracked = self._score(start, end)
+        if raw is None:
             self._recent.clear()  # the person was lost: the scores before do not smooth those after
             sc, label = None, UNTRACKED
         else:
-            raw = self.fast.score_positions(frames, self.skeleton)
-            self._recent.append(np.asarray(raw, np.float64))
+            self._recent.append(raw)
             sc = np.mean(self._recent, 0) if len(self._recent) > 1 else self._recent[0]
             label = self.fast.classes[int(np.argmax(sc))]
-        tracked = int(valid.sum())
         ms = 1000.0 * (time.perf_counter() - t0)
         self._scores.append(sc)
         self.windows.append({"start": int(start), "end": int(end), "label": label, "tracked": tracked, "ms": ms})
         return {"start": int(start), "end": int(end), "label": label, "scores": sc, "tracked": tracked, "ms": ms}
+
+    def _score(self, start: int, end: int) -> Tuple[Optional[np.ndarray], int]:
+        """The raw class scores of the buffered frames ``[start, end)`` (None when too few are
+        tracked: :meth:`_usable`) and the number of tracked frames among them."""
+        valid = np.asarray(self._tracked[start:end], bool)
+        frames = self._usable(valid)
+        raw = None if frames is None else np.asarray(self.fast.score_positions(frames, self.skeleton), np.float64)
+        return raw, int(valid.sum())
+
+    def _label_live(self, start: int, end: int) -> None:
+        """Label the live window ``[start, end)`` by its own scores (:attr:`live_windows`)."""
+        t0 = time.perf_counter()
+        raw, tracked = self._score(start, end)
+        C = len(self.fast.classes)
+        self._live_scores.frombytes((np.full(C, np.nan) if raw is None else raw).astype(np.float32).tobytes())
+        for col, v in zip(self._live_cols, (start, end, -1 if raw is None else int(np.argmax(raw)), tracked,
+                                            1000.0 * (time.perf_counter() - t0))):
+            col.append(v)
 
 
 class MultiBodyRecognizer:
@@ -504,7 +599,7 @@ class MultiBodyRecognizer:
 
     Parameters
     ----------
-    fast, skeleton, window, hop, smooth, fps, max_gap, min_tracked, switch
+    fast, skeleton, window, hop, smooth, fps, max_gap, min_tracked, switch, live_window, live_hop
         As :class:`OnlineRecognizer`, for every body.
     expire : float, optional
         Seconds after which a body not seen has left (only for frames with times); None: never.
@@ -517,6 +612,10 @@ class MultiBodyRecognizer:
     windows : list of dict
         Every window labelled so far, of all bodies, in the order they were labelled: the
         windows of :attr:`OnlineRecognizer.windows` with a ``body`` key.
+    live_windows : list of dict
+        The same of :attr:`OnlineRecognizer.live_windows`: what a live display shows, body by
+        body (made on each access, from packed numbers: in a loop, use :attr:`n_live` and
+        :meth:`live_window_at`).
     """
 
     def __init__(self, fast, skeleton: str, *, expire: Optional[float] = StreamConfig.body_timeout, **options) -> None:
@@ -527,6 +626,9 @@ class MultiBodyRecognizer:
         self.expire = None if expire is None else float(expire)
         self.bodies: Dict[str, OnlineRecognizer] = {}
         self.windows: List[Dict] = []
+        self._names: List[str] = []  # the bodies in the order they were first seen
+        self._index: Dict[str, int] = {}  # a body's place in _names
+        self._live_of = (array("l"), array("q"))  # every live window: its body's index in _names, its index in that body's
         self._key: Dict[str, str] = {}  # each id's current body
         self._seen: Dict[str, float] = {}  # the bodies not left yet with times: the last time each was seen
         self._finished = False
@@ -550,11 +652,32 @@ class MultiBodyRecognizer:
         online = self.bodies.get(key)
         if online is None:
             online = self.bodies[key] = OnlineRecognizer(self.fast, self.skeleton, **self.options)
-        n = len(online.windows)
+            self._index[key] = len(self._names)
+            self._names.append(key)
+        n = len(online.windows), online.n_live
         online.push(frame, t)
         if t is not None:
             self._seen[key] = float(t)
         return out + self._new(key, online, n)
+
+    @property
+    def n_live(self) -> int:
+        """Live windows so far, of all bodies."""
+        return len(self._live_of[0])
+
+    def live_window_at(self, i: int) -> Dict:
+        """Live window ``i`` of all bodies' (in the order they were labelled), with its ``body``."""
+        key = self._names[self._live_of[0][i]]
+        return dict(self.bodies[key].live_window_at(self._live_of[1][i]), body=key)
+
+    def live_window_scores(self, i: int) -> Optional[np.ndarray]:
+        """The class scores of live window ``i`` (:meth:`OnlineRecognizer.live_window_scores`)."""
+        return self.bodies[self._names[self._live_of[0][i]]].live_window_scores(self._live_of[1][i])
+
+    @property
+    def live_windows(self) -> List[Dict]:
+        """Every live window so far, of all bodies, with its ``body`` (class docstring)."""
+        return [self.live_window_at(i) for i in range(self.n_live)]
 
     def finish(self) -> List[Dict]:
         """End of the stream: :meth:`OnlineRecognizer.finish` of every body; the last windows it
@@ -568,16 +691,21 @@ class MultiBodyRecognizer:
     def _end(self, key: str) -> List[Dict]:
         """:meth:`OnlineRecognizer.finish` of body ``key``: its last windows."""
         online = self.bodies[key]
-        n = len(online.windows)
+        n = len(online.windows), online.n_live
         online.finish()
         return self._new(key, online, n)
 
-    def _new(self, key: str, online: OnlineRecognizer, n: int) -> List[Dict]:
-        """The windows of body ``key`` after its ``n`` first, with their body: kept in
-        :attr:`windows`, and returned with their scores too."""
-        new = [dict(w, body=key) for w in online.windows[n:]]
+    def _new(self, key: str, online: OnlineRecognizer, n: Tuple[int, int]) -> List[Dict]:
+        """The windows and live windows of body ``key`` after its first ``n`` (of each), with
+        their body, kept in :attr:`windows` and :attr:`live_windows`; the windows are returned
+        with their scores too."""
+        b = self._index[key]
+        for k in range(n[1], online.n_live):
+            self._live_of[0].append(b)
+            self._live_of[1].append(k)
+        new = [dict(w, body=key) for w in online.windows[n[0]:]]
         self.windows += new
-        return [dict(w, scores=online.window_scores(n + i)) for i, w in enumerate(new)]
+        return [dict(w, scores=online.window_scores(n[0] + i)) for i, w in enumerate(new)]
 
 
 def frame_accuracy(pred: Sequence[str], truth: Sequence[str]) -> float:

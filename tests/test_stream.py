@@ -11,7 +11,7 @@ from haul.errors import ConfigError
 from haul.fast import FastRecognizer
 from haul.recognition import Recognizer
 from haul.registry import get_registries
-from haul.stream import frame_accuracy, label_stream, timeline_png, window_starts
+from haul.stream import frame_accuracy, label_stream, live_labels, timeline_png, window_starts
 
 CLASSES = ["squat", "wave_right", "kick_front"]
 CFG = {"skeleton": {"name": "shared", "center": "frame", "scale": "height", "body_frame": "heading", "reference_frames": 10},
@@ -77,7 +77,7 @@ def test_stream_task_end_to_end(trained, tmp_path):
     joints = MODELS[test[0].skeleton].joints
     pos = np.concatenate([r.positions for r in test[:4]])
     header = ",".join(f"{j}_{a}" for j in joints for a in "xyz")
-    inp = tmp_path / "long__4__1.csv"
+    inp = tmp_path / "squat__4__1.csv"  # labelled (as squat throughout): the accuracies are in the metrics
     np.savetxt(inp, pos.reshape(len(pos), -1), delimiter=",", header=header, comments="", fmt="%.5f")
     run = tmp_path / "run"
     haul("task=stream", "+dataset=csv", f"model={tmp_path / 'model.pt'}", f"input={inp}", "stream.window=30",
@@ -85,8 +85,62 @@ def test_stream_task_end_to_end(trained, tmp_path):
     lines = (run / "frame_labels.csv").read_text().splitlines()
     assert lines[0] == "frame,label" and len(lines) == len(pos) + 1
     m = json.loads((run / "metrics.json").read_text())
-    assert m["frames"] == len(pos) and m["ms_per_window_median"] > 0
+    assert m["frames"] == len(pos) and m["ms_per_window_median"] > 0 and m["ms_per_live_window_median"] > 0
     assert (run / "timeline.png").stat().st_size > 1000
+    ref = label_stream(FastRecognizer.from_recognizer(rec), pos.astype(np.float64), test[0].skeleton, window=30, hop=10)
+    assert m["frame_accuracy"] == pytest.approx(np.mean([l == "squat" for l in ref["frame_labels"]]))
+    shown = live_labels(ref["live_windows"], len(pos))  # as seen live: from the 20th frame on
+    assert shown[18] is None and m["live_frame_accuracy"] == pytest.approx(np.mean([l == "squat" for l in shown[19:]]))
+    assert m["live_windows"] == len(pos) - 19 and m["live_window_input_frames"] == 20
+
+
+def test_live_windows_are_the_short_windows_scored_alone_and_live_labels_what_is_on_screen(trained):
+    from haul.stream import OnlineRecognizer
+
+    rec, test = trained
+    fast = FastRecognizer.from_recognizer(rec)
+    sk = test[0].skeleton
+    pos = np.concatenate([r.positions for r in test[:3]]).astype(np.float64)
+    online = OnlineRecognizer(fast, sk, window=30, hop=5, live_window=12, live_hop=3)
+    seen = []
+    for f in pos:
+        online.push(f)
+        seen.append(online.live_label)
+    online.finish()
+    starts = list(range(0, len(pos) - 12 + 1, 3))
+    assert [(w["start"], w["end"]) for w in online.live_windows] == [(k, k + 12) for k in starts]
+    for k, w in zip(starts, online.live_windows):  # each by its own scores, not smoothed with the others
+        sc = fast.score_positions(pos[k:k + 12], sk)
+        assert w["label"] == fast.classes[int(np.argmax(sc))]
+        np.testing.assert_allclose(online.live_window_scores(starts.index(k)), sc, rtol=1e-6, atol=1e-7)  # kept as float32
+    # what a watcher sees at each frame: the live_label pushed up to it, before the unaligned last window of finish()
+    assert live_labels(online.live_windows, len(pos)) == seen
+    assert seen[10] is None and seen[11] == online.live_windows[0]["label"]
+    # the frame labels are those of the 30-frame windows, with or without live windows
+    plain = OnlineRecognizer(fast, sk, window=30, hop=5, live_window=None)
+    plain.extend(pos)
+    plain.finish()
+    assert plain.live_windows is plain.windows and plain.frame_labels() == online.frame_labels()
+    assert [w["label"] for w in plain.windows] == [w["label"] for w in online.windows]
+    # at twice the model's rate, the live windows span the same time: 23 frames every 6
+    fast30 = OnlineRecognizer(fast, sk, window=30, hop=5, live_window=12, live_hop=3, fps=2 * fast.fps)
+    assert (fast30.live_window, fast30.live_hop) == (23, 6)
+    with pytest.raises(ConfigError, match="stream.live_window"):
+        OnlineRecognizer(fast, sk, window=30, hop=5, live_window=1)
+    with pytest.raises(ConfigError, match="stream.live_hop"):
+        OnlineRecognizer(fast, sk, window=30, hop=5, live_window=20, live_hop=0)
+
+
+def test_live_labels_brute_force():
+    rng = np.random.default_rng(3)
+    for _ in range(50):
+        n = int(rng.integers(1, 40))
+        wins = [{"end": int(e), "label": f"c{i}"} for i, e in enumerate(sorted(rng.integers(1, n + 5, int(rng.integers(0, 8)))))]
+        want = []
+        for t in range(n):
+            done = [w for w in wins if w["end"] - 1 <= t]
+            want.append(done[-1]["label"] if done else None)
+        assert live_labels(wins, n) == want
 
 
 def _viterbi(scores, penalty):
@@ -328,32 +382,13 @@ def test_model_file_keeps_the_training_frame_rate(trained, tmp_path):
 
 
 def _stdin_run(args, data, tmp_path, monkeypatch, capsys):
-    """``haul ARGS`` in this process with ``data`` (str, or bytes: decoded as UTF-8, as a pipe
-    is) on standard input; (exit status, stdout, stderr), as ``subprocess.run`` would give them.
-    The console itself (a real pipe) is the first run of the test below."""
-    import io
-    import sys
+    """``haul ARGS`` in this process with ``data`` (str, or bytes) on standard input; (exit
+    status, stdout, stderr), as ``subprocess.run`` would give them.  The console itself (a real
+    pipe) is the first run of the test below."""
+    from tests.test_validate import call_app
 
-    from hydra.core.global_hydra import GlobalHydra
-
-    from haul import app
-
-    raw = data.encode() if isinstance(data, str) else data
-    monkeypatch.chdir(tmp_path)
-    monkeypatch.setattr(sys, "argv", ["haul", *args])
-    monkeypatch.setattr(sys, "stdin", io.TextIOWrapper(io.BytesIO(raw), encoding="utf-8"))
-    monkeypatch.delenv("HYDRA_FULL_ERROR", raising=False)
-    monkeypatch.setenv("HAUL_DATASET_DEFAULTED", "0")  # main() sets it; monkeypatch restores it afterwards
     capsys.readouterr()
-    GlobalHydra.instance().clear()
-    try:
-        app.main()
-        code = 0
-    except SystemExit as exc:
-        code = exc.code
-    finally:
-        GlobalHydra.instance().clear()
-        os.environ.pop("HYDRA_FULL_ERROR", None)
+    code = call_app(args, tmp_path, monkeypatch, stdin=data.encode() if isinstance(data, str) else data)
     out = capsys.readouterr()
     return code, out.out, out.err
 
@@ -380,11 +415,23 @@ def test_stream_task_labels_frames_from_standard_input(trained, tmp_path, monkey
     assert p.returncode == 0, p.stderr
     shown = [ln.split() for ln in p.stdout.splitlines() if ln and ln[0].isdigit()]
     ref = label_stream(FastRecognizer.from_recognizer(rec), pos, test[0].skeleton, window=30, hop=10)
-    assert [(int(a), int(b), c) for a, b, c, _ in shown] == [(w["start"], w["end"], w["label"]) for w in ref["windows"]]
+    # printed: the live windows (stream.live_window 20, live_hop 1, at the model's 30 fps), one per frame from the 20th
+    assert [(w["start"], w["end"]) for w in ref["live_windows"]] == [(k, k + 20) for k in range(len(pos) - 19)]
+    assert [(int(a), int(b), c) for a, b, c, _ in shown] == [(w["start"], w["end"], w["label"]) for w in ref["live_windows"]]
     lines = (run / "frame_labels.csv").read_text().splitlines()
-    assert lines[1:] == [f"{i},{l}" for i, l in enumerate(ref["frame_labels"])]
+    assert lines[1:] == [f"{i},{l}" for i, l in enumerate(ref["frame_labels"])]  # of the 30-frame windows
     metrics = json.loads((run / "metrics.json").read_text())
     assert metrics["frames"] == len(pos) and metrics["fps"] == 30.0 and metrics["untracked_frames"] == 0
+    assert metrics["windows"] == len(ref["windows"]) and metrics["live_windows"] == len(ref["live_windows"])
+    assert [w["label"] for w in json.loads((run / "stream.json").read_text())["live_windows"]] == \
+        [w["label"] for w in ref["live_windows"]]
+    # stream.live_window=null: the frame labels' windows are printed
+    nrun = tmp_path / "nrun"
+    p = run_in(args[:-1] + ["stream.live_window=null", f"hydra.run.dir={nrun}"], input=text)
+    assert p.returncode == 0, p.stderr
+    assert [tuple(ln.split()[:3]) for ln in p.stdout.splitlines() if ln and ln[0].isdigit()] == \
+        [(str(w["start"]), str(w["end"]), w["label"]) for w in ref["windows"]]
+    assert (nrun / "frame_labels.csv").read_text() == (run / "frame_labels.csv").read_text()
     # frames already in haul's frame, with stream.up=z: the same labels
     zrun = tmp_path / "zrun"
     ztext = "".join(" ".join(f"{v:.5f}" for v in f.reshape(-1)) + "\n" for f in pos)
@@ -409,8 +456,8 @@ def test_stream_task_labels_frames_from_standard_input(trained, tmp_path, monkey
                        capture_output=True, text=True, timeout=600)
     assert p.returncode == 0, p.stderr
     timed = [ln.split() for ln in p.stdout.splitlines() if ln and ln[0].isdigit()]
-    assert [(int(a), int(b), c) for a, b, c, *_ in timed] == [(w["start"], w["end"], w["label"]) for w in ref["windows"]]
-    assert [float(t) for t in timed[1][4:]] == [round(2 + 10 / 30, 3), round(2 + 39 / 30, 3)]  # its first and last frame
+    assert [(int(a), int(b), c) for a, b, c, *_ in timed] == [(w["start"], w["end"], w["label"]) for w in ref["live_windows"]]
+    assert [float(t) for t in timed[1][4:]] == [round(2 + 1 / 30, 3), round(2 + 20 / 30, 3)]  # its first and last frame
     trows = (trun / "frame_labels.csv").read_text().splitlines()
     assert trows[0] == "frame,time,label" and [r.split(",")[2] for r in trows[1:]] == ref["frame_labels"]
     assert json.loads((trun / "metrics.json").read_text())["input_fps"] == pytest.approx(30.0, rel=1e-4)
@@ -428,7 +475,7 @@ def test_stream_task_labels_frames_from_standard_input(trained, tmp_path, monkey
                         times=3 + np.arange(len(other)) / 30)
     for body, r in (("5", ref), (kv2, oref)):
         assert [(int(a), int(b), c) for bd, a, b, c, *_ in shown if bd == body] == \
-            [(w["start"], w["end"], w["label"]) for w in r["windows"]]
+            [(w["start"], w["end"], w["label"]) for w in r["live_windows"]]
     brows = (brun / "frame_labels.csv").read_text().splitlines()
     assert brows[0] == "body,frame,time,label"
     assert [r.split(",", 1)[1] for r in brows[1:] if r.startswith("5,")] == trows[1:]

@@ -12,23 +12,33 @@ from tests.test_app import haul
 SMALL = ["dataset.options.n_subjects=2", "dataset.options.n_reps=1"]
 
 
-def run_app(args, tmp_path, monkeypatch, capsys):
-    """``haul ARGS`` in this process (fast); returns (exit status, stderr lines)."""
+def call_app(args, tmp_path, monkeypatch, stdin=None) -> int:
+    """``haul ARGS`` in this process (fast), in ``tmp_path``, with the bytes ``stdin`` (decoded as
+    UTF-8, as a pipe is) on standard input when given; returns the exit status."""
+    import io
+
     from haul import app
 
     monkeypatch.chdir(tmp_path)
     monkeypatch.setattr(sys, "argv", ["haul", *args])
+    if stdin is not None:
+        monkeypatch.setattr(sys, "stdin", io.TextIOWrapper(io.BytesIO(stdin), encoding="utf-8"))
     monkeypatch.delenv("HYDRA_FULL_ERROR", raising=False)
     monkeypatch.setenv("HAUL_DATASET_DEFAULTED", "0")  # main() sets it; monkeypatch restores it afterwards
     GlobalHydra.instance().clear()
     try:
         app.main()
-        code = 0
+        return 0
     except SystemExit as exc:
-        code = exc.code
+        return exc.code
     finally:
         GlobalHydra.instance().clear()
         os.environ.pop("HYDRA_FULL_ERROR", None)
+
+
+def run_app(args, tmp_path, monkeypatch, capsys):
+    """``haul ARGS`` in this process (fast); returns (exit status, stderr lines)."""
+    code = call_app(args, tmp_path, monkeypatch)
     return code, [line for line in capsys.readouterr().err.splitlines() if line.strip()]
 
 

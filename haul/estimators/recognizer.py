@@ -155,7 +155,8 @@ class ActionRecognizer(ClassifierMixin, BaseEstimator):
     def online(self, *, window: int = StreamConfig.window, hop: int = StreamConfig.hop,
                smooth: int = StreamConfig.smooth, skeleton: Optional[str] = None, fps: Optional[float] = StreamConfig.fps,
                max_gap: int = StreamConfig.max_gap, min_tracked: float = StreamConfig.min_tracked,
-               switch: float = StreamConfig.switch, bodies: bool = StreamConfig.bodies):
+               switch: float = StreamConfig.switch, bodies: bool = StreamConfig.bodies,
+               live_window: Optional[int] = StreamConfig.live_window, live_hop: int = StreamConfig.live_hop):
         """A :class:`haul.stream.OnlineRecognizer` for a live stream of frames (the fast path of
         ``encoder=fisher classifier=linear_svm``, the defaults): ``push(frame)`` with a frame
         of shape (J, 3) returns the window it completes, if any.  With ``bodies``, a
@@ -180,6 +181,9 @@ class ActionRecognizer(ClassifierMixin, BaseEstimator):
         switch : float
             As ``stream.switch``: the seconds of a typical lead a change of class costs in
             ``frame_labels()`` (0: each frame its best class).
+        live_window, live_hop : int
+            As ``stream.live_window``, ``stream.live_hop``: the shorter windows whose labels a
+            live display shows (``live_label``, ``live_windows``); None: the windows above.
         bodies : bool
             As ``stream.bodies``: a :class:`haul.stream.MultiBodyRecognizer`, one recognizer per
             body id (``push(body_id, frame)``), for a sensor that tracks several people; a body
@@ -195,4 +199,4 @@ class ActionRecognizer(ClassifierMixin, BaseEstimator):
         fast = FastRecognizer.from_recognizer(self.recognizer_)
         return (MultiBodyRecognizer if bodies else OnlineRecognizer)(
             fast, skeleton or self.skeleton, window=window, hop=hop, smooth=smooth, fps=fps, max_gap=max_gap,
-            min_tracked=min_tracked, switch=switch)
+            min_tracked=min_tracked, switch=switch, live_window=live_window, live_hop=live_hop)

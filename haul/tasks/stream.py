@@ -9,10 +9,13 @@ rate: the same time at any input rate; ``window_input_frames`` in ``metrics.json
 ``input=-`` reads a live stream from standard input instead, one frame per line: the ``x y z``
 of every joint of skeleton model ``stream.skeleton`` (default: the model's training skeleton),
 in its joint order, separated by spaces or commas; blank lines and lines starting with ``#``
-are skipped.  Each window's label is printed to standard output as soon as its last frame is
-read (``start end label ms``; with ``stream.format=jsonl`` a JSON object per line, with the
-window's class scores: :func:`_window_json`), through :class:`haul.stream.OnlineRecognizer`; the
-files above are written at the end of the stream.  For example, from a Kinect bridge::
+are skipped.  The label of each *live* window is printed to standard output as soon as its last
+frame is read (``start end label ms``; with ``stream.format=jsonl`` a JSON object per line, with
+the window's class scores: :func:`_window_json`), through :class:`haul.stream.OnlineRecognizer`:
+a window of ``stream.live_window`` frames every ``stream.live_hop`` (20 and 1 at the model's rate:
+1.3 s of a 15 fps model), shorter than the frame labels' windows so that the label on screen
+follows a change of action sooner (``stream.live_window=null``: the frame labels' windows).  The
+files above are written at the end of the stream, ``stream.json`` with the live windows too.  For example, from a Kinect bridge::
 
     kinect_bridge | python -m haul task=stream model=outputs/.../model.pt input=- stream.fps=30
 
@@ -60,7 +63,8 @@ from haul.model_io import load_model
 from haul.registry import RegistryError
 from haul.schema import StreamConfig
 from haul.skeleton.shared import shared_sources
-from haul.stream import UNTRACKED, MultiBodyRecognizer, OnlineRecognizer, frame_accuracy, input_frames, label_stream, timeline_png
+from haul.stream import (UNTRACKED, MultiBodyRecognizer, OnlineRecognizer, frame_accuracy, input_frames, label_stream,
+                         live_labels, timeline_png)
 from haul.tasks.context import RunContext
 
 
@@ -202,22 +206,23 @@ def _live(ctx: RunContext, fast: FastRecognizer, trained_skeleton) -> None:
     extra = {"expire": None if s.body_timeout is None else float(s.body_timeout)} if multi else {}
     online = (MultiBodyRecognizer if multi else OnlineRecognizer)(fast, str(name), **_options(s, None), **extra)
     out = sys.stdout
-    shown, of_body = 0, {}
+    shown = 0
 
-    def show() -> None:  # the windows completed since the last call, one line each
+    def show() -> None:  # the live windows completed since the last call, one line each
         nonlocal shown
-        for w in online.windows[shown:]:
-            one = online.bodies[w["body"]] if multi else online
-            k = of_body[w.get("body")] = of_body.get(w.get("body"), -1) + 1  # the window's index in its body's
+        n = online.n_live
+        for i in range(shown, n):
+            w = online.live_window_at(i)
+            clock = (online.bodies[w["body"]] if multi else online).clock
             if s.format == "jsonl":
-                out.write(json.dumps(_window_json(w, one, k, timed)) + "\n")
+                out.write(json.dumps(_window_json(w, online.live_window_scores(i), fast.classes, clock)) + "\n")
                 continue
-            times = f" {one.clock.time(w['start']):.3f} {one.clock.time(w['end'] - 1):.3f}" if timed else ""
+            times = f" {clock.time(w['start']):.3f} {clock.time(w['end'] - 1):.3f}" if timed else ""
             body = f"{w['body']} " if multi else ""
             out.write(f"{body}{w['start']} {w['end']} {w['label']} {w['ms']:.2f}{times}\n")
-        if len(online.windows) > shown:
+        if n > shown:
             out.flush()
-        shown = len(online.windows)
+        shown = n
 
     from threadpoolctl import threadpool_limits
 
@@ -244,22 +249,22 @@ def _live(ctx: RunContext, fast: FastRecognizer, trained_skeleton) -> None:
     if timed and busiest.clock.received_fps:  # the rate the frames came at (of the body seen longest)
         fps = busiest.clock.received_fps
     _write(ctx, fast, "<stdin>", {b: o.frame_labels() for b, o in streams.items()}, online.windows,
-           [w["ms"] for w in online.windows], fps, times={b: o.frame_times() for b, o in streams.items()} if timed else None)
+           [w["ms"] for w in online.windows], fps, times={b: o.frame_times() for b, o in streams.items()} if timed else None,
+           live=online.live_windows)
 
 
-def _window_json(w: Dict, online: OnlineRecognizer, k: int, timed: bool) -> Dict:
-    """``stream.format=jsonl``: window ``w``, the ``k``-th of ``online``, as one JSON object:
-    ``body`` (with ``stream.bodies``), ``start``, ``end`` (frames ``[start, end)``), ``t_start``,
-    ``t_end`` (with ``stream.timestamps``: seconds of its first and last frame), ``label``,
-    ``tracked``, ``ms`` and ``scores`` (class to score, null for an untracked window)."""
-    sc = online.window_scores(k)
+def _window_json(w: Dict, scores: Optional[np.ndarray], classes: Sequence[str], clock) -> Dict:
+    """``stream.format=jsonl``: live window ``w`` as one JSON object: ``body`` (with
+    ``stream.bodies``), ``start``, ``end`` (frames ``[start, end)``), ``t_start``, ``t_end`` (with
+    ``stream.timestamps``, ``clock`` the body's :class:`haul.stream.FrameClock`: seconds of its
+    first and last frame), ``label``, ``tracked``, ``ms`` and ``scores`` (class to score, null for
+    an untracked window)."""
     obj = {"body": w["body"]} if "body" in w else {}
     obj.update(start=w["start"], end=w["end"])
-    if timed:
-        obj.update(t_start=round(float(online.clock.time(w["start"])), 6),
-                   t_end=round(float(online.clock.time(w["end"] - 1)), 6))
+    if clock is not None:
+        obj.update(t_start=round(float(clock.time(w["start"])), 6), t_end=round(float(clock.time(w["end"] - 1)), 6))
     obj.update(label=w["label"], tracked=w["tracked"], ms=round(w["ms"], 3),
-               scores=None if sc is None else {c: round(float(v), 6) for c, v in zip(online.fast.classes, sc)})
+               scores=None if scores is None else {c: round(float(v), 6) for c, v in zip(classes, scores)})
     return obj
 
 
@@ -269,18 +274,20 @@ def _options(s, file_fps: Optional[float]) -> Dict:
     fps = s.fps if s.fps is not None else file_fps
     return {"window": int(s.window), "hop": int(s.hop), "smooth": int(s.smooth),
             "fps": None if fps is None else float(fps), "max_gap": int(s.max_gap), "min_tracked": float(s.min_tracked),
-            "switch": float(s.switch)}
+            "switch": float(s.switch), "live_window": None if s.live_window is None else int(s.live_window),
+            "live_hop": int(s.live_hop)}
 
 
 def _write(ctx: RunContext, fast: FastRecognizer, name: str, labels, windows: List, ms: List[float],
-           fps: float, times=None) -> None:
+           fps: float, times=None, live: Optional[List] = None) -> None:
     """frame_labels.csv, timeline.png, stream.json and the metrics of a labelled stream.
 
     ``labels`` is the label of every frame (list of str), or a dict of body id to those of
     that body's frames (``stream.bodies``: a ``body`` column and a timeline row per body; the
     key None is a stream without bodies).  ``fps`` is the input's rate; ``times`` (an array,
     or a dict as ``labels``) the times of the frames labelled when they are timestamped frames
-    put on the model's rate (a ``time`` column; the frames and windows are then the model's)."""
+    put on the model's rate (a ``time`` column; the frames and windows are then the model's);
+    ``live`` the live windows (:attr:`haul.stream.OnlineRecognizer.live_windows`)."""
     s = ctx.cfg.stream
     per = labels if isinstance(labels, dict) else {None: labels}
     when = times if isinstance(times, dict) or times is None else {None: times}
@@ -293,11 +300,14 @@ def _write(ctx: RunContext, fast: FastRecognizer, name: str, labels, windows: Li
             rows += [f"{lead}{i},{l}\n" for i, l in enumerate(labs)]
         else:
             rows += [f"{lead}{i},{t:.4f},{l}\n" for i, (t, l) in enumerate(zip(when[b], labs))]
+    lw = None if s.live_window is None else int(s.live_window)
     if when is None:
         frame_fps = fps
         win, hop = input_frames(int(s.window), int(s.hop), fast.fps, fps or None)
+        lwin, lhop = (win, hop) if lw is None else input_frames(lw, int(s.live_hop), fast.fps, fps or None)
     else:
         frame_fps, win, hop = float(fast.fps), int(s.window), int(s.hop)
+        lwin, lhop = (win, hop) if lw is None else (lw, int(s.live_hop))
     ctx.outputs.write_text("frame_labels.csv", "".join(rows))
     all_labels = [l for labs in per.values() for l in labs]
     title = f"{Path(name).name}: {len(windows)} windows of {win} frames, hop {hop}"
@@ -308,10 +318,14 @@ def _write(ctx: RunContext, fast: FastRecognizer, name: str, labels, windows: Li
                      fps=frame_fps, title=title, starts=starts)
     else:
         timeline_png(ctx.outputs.path("timeline.png"), all_labels, fast.classes, fps=frame_fps, title=title)
-    ctx.outputs.write_json("stream.json", {"windows": windows, "ms_per_window": ms})
+    live = windows if live is None else live
+    ctx.outputs.write_json("stream.json", {"windows": windows, "ms_per_window": ms, "live_windows": live})
     ctx.metrics.update({"task": "stream", "model": str(ctx.cfg.model), "input": name, "frames": len(all_labels),
                         "windows": len(windows), "window": int(s.window), "hop": int(s.hop),
                         "window_input_frames": win, "hop_input_frames": hop,
+                        "live_window": lw, "live_hop": None if lw is None else int(s.live_hop),
+                        "live_window_input_frames": lwin, "live_hop_input_frames": lhop, "live_windows": len(live),
+                        "ms_per_live_window_median": float(np.median([w["ms"] for w in live])) if live else None,
                         "window_s": (win - 1) / frame_fps if frame_fps else None,
                         "timestamps": when is not None,
                         "ms_per_window_median": float(np.median(ms)), "classes": fast.classes,
@@ -350,7 +364,7 @@ def run(ctx: RunContext) -> None:
     if not records:
         raise ConfigError("input", f"no usable recording in {inp} for source '{cfg.dataset.source}'")
     s = cfg.stream
-    rows, windows, ms, labels = [], [], [], []
+    rows, windows, ms, labels, live, shown = [], [], [], [], [], []
     from threadpoolctl import threadpool_limits
 
     with ctx.timer("stream"), threadpool_limits(max(1, int(cfg.threads))):  # NumPy's BLAS as torch: cfg.threads
@@ -360,9 +374,15 @@ def run(ctx: RunContext) -> None:
             labels += out["frame_labels"]
             windows += [dict(w, start=w["start"] + base, end=w["end"] + base) for w in out["windows"]]
             ms += out["ms_per_window"]
-    _write(ctx, fast, str(inp), labels, windows, ms, float(s.fps or records[0].fps))
+            live += [dict(w, start=w["start"] + base, end=w["end"] + base, ms=t)
+                     for w, t in zip(out["live_windows"], out["ms_per_live_window"])]
+            shown += live_labels(out["live_windows"], len(out["frame_labels"]))
+    _write(ctx, fast, str(inp), labels, windows, ms, float(s.fps or records[0].fps), live=live)
     truth = [r.label for r in records for _ in range(r.n_frames)]
     if all(t in fast.classes for t in truth):  # a labelled file: frame-wise accuracy against its label
         ctx.metrics["frame_accuracy"] = frame_accuracy(labels, truth)
+        # as seen live: each frame by the label on screen when it came (frames before the first live window left out)
+        seen = [(p, t) for p, t in zip(shown, truth) if p is not None]
+        ctx.metrics["live_frame_accuracy"] = frame_accuracy([p for p, _ in seen], [t for _, t in seen]) if seen else None
     ctx.echo(f"{inp}: {len(labels)} frames, {len(windows)} windows, {np.median(ms):.2f} ms per window (median); "
              f"labels in {ctx.outputs.path('frame_labels.csv').name}, timeline in timeline.png")

@@ -626,9 +626,9 @@ class MultiBodyRecognizer:
         self.expire = None if expire is None else float(expire)
         self.bodies: Dict[str, OnlineRecognizer] = {}
         self.windows: List[Dict] = []
-        self._names: List[str] = []  # the bodies in the order they were first seen
-        self._index: Dict[str, int] = {}  # a body's place in _names
-        self._live_of = (array("l"), array("q"))  # every live window: its body's index in _names, its index in that body's
+        # every live window: its body (a reference to the key, 8 bytes) and its index among that body's
+        self._live_body: List[str] = []
+        self._live_k = array("q")
         self._key: Dict[str, str] = {}  # each id's current body
         self._seen: Dict[str, float] = {}  # the bodies not left yet with times: the last time each was seen
         self._finished = False
@@ -652,8 +652,6 @@ class MultiBodyRecognizer:
         online = self.bodies.get(key)
         if online is None:
             online = self.bodies[key] = OnlineRecognizer(self.fast, self.skeleton, **self.options)
-            self._index[key] = len(self._names)
-            self._names.append(key)
         n = len(online.windows), online.n_live
         online.push(frame, t)
         if t is not None:
@@ -663,16 +661,16 @@ class MultiBodyRecognizer:
     @property
     def n_live(self) -> int:
         """Live windows so far, of all bodies."""
-        return len(self._live_of[0])
+        return len(self._live_k)
 
     def live_window_at(self, i: int) -> Dict:
         """Live window ``i`` of all bodies' (in the order they were labelled), with its ``body``."""
-        key = self._names[self._live_of[0][i]]
-        return dict(self.bodies[key].live_window_at(self._live_of[1][i]), body=key)
+        key = self._live_body[i]
+        return dict(self.bodies[key].live_window_at(self._live_k[i]), body=key)
 
     def live_window_scores(self, i: int) -> Optional[np.ndarray]:
         """The class scores of live window ``i`` (:meth:`OnlineRecognizer.live_window_scores`)."""
-        return self.bodies[self._names[self._live_of[0][i]]].live_window_scores(self._live_of[1][i])
+        return self.bodies[self._live_body[i]].live_window_scores(self._live_k[i])
 
     @property
     def live_windows(self) -> List[Dict]:
@@ -699,10 +697,8 @@ class MultiBodyRecognizer:
         """The windows and live windows of body ``key`` after its first ``n`` (of each), with
         their body, kept in :attr:`windows` and :attr:`live_windows`; the windows are returned
         with their scores too."""
-        b = self._index[key]
-        for k in range(n[1], online.n_live):
-            self._live_of[0].append(b)
-            self._live_of[1].append(k)
+        self._live_body += [key] * (online.n_live - n[1])
+        self._live_k.extend(range(n[1], online.n_live))
         new = [dict(w, body=key) for w in online.windows[n[0]:]]
         self.windows += new
         return [dict(w, scores=online.window_scores(n[0] + i)) for i, w in enumerate(new)]

@@ -382,25 +382,26 @@ def test_model_file_keeps_the_training_frame_rate(trained, tmp_path):
 
 
 def _stdin_run(args, data, tmp_path, monkeypatch, capsys):
-    """``haul ARGS`` in this process with ``data`` (str, or bytes) on standard input; (exit
-    status, stdout, stderr), as ``subprocess.run`` would give them.  The console itself (a real
-    pipe) is the first run of the test below."""
+    """``haul ARGS`` in this process with ``data`` (str, or bytes) on standard input: what
+    ``subprocess.run(..., input=data, capture_output=True)`` gives (``returncode``, ``stdout``,
+    ``stderr``; stderr as bytes for bytes in).  The console itself (a real pipe) is the first run
+    of the test below."""
+    from types import SimpleNamespace
+
     from tests.test_validate import call_app
 
     capsys.readouterr()
     code = call_app(args, tmp_path, monkeypatch, stdin=data.encode() if isinstance(data, str) else data)
     out = capsys.readouterr()
-    return code, out.out, out.err
+    return SimpleNamespace(returncode=code, stdout=out.out, stderr=out.err if isinstance(data, str) else out.err.encode())
 
 
 def test_stream_task_labels_frames_from_standard_input(trained, tmp_path, monkeypatch, capsys):
     import subprocess
     import sys
-    from types import SimpleNamespace
 
     def run_in(argv, input, **_):  # the later runs in this process (a subprocess each took 5 s)
-        code, out, err = _stdin_run(argv[3:], input, tmp_path, monkeypatch, capsys)
-        return SimpleNamespace(returncode=code, stdout=out, stderr=err if isinstance(input, str) else err.encode())
+        return _stdin_run(argv[3:], input, tmp_path, monkeypatch, capsys)
 
     from haul.model_io import save_model
 

@@ -184,6 +184,9 @@ def main() -> None:
         _hydra_main()
     except BaseException as exc:
         abandon_prepared()  # a failure or signal outside haul's task: drop the unpublished staging folders
+        if isinstance(exc, KeyboardInterrupt):  # Ctrl-C: the run is dropped, an earlier one in its folder kept
+            print("haul: interrupted (SIGINT): nothing of this run was kept", file=sys.stderr, flush=True)
+            sys.exit(128 + signal.SIGINT)
         if not isinstance(exc, Exception):
             raise
         if isinstance(exc, OSError) and exc.errno in WRITE_ERRNOS:

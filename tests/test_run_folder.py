@@ -157,6 +157,12 @@ def test_failed_killed_and_full_disk_runs_leave_the_earlier_run_untouched(tmp_pa
     p = haul(f"hydra.run.dir={folder}", *small, cwd=tmp_path, check=False,
              env={KILL_AT_ENV: "switch", "HAUL_TEST_SIGNAL": "TERM"})
     assert p.returncode == 128 + signal.SIGTERM and _hashes(folder) == before
+    # Ctrl-C there: the same, with one line saying so and no traceback
+    p = haul(f"hydra.run.dir={folder}", *small, cwd=tmp_path, check=False,
+             env={KILL_AT_ENV: "switch", "HAUL_TEST_SIGNAL": "INT"})
+    err = p.stderr.strip().splitlines()
+    assert p.returncode == 128 + signal.SIGINT and _hashes(folder) == before, p.stderr
+    assert err[-1] == "haul: interrupted (SIGINT): nothing of this run was kept" and "Traceback" not in p.stderr
     assert_no_leftovers(folder)
     e = dict(os.environ, HYDRA_FULL_ERROR="0")
     p = subprocess.run([sys.executable, "-m", "haul", f"hydra.run.dir={folder}", *small, "dataset.options.n_reps=2"],

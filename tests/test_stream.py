@@ -508,6 +508,92 @@ def test_stream_task_labels_frames_from_standard_input(trained, tmp_path, monkey
     assert p.returncode == 2 and "stream.format" in p.stderr and "jsonl" in p.stderr
 
 
+def test_ctrl_c_ends_a_live_stream_and_keeps_the_frames_read_so_far(trained, tmp_path):
+    """A live session is stopped by Ctrl-C: the frames read are labelled and written as a whole run."""
+    import signal
+    import subprocess
+    import sys
+
+    from haul.model_io import save_model
+
+    rec, test = trained
+    save_model(tmp_path / "model.pt", rec.payload(), skeleton=test[0].skeleton)
+    pos = np.concatenate([r.positions for r in test[:2]])
+    run = tmp_path / "run"
+    p = subprocess.Popen([sys.executable, "-m", "haul", "task=stream", f"model={tmp_path / 'model.pt'}", "input=-",
+                          "stream.up=z", f"hydra.run.dir={run}"], cwd=tmp_path, stdin=subprocess.PIPE,
+                         stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
+    try:
+        p.stdin.write("".join(" ".join(f"{v:.5f}" for v in f.reshape(-1)) + "\n" for f in pos))
+        p.stdin.flush()  # and left open: a sensor that has gone quiet
+        shown = 0
+        while shown < len(pos) - 19:  # every frame read: its live window printed
+            line = p.stdout.readline()
+            assert line, p.stderr.read()
+            shown += line[0].isdigit()
+        p.send_signal(signal.SIGINT)
+        out, err = p.communicate(timeout=300)
+    finally:
+        p.kill()
+    assert p.returncode == 0, err
+    assert "stopped by SIGINT" in out and "Traceback" not in err
+    ref = label_stream(FastRecognizer.from_recognizer(rec), pos, test[0].skeleton, window=30, hop=5)
+    assert (run / "frame_labels.csv").read_text().splitlines()[1:] == [f"{i},{l}" for i, l in enumerate(ref["frame_labels"])]
+    metrics = json.loads((run / "metrics.json").read_text())
+    assert metrics["ended_by"] == "SIGINT" and metrics["frames"] == len(pos) and metrics["windows"] == len(ref["windows"])
+
+
+def test_sigterm_stops_a_live_stream_after_the_frame_being_pushed_or_at_once_while_it_waits(trained, tmp_path,
+                                                                                          monkeypatch, capsys):
+    import signal
+
+    from haul.model_io import save_model
+    from haul.stream import OnlineRecognizer
+    from tests.test_validate import call_app
+
+    rec, test = trained
+    save_model(tmp_path / "model.pt", rec.payload(), skeleton=test[0].skeleton)
+    pos = test[0].positions
+    text = ["".join(" ".join(f"{v:.5f}" for v in f.reshape(-1))) + "\n" for f in pos]
+    fast = FastRecognizer.from_recognizer(rec)
+
+    def sensor(n):  # the first n lines, then SIGTERM while the next is awaited (it never comes)
+        yield from text[:n]
+        os.kill(os.getpid(), signal.SIGTERM)
+        raise AssertionError("the signal did not stop the stream while it waited")
+
+    def labels(run):
+        return [r.split(",")[1] for r in (run / "frame_labels.csv").read_text().splitlines()[1:]]
+
+    handler = signal.getsignal(signal.SIGTERM)
+    args = ["task=stream", f"model={tmp_path / 'model.pt'}", "input=-", "stream.up=z"]
+    monkeypatch.setattr("sys.stdin", sensor(40))
+    assert call_app(args + [f"hydra.run.dir={tmp_path / 'a'}"], tmp_path, monkeypatch) == 0, capsys.readouterr().err
+    assert labels(tmp_path / "a") == label_stream(fast, pos[:40], test[0].skeleton, window=30, hop=5)["frame_labels"]
+    assert json.loads((tmp_path / "a" / "metrics.json").read_text())["ended_by"] == "SIGTERM"
+    # a signal while a frame is pushed: that frame is labelled, and no more is read
+    push = OnlineRecognizer.push
+
+    def push_then_signal(self, frame, t=None):
+        out = push(self, frame, t)
+        if self.n_frames == 33:
+            os.kill(os.getpid(), signal.SIGTERM)
+        return out
+
+    ref = label_stream(fast, pos[:33], test[0].skeleton, window=30, hop=5)["frame_labels"]
+    monkeypatch.setattr(OnlineRecognizer, "push", push_then_signal)
+    monkeypatch.setattr("sys.stdin", iter(text))
+    assert call_app(args + [f"hydra.run.dir={tmp_path / 'b'}"], tmp_path, monkeypatch) == 0
+    monkeypatch.setattr(OnlineRecognizer, "push", push)
+    assert labels(tmp_path / "b") == ref
+    # stopped before the first frame: nothing to label, exit 2 and no run folder
+    monkeypatch.setattr("sys.stdin", sensor(0))
+    capsys.readouterr()
+    assert call_app(args + [f"hydra.run.dir={tmp_path / 'c'}"], tmp_path, monkeypatch) == 2
+    assert "standard input held no frame before SIGTERM" in capsys.readouterr().err and not (tmp_path / "c").exists()
+    assert signal.getsignal(signal.SIGTERM) is handler or signal.getsignal(signal.SIGTERM).__name__ == "_terminate"
+
+
 def test_a_body_not_seen_for_body_timeout_seconds_has_left_and_its_id_again_is_a_new_body(trained):
     from haul.stream import MultiBodyRecognizer, OnlineRecognizer
 

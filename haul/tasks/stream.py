@@ -15,7 +15,9 @@ the window's class scores: :func:`_window_json`), through :class:`haul.stream.On
 a window of ``stream.live_window`` frames every ``stream.live_hop`` (20 and 1 at the model's rate:
 1.3 s of a 15 fps model), shorter than the frame labels' windows so that the label on screen
 follows a change of action sooner (``stream.live_window=null``: the frame labels' windows).  The
-files above are written at the end of the stream, ``stream.json`` with the live windows too.  For example, from a Kinect bridge::
+files above are written at the end of the stream, ``stream.json`` with the live windows too; the
+stream ends with its input, or with Ctrl-C or SIGTERM (:class:`StopSignals`: the frames read so
+far make a whole run, ``ended_by`` in ``metrics.json``).  For example, from a Kinect bridge::
 
     kinect_bridge | python -m haul task=stream model=outputs/.../model.pt input=- stream.fps=30
 
@@ -46,6 +48,7 @@ from __future__ import annotations
 
 import json
 import math
+import signal
 import sys
 from pathlib import Path
 from typing import Dict, Iterable, Iterator, List, Optional, Sequence, Tuple
@@ -228,10 +231,10 @@ def _live(ctx: RunContext, fast: FastRecognizer, trained_skeleton) -> None:
 
     if hasattr(sys.stdin, "reconfigure"):  # a byte that is not UTF-8 is a bad number on its line, not a crash
         sys.stdin.reconfigure(errors="replace")
-    with ctx.timer("stream"), threadpool_limits(max(1, int(cfg.threads))):
-        for item in stdin_frames(sys.stdin, model.n_joints, up=str(s.up), units=str(s.units), columns=int(s.columns),
-                                 min_state=float(s.min_state), required=shared_sources(model), timestamps=timed,
-                                 bodies=multi):
+    frames = stdin_frames(sys.stdin, model.n_joints, up=str(s.up), units=str(s.units), columns=int(s.columns),
+                          min_state=float(s.min_state), required=shared_sources(model), timestamps=timed, bodies=multi)
+    with ctx.timer("stream"), threadpool_limits(max(1, int(cfg.threads))), StopSignals() as stop:
+        for item in stop.items(frames):
             *head, frame = item if isinstance(item, tuple) else (item,)
             t = head[0] if timed else None
             if multi:
@@ -241,9 +244,10 @@ def _live(ctx: RunContext, fast: FastRecognizer, trained_skeleton) -> None:
             show()
         online.finish()
         show()
+    ctx.metrics["ended_by"] = stop.stopped or "end of input"
     streams = online.bodies if multi else {None: online}
     if not any(o.n_frames for o in streams.values()):
-        raise ConfigError("input", "standard input held no frame")
+        raise ConfigError("input", "standard input held no frame" + (f" before {stop.stopped}" if stop.stopped else ""))
     fps = float(s.fps or fast.fps or 0.0)
     busiest = max(streams.values(), key=lambda o: o.n_frames)
     if timed and busiest.clock.received_fps:  # the rate the frames came at (of the body seen longest)
@@ -251,6 +255,69 @@ def _live(ctx: RunContext, fast: FastRecognizer, trained_skeleton) -> None:
     _write(ctx, fast, "<stdin>", {b: o.frame_labels() for b, o in streams.items()}, online.windows,
            [w["ms"] for w in online.windows], fps, times={b: o.frame_times() for b, o in streams.items()} if timed else None,
            live=online.live_windows)
+
+
+class _Stop(BaseException):
+    """Raised by :class:`StopSignals`' handler while the next frame is awaited."""
+
+
+class StopSignals:
+    """SIGINT (Ctrl-C) and SIGTERM end a live stream the way the end of its input does.
+
+    A live session has no end of its own: it is stopped by Ctrl-C, or by a service manager's
+    SIGTERM.  Within this context, such a signal stops :meth:`items` before its next item, and
+    the frames read so far are labelled and written as a whole run.  The signal is acted on at
+    once while the next line is awaited (a sensor gone quiet) and after the current frame
+    otherwise, so a frame is never half pushed.  A second signal after the context (while the
+    files are written) aborts the run as usual.  In a thread other than the main one, where
+    Python cannot set handlers, nothing changes.
+
+    Attributes
+    ----------
+    stopped : str or None
+        The name of the signal that stopped the stream (``"SIGINT"``, ``"SIGTERM"``), else None.
+    """
+
+    SIGNALS = (signal.SIGINT, signal.SIGTERM)
+
+    def __init__(self) -> None:
+        self.stopped: Optional[str] = None
+        self._waiting = False
+        self._old: Dict = {}
+
+    def __enter__(self) -> "StopSignals":
+        try:
+            for sig in self.SIGNALS:
+                self._old[sig] = signal.signal(sig, self._handle)
+        except ValueError:  # not the main thread
+            pass
+        return self
+
+    def __exit__(self, *exc) -> None:
+        for sig, old in self._old.items():
+            signal.signal(sig, old)
+        self._old.clear()
+
+    def _handle(self, signum, frame) -> None:
+        self.stopped = self.stopped or signal.Signals(signum).name
+        if self._waiting:
+            raise _Stop()
+
+    def items(self, it: Iterable) -> Iterator:
+        """The items of ``it`` until it ends or a signal comes."""
+        it = iter(it)
+        try:
+            while self.stopped is None:
+                self._waiting = True
+                try:
+                    item = next(it, _Stop)
+                finally:
+                    self._waiting = False
+                if item is _Stop:
+                    return
+                yield item
+        except _Stop:
+            return
 
 
 def _window_json(w: Dict, scores: Optional[np.ndarray], classes: Sequence[str], clock) -> Dict:
@@ -350,8 +417,10 @@ def run(ctx: RunContext) -> None:
         with ctx.timer("load_model"):
             fast, trained = load_fast(Path(cfg.model), ctx.registries)
         _live(ctx, fast, trained)
+        stopped = ctx.metrics["ended_by"]
         ctx.echo(f"<stdin>: {ctx.metrics['frames']} frames, {ctx.metrics['windows']} windows, "
-                 f"{ctx.metrics['ms_per_window_median']:.2f} ms per window (median)")
+                 f"{ctx.metrics['ms_per_window_median']:.2f} ms per window (median)"
+                 + ("" if stopped == "end of input" else f"; stopped by {stopped}, the frames so far kept"))
         return
     inp = Path(cfg.input)
     if not inp.is_file():

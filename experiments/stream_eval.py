@@ -9,6 +9,13 @@ unsegmented sequence, label it window by window (:func:`haul.stream.label_stream
 per-frame labels against the true label of each frame.  Window and hop are the app's defaults
 (:class:`haul.schema.StreamConfig`) unless given; nothing is tuned on the test subjects.
 
+``--train-windows 20,30``: the model is trained with ``mode.train_windows=[20,30]`` (windows of
+the training recordings as training samples too: a model for streams; chosen by
+``stream_cv.py --both --train-windows 20,30``).  Measured 2026-12-24, once, ``--classifier
+fv_nbnn``: frame labels 77.9 % on MSR Action3D and 94.2 % on the synthetic data (77.7 % and
+94.0 % without), as seen live 55.7 % and 79.8 % (51.9 % and 74.6 %); 1.70 / 1.37 ms per window,
+1.47 / 1.17 ms per live window.
+
 What a live sensor changes (the defaults change nothing):
 
 * ``--fps F``: the test streams are played at ``F`` frames per second (linear interpolation from
@@ -144,8 +151,13 @@ def main(argv=None) -> int:
     ap.add_argument("--gap", type=int, default=15, help="longest gap of --lost, frames")
     ap.add_argument("--drop", type=float, default=0.0,
                     help="fraction of frames the sensor drops; the others carry their times (stream.timestamps)")
+    ap.add_argument("--train-windows", default="", help="mode.train_windows (comma-separated frame counts): the "
+                    "model is trained on windows of the training recordings too")
+    ap.add_argument("--window-stride", type=int, default=5, help="mode.window_stride")
     args = ap.parse_args(argv)
-    cfg = {**CFG, "classifier": group_config("classifier", args.classifier)}
+    cfg = {**CFG, "classifier": group_config("classifier", args.classifier),
+           "mode": {"name": "individual", "train_windows": [int(c) for c in args.train_windows.split(",") if c],
+                    "window_stride": args.window_stride}}
     from threadpoolctl import threadpool_limits
 
     torch.set_num_threads(1)
@@ -155,7 +167,8 @@ def main(argv=None) -> int:
     reg = build_registries()
     shared = Path(os.environ.get("HAUL_SHARED", Path(__file__).resolve().parents[2] / "shared"))
     report = {"window": args.window, "hop": args.hop, "smooth": args.smooth, "switch": args.switch, "classifier": args.classifier,
-              "fps": args.fps, "naive": args.naive, "lost": args.lost, "gap": args.gap, "datasets": {}}
+              "fps": args.fps, "naive": args.naive, "lost": args.lost, "gap": args.gap,
+              "train_windows": cfg["mode"]["train_windows"], "window_stride": args.window_stride, "datasets": {}}
     for name, recs, train_subj, test_subj in datasets(shared):
         train = [r for r in recs if r.subject in train_subj]
         rec = Recognizer(OmegaConf.create(cfg), reg)

@@ -156,6 +156,8 @@ class Recognizer:
         self.encoded_samples_: List[Dict] = []
         #: frame rate of the training records (Hz), set by whoever fits on records; None when unknown
         self.fps_: Optional[float] = None
+        #: training windows :meth:`fit` added (``mode.train_windows``)
+        self.n_window_samples_ = 0
 
     def new_encoder(self):
         return self.registries.encoders.create(self.cfg.encoder, "encoder", random_state=int(self.cfg.seed),
@@ -224,10 +226,46 @@ class Recognizer:
         frames, times = self.frames_of(samples)
         return {"frames": frames, "times": times}
 
+    def window_samples(self, samples: Sequence[Sample]) -> List[Sample]:
+        """Windows of the training ``samples`` that :meth:`fit` adds (``mode.train_windows``).
+
+        A window of ``L`` frames starts every ``mode.window_stride`` frames of each sample longer
+        than ``L`` (its features, cut out), with its own normalised time and the sample's label,
+        subject and members.  A stream's windows (``task=stream``) are parts of actions: a model
+        trained on such parts too labels them better.
+
+        Returns
+        -------
+        list of Sample, each ``xi`` of shape (L, F, 3); empty when ``mode.train_windows`` is.
+        """
+        lengths = [int(L) for L in (self.cfg.mode.get("train_windows") or [])]
+        if not lengths:
+            return []
+        stride = int(self.cfg.mode.get("window_stride", 5))
+        if self.mode != "individual":
+            raise ConfigError("mode.train_windows", f"windows of the training samples are made in individual mode "
+                                                    f"only; got mode={self.mode}")
+        if min(lengths) < 2 or stride < 1:
+            raise ConfigError("mode.train_windows" if min(lengths) < 2 else "mode.window_stride",
+                              f"expected window lengths >= 2 frames and a stride >= 1; got {lengths}, stride {stride}")
+        return [Sample(s.xi[s0:s0 + L], _times(L, s.xi.dtype), s.label, s.subject, list(s.members))
+                for s in samples for L in lengths for s0 in range(0, s.xi.shape[0] - L, stride)]
+
     def fit(self, reps: np.ndarray, labels: Sequence[str], groups: Optional[Sequence[str]] = None,
             samples: Optional[Sequence[Sample]] = None) -> "Recognizer":
         """Fit the classifier on the representations ``reps`` (n, R) of ``samples`` (needed by a
-        classifier with ``needs_frames``, which labels from the samples' frames too)."""
+        classifier with ``needs_frames``, which labels from the samples' frames too, and by
+        ``mode.train_windows``: their :meth:`window_samples` are encoded, by the universal encoder
+        :meth:`represent` fitted, and added to the training samples; ``n_window_samples_``)."""
+        windows = [] if samples is None else self.window_samples(samples)
+        if samples is None and self.cfg.mode.get("train_windows"):
+            raise ConfigError("mode.train_windows", "the windows are cut from the training samples: pass samples= to fit")
+        if windows:
+            reps = np.concatenate([np.asarray(reps), self.represent(windows)])
+            labels = list(labels) + [w.label for w in windows]
+            groups = None if groups is None else list(groups) + [w.subject for w in windows]
+            samples = list(samples) + windows
+        self.n_window_samples_ = len(windows)
         self.classifier = self.registries.classifiers.create(self.cfg.classifier, "classifier",
                                                              random_state=int(self.cfg.seed))
         self.classifier.fit(reps, list(labels), groups=groups, **self._frames_kw(samples))

@@ -232,6 +232,8 @@ class DartPlaybackConfig(PlaybackConfig):
 class ModeConfig:
     name: str = "individual"  # individual | batch
     groups_per_subject: int = 2
+    train_windows: List[int] = field(default_factory=list)  # individual mode: windows of these many frames of every training sample (every window_stride frames) are training samples of its class too: a model for task=stream, whose windows are parts of actions (e.g. [20, 30]: stream.live_window, stream.window); []: none
+    window_stride: int = 5  # frames between the starts of those windows
 
 
 @dataclass

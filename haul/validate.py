@@ -214,6 +214,12 @@ def _check_model_file(cfg: DictConfig, task: str) -> None:
 def _check_stages(cfg: DictConfig, task: str) -> None:
     _one_of(cfg, "mode.name", MODES)
     _int_at_least(cfg, "mode.groups_per_subject", 1)
+    _int_at_least(cfg, "mode.window_stride", 1, " (frames between the training windows' starts)")
+    tw = OmegaConf.select(cfg, "mode.train_windows")
+    _expect(tw is None or (OmegaConf.is_list(tw) and all(_is_int(L) and L >= 2 for L in tw)), "mode.train_windows",
+            f"got {tw!r}; expected a list of window lengths, integers >= 2 (frames at the model's rate), or []")
+    _expect(not tw or cfg.mode.name == "individual", "mode.train_windows",
+            f"windows of the training samples are made in individual mode only; got mode={cfg.mode.name}")
     _int_at_least(cfg, "encoder.K", 1)
     _int_at_least(cfg, "aligner.length", 2, " (frames of an aligned sequence)")
     w = OmegaConf.select(cfg, "aligner.window")

@@ -508,6 +508,45 @@ def test_stream_task_labels_frames_from_standard_input(trained, tmp_path, monkey
     assert p.returncode == 2 and "stream.format" in p.stderr and "jsonl" in p.stderr
 
 
+def test_train_windows_are_the_training_samples_parts_encoded_by_the_fitted_encoder(trained):
+    import torch
+
+    from haul.data.synthetic import SyntheticSource
+    from haul.recognition import encode
+
+    recs = SyntheticSource(progress=False, n_subjects=4, n_reps=3, classes=CLASSES).load()
+    train = [r for r in recs if r.subject in ("1", "2", "3")]
+    cfg = OmegaConf.create(dict(CFG, mode={"name": "individual", "train_windows": [20, 30], "window_stride": 7}))
+    rec = Recognizer(cfg, get_registries())
+    samples = rec.samples(rec.preprocess(train), [r.label for r in train], [r.subject for r in train])
+    reps = rec.represent(samples, keep=True, fit_on=range(len(samples)))
+    wins = rec.window_samples(samples)
+    cut = [(i, L, s0) for i, s in enumerate(samples) for L in (20, 30) for s0 in range(0, s.xi.shape[0] - L, 7)]
+    assert len(wins) == len(cut) > 3 * len(samples)
+    for w, (i, L, s0) in zip(wins, cut):
+        assert torch.equal(w.xi, samples[i].xi[s0:s0 + L]) and (w.label, w.subject) == (samples[i].label, samples[i].subject)
+        assert torch.allclose(w.times, torch.linspace(0, 1, L))
+    labels, groups = [s.label for s in samples], [s.subject for s in samples]
+    rec.fit(reps, labels, groups, samples)
+    assert rec.n_window_samples_ == len(wins)
+    # the classifier is the one fitted on the samples and their windows, encoded by the fitted universal encoder
+    by_hand = get_registries().classifiers.create(cfg.classifier, "classifier", random_state=0)
+    by_hand.fit(np.concatenate([reps, encode(rec.encoder_, wins)]), labels + [w.label for w in wins],
+                groups=groups + [w.subject for w in wins])
+    test = rec.samples(rec.preprocess(trained[1]), [r.label for r in trained[1]], [r.subject for r in trained[1]])
+    X = rec.represent(test)
+    np.testing.assert_allclose(rec.classifier.decision_function(X), by_hand.decision_function(X))
+    plain = Recognizer(OmegaConf.create(CFG), get_registries())
+    plain.encoder_ = rec.encoder_
+    assert not np.allclose(plain.fit(reps, labels, groups, samples).classifier.decision_function(X),
+                           by_hand.decision_function(X))
+    with pytest.raises(ConfigError, match="mode.train_windows"):
+        rec.fit(reps, labels, groups)  # the windows need the samples
+    batch = Recognizer(OmegaConf.create(dict(CFG, mode={"name": "batch", "train_windows": [20]})), get_registries())
+    with pytest.raises(ConfigError, match="individual mode only"):
+        batch.window_samples(samples)
+
+
 def test_ctrl_c_ends_a_live_stream_and_keeps_the_frames_read_so_far(trained, tmp_path):
     """A live session is stopped by Ctrl-C: the frames read are labelled and written as a whole run."""
     import signal

@@ -37,7 +37,9 @@ class ActionRecognizer(ClassifierMixin, BaseEstimator):
         records carry their own.
     options : dict of str to dict, optional
         Further settings per config group, e.g. ``{"encoder": {"reg_covar": 1e-3},
-        "classifier": {"C": 100.0}, "skeleton": {"body_frame": "none"}}``.
+        "classifier": {"C": 100.0}, "skeleton": {"body_frame": "none"}}``; ``{"mode":
+        {"train_windows": [20, 30]}}`` trains on windows of the sequences too, for
+        :meth:`online` (:meth:`haul.recognition.Recognizer.window_samples`).
     random_state : int
     dtype : {"float32", "float64"}
         Working dtype of the encoder.
@@ -93,7 +95,8 @@ class ActionRecognizer(ClassifierMixin, BaseEstimator):
         cfg = {g: group_config(g, names[g], opts.get(g)) for g in GROUPS}
         if self.K is not None:
             cfg["encoder"]["K"] = int(self.K)
-        cfg["mode"] = {"name": self.mode, "groups_per_subject": int(self.groups_per_subject), **dict(opts.get("mode", {}))}
+        cfg["mode"] = {**OmegaConf.to_container(OmegaConf.structured(ModeConfig)), "name": self.mode,
+                       "groups_per_subject": int(self.groups_per_subject), **dict(opts.get("mode", {}))}
         cfg.update(seed=int(self.random_state), device=str(self.device))
         return OmegaConf.create(cfg)
 

@@ -19,6 +19,7 @@ from omegaconf import DictConfig, OmegaConf
 from haul.sequences import pad_sequences
 from haul.errors import ConfigError
 from haul.registry import Registries
+from haul.schema import ModeConfig
 
 log = logging.getLogger(__name__)
 
@@ -170,8 +171,8 @@ class Recognizer:
         return features_of(self.extractor, shared_positions(records, self.registries, self.cfg.skeleton))
 
     def samples(self, xi, labels, subjects, index=None) -> List[Sample]:
-        return make_samples(self.mode, xi, labels, subjects, aligner=self.aligner,
-                            groups_per_subject=int(self.cfg.mode.get("groups_per_subject", 2)), index=index)
+        per = int(self.cfg.mode.get("groups_per_subject", ModeConfig.groups_per_subject))
+        return make_samples(self.mode, xi, labels, subjects, aligner=self.aligner, groups_per_subject=per, index=index)
 
     @property
     def universal(self) -> bool:
@@ -241,7 +242,7 @@ class Recognizer:
         lengths = [int(L) for L in (self.cfg.mode.get("train_windows") or [])]
         if not lengths:
             return []
-        stride = int(self.cfg.mode.get("window_stride", 5))
+        stride = int(self.cfg.mode.get("window_stride", ModeConfig.window_stride))
         if self.mode != "individual":
             raise ConfigError("mode.train_windows", f"windows of the training samples are made in individual mode "
                                                     f"only; got mode={self.mode}")

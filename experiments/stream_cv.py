@@ -90,7 +90,10 @@ Per held-out subject, the live labels gain on all nine (MSR Action3D 1, 3, 5, 7,
 only, the live labels on MSR Action3D: 54.31 % (``--live --train-windows 20``), and 55.29 % with
 those windows as records (``--live --crops 20``).  So ``mode.train_windows=[20,30]`` is what the
 README advises for a model that labels streams (the frame labels and the live ones from one
-model, one run of the recognizer's own option).  On the held-out test subjects
+model, one run of the recognizer's own option).  With ``--window-stride 10`` (half the
+windows), one run each: MSR Action3D frame labels 77.74 %, as seen live 54.90 %; synthetic
+94.40 %, 80.49 % (measured after the test streams were read with a stride of 5, which stays the
+default).  On the held-out test subjects
 (``stream_eval.py --classifier fv_nbnn --train-windows 20,30``, once): as seen live 55.7 % (51.9 %
 without) and 79.8 % (74.6 %); frame labels 77.9 % (77.7 %) and 94.2 % (94.0 %).
 

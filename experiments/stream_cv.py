@@ -112,6 +112,7 @@ import os
 import sys
 import time
 from pathlib import Path
+from typing import Dict, Optional
 
 import numpy as np
 import torch
@@ -140,10 +141,16 @@ SWITCH = (0.0, 1.0, 3.0, 10.0, 30.0, 100.0)
 SWITCH_S = (0.1, 0.2, 0.35, 0.5, 0.75, 1.0, 1.5, 2.0)
 
 
-def window_scores(fast, pos, skeleton, w: int) -> np.ndarray:
+def window_scores(fast, pos, skeleton, w: int, cache: Optional[Dict[int, np.ndarray]] = None) -> np.ndarray:
     """Raw scores of the window of ``w`` frames starting at every frame of ``pos``, shape
-    (T - w + 1, n_classes) (one window for a stream shorter than ``w``)."""
-    return np.stack([fast.score_positions(pos[s:s + w], skeleton) for s in range(max(len(pos) - w, 0) + 1)])
+    (T - w + 1, n_classes) (one window for a stream shorter than ``w``); kept in ``cache`` (window
+    length to scores, for this stream and model) when given, so ``--both`` scores each length once."""
+    if cache is not None and w in cache:
+        return cache[w]
+    raw = np.stack([fast.score_positions(pos[s:s + w], skeleton) for s in range(max(len(pos) - w, 0) + 1)])
+    if cache is not None:
+        cache[w] = raw
+    return raw
 
 
 def profile(weight: str, n: int) -> np.ndarray:
@@ -170,13 +177,13 @@ def frame_scores(raw: np.ndarray, T: int, window: int, hop: int, smooth: int, we
     return acc / wsum[:, None]
 
 
-def fold_rows(fast, pos, skeleton, truth, classes):
+def fold_rows(fast, pos, skeleton, truth, classes, cache=None):
     """Frame accuracy of every setting of the grid on one stream."""
     T = len(pos)
     idx = np.array([classes.index(t) for t in truth])
     out = {}
     for w in WINDOWS:
-        raw = window_scores(fast, pos, skeleton, w)
+        raw = window_scores(fast, pos, skeleton, w, cache)
         for hop, sm, wt in itertools.product(HOPS, SMOOTHS, WEIGHTS):
             sc = frame_scores(raw, T, w, hop, sm, wt)
             for lam in SWITCH:
@@ -209,13 +216,13 @@ def live_correct(raw: np.ndarray, T: int, window: int, hop: int, smooth: int, id
     return shown[seen] == idx[seen]
 
 
-def live_rows(fast, pos, skeleton, truth, classes):
+def live_rows(fast, pos, skeleton, truth, classes, cache=None):
     """Live frame accuracy (:func:`live_correct`) of every setting of the ``--live`` grid on one stream."""
     T = len(pos)
     idx = np.array([classes.index(t) for t in truth])
     out = {}
     for w in LIVE_WINDOWS:
-        raw = window_scores(fast, pos, skeleton, w)
+        raw = window_scores(fast, pos, skeleton, w, cache)
         for hop, sm in itertools.product(LIVE_HOPS, LIVE_SMOOTHS):
             out[(w, hop, sm)] = live_correct(raw, T, w, hop, sm, idx)
     return out
@@ -289,8 +296,9 @@ def main(argv=None) -> int:
             order = [mine[i] for i in np.random.default_rng(int(h)).permutation(len(mine))]
             pos = np.concatenate([r.positions for r in order]).astype(np.float64)
             truth = [r.label for r in order for _ in range(r.n_frames)]
+            cache: Dict[int, np.ndarray] = {}  # window length -> raw scores of this fold's stream
             if args.live or args.both:
-                rows = live_rows(fast, pos, order[0].skeleton, truth, list(fast.classes))
+                rows = live_rows(fast, pos, order[0].skeleton, truth, list(fast.classes), cache)
                 for key in ((30, 5, 1), (20, 1, 1)):  # the printed labels before stream.live_window, and with it
                     ref = label_stream(fast, pos, order[0].skeleton, window=30, hop=5, live_window=key[0], live_hop=key[1])
                     shown = np.array(live_labels(ref["live_windows"], len(pos)), object)
@@ -304,7 +312,7 @@ def main(argv=None) -> int:
                       flush=True)
             if args.live and not args.both:
                 continue
-            rows = fold_rows(fast, pos, order[0].skeleton, truth, list(fast.classes))
+            rows = fold_rows(fast, pos, order[0].skeleton, truth, list(fast.classes), cache)
             for key, sw in (((30, 5, 1, "flat", 0.0), 0.0), ((30, 5, 1, "flat", "0.75s"), 0.75)):  # through the app
                 ref = label_stream(fast, pos, order[0].skeleton, window=30, hop=5, switch=sw)
                 lib = np.array(ref["frame_labels"]) == np.array(truth)

@@ -67,6 +67,32 @@ frame labels keep window 30, hop 5: with window 20 they lose 4.6 points on MSR A
 On the held-out test subjects (``stream_eval.py --classifier fv_nbnn``, once): 51.9 % (45.6 %
 before) and 74.6 % (65.6 %).
 
+Why the live labels trail the frame labels, and what a causal decoder does about it (measured
+2026-12-24, ``--live``, one run each, models trained on whole recordings, pooled as above).  Of
+the frames shown live with the packaged live window (20 1 1), those whose window lies inside one
+recording are labelled right for 74.08 % (MSR Action3D; 51.6 % of the frames) and 91.94 %
+(synthetic; 77.2 %); those whose window still holds the end of the recording before, for 24.52 %
+and 17.43 %.  A window that straddles a change speaks mostly of the action before: on streams
+that change action every 2.6 s, that lag, not the classifier, is most of what the live labels
+lose.  The label on screen also changes 106.9 times a minute on MSR Action3D and 96.1 on the
+synthetic streams, where the truth changes 23.0 and 21.6 times.  ``live_switch`` (the 4th
+column, :class:`haul.stream.LiveSwitch`: the class the best path over the live windows so far
+ends in, a change costing that many seconds of the median lead) makes it steadier but later
+(window 20 hop 1 smooth 1, live_switch 0 / 0.1 / 0.2 / 0.35 / 0.5 / 1.0 / 2.0):
+
+    MSR Action3D  accuracy           50.07 / 49.00 / 48.19 / 46.71 / 45.37 / 41.34 / 35.14
+                  changes a minute   106.9 /  65.1 /  58.9 /  52.8 /  50.5 /  40.6 /  32.1
+    synthetic     accuracy           74.99 / 73.10 / 71.53 / 69.40 / 67.57 / 60.94 / 45.38
+                  changes a minute    96.1 /  54.3 /  45.7 /  38.7 /  33.4 /  23.7 /  21.4
+
+No window and live_switch beats live_switch 0 on the mean of the two datasets (the best rows
+with it: MSR Action3D window 20, 0.1: 49.00 %; synthetic window 10, 0.1: 76.80 %, against
+76.11 % for window 15 without); with ``--train-windows 20,30``, MSR Action3D 54.14 % without and
+52.85 % with 0.1.  So ``stream.live_switch`` stays 0 (each live window its own best class), and
+is the option for a display or a robot that reacts to the label, where a change every second is
+worse than a label half a second late: 0.1 s takes 39 % (MSR Action3D) and 44 % (synthetic) of
+the changes away for 1.1 and 1.9 points.
+
 A stream's windows are parts of actions, and the models above are trained on whole recordings.
 ``--train-windows 20,30`` trains every fold's model with ``mode.train_windows=[20,30]``
 (:meth:`haul.recognition.Recognizer.window_samples`: windows of 20 and 30 frames of every
@@ -128,7 +154,7 @@ from haul.estimators._config import group_config  # noqa: E402
 from haul.fast import FastRecognizer  # noqa: E402
 from haul.recognition import Recognizer  # noqa: E402
 from haul.registry import build_registries  # noqa: E402
-from haul.stream import label_stream, live_labels, switch_path, switch_penalty, window_starts  # noqa: E402
+from haul.stream import LiveSwitch, label_stream, live_labels, switch_path, switch_penalty, window_starts  # noqa: E402
 
 WINDOWS = (20, 30, 40, 50, 60, 75)
 HOPS = (2, 5)
@@ -197,35 +223,68 @@ def fold_rows(fast, pos, skeleton, truth, classes, cache=None):
 LIVE_WINDOWS = (10, 15, 20, 30, 40)
 LIVE_HOPS = (1, 2, 5)
 LIVE_SMOOTHS = (1, 2, 3)
+#: ``stream.live_switch`` (seconds; :class:`haul.stream.LiveSwitch`), tried with smoothing 1 and hops 1 and 2
+LIVE_SWITCH_S = (0.0, 0.1, 0.2, 0.35, 0.5, 0.75, 1.0, 1.5, 2.0)
 
 
-def live_correct(raw: np.ndarray, T: int, window: int, hop: int, smooth: int, idx: np.ndarray) -> np.ndarray:
-    """As seen live: whether the label on screen at each frame of a fully tracked stream of ``T``
-    frames is right, shape (T',) for the frames from the first window's last one on (before it
-    nothing is shown: :func:`haul.stream.live_labels`, which ``stream_eval.py`` uses, skips them too).  The label on screen is that
-    of the last window printed, each window printed with its last frame, its label the argmax of
-    the mean raw scores of it and the ``smooth - 1`` windows before (``raw``: the raw scores of
-    the window starting at each frame, shape (T - window + 1, n_classes); ``idx``: the true
-    class index of every frame)."""
+def live_shown(raw: np.ndarray, T: int, window: int, hop: int, smooth: int, switch: float = 0.0,
+               fps: float = 15.0) -> np.ndarray:
+    """As seen live: the class index on screen at each frame of a fully tracked stream of ``T``
+    frames, shape (T,), -1 before the first window's last frame (nothing is shown then:
+    :func:`haul.stream.live_labels`, which ``stream_eval.py`` uses, skips those frames too).  The
+    label on screen is that of the last window printed, each window printed with its last frame,
+    its label the argmax of the mean raw scores of it and the ``smooth - 1`` windows before, or
+    with ``switch`` > 0 (``stream.live_switch``, seconds) the class :class:`haul.stream.LiveSwitch`
+    shows after it, at ``fps / hop`` windows per second (``raw``: the raw scores of the window
+    starting at each frame, shape (T - window + 1, n_classes))."""
     starts = window_starts(T, window, hop)
     shown = np.full(T, -1)
+    dec = LiveSwitch(switch, fps / hop)
     for k, s0 in enumerate(starts):
-        lab = int(raw[starts[max(0, k - smooth + 1):k + 1]].mean(0).argmax())
+        lab = dec.step(raw[starts[max(0, k - smooth + 1):k + 1]].mean(0))
         shown[min(s0 + window, T) - 1:] = lab  # from its last frame on, until the next window's
+    return shown
+
+
+def live_correct(shown: np.ndarray, idx: np.ndarray) -> np.ndarray:
+    """Whether each frame shown (:func:`live_shown`) has its true class ``idx``, shape (T',)."""
     seen = shown >= 0
     return shown[seen] == idx[seen]
 
 
+def live_changes(shown: np.ndarray) -> int:
+    """How often the label on screen changes (:func:`live_shown`)."""
+    s = shown[shown >= 0]
+    return int((s[1:] != s[:-1]).sum())
+
+
 def live_rows(fast, pos, skeleton, truth, classes, cache=None):
-    """Live frame accuracy (:func:`live_correct`) of every setting of the ``--live`` grid on one stream."""
+    """Live frame accuracy (:func:`live_correct`) of every setting of the ``--live`` grid on one
+    stream, keyed (window, hop, smooth, live_switch), and the number of changes of the label on
+    screen of each (:func:`live_changes`)."""
     T = len(pos)
     idx = np.array([classes.index(t) for t in truth])
-    out = {}
+    out, changes = {}, {}
     for w in LIVE_WINDOWS:
         raw = window_scores(fast, pos, skeleton, w, cache)
         for hop, sm in itertools.product(LIVE_HOPS, LIVE_SMOOTHS):
-            out[(w, hop, sm)] = live_correct(raw, T, w, hop, sm, idx)
-    return out
+            for sw in LIVE_SWITCH_S if sm == 1 and hop <= 2 else (0.0,):
+                shown = live_shown(raw, T, w, hop, sm, sw, float(fast.fps))
+                out[(w, hop, sm, sw)], changes[(w, hop, sm, sw)] = live_correct(shown, idx), live_changes(shown)
+    return out, changes
+
+
+#: the live setting whose accuracy is split by where its windows lie (:func:`one_recording`)
+LIVE_SPLIT = (20, 1, 1, 0.0)
+
+
+def one_recording(order, window: int) -> np.ndarray:
+    """For each frame shown live (from the first window's last frame on, as :func:`live_correct`),
+    whether its live window of ``window`` frames (hop 1) lies inside one recording of the stream
+    ``order`` (else it still holds the end of the recording before: what no live label can avoid)."""
+    rid = np.concatenate([np.full(r.n_frames, i) for i, r in enumerate(order)])
+    t = np.arange(min(window, len(rid)) - 1, len(rid))
+    return rid[np.maximum(t - window + 1, 0)] == rid[t]
 
 
 def training_windows(records, lengths, stride: int):
@@ -280,7 +339,7 @@ def main(argv=None) -> int:
     for name, recs, train_subj, _test in datasets(shared):
         if args.data and name != args.data:
             continue
-        pooled, live_pooled = {}, {}
+        pooled, live_pooled, inside, live_changed, orders = {}, {}, [], {}, []
         for h in sorted(train_subj, key=int):
             t0 = time.perf_counter()
             train = [r for r in recs if r.subject in train_subj and r.subject != h]
@@ -298,16 +357,21 @@ def main(argv=None) -> int:
             truth = [r.label for r in order for _ in range(r.n_frames)]
             cache: Dict[int, np.ndarray] = {}  # window length -> raw scores of this fold's stream
             if args.live or args.both:
-                rows = live_rows(fast, pos, order[0].skeleton, truth, list(fast.classes), cache)
-                for key in ((30, 5, 1), (20, 1, 1)):  # the printed labels before stream.live_window, and with it
-                    ref = label_stream(fast, pos, order[0].skeleton, window=30, hop=5, live_window=key[0], live_hop=key[1])
+                rows, changes = live_rows(fast, pos, order[0].skeleton, truth, list(fast.classes), cache)
+                for key, n in changes.items():
+                    live_changed[key] = live_changed.get(key, 0) + n
+                for key in ((30, 5, 1, 0.0), (20, 1, 1, 0.0), (20, 1, 1, 0.5)):  # before stream.live_window, with it, and live_switch
+                    ref = label_stream(fast, pos, order[0].skeleton, window=30, hop=5, live_window=key[0], live_hop=key[1],
+                                       live_switch=key[3])
                     shown = np.array(live_labels(ref["live_windows"], len(pos)), object)
                     seen = shown != None  # noqa: E711 (elementwise)
                     check(rows[key], shown[seen] == np.array(truth, object)[seen], f"subject {h}: live {key}")
                 for key, ok in rows.items():
                     live_pooled.setdefault(key, []).append(ok)
+                inside.append(one_recording(order, LIVE_SPLIT[0]))
+                orders.append(order)
                 print(f"{name} held-out subject {h}: {len(pos)} frames, live (30, 5, 1) before "
-                      f"{100 * rows[(30, 5, 1)].mean():.1f} %, (20, 1, 1) {100 * rows[(20, 1, 1)].mean():.1f} %, "
+                      f"{100 * rows[(30, 5, 1, 0.0)].mean():.1f} %, (20, 1, 1) {100 * rows[(20, 1, 1, 0.0)].mean():.1f} %, "
                       f"best {100 * max(v.mean() for v in rows.values()):.1f} % ({time.perf_counter() - t0:.0f} s)",
                       flush=True)
             if args.live and not args.both:
@@ -330,12 +394,23 @@ def main(argv=None) -> int:
         out.mkdir(parents=True, exist_ok=True)
         if live_pooled:
             acc = {k: float(np.concatenate(v).mean()) for k, v in live_pooled.items()}
-            print(f"\n{name}: pooled LOSO frame accuracy as seen live, window hop smooth")
+            print(f"\n{name}: pooled LOSO frame accuracy as seen live, window hop smooth live_switch")
             for key in sorted(acc, key=acc.get, reverse=True)[:15]:
-                print(f"  {key[0]:3d} {key[1]:2d} {key[2]:2d} {100 * acc[key]:.2f} %")
-            print(f"  printed before stream.live_window (30, 5, 1): {100 * acc[(30, 5, 1)]:.2f} %; packaged (20, 1, 1): "
-                  f"{100 * acc[(20, 1, 1)]:.2f} %; hop 5 smooth 1 by window: "
-                  + ", ".join(f"{w}: {100 * acc[(w, 5, 1)]:.2f}" for w in LIVE_WINDOWS))
+                print(f"  {key[0]:3d} {key[1]:2d} {key[2]:2d} {key[3]:4} {100 * acc[key]:.2f} %")
+            print(f"  printed before stream.live_window (30, 5, 1): {100 * acc[(30, 5, 1, 0.0)]:.2f} %; (20, 1, 1): "
+                  f"{100 * acc[(20, 1, 1, 0.0)]:.2f} %; hop 5 smooth 1 by window: "
+                  + ", ".join(f"{w}: {100 * acc[(w, 5, 1, 0.0)]:.2f}" for w in LIVE_WINDOWS))
+            ok, ins = np.concatenate(live_pooled[LIVE_SPLIT]), np.concatenate(inside)
+            print(f"  {LIVE_SPLIT}: the frames whose live window lies inside one recording ({100 * ins.mean():.1f} % of "
+                  f"them): {100 * ok[ins].mean():.2f} %; those whose window holds the end of the recording before: "
+                  f"{100 * ok[~ins].mean():.2f} %")
+            minutes = ok.size / float(fast.fps) / 60.0
+            print(f"  changes of the label on screen per minute (the truth's: "
+                  f"{sum(len(o) - 1 for o in orders) / minutes:.1f}), window 20 hop 1 smooth 1, live_switch "
+                  + ", ".join(f"{sw}: {live_changed[(20, 1, 1, sw)] / minutes:.1f}" for sw in LIVE_SWITCH_S))
+            for w in LIVE_WINDOWS:
+                print(f"  window {w} hop 1 smooth 1, live_switch " + ", ".join(
+                    f"{sw}: {100 * acc[(w, 1, 1, sw)]:.2f}" for sw in LIVE_SWITCH_S))
             (out / f"{name}_live.json").write_text(json.dumps({"|".join(map(str, k)): v for k, v in acc.items()}, indent=0))
         if pooled:
             acc = {k: float(np.concatenate(v).mean()) for k, v in pooled.items()}

@@ -44,7 +44,7 @@ from haul.errors import ConfigError
 from haul.schema import StreamConfig
 from haul.skeleton.shared import shared_sources
 
-__all__ = ["FrameClock", "MultiBodyRecognizer", "OnlineRecognizer", "UNTRACKED", "label_stream", "frame_accuracy", "input_frames",
+__all__ = ["FrameClock", "LiveSwitch", "MultiBodyRecognizer", "OnlineRecognizer", "UNTRACKED", "label_stream", "frame_accuracy", "input_frames",
            "live_labels", "rate_ratio", "switch_path", "switch_penalty", "timeline_png", "window_starts"]
 
 #: the label of a window (and of a frame) without enough tracked skeleton frames
@@ -87,7 +87,7 @@ def label_stream(fast, positions: np.ndarray, skeleton: str, *, window: int, hop
                  fps: Optional[float] = None, max_gap: int = StreamConfig.max_gap,
                  min_tracked: float = StreamConfig.min_tracked, switch: float = StreamConfig.switch,
                  live_window: Optional[int] = StreamConfig.live_window, live_hop: int = StreamConfig.live_hop,
-                 times: Optional[np.ndarray] = None) -> Dict:
+                 live_switch: float = StreamConfig.live_switch, times: Optional[np.ndarray] = None) -> Dict:
     """Per-window and per-frame labels of one long recording.
 
     Parameters
@@ -101,7 +101,7 @@ def label_stream(fast, positions: np.ndarray, skeleton: str, *, window: int, hop
         :class:`OnlineRecognizer`; the stream's own frames when ``fps`` is None).
     smooth : int
         Average the scores of this many consecutive windows (1: none).
-    fps, max_gap, min_tracked, switch, live_window, live_hop
+    fps, max_gap, min_tracked, switch, live_window, live_hop, live_switch
         As :class:`OnlineRecognizer`.
     times : ndarray, shape (T,), optional
         Each frame's time in seconds, increasing (a sensor's timestamps): the frames are put on
@@ -121,7 +121,8 @@ def label_stream(fast, positions: np.ndarray, skeleton: str, *, window: int, hop
     if T == 0:
         raise ConfigError("input", "the recording has no frame")
     online = OnlineRecognizer(fast, skeleton, window=window, hop=hop, smooth=smooth, fps=fps, max_gap=max_gap,
-                              min_tracked=min_tracked, switch=switch, live_window=live_window, live_hop=live_hop)
+                              min_tracked=min_tracked, switch=switch, live_window=live_window, live_hop=live_hop,
+                              live_switch=live_switch)
     if times is None:
         online.extend(positions)
     else:
@@ -263,6 +264,68 @@ def switch_penalty(scores: np.ndarray, seconds: float, fps: float) -> float:
     return float(seconds) * float(fps) * float(np.median(top[:, -1] - top[:, -2]))
 
 
+class LiveSwitch:
+    """The live counterpart of :func:`switch_path`: the label to show after each live window,
+    from the scores of the windows so far only.
+
+    :func:`switch_path` labels a whole stream at its end, each change of class costing a
+    penalty.  A live display cannot wait for the end; what it can show after each window is the
+    class the best path *so far* ends in: the Viterbi recursion ``v = max(v, max(v) - penalty) +
+    scores`` run forward, without the backtracking.  A class then takes over only once its lead
+    since the change has paid the penalty, so one stray window does not flip the label on screen,
+    and a real change of action shows after a delay of about the penalty over the new class's
+    lead.  The penalty is ``seconds`` at ``rate`` windows per second of the median lead of the best
+    class over the second, over the last ``memory`` windows (the stream's own scale, as
+    :func:`switch_penalty`; it is known only causally here, from the windows so far).
+
+    Parameters
+    ----------
+    seconds : float
+        ``stream.live_switch``; 0: each window's own best class (no memory).
+    rate : float
+        Windows per second (the live windows' hop as a rate).
+    memory : int
+        Windows whose leads give the median.
+
+    Examples
+    --------
+    >>> dec = LiveSwitch(0.5, rate=15.0)
+    >>> [dec.step(s) for s in np.array([[1.0, 0.0], [0.0, 0.2], [1.0, 0.0]])]
+    [0, 0, 0]
+    """
+
+    def __init__(self, seconds: float, rate: float, memory: int = 2048) -> None:
+        if not (math.isfinite(float(seconds)) and float(seconds) >= 0.0):
+            raise ConfigError("stream.live_switch", f"must be a number of seconds >= 0, got {seconds}")
+        if not float(rate) > 0:
+            raise ValueError(f"rate must be a positive number of windows per second, got {rate}")
+        self.seconds, self.rate = float(seconds), float(rate)
+        self._leads = np.empty(int(memory))
+        self._n = 0  # leads seen (the ring holds the last memory of them)
+        self._v: Optional[np.ndarray] = None
+
+    def reset(self) -> None:
+        """A lost skeleton: the windows after it start a new path (the leads' scale is kept)."""
+        self._v = None
+
+    def step(self, scores: np.ndarray) -> int:
+        """The class index to show after a window of class scores ``scores``, shape (n_classes,)."""
+        scores = np.asarray(scores, np.float64)
+        if self.seconds == 0.0 or scores.shape[0] < 2:
+            return int(scores.argmax())
+        top = np.partition(scores, -2)[-2:]
+        self._leads[self._n % len(self._leads)] = top[1] - top[0]
+        self._n += 1
+        if self._v is None:
+            self._v = scores.copy()
+        else:
+            penalty = self.seconds * self.rate * float(np.median(self._leads[:min(self._n, len(self._leads))]))
+            v = self._v
+            v = np.maximum(v, v.max() - penalty) + scores
+            self._v = v - v.max()  # only differences matter; kept bounded
+        return int(self._v.argmax())
+
+
 class OnlineRecognizer:
     """Label a live skeleton stream as its frames arrive (module docstring).
 
@@ -306,6 +369,12 @@ class OnlineRecognizer:
         follows a change of action sooner; the frame labels (:meth:`frame_labels`) keep the
         longer windows, which they see on both sides of a frame.  ``live_window`` None: the
         live windows are :attr:`windows`.
+    live_switch : float
+        Seconds of a typical lead that a change of the live label costs (:class:`LiveSwitch`, from
+        the live windows so far): a live window's ``label`` is then the class the best path over
+        the live windows so far ends in, not its own best class, so that one stray window does
+        not flip the label on screen; 0: its own best class.  With ``live_window`` None it is the
+        windows' labels that it decides.
 
     Attributes
     ----------
@@ -329,7 +398,7 @@ class OnlineRecognizer:
     def __init__(self, fast, skeleton: str, *, window: int, hop: int, smooth: int = 1, fps: Optional[float] = None,
                  max_gap: int = StreamConfig.max_gap, min_tracked: float = StreamConfig.min_tracked,
                  switch: float = StreamConfig.switch, live_window: Optional[int] = StreamConfig.live_window,
-                 live_hop: int = StreamConfig.live_hop) -> None:
+                 live_hop: int = StreamConfig.live_hop, live_switch: float = StreamConfig.live_switch) -> None:
         window_starts(0, int(window), int(hop))  # the same checks of window and hop
         if live_window is not None:
             window_starts(0, int(live_window), int(live_hop), ("stream.live_window", "stream.live_hop"))
@@ -357,6 +426,9 @@ class OnlineRecognizer:
         self.live_window, self.live_hop = (None, None) if live_window is None else \
             input_frames(live_window, live_hop, model_fps, fps)
         self._frames: deque = deque(maxlen=max(self.window, self.live_window or 0))
+        shown_hop = self.hop if self.live_window is None else self.live_hop  # frames between the shown labels
+        #: the decoder of the label on screen (:class:`LiveSwitch`)
+        self.live_decoder = LiveSwitch(live_switch, (self._fps or 30.0) / shown_hop)
         # the live windows, packed: start, end, label index (-1: untracked), tracked frames, ms; scores float32
         self._live_cols = (array("q"), array("q"), array("h"), array("l"), array("f"))
         self._live_scores = array("f")
@@ -550,11 +622,14 @@ class OnlineRecognizer:
         raw, tracked = self._score(start, end)
         if raw is None:
             self._recent.clear()  # the person was lost: the scores before do not smooth those after
+            if self.live_window is None:
+                self.live_decoder.reset()
             sc, label = None, UNTRACKED
         else:
             self._recent.append(raw)
             sc = np.mean(self._recent, 0) if len(self._recent) > 1 else self._recent[0]
-            label = self.fast.classes[int(np.argmax(sc))]
+            best = self.live_decoder.step(sc) if self.live_window is None else int(np.argmax(sc))
+            label = self.fast.classes[best]
         ms = 1000.0 * (time.perf_counter() - t0)
         self._scores.append(sc)
         self.windows.append({"start": int(start), "end": int(end), "label": label, "tracked": tracked, "ms": ms})
@@ -569,12 +644,15 @@ class OnlineRecognizer:
         return raw, int(valid.sum())
 
     def _label_live(self, start: int, end: int) -> None:
-        """Label the live window ``[start, end)`` by its own scores (:attr:`live_windows`)."""
+        """Label the live window ``[start, end)``: by its own scores, through :attr:`live_decoder`
+        (:attr:`live_windows`)."""
         t0 = time.perf_counter()
         raw, tracked = self._score(start, end)
         C = len(self.fast.classes)
+        if raw is None:
+            self.live_decoder.reset()
         self._live_scores.frombytes((np.full(C, np.nan) if raw is None else raw).astype(np.float32).tobytes())
-        for col, v in zip(self._live_cols, (start, end, -1 if raw is None else int(np.argmax(raw)), tracked,
+        for col, v in zip(self._live_cols, (start, end, -1 if raw is None else self.live_decoder.step(raw), tracked,
                                             1000.0 * (time.perf_counter() - t0))):
             col.append(v)
 

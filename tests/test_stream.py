@@ -204,6 +204,71 @@ def test_switch_path_is_the_best_path():
         switch_path(np.zeros((5, 2)), float("nan"))
 
 
+def test_live_switch_shows_the_class_the_best_path_so_far_ends_in():
+    from haul.stream import LiveSwitch, switch_path
+
+    rng = np.random.default_rng(1)
+    # every window's scores a permutation of 0, 0.3, 1: the lead is always 0.7, so the penalty is
+    # 0.5 s x 10 windows/s x 0.7 from the first window on, and the label shown after window k is
+    # the last class of the best path over windows 0..k
+    sc = np.array([rng.permutation([0.0, 0.3, 1.0]) for _ in range(60)])
+    dec = LiveSwitch(0.5, rate=10.0)
+    shown = [dec.step(row) for row in sc]
+    assert shown == [int(switch_path(sc[:k + 1], 3.5)[-1]) for k in range(len(sc))]
+    assert np.count_nonzero(np.diff(shown)) < np.count_nonzero(np.diff(sc.argmax(1)))  # steadier than the argmax
+    # 0 s: each window's own best class; a reset (a lost skeleton) starts a new path
+    zero = LiveSwitch(0.0, rate=10.0)
+    assert [zero.step(row) for row in sc] == list(sc.argmax(1))
+    held = LiveSwitch(10.0, rate=10.0)
+    assert [held.step(r) for r in [[1.0, 0, 0]] * 5 + [[0, 1.0, 0]] * 2] == [0] * 7  # 2 windows do not pay 100
+    held.reset()
+    assert held.step(np.array([0, 1.0, 0])) == 1
+    with pytest.raises(ConfigError, match="stream.live_switch"):
+        LiveSwitch(-0.1, rate=10.0)
+
+
+def test_online_recognizer_live_switch_decides_the_live_labels_from_the_live_windows_so_far(trained):
+    from haul.stream import LiveSwitch, OnlineRecognizer
+
+    rec, test = trained
+    fast = FastRecognizer.from_recognizer(rec)
+    sk = test[0].skeleton
+    order = sorted(test, key=lambda r: r.label)  # the recordings of a class after one another: long runs of a class
+    pos = np.concatenate([r.positions for r in order]).astype(np.float64)
+    ends = np.cumsum([r.n_frames for r in order])
+    b = int(ends[[k for k in range(len(order) - 1) if order[k].label != order[k + 1].label][0]])
+    pos[b - 5:b + 20] = np.nan  # the skeleton lost at a change of action, for longer than max_gap
+    out = {}
+    for sw in (0.0, 0.5, 5.0):
+        online = OnlineRecognizer(fast, sk, window=30, hop=5, live_window=12, live_hop=1, live_switch=sw)
+        online.extend(pos)
+        online.finish()
+        out[sw] = [w["label"] for w in online.live_windows]
+        # the same as replaying the decoder on the live windows' own scores (sw s at 1 window per frame)
+        dec = LiveSwitch(sw, rate=float(fast.fps))
+        want = []
+        for k in range(online.n_live):
+            sc = online.live_window_scores(k)  # kept as float32: no near tie here
+            if sc is None:
+                dec.reset()
+            want.append("untracked" if sc is None else fast.classes[dec.step(sc)])
+        assert out[sw] == want
+        assert online.frame_labels() == out.setdefault("frames", online.frame_labels())  # the frame labels do not change
+        # after the lost skeleton, a new path: the first window's own best class, however sticky the label was
+        first = next(k for k in range(online.n_live) if online.live_window_at(k)["start"] >= b + 20)
+        assert out[sw][first] == fast.classes[int(np.argmax(online.live_window_scores(first)))]
+    assert "untracked" in out[0.0] and out[0.0] != out[0.5]
+    before = max(k for k in range(len(out[5.0])) if online.live_window_at(k)["end"] <= b - 5)
+    assert "untracked" != out[5.0][before] != out[5.0][first]  # the label before the loss was another class's
+
+    def changes(labels):
+        return sum(a != b for a, b in zip(labels, labels[1:]))
+
+    assert changes(out[5.0]) < changes(out[0.5]) < changes(out[0.0])
+    with pytest.raises(ConfigError, match="stream.live_switch"):
+        OnlineRecognizer(fast, sk, window=30, hop=5, live_switch=float("nan"))
+
+
 @pytest.mark.parametrize("window,hop,smooth", [(40, 10, 1), (30, 7, 3), (25, 5, 2)])
 def test_online_recognizer_gives_the_windows_and_frame_labels_of_sliding_windows(trained, window, hop, smooth):
     from haul.stream import OnlineRecognizer
@@ -580,6 +645,53 @@ def test_ctrl_c_ends_a_live_stream_and_keeps_the_frames_read_so_far(trained, tmp
     assert (run / "frame_labels.csv").read_text().splitlines()[1:] == [f"{i},{l}" for i, l in enumerate(ref["frame_labels"])]
     metrics = json.loads((run / "metrics.json").read_text())
     assert metrics["ended_by"] == "SIGINT" and metrics["frames"] == len(pos) and metrics["windows"] == len(ref["windows"])
+
+
+def test_a_live_session_killed_by_sigkill_leaves_the_earlier_run_and_its_kept_input_replays_it(trained, tmp_path):
+    """SIGKILL (a crash) loses a live session but not the run before it; its input, kept as the
+    README says (``tee``), replayed gives the windows the session printed, label for label."""
+    import signal
+    import subprocess
+    import sys
+
+    from haul.model_io import save_model
+
+    rec, test = trained
+    save_model(tmp_path / "model.pt", rec.payload(), skeleton=test[0].skeleton)
+    lines = [" ".join(f"{v:.5f}" for v in f.reshape(-1)) + "\n" for r in test[:3] for f in r.positions]
+    run = tmp_path / "run"
+    cmd = [sys.executable, "-m", "haul", "task=stream", f"model={tmp_path / 'model.pt'}", "input=-", "stream.up=z",
+           "stream.live_switch=0.1"]
+    first = subprocess.run(cmd + [f"hydra.run.dir={run}"], input="".join(lines[:40]), cwd=tmp_path, capture_output=True,
+                           text=True, timeout=300)
+    assert first.returncode == 0, first.stderr
+    before = {f.name: f.read_bytes() for f in run.iterdir() if f.is_file()}
+    kept = tmp_path / "session.txt"  # what tee keeps
+    p = subprocess.Popen(cmd + [f"hydra.run.dir={run}"], cwd=tmp_path, stdin=subprocess.PIPE, stdout=subprocess.PIPE,
+                         stderr=subprocess.PIPE, text=True)
+    n = len(lines) // 2
+    try:
+        with kept.open("w") as tee:
+            tee.writelines(lines[:n])
+        p.stdin.write("".join(lines[:n]))
+        p.stdin.flush()
+        printed = []
+        while len(printed) < n - 19:  # every frame sent: its live window printed
+            line = p.stdout.readline()
+            assert line, p.stderr.read()
+            printed.append(line.split()[:3])  # start end label (not the ms)
+        p.send_signal(signal.SIGKILL)
+        p.wait(timeout=60)
+    finally:
+        p.kill()
+    assert p.returncode == -signal.SIGKILL
+    assert {f.name: f.read_bytes() for f in run.iterdir() if f.is_file()} == before  # the earlier run, whole
+    with kept.open() as f:
+        again = subprocess.run(cmd + [f"hydra.run.dir={tmp_path / 'replayed'}"], stdin=f, cwd=tmp_path,
+                               capture_output=True, text=True, timeout=300)
+    assert again.returncode == 0, again.stderr
+    assert [l.split()[:3] for l in again.stdout.splitlines() if l[:1].isdigit()] == printed
+    assert json.loads((tmp_path / "replayed" / "metrics.json").read_text())["frames"] == n
 
 
 def test_sigterm_stops_a_live_stream_after_the_frame_being_pushed_or_at_once_while_it_waits(trained, tmp_path,

@@ -159,7 +159,8 @@ class ActionRecognizer(ClassifierMixin, BaseEstimator):
                smooth: int = StreamConfig.smooth, skeleton: Optional[str] = None, fps: Optional[float] = StreamConfig.fps,
                max_gap: int = StreamConfig.max_gap, min_tracked: float = StreamConfig.min_tracked,
                switch: float = StreamConfig.switch, bodies: bool = StreamConfig.bodies,
-               live_window: Optional[int] = StreamConfig.live_window, live_hop: int = StreamConfig.live_hop):
+               live_window: Optional[int] = StreamConfig.live_window, live_hop: int = StreamConfig.live_hop,
+               live_switch: float = StreamConfig.live_switch):
         """A :class:`haul.stream.OnlineRecognizer` for a live stream of frames (the fast path of
         ``encoder=fisher classifier=linear_svm``, the defaults): ``push(frame)`` with a frame
         of shape (J, 3) returns the window it completes, if any.  With ``bodies``, a
@@ -187,6 +188,9 @@ class ActionRecognizer(ClassifierMixin, BaseEstimator):
         live_window, live_hop : int
             As ``stream.live_window``, ``stream.live_hop``: the shorter windows whose labels a
             live display shows (``live_label``, ``live_windows``); None: the windows above.
+        live_switch : float
+            As ``stream.live_switch``: the seconds of a typical lead a change of the live label
+            costs (:class:`haul.stream.LiveSwitch`; 0: each live window's own best class).
         bodies : bool
             As ``stream.bodies``: a :class:`haul.stream.MultiBodyRecognizer`, one recognizer per
             body id (``push(body_id, frame)``), for a sensor that tracks several people; a body
@@ -202,4 +206,4 @@ class ActionRecognizer(ClassifierMixin, BaseEstimator):
         fast = FastRecognizer.from_recognizer(self.recognizer_)
         return (MultiBodyRecognizer if bodies else OnlineRecognizer)(
             fast, skeleton or self.skeleton, window=window, hop=hop, smooth=smooth, fps=fps, max_gap=max_gap,
-            min_tracked=min_tracked, switch=switch, live_window=live_window, live_hop=live_hop)
+            min_tracked=min_tracked, switch=switch, live_window=live_window, live_hop=live_hop, live_switch=live_switch)

@@ -14,7 +14,8 @@ frame is read (``start end label ms``; with ``stream.format=jsonl`` a JSON objec
 the window's class scores: :func:`_window_json`), through :class:`haul.stream.OnlineRecognizer`:
 a window of ``stream.live_window`` frames every ``stream.live_hop`` (20 and 1 at the model's rate:
 1.3 s of a 15 fps model), shorter than the frame labels' windows so that the label on screen
-follows a change of action sooner (``stream.live_window=null``: the frame labels' windows).  The
+follows a change of action sooner (``stream.live_window=null``: the frame labels' windows);
+``stream.live_switch`` > 0 makes the printed label steadier (:class:`haul.stream.LiveSwitch`).  The
 files above are written at the end of the stream, ``stream.json`` with the live windows too; the
 stream ends with its input, or with Ctrl-C or SIGTERM (:class:`StopSignals`: the frames read so
 far make a whole run, ``ended_by`` in ``metrics.json``).  For example, from a Kinect bridge::
@@ -342,7 +343,7 @@ def _options(s, file_fps: Optional[float]) -> Dict:
     return {"window": int(s.window), "hop": int(s.hop), "smooth": int(s.smooth),
             "fps": None if fps is None else float(fps), "max_gap": int(s.max_gap), "min_tracked": float(s.min_tracked),
             "switch": float(s.switch), "live_window": None if s.live_window is None else int(s.live_window),
-            "live_hop": int(s.live_hop)}
+            "live_hop": int(s.live_hop), "live_switch": float(s.live_switch)}
 
 
 def _write(ctx: RunContext, fast: FastRecognizer, name: str, labels, windows: List, ms: List[float],

@@ -1104,3 +1104,71 @@ def test_timestamped_frames_are_labelled_on_the_models_clock(trained):
         online.push(pos[0])
     with pytest.raises(ConfigError, match="stream.fps"):
         OnlineRecognizer(fast, sk, window=30, hop=5, fps=60.0).push(pos[0], 0.0)
+
+
+@pytest.mark.parametrize("up,units", [("y", "m"), ("-y", "m"), ("z", "m"), ("y", "mm")])
+def test_emit_writes_frames_as_stdin_frames_reads_them(up, units):
+    from haul.emit import frame_lines
+    from haul.tasks.stream import stdin_frames
+
+    rng = np.random.default_rng(0)
+    pos = rng.uniform(-2, 2, size=(6, 20, 3))
+    pos[3] = np.nan  # an untracked frame stays one
+    back = np.stack(list(stdin_frames(list(frame_lines(pos, up, units)), 20, up=up, units=units)))
+    np.testing.assert_allclose(back, pos, atol=1e-5)
+    assert np.isnan(back[3]).all()
+
+
+def test_emit_plays_recordings_into_a_live_session_with_their_truth(trained, tmp_path):
+    """``python -m haul.emit | python -m haul task=stream input=-``: the frames the live session
+    gets are the recordings' frames (the labels of label_stream on them), the truth theirs."""
+    import subprocess
+    import sys
+
+    from haul.emit import recordings
+    from haul.model_io import save_model
+
+    rec, test = trained
+    save_model(tmp_path / "model.pt", rec.payload(), skeleton=test[0].skeleton)
+    emit = subprocess.Popen([sys.executable, "-m", "haul.emit", "--subjects", "5", "--seed", "3",
+                             "--truth", str(tmp_path / "truth.csv")], stdout=subprocess.PIPE, stderr=subprocess.PIPE,
+                            cwd=tmp_path)
+    live = subprocess.run([sys.executable, "-m", "haul", "task=stream", f"model={tmp_path / 'model.pt'}", "input=-",
+                           f"hydra.run.dir={tmp_path / 'run'}"], stdin=emit.stdout, capture_output=True, text=True,
+                          cwd=tmp_path, timeout=600)
+    emit.stdout.close()
+    assert emit.wait(timeout=60) == 0 and live.returncode == 0, live.stderr
+    played = recordings(subjects=["5"], seed=3)
+    assert len({r.label for r in played}) > 3 and [r.subject for r in played] == ["5"] * len(played)
+    pos = np.concatenate([r.positions for r in played]).astype(np.float64)
+    ref = label_stream(FastRecognizer.from_recognizer(rec), pos, played[0].skeleton, window=30, hop=5)
+    rows = (tmp_path / "run" / "frame_labels.csv").read_text().splitlines()
+    assert rows[1:] == [f"{i},{l}" for i, l in enumerate(ref["frame_labels"])]
+    truth = (tmp_path / "truth.csv").read_text().splitlines()
+    assert truth[0] == "frame,label" and truth[1:] == [f"{i},{r.label}" for i, r in
+                                                       enumerate(r for r in played for _ in range(r.n_frames))]
+    assert "emit: error" not in emit.stderr.read().decode()
+
+
+def test_emit_refuses_bad_input_with_one_line_and_ends_quietly_when_the_reader_stops(tmp_path):
+    import subprocess
+    import sys
+    import time
+
+    for args, what in ((["--source", "msr_action3d", str(tmp_path / "none.txt")], "none.txt: no such file"),
+                       (["--source", "msr_action3d"], "needs the files"), (["--subjects", "99"], "no subject"),
+                       (["--fps", "0"], "--fps")):
+        r = subprocess.run([sys.executable, "-m", "haul.emit", *args], capture_output=True, text=True, cwd=tmp_path,
+                           timeout=120)
+        assert r.returncode == 2 and r.stdout == "" and what in r.stderr and len(r.stderr.splitlines()) == 1, r.stderr
+    bad = tmp_path / "a01_s01_e01_skeleton3D.txt"
+    bad.write_text("1 2 3 1\n" * 19)  # not a whole frame of 20 joints
+    r = subprocess.run([sys.executable, "-m", "haul.emit", "--source", "msr_action3d", str(bad)], capture_output=True,
+                       text=True, cwd=tmp_path, timeout=120)
+    assert r.returncode == 2 and r.stdout == "" and str(bad) in r.stderr, r.stderr
+    # a reader that stops: as from a sensor, 10 frames at 30 fps take at least 0.3 s; then a closed pipe ends it
+    t0 = time.monotonic()
+    r = subprocess.run(f"'{sys.executable}' -m haul.emit --realtime --fps 30 | head -n 10", shell=True,
+                       capture_output=True, text=True, cwd=tmp_path, timeout=120)
+    assert len(r.stdout.splitlines()) == 10 and "Traceback" not in r.stderr, r.stderr
+    assert time.monotonic() - t0 >= 9 / 30

@@ -1,0 +1,136 @@
+"""``python -m haul.emit``: skeleton recordings played as a live sensor's stream, for
+``task=stream input=-`` without a sensor.
+
+It writes one frame per line to standard output, in the format ``task=stream input=-`` reads
+(:func:`haul.tasks.stream.stdin_frames`): the ``x y z`` of every joint, in a Kinect's camera space
+(y up, metres) by default, so the consumer needs no option.  The recordings follow one another
+with no pause, as one unsegmented stream; ``--realtime`` sends each frame at its time, as a
+sensor would, and ``--truth FILE`` writes the true label of every frame sent (``frame,label``,
+the rows of ``task=stream``'s ``frame_labels.csv``) to compare with what was recognised::
+
+    python -m haul.emit --realtime | python -m haul task=stream model=RUN/model.pt input=-
+    python -m haul.emit --source msr_action3d a01_s02_e01_skeleton3D.txt a05_s02_e01_skeleton3D.txt \\
+        --fps 30 --timestamps | python -m haul task=stream model=RUN/model.pt input=- stream.timestamps=true
+
+Without files it plays the embedded synthetic dataset's recordings of ``--subjects`` (default 5
+and 6: the default run's test subjects, which its model was not trained on) in a random order of
+``--seed``.  With files, ``--source`` (a registered skeleton source, as ``dataset.source``)
+reads them, and they are played in the order given.  A bad option or file is one line on
+standard error and exit status 2, before any frame is written; a consumer that stops reading
+ends it quietly, as a closed pipe ends any Unix tool.
+"""
+from __future__ import annotations
+
+import argparse
+import signal
+import sys
+import time
+from pathlib import Path
+from typing import Iterator, List, Optional, Sequence
+
+import numpy as np
+from omegaconf import OmegaConf
+
+from haul.data.record import SkeletonRecord
+from haul.errors import HaulError
+from haul.schema import DatasetConfig, StreamConfig
+
+__all__ = ["frame_lines", "main", "recordings"]
+
+#: ``--up``: the signs that :func:`haul.tasks.stream.stdin_frames` applies before turning a y-up frame into haul's
+_TURN = {"y": np.array([1.0, 1.0, 1.0]), "-y": np.array([-1.0, -1.0, 1.0]), "z": None}
+#: ``--units``: units per metre
+_PER_METRE = {"m": 1.0, "mm": 1000.0}
+
+
+def recordings(source: str = "synthetic", files: Sequence[str] = (), subjects: Sequence[str] = ("5", "6"),
+               seed: int = 0, fps: Optional[float] = None) -> List[SkeletonRecord]:
+    """The recordings to play: ``files`` read by skeleton source ``source`` in their order, or
+    without files the synthetic dataset's recordings of ``subjects`` in a random order of
+    ``seed``; each at ``fps`` (resampled; None: its own rate)."""
+    from haul.data.dataset import make_source
+    from haul.registry import get_registries
+
+    if fps is not None and not float(fps) > 0:
+        raise HaulError(f"--fps: must be a positive frame rate in Hz, got {fps}")
+    reg = get_registries()
+    if files:
+        out = []
+        for f in files:
+            path = Path(f)
+            if not path.is_file():
+                raise HaulError(f"{path}: no such file")
+            dcfg = OmegaConf.structured(DatasetConfig(name=source, source=source, root=str(path.parent)))
+            recs = make_source(dcfg, reg, progress=False).read_file(path)
+            if not recs:
+                raise HaulError(f"{path}: no usable recording for source '{source}'")
+            out += recs
+    else:
+        if source != "synthetic":
+            raise HaulError(f"--source {source} needs the files to play")
+        dcfg = OmegaConf.structured(DatasetConfig())  # the default run's synthetic dataset
+        recs = [r for r in make_source(dcfg, reg, progress=False).load() if r.subject in set(map(str, subjects))]
+        if not recs:
+            raise HaulError(f"--subjects: the synthetic dataset has no subject among {list(subjects)}")
+        out = [recs[i] for i in np.random.default_rng(int(seed)).permutation(len(recs))]
+    return [r.at_fps(fps if fps is not None else r.fps) for r in out]
+
+
+def frame_lines(positions: np.ndarray, up: str = StreamConfig.up, units: str = StreamConfig.units) -> Iterator[str]:
+    """The lines of frames ``positions`` (T, J, 3), haul's z-up frame in metres, as a sensor with
+    ``stream.up=up`` and ``stream.units=units`` sends them (the inverse of
+    :func:`haul.tasks.stream.stdin_frames`); a frame with a NaN stays ``nan``."""
+    p = np.asarray(positions, np.float64)
+    turn = _TURN[up]
+    if turn is not None:  # haul (x, y, z) is a y-up camera's (x, -z, y): back to (x, z, -y), then the sensor's signs
+        p = np.stack([p[..., 0], p[..., 2], -p[..., 1]], axis=-1) * turn
+    p = p * _PER_METRE[units]
+    digits = 5 if units == "m" else 2
+    for f in p:
+        yield " ".join(f"{v:.{digits}f}" for v in f.reshape(-1))
+
+
+def main(argv: Optional[Sequence[str]] = None) -> int:
+    ap = argparse.ArgumentParser(prog="python -m haul.emit", description=__doc__.split("\n\n")[0].replace("``", ""))
+    ap.add_argument("files", nargs="*", help="recordings to play (read by --source); none: the synthetic dataset")
+    ap.add_argument("--source", default="synthetic", help="skeleton source of the files (as dataset.source)")
+    ap.add_argument("--subjects", default="5,6", help="without files: the synthetic subjects played (comma-separated)")
+    ap.add_argument("--seed", type=int, default=0, help="without files: the seed of their random order")
+    ap.add_argument("--fps", type=float, default=None, help="resample every recording to this rate (default: its own)")
+    ap.add_argument("--realtime", action="store_true", help="send each frame at its time, as a sensor does")
+    ap.add_argument("--timestamps", action="store_true", help="start each line with the frame's time in seconds "
+                                                               "(for stream.timestamps=true)")
+    ap.add_argument("--up", choices=sorted(_TURN), default=StreamConfig.up, help="the frames' vertical axis (stream.up)")
+    ap.add_argument("--units", choices=sorted(_PER_METRE), default=StreamConfig.units, help="stream.units")
+    ap.add_argument("--truth", default=None, help="write the true label of every frame sent here (frame,label CSV)")
+    args = ap.parse_args(argv)
+    try:
+        recs = recordings(args.source, args.files, [s for s in args.subjects.split(",") if s], args.seed, args.fps)
+        if len({r.skeleton for r in recs}) > 1:
+            raise HaulError(f"the recordings have different skeleton models: {sorted({r.skeleton for r in recs})}")
+        if args.truth:
+            from haul.io import atomic_write_text
+
+            rows = [f"{i},{lab}\n" for i, lab in enumerate(r.label for r in recs for _ in range(r.n_frames))]
+            atomic_write_text(args.truth, "frame,label\n" + "".join(rows))
+    except (HaulError, OSError) as exc:
+        print(f"haul.emit: error: {exc}", file=sys.stderr)
+        return 2
+    signal.signal(signal.SIGPIPE, signal.SIG_DFL)  # a consumer that stops reading ends this quietly
+    print(f"haul.emit: {len(recs)} recordings, {sum(r.n_frames for r in recs)} frames of skeleton "
+          f"{recs[0].skeleton}", file=sys.stderr, flush=True)
+    out, t, start = sys.stdout, 0.0, time.monotonic()
+    for r in recs:
+        for line in frame_lines(r.positions, args.up, args.units):
+            if args.realtime:
+                time.sleep(max(0.0, start + t - time.monotonic()))
+            out.write((f"{t:.4f} " if args.timestamps else "") + line + "\n")
+            if args.realtime:
+                out.flush()
+            t += 1.0 / float(r.fps)
+    out.flush()
+    return 0
+
+
+if __name__ == "__main__":
+    sys.exit(main())

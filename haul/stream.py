@@ -129,9 +129,10 @@ def label_stream(fast, positions: np.ndarray, skeleton: str, *, window: int, hop
         for f, t in zip(positions, times):
             online.push(f, float(t))
     online.finish()
-    windows = [{"start": w["start"], "end": w["end"], "label": w["label"]} for w in online.windows]
+    every = online.windows
+    windows = [{"start": w["start"], "end": w["end"], "label": w["label"]} for w in every]
     live = [{"start": w["start"], "end": w["end"], "label": w["label"]} for w in online.live_windows]
-    return {"frame_labels": online.frame_labels(), "windows": windows, "ms_per_window": [w["ms"] for w in online.windows],
+    return {"frame_labels": online.frame_labels(), "windows": windows, "ms_per_window": [w["ms"] for w in every],
             "live_windows": live, "ms_per_live_window": [w["ms"] for w in online.live_windows],
             "times": online.frame_times()}
 
@@ -386,7 +387,9 @@ class OnlineRecognizer:
     windows : list of dict
         Every window labelled so far: ``start``, ``end`` (frames ``[start, end)``), ``label``
         (:data:`UNTRACKED` for a window without enough tracked frames), ``tracked`` (its usable
-        frames) and ``ms`` (wall milliseconds of its labelling).
+        frames) and ``ms`` (wall milliseconds of its labelling).  Kept as packed numbers (about
+        30 bytes and 8 per class each), so a session of hours holds little; the list is made
+        on each access: in a loop, use :attr:`n_windows` and :meth:`window_at`.
     live_windows : list of dict
         The same of the live windows (``live_window``), each labelled as its last frame comes:
         what a live display shows (:attr:`live_label`, :func:`live_labels`).  There is one per
@@ -432,15 +435,16 @@ class OnlineRecognizer:
         # the live windows, packed: start, end, label index (-1: untracked), tracked frames, ms; scores float32
         self._live_cols = (array("q"), array("q"), array("h"), array("l"), array("f"))
         self._live_scores = array("f")
-        self._tracked: List[bool] = []  # every frame pushed: tracked or not
+        self._tracked = bytearray()  # every frame pushed: tracked (1) or not (0)
         self._recent: deque = deque(maxlen=self.smooth)  # raw scores of the last windows
-        self._scores: List[Optional[np.ndarray]] = []  # smoothed scores of every window (None: untracked)
+        # the windows, packed as the live ones; their smoothed scores float64 (nan: untracked)
+        self._win_cols = (array("q"), array("q"), array("h"), array("l"), array("d"))
+        self._win_scores = array("d")
         model = fast.skeleton_model(skeleton)
         self._shape = (model.n_joints, 3)
         self._unused = np.ones(model.n_joints, bool)  # joints the shared skeleton does not use
         self._unused[shared_sources(model)] = False
         self.n_frames = 0
-        self.windows: List[Dict] = []
         #: the :class:`FrameClock` of timestamped frames (None until a frame with a time is pushed)
         self.clock: Optional[FrameClock] = None
         self._finished = False
@@ -487,39 +491,57 @@ class OnlineRecognizer:
         return self._finished
 
     @property
+    def n_windows(self) -> int:
+        """Windows labelled so far."""
+        return len(self._win_cols[0])
+
+    def window_at(self, k: int) -> Dict:
+        """Window ``k`` of :attr:`windows` (``start``, ``end``, ``label``, ``tracked``, ``ms``)."""
+        return self._unpack(self._win_cols, k)
+
+    @property
+    def windows(self) -> List[Dict]:
+        """Every window labelled so far (class docstring), made on each access."""
+        return [self.window_at(k) for k in range(self.n_windows)]
+
+    @property
     def scores(self) -> List[Optional[np.ndarray]]:
         """The (smoothed) class scores of every window in :attr:`windows`, each of shape
         (n_classes,), or None for an untracked window."""
-        return list(self._scores)
+        return [self.window_scores(k) for k in range(self.n_windows)]
 
     def window_scores(self, k: int) -> Optional[np.ndarray]:
-        """The (smoothed) class scores of window ``k`` of :attr:`windows` (:attr:`scores` ``[k]``,
-        without copying the list)."""
-        return self._scores[k]
+        """The (smoothed) class scores of window ``k`` of :attr:`windows` (:attr:`scores` ``[k]``),
+        shape (n_classes,), or None for an untracked window."""
+        if self._win_cols[2][k] < 0:
+            return None
+        C = len(self.fast.classes)
+        return np.array(self._win_scores[k * C:(k + 1) * C], np.float64)
 
     @property
     def n_live(self) -> int:
         """Live windows so far."""
-        return len(self.windows) if self.live_window is None else len(self._live_cols[0])
+        return self.n_windows if self.live_window is None else len(self._live_cols[0])
 
     def live_window_at(self, k: int) -> Dict:
         """Live window ``k`` (``start``, ``end``, ``label``, ``tracked``, ``ms``), as in :attr:`windows`."""
-        if self.live_window is None:
-            return self.windows[k]
-        start, end, label, tracked, ms = (c[k] for c in self._live_cols)
+        return self._unpack(self._win_cols if self.live_window is None else self._live_cols, k)
+
+    def _unpack(self, cols, k: int) -> Dict:
+        start, end, label, tracked, ms = (c[k] for c in cols)
         return {"start": start, "end": end, "label": UNTRACKED if label < 0 else self.fast.classes[label],
                 "tracked": tracked, "ms": float(ms)}
 
     @property
     def live_windows(self) -> List[Dict]:
         """The live windows so far (class docstring); :attr:`windows` when ``live_window`` is None."""
-        return self.windows if self.live_window is None else [self.live_window_at(k) for k in range(self.n_live)]
+        return [self.live_window_at(k) for k in range(self.n_live)]
 
     def live_window_scores(self, k: int) -> Optional[np.ndarray]:
         """The class scores of live window ``k``, shape (n_classes,) (float32 numbers as float64);
         None for an untracked window."""
         if self.live_window is None:
-            return self._scores[k]
+            return self.window_scores(k)
         if self._live_cols[2][k] < 0:
             return None
         C = len(self.fast.classes)
@@ -537,7 +559,7 @@ class OnlineRecognizer:
 
     def _add(self, frame: np.ndarray) -> Optional[Dict]:
         self._frames.append(frame)
-        self._tracked.append(bool(frame_validity(frame[None])[0]))
+        self._tracked.append(int(frame_validity(frame[None])[0]))
         self.n_frames += 1
         n, w, lw = self.n_frames, self.window, self.live_window
         out = self._label(n - w, n) if n >= w and (n - w) % self.hop == 0 else None
@@ -568,13 +590,15 @@ class OnlineRecognizer:
         """The (smoothed) scores of the labelled windows that cover each frame, averaged, shape
         (n_frames, n_classes); ``nan`` for an untracked frame and for one that no labelled window
         covers."""
-        acc = np.zeros((self.n_frames, len(self.fast.classes)))
+        C = len(self.fast.classes)
+        acc = np.zeros((self.n_frames, C))
         count = np.zeros(self.n_frames)
-        for w, sc in zip(self.windows, self._scores):
-            if sc is not None:
-                acc[w["start"]:w["end"]] += sc
-                count[w["start"]:w["end"]] += 1
-        ok = (count > 0) & np.asarray(self._tracked, bool)
+        scores = np.frombuffer(self._win_scores, np.float64).reshape(-1, C)
+        for a, b, label, sc in zip(self._win_cols[0], self._win_cols[1], self._win_cols[2], scores):
+            if label >= 0:
+                acc[a:b] += sc
+                count[a:b] += 1
+        ok = (count > 0) & np.frombuffer(self._tracked, np.uint8).astype(bool)
         out = np.full_like(acc, np.nan)
         out[ok] = acc[ok] / count[ok, None]
         return out
@@ -624,21 +648,22 @@ class OnlineRecognizer:
             self._recent.clear()  # the person was lost: the scores before do not smooth those after
             if self.live_window is None:
                 self.live_decoder.reset()
-            sc, label = None, UNTRACKED
+            sc, best = None, -1
         else:
             self._recent.append(raw)
             sc = np.mean(self._recent, 0) if len(self._recent) > 1 else self._recent[0]
             best = self.live_decoder.step(sc) if self.live_window is None else int(np.argmax(sc))
-            label = self.fast.classes[best]
         ms = 1000.0 * (time.perf_counter() - t0)
-        self._scores.append(sc)
-        self.windows.append({"start": int(start), "end": int(end), "label": label, "tracked": tracked, "ms": ms})
+        self._win_scores.extend(np.full(len(self.fast.classes), np.nan) if sc is None else np.asarray(sc, np.float64))
+        for col, v in zip(self._win_cols, (start, end, best, tracked, ms)):
+            col.append(v)
+        label = UNTRACKED if best < 0 else self.fast.classes[best]
         return {"start": int(start), "end": int(end), "label": label, "scores": sc, "tracked": tracked, "ms": ms}
 
     def _score(self, start: int, end: int) -> Tuple[Optional[np.ndarray], int]:
         """The raw class scores of the buffered frames ``[start, end)`` (None when too few are
         tracked: :meth:`_usable`) and the number of tracked frames among them."""
-        valid = np.asarray(self._tracked[start:end], bool)
+        valid = np.frombuffer(self._tracked, np.uint8)[start:end].astype(bool)
         frames = self._usable(valid)
         raw = None if frames is None else np.asarray(self.fast.score_positions(frames, self.skeleton), np.float64)
         return raw, int(valid.sum())
@@ -703,8 +728,9 @@ class MultiBodyRecognizer:
         self.fast, self.skeleton, self.options = fast, skeleton, options
         self.expire = None if expire is None else float(expire)
         self.bodies: Dict[str, OnlineRecognizer] = {}
-        self.windows: List[Dict] = []
-        # every live window: its body (a reference to the key, 8 bytes) and its index among that body's
+        # every window and live window: its body (a reference to the key, 8 bytes) and its index among that body's
+        self._win_body: List[str] = []
+        self._win_k = array("q")
         self._live_body: List[str] = []
         self._live_k = array("q")
         self._key: Dict[str, str] = {}  # each id's current body
@@ -730,11 +756,16 @@ class MultiBodyRecognizer:
         online = self.bodies.get(key)
         if online is None:
             online = self.bodies[key] = OnlineRecognizer(self.fast, self.skeleton, **self.options)
-        n = len(online.windows), online.n_live
+        n = online.n_windows, online.n_live
         online.push(frame, t)
         if t is not None:
             self._seen[key] = float(t)
         return out + self._new(key, online, n)
+
+    @property
+    def windows(self) -> List[Dict]:
+        """Every window so far, of all bodies, with its ``body`` (class docstring; made on each access)."""
+        return [dict(self.bodies[key].window_at(k), body=key) for key, k in zip(self._win_body, self._win_k)]
 
     @property
     def n_live(self) -> int:
@@ -767,7 +798,7 @@ class MultiBodyRecognizer:
     def _end(self, key: str) -> List[Dict]:
         """:meth:`OnlineRecognizer.finish` of body ``key``: its last windows."""
         online = self.bodies[key]
-        n = len(online.windows), online.n_live
+        n = online.n_windows, online.n_live
         online.finish()
         return self._new(key, online, n)
 
@@ -777,9 +808,9 @@ class MultiBodyRecognizer:
         with their scores too."""
         self._live_body += [key] * (online.n_live - n[1])
         self._live_k.extend(range(n[1], online.n_live))
-        new = [dict(w, body=key) for w in online.windows[n[0]:]]
-        self.windows += new
-        return [dict(w, scores=online.window_scores(n[0] + i)) for i, w in enumerate(new)]
+        self._win_body += [key] * (online.n_windows - n[0])
+        self._win_k.extend(range(n[0], online.n_windows))
+        return [dict(online.window_at(k), body=key, scores=online.window_scores(k)) for k in range(n[0], online.n_windows)]
 
 
 def frame_accuracy(pred: Sequence[str], truth: Sequence[str]) -> float:

@@ -120,7 +120,7 @@ def test_live_windows_are_the_short_windows_scored_alone_and_live_labels_what_is
     plain = OnlineRecognizer(fast, sk, window=30, hop=5, live_window=None)
     plain.extend(pos)
     plain.finish()
-    assert plain.live_windows is plain.windows and plain.frame_labels() == online.frame_labels()
+    assert plain.live_windows == plain.windows and plain.frame_labels() == online.frame_labels()
     assert [w["label"] for w in plain.windows] == [w["label"] for w in online.windows]
     # at twice the model's rate, the live windows span the same time: 23 frames every 6
     fast30 = OnlineRecognizer(fast, sk, window=30, hop=5, live_window=12, live_hop=3, fps=2 * fast.fps)
@@ -1018,7 +1018,7 @@ def test_a_kinect_v2_or_azure_kinect_stream_gets_the_labels_of_the_same_kinect_v
     assert [w["label"] for w in got] == [w["label"] for w in ref]
     np.testing.assert_allclose([w["scores"] for w in got], [w["scores"] for w in ref], rtol=1e-4, atol=1e-4)
     assert len({w["label"] for w in ref}) > 1
-    assert online._tracked == [not 40 <= t < 45 for t in range(len(pos))]
+    assert [bool(b) for b in online._tracked] == [not 40 <= t < 45 for t in range(len(pos))]
 
 
 def test_frame_clock_puts_timestamped_frames_on_the_models_grid():

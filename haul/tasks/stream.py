@@ -253,8 +253,9 @@ def _live(ctx: RunContext, fast: FastRecognizer, trained_skeleton) -> None:
     busiest = max(streams.values(), key=lambda o: o.n_frames)
     if timed and busiest.clock.received_fps:  # the rate the frames came at (of the body seen longest)
         fps = busiest.clock.received_fps
-    _write(ctx, fast, "<stdin>", {b: o.frame_labels() for b, o in streams.items()}, online.windows,
-           [w["ms"] for w in online.windows], fps, times={b: o.frame_times() for b, o in streams.items()} if timed else None,
+    windows = online.windows
+    _write(ctx, fast, "<stdin>", {b: o.frame_labels() for b, o in streams.items()}, windows,
+           [w["ms"] for w in windows], fps, times={b: o.frame_times() for b, o in streams.items()} if timed else None,
            live=online.live_windows)
 
 

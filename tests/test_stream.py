@@ -1172,3 +1172,30 @@ def test_emit_refuses_bad_input_with_one_line_and_ends_quietly_when_the_reader_s
                        capture_output=True, text=True, cwd=tmp_path, timeout=120)
     assert len(r.stdout.splitlines()) == 10 and "Traceback" not in r.stderr, r.stderr
     assert time.monotonic() - t0 >= 9 / 30
+
+
+def test_live_benchmarks_run_and_measure(trained, tmp_path):
+    """``benchmarks/bench_live_latency.py`` and ``bench_stream_memory.py`` on a few frames: their
+    lines carry measured numbers (the figures themselves are the README's, from full runs)."""
+    import re
+    import subprocess
+    import sys
+    from pathlib import Path
+
+    from haul.model_io import save_model
+
+    rec, test = trained
+    save_model(tmp_path / "model.pt", rec.payload(), skeleton=test[0].skeleton)
+    bench = Path(__file__).resolve().parents[1] / "benchmarks"
+    r = subprocess.run([sys.executable, str(bench / "bench_live_latency.py"), "--model", str(tmp_path / "model.pt"),
+                        "--frames", "90"], capture_output=True, text=True, cwd=tmp_path, timeout=600)
+    assert r.returncode == 0, r.stderr
+    paced = re.search(r"90 frames, (\d+) live windows: .* median ([\d.]+) ms, 95th percentile ([\d.]+) ms, largest ([\d.]+)",
+                      r.stdout)
+    assert paced and int(paced[1]) == 90 - 19 and 0 < float(paced[2]) <= float(paced[3]) <= float(paced[4]), r.stdout
+    assert re.search(r"flood: 90 frames labelled in [\d.]+ s, \d+ frames per second", r.stdout), r.stdout
+    r = subprocess.run([sys.executable, str(bench / "bench_stream_memory.py"), "--frames", "400"], capture_output=True,
+                       text=True, cwd=tmp_path, timeout=600)
+    assert r.returncode == 0, r.stderr
+    held = re.search(r"memory held: (-?\d+) bytes per frame pushed", r.stdout)
+    assert held and 0 < int(held[1]) < 2000, r.stdout

@@ -326,8 +326,9 @@ def _window_json(w: Dict, scores: Optional[np.ndarray], classes: Sequence[str], 
     """``stream.format=jsonl``: live window ``w`` as one JSON object: ``body`` (with
     ``stream.bodies``), ``start``, ``end`` (frames ``[start, end)``), ``t_start``, ``t_end`` (with
     ``stream.timestamps``, ``clock`` the body's :class:`haul.stream.FrameClock`: seconds of its
-    first and last frame), ``label``, ``tracked``, ``ms`` and ``scores`` (class to score, null for
-    an untracked window)."""
+    first and last frame), ``label`` (the label shown: with ``stream.live_switch`` that of
+    :class:`haul.stream.LiveSwitch`, not always the best of ``scores``), ``tracked``, ``ms`` and
+    ``scores`` (the window's own class scores, null for an untracked window)."""
     obj = {"body": w["body"]} if "body" in w else {}
     obj.update(start=w["start"], end=w["end"])
     if clock is not None:

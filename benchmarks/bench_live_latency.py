@@ -1,0 +1,109 @@
+"""A live session as a sensor meets it: from the moment a frame's line is written into
+``python -m haul task=stream input=-`` to the moment the line of the live window it completes
+comes out, and how many frames a second the session can take.
+
+The session runs as the README shows it, a child process on a pipe (one thread:
+``threads=1``).  The frames are those :mod:`haul.emit` plays (the synthetic test subjects 5 and
+6 by default, or ``--source``/files) at ``--fps``.  Two runs of the same frames:
+
+* **paced**: each frame written at its time, as a sensor sends it (``--fps``); for every live
+  window, the time from the write of its last frame to the arrival of its line (median, 95th
+  percentile and largest, in milliseconds): the delay a person watching the labels sees on top
+  of the window itself;
+* **flood**: every frame written at once; the frames per second the session labels, from the
+  first line written to the last window's line (so the largest sensor rate it keeps up with).
+
+Measured 2026-12-24 on this machine (2 shared cores, nothing else running), one run each,
+``--frames 3000`` at 30 fps:
+
+* the model of the README's first command (synthetic, ``classifier=linear_svm``, 15 classes,
+  30 fps: a live window every frame): paced, median 1.52 ms, 95th percentile 2.17 ms, largest
+  3.57 ms (2981 live windows); flood, 2008 frames per second (66.9 x a 30 fps sensor);
+* an MSR Action3D model (``+dataset=msr_action3d dataset.protocol=loso dataset.test_subjects=[]``:
+  ``classifier=fv_nbnn``, 20 classes, 15 fps, fitted on the training subjects 1, 3, 5, 7, 9; a
+  live window every 2 frames of 30 fps), playing the 20 recordings ``a*_s01_e01`` of training
+  subject 1 resampled to 30 fps: paced, median 1.89 ms, 95th percentile 2.98 ms, largest
+  4.29 ms (1481 live windows); flood, 2546 frames per second (84.9 x).
+
+Usage::
+
+    python benchmarks/bench_live_latency.py --model RUN/model.pt [--frames 3000] [--fps 30]
+        [--source msr_action3d FILE ...]
+"""
+from __future__ import annotations
+
+import argparse
+import os
+import subprocess
+import sys
+import tempfile
+import threading
+import time
+from pathlib import Path
+from typing import List, Tuple
+
+import numpy as np
+
+
+def session(model: str, lines: List[str], fps: float, paced: bool, folder: Path) -> Tuple[np.ndarray, List, float]:
+    """Feed ``lines`` to a live session of ``model``; the write time of every line, the lines
+    that came out with their arrival times (``[(t, line)]``), and the time the last came."""
+    cmd = [sys.executable, "-m", "haul", "task=stream", f"model={model}", "input=-", f"stream.fps={fps:g}", "threads=1",
+           f"hydra.run.dir={folder}"]
+    p = subprocess.Popen(cmd, stdin=subprocess.PIPE, stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True,
+                         bufsize=1, env=dict(os.environ, OMP_NUM_THREADS="1"))
+    got: List = []
+
+    def read() -> None:
+        for line in p.stdout:
+            got.append((time.perf_counter(), line))
+
+    reader = threading.Thread(target=read, daemon=True)
+    reader.start()
+    time.sleep(3.0)  # the model loaded before the first frame, as a session waits for its sensor
+    sent = np.empty(len(lines))
+    t0 = time.perf_counter()
+    for i, line in enumerate(lines):
+        if paced:
+            time.sleep(max(0.0, t0 + i / fps - time.perf_counter()))
+        sent[i] = time.perf_counter()
+        p.stdin.write(line)
+        if paced:
+            p.stdin.flush()
+    p.stdin.close()
+    rc = p.wait(timeout=3600)
+    reader.join(timeout=60)
+    if rc != 0:
+        raise SystemExit(f"the live session failed (exit {rc}): {p.stderr.read().strip()[-500:]}")
+    return sent, got, got[-1][0] if got else time.perf_counter()
+
+
+def main(argv=None) -> int:
+    from haul.emit import frame_lines, recordings
+
+    ap = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
+    ap.add_argument("--model", required=True, help="a run's model.pt (encoder=fisher)")
+    ap.add_argument("files", nargs="*", help="recordings to play (read by --source); none: the synthetic test subjects")
+    ap.add_argument("--source", default="synthetic")
+    ap.add_argument("--frames", type=int, default=3000, help="frames sent (the recordings repeated as needed)")
+    ap.add_argument("--fps", type=float, default=30.0, help="the sensor's rate")
+    args = ap.parse_args(argv)
+    recs = recordings(args.source, args.files, fps=args.fps)
+    pos = np.concatenate([r.positions for r in recs])
+    lines = [line + "\n" for line in frame_lines(pos[np.arange(args.frames) % len(pos)])]
+    with tempfile.TemporaryDirectory() as tmp:
+        sent, got, _ = session(args.model, lines, args.fps, True, Path(tmp) / "paced")
+        lat = np.array([1000.0 * (t - sent[int(line.split()[1]) - 1]) for t, line in got if line[:1].isdigit()])
+        print(f"paced at {args.fps:g} fps, {args.frames} frames, {len(lat)} live windows: from the write of a "
+              f"window's last frame to its line, median {np.median(lat):.2f} ms, 95th percentile "
+              f"{np.percentile(lat, 95):.2f} ms, largest {lat.max():.2f} ms")
+        sent, got, last = session(args.model, lines, args.fps, False, Path(tmp) / "flood")
+        windows = [t for t, line in got if line[:1].isdigit()]
+        rate = args.frames / (windows[-1] - sent[0])
+        print(f"flood: {args.frames} frames labelled in {windows[-1] - sent[0]:.2f} s, {rate:.0f} frames per second "
+              f"({rate / args.fps:.1f} x a {args.fps:g} fps sensor)")
+    return 0
+
+
+if __name__ == "__main__":
+    sys.exit(main())

@@ -14,7 +14,9 @@ the rows of ``task=stream``'s ``frame_labels.csv``) to compare with what was rec
 
 Without files it plays the embedded synthetic dataset's recordings of ``--subjects`` (default 5
 and 6: the default run's test subjects, which its model was not trained on) in a random order of
-``--seed``.  With files, ``--source`` (a registered skeleton source, as ``dataset.source``)
+``--seed``.  With ``--bodies N`` they are dealt, one after another, to N people seen at
+once (body ids 1 to N, for ``stream.bodies=true``): each sensor frame holds a line of every
+person who still has frames, as a Kinect tracking several people sends them.  With files, ``--source`` (a registered skeleton source, as ``dataset.source``)
 reads them, and they are played in the order given.  A bad option or file is one line on
 standard error and exit status 2, before any frame is written; a consumer that stops reading
 ends it quietly, as a closed pipe ends any Unix tool.
@@ -22,6 +24,7 @@ ends it quietly, as a closed pipe ends any Unix tool.
 from __future__ import annotations
 
 import argparse
+import math
 import signal
 import sys
 import time
@@ -102,34 +105,56 @@ def main(argv: Optional[Sequence[str]] = None) -> int:
                                                                "(for stream.timestamps=true)")
     ap.add_argument("--up", choices=sorted(_TURN), default=StreamConfig.up, help="the frames' vertical axis (stream.up)")
     ap.add_argument("--units", choices=sorted(_PER_METRE), default=StreamConfig.units, help="stream.units")
-    ap.add_argument("--truth", default=None, help="write the true label of every frame sent here (frame,label CSV)")
+    ap.add_argument("--bodies", type=int, default=0, help="deal the recordings to this many people seen at once "
+                                                          "(a body id on every line, for stream.bodies=true); 0: one, no id")
+    ap.add_argument("--truth", default=None, help="write the true label of every frame sent here (frame,label CSV; "
+                                                  "with --bodies body,frame,label)")
     args = ap.parse_args(argv)
     try:
         recs = recordings(args.source, args.files, [s for s in args.subjects.split(",") if s], args.seed, args.fps)
         if len({r.skeleton for r in recs}) > 1:
             raise HaulError(f"the recordings have different skeleton models: {sorted({r.skeleton for r in recs})}")
+        if args.bodies < 0 or args.bodies > len(recs):
+            raise HaulError(f"--bodies: must be from 0 to the {len(recs)} recordings played, got {args.bodies}")
+        people = [recs[b::args.bodies] for b in range(args.bodies)] if args.bodies else [recs]
         if args.truth:
             from haul.io import atomic_write_text
 
-            rows = [f"{i},{lab}\n" for i, lab in enumerate(r.label for r in recs for _ in range(r.n_frames))]
-            atomic_write_text(args.truth, "frame,label\n" + "".join(rows))
+            rows = ["body,frame,label\n" if args.bodies else "frame,label\n"]
+            for b, mine in enumerate(people, 1):
+                lead = f"{b}," if args.bodies else ""
+                rows += [f"{lead}{i},{lab}\n" for i, lab in enumerate(r.label for r in mine for _ in range(r.n_frames))]
+            atomic_write_text(args.truth, "".join(rows))
     except (HaulError, OSError) as exc:
         print(f"haul.emit: error: {exc}", file=sys.stderr)
         return 2
     signal.signal(signal.SIGPIPE, signal.SIG_DFL)  # a consumer that stops reading ends this quietly
     print(f"haul.emit: {len(recs)} recordings, {sum(r.n_frames for r in recs)} frames of skeleton "
           f"{recs[0].skeleton}", file=sys.stderr, flush=True)
-    out, t, start = sys.stdout, 0.0, time.monotonic()
-    for r in recs:
-        for line in frame_lines(r.positions, args.up, args.units):
-            if args.realtime:
-                time.sleep(max(0.0, start + t - time.monotonic()))
-            out.write((f"{t:.4f} " if args.timestamps else "") + line + "\n")
-            if args.realtime:
-                out.flush()
-            t += 1.0 / float(r.fps)
+    out, start = sys.stdout, time.monotonic()
+    for t, frame in _sensor_frames(people, args.up, args.units):
+        if args.realtime:
+            time.sleep(max(0.0, start + t - time.monotonic()))
+        # microseconds, rounded up: a frame is never stamped a hair before its time, where a
+        # receiver's clock (haul.stream.FrameClock) would wait for the next frame to reach it
+        stamp = f"{math.ceil(t * 1e6 - 1e-3) / 1e6:.6f} " if args.timestamps else ""
+        for body, line in frame:
+            out.write(stamp + (f"{body} " if args.bodies else "") + line + "\n")
+        if args.realtime:
+            out.flush()
     out.flush()
     return 0
+
+
+def _sensor_frames(people: List[List[SkeletonRecord]], up: str, units: str) -> Iterator:
+    """``(t, [(body, line), ...])`` for every sensor frame: the time (seconds, from the
+    recordings' rates) and a line of every person (body ``1..``) who still has frames then."""
+    streams = [[(float(r.fps), line) for r in mine for line in frame_lines(r.positions, up, units)] for mine in people]
+    t = 0.0
+    for k in range(max(len(s) for s in streams)):
+        now = [(b, s[k][1]) for b, s in enumerate(streams, 1) if k < len(s)]
+        yield t, now
+        t += 1.0 / min(s[k][0] for s in streams if k < len(s))
 
 
 if __name__ == "__main__":

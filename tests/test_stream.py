@@ -1150,6 +1150,37 @@ def test_emit_plays_recordings_into_a_live_session_with_their_truth(trained, tmp
     assert "emit: error" not in emit.stderr.read().decode()
 
 
+def test_emit_plays_people_seen_at_once_into_a_multi_body_session(trained, tmp_path):
+    """``--bodies 2 --timestamps``: two people in every sensor frame; each body's labels are those
+    of its own recordings alone, and the truth has a row for every frame of each body."""
+    import subprocess
+    import sys
+
+    from haul.emit import recordings
+    from haul.model_io import save_model
+
+    rec, test = trained
+    save_model(tmp_path / "model.pt", rec.payload(), skeleton=test[0].skeleton)
+    emit = subprocess.Popen([sys.executable, "-m", "haul.emit", "--subjects", "6", "--bodies", "2", "--timestamps",
+                             "--truth", str(tmp_path / "truth.csv")], stdout=subprocess.PIPE, cwd=tmp_path)
+    live = subprocess.run([sys.executable, "-m", "haul", "task=stream", f"model={tmp_path / 'model.pt'}", "input=-",
+                           "stream.bodies=true", "stream.timestamps=true", f"hydra.run.dir={tmp_path / 'run'}"],
+                          stdin=emit.stdout, capture_output=True, text=True, cwd=tmp_path, timeout=600)
+    emit.stdout.close()
+    assert emit.wait(timeout=60) == 0 and live.returncode == 0, live.stderr
+    played = recordings(subjects=["6"])
+    fast = FastRecognizer.from_recognizer(rec)
+    want, truth = ["body,frame,time,label"], ["body,frame,label"]
+    for b in (1, 2):
+        mine = played[b - 1::2]
+        pos = np.concatenate([r.positions for r in mine]).astype(np.float64)
+        ref = label_stream(fast, pos, mine[0].skeleton, window=30, hop=5)
+        want += [f"{b},{i},{i / fast.fps:.4f},{l}" for i, l in enumerate(ref["frame_labels"])]
+        truth += [f"{b},{i},{r.label}" for i, r in enumerate(r for r in mine for _ in range(r.n_frames))]
+    assert (tmp_path / "run" / "frame_labels.csv").read_text().splitlines() == want
+    assert (tmp_path / "truth.csv").read_text().splitlines() == truth
+
+
 def test_emit_refuses_bad_input_with_one_line_and_ends_quietly_when_the_reader_stops(tmp_path):
     import subprocess
     import sys
@@ -1157,7 +1188,7 @@ def test_emit_refuses_bad_input_with_one_line_and_ends_quietly_when_the_reader_s
 
     for args, what in ((["--source", "msr_action3d", str(tmp_path / "none.txt")], "none.txt: no such file"),
                        (["--source", "msr_action3d"], "needs the files"), (["--subjects", "99"], "no subject"),
-                       (["--fps", "0"], "--fps")):
+                       (["--fps", "0"], "--fps"), (["--bodies", "-1"], "--bodies")):
         r = subprocess.run([sys.executable, "-m", "haul.emit", *args], capture_output=True, text=True, cwd=tmp_path,
                            timeout=120)
         assert r.returncode == 2 and r.stdout == "" and what in r.stderr and len(r.stderr.splitlines()) == 1, r.stderr

@@ -142,17 +142,13 @@ from typing import Dict, Optional
 
 import numpy as np
 import torch
-from omegaconf import OmegaConf
 
 sys.path.insert(0, os.path.dirname(os.path.abspath(__file__)))
 sys.path.insert(0, os.path.join(os.path.dirname(os.path.abspath(__file__)), ".."))
 
-from stream_eval import CFG, datasets  # noqa: E402
+from stream_eval import CFG, datasets, fit_fast  # noqa: E402
 
-from haul.data.record import median_fps  # noqa: E402
 from haul.estimators._config import group_config  # noqa: E402
-from haul.fast import FastRecognizer  # noqa: E402
-from haul.recognition import Recognizer  # noqa: E402
 from haul.registry import build_registries  # noqa: E402
 from haul.stream import LiveSwitch, label_stream, live_labels, switch_path, switch_penalty, window_starts  # noqa: E402
 
@@ -344,13 +340,7 @@ def main(argv=None) -> int:
             t0 = time.perf_counter()
             train = [r for r in recs if r.subject in train_subj and r.subject != h]
             train += training_windows(train, crops, args.crop_stride)
-            rec = Recognizer(OmegaConf.create(cfg), reg)
-            rec.fps_ = median_fps(train)
-            xi = rec.preprocess(train)
-            samples = rec.samples(xi, [r.label for r in train], [r.subject for r in train])
-            rec.fit(rec.represent(samples, keep=True, fit_on=range(len(samples))), [s.label for s in samples],
-                    samples=samples)
-            fast = FastRecognizer.from_recognizer(rec)
+            fast = fit_fast(cfg, reg, train)
             mine = [r.at_fps(fast.fps) for r in recs if r.subject == h]
             order = [mine[i] for i in np.random.default_rng(int(h)).permutation(len(mine))]
             pos = np.concatenate([r.positions for r in order]).astype(np.float64)

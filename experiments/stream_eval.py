@@ -119,6 +119,17 @@ CFG = {"skeleton": {"name": "shared", "center": "frame", "scale": "height", "bod
        "mode": {"name": "individual"}, "seed": 0, "device": "cpu"}
 
 
+def fit_fast(cfg, reg, train) -> FastRecognizer:
+    """The fast path of a :class:`haul.recognition.Recognizer` of ``cfg`` (a dict) fitted on the
+    records ``train``, at their median rate, as the app's label stage fits it."""
+    rec = Recognizer(OmegaConf.create(cfg), reg)
+    rec.fps_ = median_fps(train)
+    xi = rec.preprocess(train)
+    samples = rec.samples(xi, [r.label for r in train], [r.subject for r in train])
+    rec.fit(rec.represent(samples, keep=True, fit_on=range(len(samples))), [s.label for s in samples], samples=samples)
+    return FastRecognizer.from_recognizer(rec)
+
+
 def datasets(shared: Path):
     from haul.data.synthetic import SyntheticSource
 
@@ -171,13 +182,7 @@ def main(argv=None) -> int:
               "train_windows": cfg["mode"]["train_windows"], "window_stride": args.window_stride, "datasets": {}}
     for name, recs, train_subj, test_subj in datasets(shared):
         train = [r for r in recs if r.subject in train_subj]
-        rec = Recognizer(OmegaConf.create(cfg), reg)
-        rec.fps_ = median_fps(train)  # as the app's label stage does
-        xi = rec.preprocess(train)
-        samples = rec.samples(xi, [r.label for r in train], [r.subject for r in train])
-        rec.fit(rec.represent(samples, keep=True, fit_on=range(len(samples))), [s.label for s in samples],
-                samples=samples)
-        fast = FastRecognizer.from_recognizer(rec)
+        fast = fit_fast(cfg, reg, train)
         rng = np.random.default_rng(0)
         rows, all_pred, all_truth, all_tracked, ms, live_pairs, live_ms = [], [], [], [], [], [], []
         fps0 = float(fast.fps)

@@ -1,0 +1,167 @@
+"""Can the recognizer tell that a person is doing none of the actions it knows?  Leave-one-subject-
+out on the training subjects only (the test subjects are not read).
+
+A live recognizer names one of its classes for every window, whatever the person does.  Saying
+"none of these" needs a score that is lower for actions it was not trained on.  This measures
+the simplest one, the window's best class score, in an open-set protocol:
+
+* the classes are split into 4 folds (class ``i`` in fold ``i mod 4``); for each class fold and
+  each held-out training subject, the recognizer of ``stream_eval.py`` (``--classifier``,
+  default ``fv_nbnn``) is trained on the other training subjects' recordings of the *other*
+  class folds (the known classes, 3/4 of them);
+* the held-out subject's recordings are cut into windows of ``--window`` frames (the live
+  window, 20 at the model's rate), one every 5 frames; each window's best class score is its
+  score of being known;
+* pooled over the folds: the AUROC of that score between windows of known classes and windows
+  of the unknown ones (0.5: no better than chance), and, for a threshold set on the *training*
+  windows (the ``--quantile`` of their best scores, so that that fraction of the known training
+  windows would be refused), the fraction of held-out known windows kept and of unknown windows
+  refused, and the accuracy of the known windows kept.
+
+With ``classifier=fv_nbnn`` the window's NBNN distance to its nearest class (before the fusion
+standardises the distances over the classes) is measured as a second score of being known, its
+threshold the ``1 - quantile`` of the training windows' distances.
+
+Measured 2026-12-24, one run each, windows of 20 frames, the training windows' 5 % quantile
+(MSR Action3D: 3825 known / 1275 unknown windows; synthetic: 11 847 / 3949):
+
+    score                         AUROC   known kept   unknown refused   known kept and right
+    MSR Action3D, fv_nbnn         0.717   84.3 %       37.6 %            70.9 %
+    MSR Action3D, linear_svm      0.697   89.6 %       23.2 %            65.0 %
+    MSR Action3D, NBNN distance   0.592   88.3 %       15.9 %
+    synthetic, fv_nbnn            0.871   92.1 %       44.0 %            87.8 %
+    synthetic, NBNN distance      0.680   78.4 %       47.8 %
+
+A threshold on these scores would refuse less than half of the windows of actions it does not
+know, and 8 to 16 % of those it does: the actions left out are other arm and body motions,
+which score like the known ones.  So haul has no "none of these" label yet; a better score of
+being known (a density of the training windows, a model of rest and other motion) is future work.
+
+Usage::
+
+    /work/bin/hpy experiments/open_set_cv.py [--data msr_action3d|synthetic] [--classifier fv_nbnn]
+        [--window 20] [--quantile 0.05]
+"""
+from __future__ import annotations
+
+import argparse
+import os
+import sys
+import time
+from pathlib import Path
+
+import numpy as np
+import torch
+
+sys.path.insert(0, os.path.dirname(os.path.abspath(__file__)))
+sys.path.insert(0, os.path.join(os.path.dirname(os.path.abspath(__file__)), ".."))
+
+from stream_eval import CFG, datasets, fit_fast  # noqa: E402
+
+from haul.estimators._config import group_config  # noqa: E402
+from haul.registry import build_registries  # noqa: E402
+
+CLASS_FOLDS = 4
+STRIDE = 5
+
+
+def auroc(pos: np.ndarray, neg: np.ndarray) -> float:
+    """P(a positive scores above a negative), ties counting half (scikit-learn's ROC AUC)."""
+    from sklearn.metrics import roc_auc_score
+
+    return float(roc_auc_score(np.r_[np.ones(len(pos)), np.zeros(len(neg))], np.r_[pos, neg]))
+
+
+def window_scores(fast, records, window: int):
+    """The class scores of every window of ``window`` frames (one every :data:`STRIDE`) of
+    every record, at the model's rate, shape (n, n_classes), each window's record label, and
+    with ``classifier=fv_nbnn`` each window's NBNN distance to its nearest class (the mean
+    squared distance of its frames to that class's nearest training frames, before the fusion
+    standardises the distances over the classes), shape (n,) (else None)."""
+    import haul.classifiers.nbnn as nbnn
+
+    scores, labels, nearest = [], [], []
+    fuse = nbnn.fuse
+
+    def keep(svm, distances, beta):  # the fast path's fusion, its raw distances kept
+        nearest.append(float(np.min(distances)))
+        return fuse(svm, distances, beta)
+
+    nbnn.fuse = keep
+    try:
+        for r in records:
+            pos = r.at_fps(fast.fps).positions.astype(np.float64)
+            for s0 in range(0, max(len(pos) - window, 0) + 1, STRIDE):
+                scores.append(fast.score_positions(pos[s0:s0 + window], r.skeleton))
+                labels.append(r.label)
+    finally:
+        nbnn.fuse = fuse
+    return np.array(scores), labels, (np.array(nearest) if len(nearest) == len(scores) else None)
+
+
+def main(argv=None) -> int:
+    ap = argparse.ArgumentParser(description=__doc__.split("\n")[0])
+    ap.add_argument("--data", default=None, help="one dataset only (msr_action3d or synthetic)")
+    ap.add_argument("--classifier", default="fv_nbnn", choices=["linear_svm", "fv_nbnn"])
+    ap.add_argument("--window", type=int, default=20, help="frames per window at the model's rate")
+    ap.add_argument("--quantile", type=float, default=0.05, help="the threshold: this quantile of the training "
+                                                                   "windows' best scores")
+    args = ap.parse_args(argv)
+    from threadpoolctl import threadpool_limits
+
+    torch.set_num_threads(1)
+    threadpool_limits(1)
+    cfg = {**CFG, "classifier": group_config("classifier", args.classifier)}
+    reg = build_registries()
+    shared = Path(os.environ.get("HAUL_SHARED", Path(__file__).resolve().parents[2] / "shared"))
+    for name, recs, train_subj, _test in datasets(shared):
+        if args.data and name != args.data:
+            continue
+        classes = sorted({r.label for r in recs})
+        known_best, unknown_best, kept_right, n_known, thresholds = [], [], 0, 0, []
+        kept, refused = 0, 0
+        near_known, near_unknown, near_kept, near_refused = [], [], 0, 0
+        for cf in range(CLASS_FOLDS):
+            unknown = set(classes[cf::CLASS_FOLDS])
+            for h in sorted(train_subj, key=int):
+                t0 = time.perf_counter()
+                train = [r for r in recs if r.subject in train_subj and r.subject != h and r.label not in unknown]
+                fast = fit_fast(cfg, reg, train)
+                tr_sc, _, tr_near = window_scores(fast, train, args.window)
+                thr = float(np.quantile(tr_sc.max(1), args.quantile))
+                thresholds.append(thr)
+                sc, labels, near = window_scores(fast, [r for r in recs if r.subject == h], args.window)
+                best = sc.max(1)
+                is_known = np.array([lab not in unknown for lab in labels])
+                pred = np.array(fast.classes)[sc.argmax(1)]
+                known_best.append(best[is_known])
+                unknown_best.append(best[~is_known])
+                if near is not None:  # the NBNN distance, its threshold the same quantile of the training windows'
+                    dthr = float(np.quantile(tr_near, 1.0 - args.quantile))
+                    near_known.append(-near[is_known])
+                    near_unknown.append(-near[~is_known])
+                    near_kept += int((near[is_known] <= dthr).sum())
+                    near_refused += int((near[~is_known] > dthr).sum())
+                keep = best >= thr
+                kept += int(keep[is_known].sum())
+                refused += int((~keep[~is_known]).sum())
+                kept_right += int((keep & is_known & (pred == np.array(labels))).sum())
+                n_known += int(is_known.sum())
+                print(f"{name} class fold {cf} (unknown {sorted(unknown)}), held-out subject {h}: "
+                      f"{int(is_known.sum())} / {int((~is_known).sum())} windows, AUROC "
+                      f"{auroc(best[is_known], best[~is_known]):.3f} ({time.perf_counter() - t0:.0f} s)", flush=True)
+        kb, ub = np.concatenate(known_best), np.concatenate(unknown_best)
+        print(f"\n{name}: {len(kb)} known / {len(ub)} unknown windows of {args.window} frames, pooled AUROC "
+              f"{auroc(kb, ub):.3f}; at the training windows' {args.quantile:g} quantile: known kept "
+              f"{100 * kept / len(kb):.1f} %, unknown refused {100 * refused / len(ub):.1f} %, known kept and right "
+              f"{100 * kept_right / n_known:.1f} % of the known (threshold median {np.median(thresholds):.3f})")
+        if near_known:
+            nk, nu = np.concatenate(near_known), np.concatenate(near_unknown)
+            print(f"{name}: the NBNN distance to the nearest class instead: pooled AUROC {auroc(nk, nu):.3f}; at the "
+                  f"training windows' {1 - args.quantile:g} quantile: known kept {100 * near_kept / len(nk):.1f} %, "
+                  f"unknown refused {100 * near_refused / len(nu):.1f} %")
+    return 0
+
+
+if __name__ == "__main__":
+    sys.exit(main())

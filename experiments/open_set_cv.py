@@ -18,9 +18,11 @@ the simplest one, the window's best class score, in an open-set protocol:
   windows would be refused), the fraction of held-out known windows kept and of unknown windows
   refused, and the accuracy of the known windows kept.
 
-With ``classifier=fv_nbnn`` the window's NBNN distance to its nearest class (before the fusion
-standardises the distances over the classes) is measured as a second score of being known, its
-threshold the ``1 - quantile`` of the training windows' distances.
+Two density-like scores are measured beside it: the universal GMMs' log-density of the window's
+frame points (:func:`mean_log_density`: how much its frames look like any training frame), and,
+with ``classifier=fv_nbnn``, the window's NBNN distance to its nearest class (before the fusion
+standardises the distances over the classes), its threshold the ``1 - quantile`` of the
+training windows' distances.
 
 Measured 2026-12-24, one run each, windows of 20 frames, the training windows' 5 % quantile
 (MSR Action3D: 3825 known / 1275 unknown windows; synthetic: 11 847 / 3949):
@@ -29,13 +31,17 @@ Measured 2026-12-24, one run each, windows of 20 frames, the training windows' 5
     MSR Action3D, fv_nbnn         0.717   84.3 %       37.6 %            70.9 %
     MSR Action3D, linear_svm      0.697   89.6 %       23.2 %            65.0 %
     MSR Action3D, NBNN distance   0.592   88.3 %       15.9 %
+    MSR Action3D, GMM density     0.521   92.9 %        8.8 %
     synthetic, fv_nbnn            0.871   92.1 %       44.0 %            87.8 %
     synthetic, NBNN distance      0.680   78.4 %       47.8 %
+    synthetic, GMM density        0.667   93.8 %       27.4 %
 
 A threshold on these scores would refuse less than half of the windows of actions it does not
 know, and 8 to 16 % of those it does: the actions left out are other arm and body motions,
-which score like the known ones.  So haul has no "none of these" label yet; a better score of
-being known (a density of the training windows, a model of rest and other motion) is future work.
+which score like the known ones, and whose frames are poses the training frames hold too (the
+densities do worse than the discriminative score).  So haul has no "none of these" label yet; a
+better score of being known (a model of rest and of other motion, trained on such recordings) is
+future work.
 
 Usage::
 
@@ -79,15 +85,20 @@ def window_scores(fast, records, window: int):
     squared distance of its frames to that class's nearest training frames, before the fusion
     standardises the distances over the classes), shape (n,) (else None)."""
     import haul.classifiers.nbnn as nbnn
+    import haul.fast as fastmod
 
-    scores, labels, nearest = [], [], []
-    fuse = nbnn.fuse
+    scores, labels, nearest, loglik = [], [], [], []
+    fuse, encode = nbnn.fuse, fastmod._encode_points
 
     def keep(svm, distances, beta):  # the fast path's fusion, its raw distances kept
         nearest.append(float(np.min(distances)))
         return fuse(svm, distances, beta)
 
-    nbnn.fuse = keep
+    def density(pts, times, gmm, *a):  # the Fisher encoder's points, their log-density kept
+        loglik.append(mean_log_density(pts, gmm))
+        return encode(pts, times, gmm, *a)
+
+    nbnn.fuse, fastmod._encode_points = keep, density
     try:
         for r in records:
             pos = r.at_fps(fast.fps).positions.astype(np.float64)
@@ -95,8 +106,21 @@ def window_scores(fast, records, window: int):
                 scores.append(fast.score_positions(pos[s0:s0 + window], r.skeleton))
                 labels.append(r.label)
     finally:
-        nbnn.fuse = fuse
-    return np.array(scores), labels, (np.array(nearest) if len(nearest) == len(scores) else None)
+        nbnn.fuse, fastmod._encode_points = fuse, encode
+    assert len(loglik) == len(scores)
+    return np.array(scores), labels, (np.array(nearest) if len(nearest) == len(scores) else None), np.array(loglik)
+
+
+def mean_log_density(pts: np.ndarray, gmm) -> float:
+    """The mean over a window's frames of the universal GMMs' log-density of its points ``pts``
+    (F, D, T), summed over the F features (up to a constant): how much the window's frames look
+    like the training frames, whatever their class."""
+    w, mu, isd = (np.asarray(gmm[k], np.float64) for k in ("weights", "means", "inv_sd"))
+    x = np.asarray(pts, np.float64).transpose(0, 2, 1)  # (F, T, D)
+    d2 = (((x[:, :, None, :] - mu[:, None]) * isd[:, None]) ** 2).sum(-1)  # (F, T, K)
+    comp = np.asarray(gmm["log_norm"], np.float64)[:, None] - 0.5 * d2
+    m = comp.max(-1, keepdims=True)
+    return float((m[..., 0] + np.log(np.exp(comp - m).sum(-1))).sum(0).mean())
 
 
 def main(argv=None) -> int:
@@ -121,21 +145,27 @@ def main(argv=None) -> int:
         known_best, unknown_best, kept_right, n_known, thresholds = [], [], 0, 0, []
         kept, refused = 0, 0
         near_known, near_unknown, near_kept, near_refused = [], [], 0, 0
+        ll_known, ll_unknown, ll_kept, ll_refused = [], [], 0, 0
         for cf in range(CLASS_FOLDS):
             unknown = set(classes[cf::CLASS_FOLDS])
             for h in sorted(train_subj, key=int):
                 t0 = time.perf_counter()
                 train = [r for r in recs if r.subject in train_subj and r.subject != h and r.label not in unknown]
                 fast = fit_fast(cfg, reg, train)
-                tr_sc, _, tr_near = window_scores(fast, train, args.window)
+                tr_sc, _, tr_near, tr_ll = window_scores(fast, train, args.window)
                 thr = float(np.quantile(tr_sc.max(1), args.quantile))
                 thresholds.append(thr)
-                sc, labels, near = window_scores(fast, [r for r in recs if r.subject == h], args.window)
+                sc, labels, near, ll = window_scores(fast, [r for r in recs if r.subject == h], args.window)
                 best = sc.max(1)
                 is_known = np.array([lab not in unknown for lab in labels])
                 pred = np.array(fast.classes)[sc.argmax(1)]
                 known_best.append(best[is_known])
                 unknown_best.append(best[~is_known])
+                lthr = float(np.quantile(tr_ll, args.quantile))  # the log-density, its threshold as the best score's
+                ll_known.append(ll[is_known])
+                ll_unknown.append(ll[~is_known])
+                ll_kept += int((ll[is_known] >= lthr).sum())
+                ll_refused += int((ll[~is_known] < lthr).sum())
                 if near is not None:  # the NBNN distance, its threshold the same quantile of the training windows'
                     dthr = float(np.quantile(tr_near, 1.0 - args.quantile))
                     near_known.append(-near[is_known])
@@ -155,6 +185,10 @@ def main(argv=None) -> int:
               f"{auroc(kb, ub):.3f}; at the training windows' {args.quantile:g} quantile: known kept "
               f"{100 * kept / len(kb):.1f} %, unknown refused {100 * refused / len(ub):.1f} %, known kept and right "
               f"{100 * kept_right / n_known:.1f} % of the known (threshold median {np.median(thresholds):.3f})")
+        lk, lu = np.concatenate(ll_known), np.concatenate(ll_unknown)
+        print(f"{name}: the universal GMMs' log-density of the window's frames instead: pooled AUROC "
+              f"{auroc(lk, lu):.3f}; at the training windows' {args.quantile:g} quantile: known kept "
+              f"{100 * ll_kept / len(lk):.1f} %, unknown refused {100 * ll_refused / len(lu):.1f} %")
         if near_known:
             nk, nu = np.concatenate(near_known), np.concatenate(near_unknown)
             print(f"{name}: the NBNN distance to the nearest class instead: pooled AUROC {auroc(nk, nu):.3f}; at the "

@@ -14,6 +14,9 @@ Measured 2026-12-24 (40 000 frames at 30 fps, 15 classes, windows every 5 frames
 every frame; this script on the code before the windows were packed, in a ``git worktree`` of
 9d76e7e, then on the code after, one after the other): 206 bytes per frame (22.2 MB an hour)
 before, 126 bytes (13.6 MB an hour) after; 51 s and 53 s for the pushes, with tracemalloc on.
+Then with the live windows' scores kept for the last ``stream.live_memory`` (1024) only, the
+same way against the code before that (95bde99): 126 bytes (13.6 MB an hour) before, 64 bytes
+(6.9 MB an hour) after; 85 s and 91 s (the machine busier than in the first pair).
 
 Usage::
 

@@ -159,6 +159,7 @@ class StreamConfig:
     smooth: int = 1  # scores averaged over this many consecutive windows (1: none)
     live_window: Optional[int] = 20  # the label printed as the frames come: of the last window of this many frames (model's rate), shorter than window so that it follows a change sooner; null: the windows above (experiments/stream_cv.py --live)
     live_hop: int = 1  # frames between the printed windows' starts, at the model's rate
+    live_memory: Optional[int] = 1024  # input=-: the class scores of only this many last live windows are kept (a display reads them as they come; null: all), so a session of days holds little
     live_switch: float = 0.0  # the printed label: a change of class costs this many seconds of the median lead, from the windows so far (haul.stream.LiveSwitch; 0: each window's own best class; experiments/stream_cv.py --live)
     skeleton: Optional[str] = None  # input=-: skeleton model of the frames on stdin (null: the model's training one)
     up: str = "y"  # input=-: the frames' vertical axis: y (a Kinect's camera space, as every dataset file), -y (y down: Azure Kinect) or z (haul's)

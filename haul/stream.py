@@ -376,6 +376,11 @@ class OnlineRecognizer:
         the live windows so far ends in, not its own best class, so that one stray window does
         not flip the label on screen; 0: its own best class.  With ``live_window`` None it is the
         windows' labels that it decides.
+    live_memory : int, optional
+        Keep the class scores of the last ``live_memory`` live windows only (None: of all;
+        ``stream.live_memory``).  A live display reads a window's scores as it comes, and the
+        scores are most of what a long session holds; the live windows themselves (labels,
+        times) are all kept.
 
     Attributes
     ----------
@@ -401,7 +406,8 @@ class OnlineRecognizer:
     def __init__(self, fast, skeleton: str, *, window: int, hop: int, smooth: int = 1, fps: Optional[float] = None,
                  max_gap: int = StreamConfig.max_gap, min_tracked: float = StreamConfig.min_tracked,
                  switch: float = StreamConfig.switch, live_window: Optional[int] = StreamConfig.live_window,
-                 live_hop: int = StreamConfig.live_hop, live_switch: float = StreamConfig.live_switch) -> None:
+                 live_hop: int = StreamConfig.live_hop, live_switch: float = StreamConfig.live_switch,
+                 live_memory: Optional[int] = StreamConfig.live_memory) -> None:
         window_starts(0, int(window), int(hop))  # the same checks of window and hop
         if live_window is not None:
             window_starts(0, int(live_window), int(live_hop), ("stream.live_window", "stream.live_hop"))
@@ -434,7 +440,12 @@ class OnlineRecognizer:
         self.live_decoder = LiveSwitch(live_switch, (self._fps or 30.0) / shown_hop)
         # the live windows, packed: start, end, label index (-1: untracked), tracked frames, ms; scores float32
         self._live_cols = (array("q"), array("q"), array("h"), array("l"), array("f"))
-        self._live_scores = array("f")
+        if live_memory is not None and int(live_memory) < 1:
+            raise ConfigError("stream.live_memory", f"must be a number of live windows >= 1 (or null), got {live_memory}")
+        self.live_memory = None if live_memory is None else int(live_memory)
+        # the live windows' scores: all of them (packed), or a ring of the last live_memory
+        self._live_scores = array("f") if live_memory is None else \
+            np.full((self.live_memory, len(fast.classes)), np.nan, np.float32)
         self._tracked = bytearray()  # every frame pushed: tracked (1) or not (0)
         self._recent: deque = deque(maxlen=self.smooth)  # raw scores of the last windows
         # the windows, packed as the live ones; their smoothed scores float64 (nan: untracked)
@@ -545,7 +556,12 @@ class OnlineRecognizer:
         if self._live_cols[2][k] < 0:
             return None
         C = len(self.fast.classes)
-        return np.asarray(self._live_scores[k * C:(k + 1) * C], np.float64)
+        if self.live_memory is None:
+            return np.asarray(self._live_scores[k * C:(k + 1) * C], np.float64)
+        if not self.n_live - self.live_memory <= k < self.n_live:
+            raise IndexError(f"live window {k}: only the scores of the last {self.live_memory} live windows are kept "
+                             f"(live_memory), of {self.n_live}")
+        return self._live_scores[k % self.live_memory].astype(np.float64)
 
     @property
     def live_label(self) -> Optional[str]:
@@ -676,7 +692,11 @@ class OnlineRecognizer:
         C = len(self.fast.classes)
         if raw is None:
             self.live_decoder.reset()
-        self._live_scores.frombytes((np.full(C, np.nan) if raw is None else raw).astype(np.float32).tobytes())
+        row = (np.full(C, np.nan) if raw is None else raw).astype(np.float32)
+        if self.live_memory is None:
+            self._live_scores.frombytes(row.tobytes())
+        else:
+            self._live_scores[len(self._live_cols[0]) % self.live_memory] = row
         for col, v in zip(self._live_cols, (start, end, -1 if raw is None else self.live_decoder.step(raw), tracked,
                                             1000.0 * (time.perf_counter() - t0))):
             col.append(v)

@@ -269,6 +269,39 @@ def test_online_recognizer_live_switch_decides_the_live_labels_from_the_live_win
         OnlineRecognizer(fast, sk, window=30, hop=5, live_switch=float("nan"))
 
 
+def test_live_memory_keeps_the_last_live_windows_scores_and_every_live_window(trained):
+    from haul.stream import OnlineRecognizer
+
+    rec, test = trained
+    fast = FastRecognizer.from_recognizer(rec)
+    sk = test[0].skeleton
+    pos = np.concatenate([r.positions for r in test[:3]]).astype(np.float64)
+    pos[60:80] = np.nan  # untracked live windows among them
+    every = OnlineRecognizer(fast, sk, window=30, hop=5, live_memory=None)
+    ring = OnlineRecognizer(fast, sk, window=30, hop=5, live_memory=8)
+    for f in pos:
+        every.push(f)
+        ring.push(f)
+        k = ring.n_live - 1
+        if k >= 0:  # what a display reads as each window comes: the same scores
+            a, b = every.live_window_scores(k), ring.live_window_scores(k)
+            assert (a is None) == (b is None) and (a is None or np.array_equal(a, b))
+    def no_ms(windows):
+        return [{k: v for k, v in w.items() if k != "ms"} for w in windows]
+
+    assert no_ms(ring.live_windows) == no_ms(every.live_windows) and ring.n_live > 8
+    assert any(every.live_window_scores(k) is None for k in range(every.n_live))
+    for k in range(ring.n_live - 8, ring.n_live):
+        a, b = every.live_window_scores(k), ring.live_window_scores(k)
+        assert (a is None and b is None) or np.array_equal(a, b)
+    tracked = [k for k in range(ring.n_live - 8) if every.live_window_scores(k) is not None]
+    with pytest.raises(IndexError, match="last 8 live windows"):
+        ring.live_window_scores(tracked[-1])
+    assert ring.frame_labels() == every.frame_labels()
+    with pytest.raises(ConfigError, match="stream.live_memory"):
+        OnlineRecognizer(fast, sk, window=30, hop=5, live_memory=0)
+
+
 @pytest.mark.parametrize("window,hop,smooth", [(40, 10, 1), (30, 7, 3), (25, 5, 2)])
 def test_online_recognizer_gives_the_windows_and_frame_labels_of_sliding_windows(trained, window, hop, smooth):
     from haul.stream import OnlineRecognizer

@@ -208,7 +208,8 @@ def _live(ctx: RunContext, fast: FastRecognizer, trained_skeleton) -> None:
     if timed and s.fps is not None:
         raise ConfigError("stream.fps", "with stream.timestamps=true the frames' times give their rate; leave stream.fps null")
     extra = {"expire": None if s.body_timeout is None else float(s.body_timeout)} if multi else {}
-    online = (MultiBodyRecognizer if multi else OnlineRecognizer)(fast, str(name), **_options(s, None), **extra)
+    online = (MultiBodyRecognizer if multi else OnlineRecognizer)(fast, str(name), **_options(s, None), **extra,
+                                                                  live_memory=s.live_memory)
     out = sys.stdout
     shown = 0
 

@@ -297,6 +297,14 @@ def training_windows(records, lengths, stride: int):
     return out
 
 
+def pooled_accuracy(rows: Dict, path: Path) -> Dict:
+    """The accuracy of every setting over the folds' frames pooled (``rows``: setting to the
+    folds' arrays of right/wrong frames), also written to ``path`` as JSON."""
+    acc = {k: float(np.concatenate(v).mean()) for k, v in rows.items()}
+    path.write_text(json.dumps({"|".join(map(str, k)): v for k, v in acc.items()}, indent=0))
+    return acc
+
+
 def check(emulated: np.ndarray, library: np.ndarray, what: str) -> None:
     """The emulation agrees with the library's labels (:func:`haul.stream.label_stream`) on every
     frame but a near tie's: at most 0.2 % of the frames may differ (printed)."""
@@ -383,7 +391,7 @@ def main(argv=None) -> int:
         out = Path(args.out)
         out.mkdir(parents=True, exist_ok=True)
         if live_pooled:
-            acc = {k: float(np.concatenate(v).mean()) for k, v in live_pooled.items()}
+            acc = pooled_accuracy(live_pooled, out / f"{name}_live.json")
             print(f"\n{name}: pooled LOSO frame accuracy as seen live, window hop smooth live_switch")
             for key in sorted(acc, key=acc.get, reverse=True)[:15]:
                 print(f"  {key[0]:3d} {key[1]:2d} {key[2]:2d} {key[3]:4} {100 * acc[key]:.2f} %")
@@ -401,9 +409,8 @@ def main(argv=None) -> int:
             for w in LIVE_WINDOWS:
                 print(f"  window {w} hop 1 smooth 1, live_switch " + ", ".join(
                     f"{sw}: {100 * acc[(w, 1, 1, sw)]:.2f}" for sw in LIVE_SWITCH_S))
-            (out / f"{name}_live.json").write_text(json.dumps({"|".join(map(str, k)): v for k, v in acc.items()}, indent=0))
         if pooled:
-            acc = {k: float(np.concatenate(v).mean()) for k, v in pooled.items()}
+            acc = pooled_accuracy(pooled, out / f"{name}.json")
             print(f"\n{name}: pooled LOSO frame accuracy, window hop smooth weight switch")
             for key in sorted(acc, key=acc.get, reverse=True)[:20]:
                 print(f"  {key[0]:3d} {key[1]:2d} {key[2]:2d} {key[3]:9s} {key[4]!s:>5} {100 * acc[key]:.2f} %")
@@ -413,7 +420,6 @@ def main(argv=None) -> int:
                 print(f"  window {w}: best {100 * max(v for k, v in acc.items() if k[0] == w):.2f} %; hop 5 smooth 1 flat, "
                       "switch " + ", ".join(f"{lam}: {100 * acc[(w, 5, 1, 'flat', lam)]:.2f}"
                                             for lam in SWITCH + tuple(f"{x}s" for x in SWITCH_S)))
-            (out / f"{name}.json").write_text(json.dumps({"|".join(map(str, k)): v for k, v in acc.items()}, indent=0))
     return 0
 
 

@@ -37,13 +37,10 @@ from omegaconf import OmegaConf
 from haul.data.record import SkeletonRecord
 from haul.errors import HaulError
 from haul.schema import DatasetConfig, StreamConfig
+from haul.tasks.stream import _UNITS, _UP  # the conventions stdin_frames reads, inverted here
 
 __all__ = ["frame_lines", "main", "recordings"]
 
-#: ``--up``: the signs that :func:`haul.tasks.stream.stdin_frames` applies before turning a y-up frame into haul's
-_TURN = {"y": np.array([1.0, 1.0, 1.0]), "-y": np.array([-1.0, -1.0, 1.0]), "z": None}
-#: ``--units``: units per metre
-_PER_METRE = {"m": 1.0, "mm": 1000.0}
 
 
 def recordings(source: str = "synthetic", files: Sequence[str] = (), subjects: Sequence[str] = ("5", "6"),
@@ -84,10 +81,10 @@ def frame_lines(positions: np.ndarray, up: str = StreamConfig.up, units: str = S
     ``stream.up=up`` and ``stream.units=units`` sends them (the inverse of
     :func:`haul.tasks.stream.stdin_frames`); a frame with a NaN stays ``nan``."""
     p = np.asarray(positions, np.float64)
-    turn = _TURN[up]
+    turn = _UP[up]
     if turn is not None:  # haul (x, y, z) is a y-up camera's (x, -z, y): back to (x, z, -y), then the sensor's signs
         p = np.stack([p[..., 0], p[..., 2], -p[..., 1]], axis=-1) * turn
-    p = p * _PER_METRE[units]
+    p = p / _UNITS[units]
     digits = 5 if units == "m" else 2
     for f in p:
         yield " ".join(f"{v:.{digits}f}" for v in f.reshape(-1))
@@ -103,8 +100,8 @@ def main(argv: Optional[Sequence[str]] = None) -> int:
     ap.add_argument("--realtime", action="store_true", help="send each frame at its time, as a sensor does")
     ap.add_argument("--timestamps", action="store_true", help="start each line with the frame's time in seconds "
                                                                "(for stream.timestamps=true)")
-    ap.add_argument("--up", choices=sorted(_TURN), default=StreamConfig.up, help="the frames' vertical axis (stream.up)")
-    ap.add_argument("--units", choices=sorted(_PER_METRE), default=StreamConfig.units, help="stream.units")
+    ap.add_argument("--up", choices=sorted(_UP), default=StreamConfig.up, help="the frames' vertical axis (stream.up)")
+    ap.add_argument("--units", choices=sorted(_UNITS), default=StreamConfig.units, help="stream.units")
     ap.add_argument("--bodies", type=int, default=0, help="deal the recordings to this many people seen at once "
                                                           "(a body id on every line, for stream.bodies=true); 0: one, no id")
     ap.add_argument("--truth", default=None, help="write the true label of every frame sent here (frame,label CSV; "

@@ -606,14 +606,16 @@ class OnlineRecognizer:
         """The (smoothed) scores of the labelled windows that cover each frame, averaged, shape
         (n_frames, n_classes); ``nan`` for an untracked frame and for one that no labelled window
         covers."""
-        C = len(self.fast.classes)
-        acc = np.zeros((self.n_frames, C))
-        count = np.zeros(self.n_frames)
-        scores = np.frombuffer(self._win_scores, np.float64).reshape(-1, C)
-        for a, b, label, sc in zip(self._win_cols[0], self._win_cols[1], self._win_cols[2], scores):
-            if label >= 0:
-                acc[a:b] += sc
-                count[a:b] += 1
+        C, T = len(self.fast.classes), self.n_frames
+        scored = np.frombuffer(self._win_cols[2], np.int16) >= 0  # the windows with scores
+        start, end = (np.frombuffer(c, np.int64)[scored] for c in self._win_cols[:2])
+        scores = np.frombuffer(self._win_scores, np.float64).reshape(-1, C)[scored]
+        # every window adds its scores to the frames [start, end): as differences at its ends, summed over the frames
+        step = np.zeros((T + 1, C + 1))
+        np.add.at(step, start, np.c_[scores, np.ones(len(start))])
+        np.subtract.at(step, end, np.c_[scores, np.ones(len(end))])
+        total = np.cumsum(step[:T], 0)
+        acc, count = total[:, :C], np.rint(total[:, C])
         ok = (count > 0) & np.frombuffer(self._tracked, np.uint8).astype(bool)
         out = np.full_like(acc, np.nan)
         out[ok] = acc[ok] / count[ok, None]

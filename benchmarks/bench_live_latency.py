@@ -45,11 +45,13 @@ from typing import List, Tuple
 import numpy as np
 
 
-def session(model: str, lines: List[str], fps: float, paced: bool, folder: Path) -> Tuple[np.ndarray, List, float]:
-    """Feed ``lines`` to a live session of ``model``; the write time of every line, the lines
-    that came out with their arrival times (``[(t, line)]``), and the time the last came."""
+def session(model: str, lines: List[str], fps: float, paced: bool, folder: Path,
+            journal: bool = True) -> Tuple[np.ndarray, List, float]:
+    """Feed ``lines`` to a live session of ``model`` (``stream.journal=journal``); the write time
+    of every line, the lines that came out with their arrival times (``[(t, line)]``), and the
+    time the last came."""
     cmd = [sys.executable, "-m", "haul", "task=stream", f"model={model}", "input=-", f"stream.fps={fps:g}", "threads=1",
-           f"hydra.run.dir={folder}"]
+           f"stream.journal={str(journal).lower()}", f"hydra.run.dir={folder}"]
     p = subprocess.Popen(cmd, stdin=subprocess.PIPE, stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True,
                          bufsize=1, env=dict(os.environ, OMP_NUM_THREADS="1"))
     got: List = []
@@ -87,21 +89,33 @@ def main(argv=None) -> int:
     ap.add_argument("--source", default="synthetic")
     ap.add_argument("--frames", type=int, default=3000, help="frames sent (the recordings repeated as needed)")
     ap.add_argument("--fps", type=float, default=30.0, help="the sensor's rate")
+    ap.add_argument("--journal", choices=("both", "on", "off"), default="both",
+                    help="stream.journal of the sessions (both: each run with it and without, side by side)")
     args = ap.parse_args(argv)
     recs = recordings(args.source, args.files, fps=args.fps)
     pos = np.concatenate([r.positions for r in recs])
     lines = [line + "\n" for line in frame_lines(pos[np.arange(args.frames) % len(pos)])]
+    modes = {"both": (True, False), "on": (True,), "off": (False,)}[args.journal]
+    med, rates = {}, {}
     with tempfile.TemporaryDirectory() as tmp:
-        sent, got, _ = session(args.model, lines, args.fps, True, Path(tmp) / "paced")
-        lat = np.array([1000.0 * (t - sent[int(line.split()[1]) - 1]) for t, line in got if line[:1].isdigit()])
-        print(f"paced at {args.fps:g} fps, {args.frames} frames, {len(lat)} live windows: from the write of a "
-              f"window's last frame to its line, median {np.median(lat):.2f} ms, 95th percentile "
-              f"{np.percentile(lat, 95):.2f} ms, largest {lat.max():.2f} ms")
-        sent, got, last = session(args.model, lines, args.fps, False, Path(tmp) / "flood")
-        windows = [t for t, line in got if line[:1].isdigit()]
-        rate = args.frames / (windows[-1] - sent[0])
-        print(f"flood: {args.frames} frames labelled in {windows[-1] - sent[0]:.2f} s, {rate:.0f} frames per second "
-              f"({rate / args.fps:.1f} x a {args.fps:g} fps sensor)")
+        for journal in modes:  # paced, then flood: each with the journal on and off, one after the other
+            on = "on" if journal else "off"
+            sent, got, _ = session(args.model, lines, args.fps, True, Path(tmp) / f"paced-{on}", journal)
+            lat = np.array([1000.0 * (t - sent[int(line.split()[1]) - 1]) for t, line in got if line[:1].isdigit()])
+            med[journal] = np.median(lat)
+            print(f"paced at {args.fps:g} fps, journal {on}, {args.frames} frames, {len(lat)} live windows: from the "
+                  f"write of a window's last frame to its line, median {np.median(lat):.2f} ms, 95th percentile "
+                  f"{np.percentile(lat, 95):.2f} ms, largest {lat.max():.2f} ms")
+        for journal in modes:
+            on = "on" if journal else "off"
+            sent, got, last = session(args.model, lines, args.fps, False, Path(tmp) / f"flood-{on}", journal)
+            windows = [t for t, line in got if line[:1].isdigit()]
+            rate = rates[journal] = args.frames / (windows[-1] - sent[0])
+            print(f"flood, journal {on}: {args.frames} frames labelled in {windows[-1] - sent[0]:.2f} s, {rate:.0f} "
+                  f"frames per second ({rate / args.fps:.1f} x a {args.fps:g} fps sensor)")
+    if len(modes) == 2:
+        print(f"journal on / off: paced median latency {med[True] / med[False]:.3f}, flood rate "
+              f"{rates[True] / rates[False]:.3f}")
     return 0
 
 

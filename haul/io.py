@@ -25,6 +25,10 @@ complete version folder kept beside it in ``.<name>.haul/`` (``P.parent / f".{P.
    ``.hydra/`` and log are never opened for writing.  Read-only folders and full disks end in
    one error line and leave nothing partial.
 
+One kind of unpublished version is kept by steps 2, 4 and 5: a live session's (``task=stream
+input=-``) that holds its input on disk (:data:`JOURNAL`), because it was killed, crashed or failed
+before it wrote its files.  ``stream.recover`` labels that input into a run and then removes it.
+
 A folder that is a real directory (written by an older haul) is converted once: it is renamed
 into the store and the link put in its place; if a kill falls between those two renames, the
 next run renames it back before doing anything else.  When nothing is published (``task=list``,
@@ -41,7 +45,7 @@ import tempfile
 import time
 from contextlib import contextmanager
 from pathlib import Path
-from typing import Any, Dict, Iterator, List, Optional, Union
+from typing import Any, Callable, Dict, Iterator, List, Optional, Union
 
 import numpy as np
 
@@ -66,6 +70,15 @@ SIGNAL_ENV = "HAUL_TEST_SIGNAL"
 #: Seconds to sleep at every publishing step (tests that kill at random delays).
 PAUSE_ENV = "HAUL_TEST_PUBLISH_PAUSE"
 STORE_SUFFIX = ".haul"
+#: A live session's input on disk while it runs (:mod:`haul.tasks.stream`).  A version folder that
+#: holds it is a session that never wrote its files (killed, crashed or failed): it is kept, by
+#: every clean-up here, until ``stream.recover`` labels it into a run.
+JOURNAL = "live_input.journal"
+
+
+def kept_session(version: PathLike) -> bool:
+    """Whether ``version`` (a version folder) is a live session kept for ``stream.recover``."""
+    return os.path.isfile(os.path.join(version, JOURNAL)) and not os.path.islink(version)
 
 
 def _json_default(obj: Any) -> Any:
@@ -229,6 +242,8 @@ class RunFolder:
         self._lock_fd = None
 
     def _remove_created(self) -> None:
+        if self.store.is_dir() and any(kept_session(v) for v in self.store.glob("run-*")):
+            return  # a live session's input stays for stream.recover, and the folders that lead to it
         if self.store in self._created or not any(self.store.glob("run-*")):
             shutil.rmtree(self.store, ignore_errors=True)
         for d in self._created:
@@ -252,7 +267,7 @@ class RunFolder:
             os.rename(legacy[-1], self.path)
         keep = self.current()
         for entry in self.store.iterdir():
-            if entry.name == "lock" or (keep is not None and entry.resolve() == keep):
+            if entry.name == "lock" or (keep is not None and entry.resolve() == keep) or kept_session(entry):
                 continue
             if entry.is_dir() and not entry.is_symlink():
                 shutil.rmtree(entry, ignore_errors=True)
@@ -299,7 +314,7 @@ class RunFolder:
         _step("switched")
         try:
             for entry in self.store.iterdir():
-                if entry.name != "lock" and entry.resolve() != staging.resolve():
+                if entry.name != "lock" and entry.resolve() != staging.resolve() and not kept_session(entry):
                     if entry.is_dir() and not entry.is_symlink():
                         shutil.rmtree(entry, ignore_errors=True)
                     else:
@@ -331,6 +346,8 @@ class RunOutputs:
         self.run_dir = self.folder.path
         self.staging = Path(staging) if staging is not None else self.folder.new_staging()
         self._committed = False
+        #: Called with True once the results are published, or with False when they are dropped.
+        self.at_end: List[Callable[[bool], None]] = []
 
     def path(self, name: str) -> Path:
         """Staging path for result ``name`` (relative to the run folder); parents are created."""
@@ -353,15 +370,23 @@ class RunOutputs:
             raise write_error(exc, f"run folder {self.run_dir}") from None
         self._committed = True
         self.folder.release(published=True)
+        self._end(True)
         return [self.run_dir / n for n in names]
+
+    def _end(self, published: bool) -> None:
+        hooks, self.at_end = self.at_end, []
+        for hook in hooks:
+            hook(published)
 
     def abort(self) -> None:
         """Delete the staged results; the run folder keeps what it held."""
         if self.folder.published is not None and self.folder.published == self.staging:
             return  # switched already: this is the run folder's content now
-        shutil.rmtree(self.staging, ignore_errors=True)
+        if not kept_session(self.staging):  # a live session's input stays for stream.recover
+            shutil.rmtree(self.staging, ignore_errors=True)
         (self.folder.store / f"link-{self.staging.name}").unlink(missing_ok=True)
         self.folder.release(published=False)
+        self._end(False)
 
     @contextmanager
     def transaction(self) -> Iterator["RunOutputs"]:
@@ -412,7 +437,8 @@ def abandon_prepared() -> None:
         _PREPARED.pop(staging, None)
         if isinstance(folder, RunFolder) and folder.published is not None:
             continue
-        shutil.rmtree(staging, ignore_errors=True)
+        if not kept_session(staging):
+            shutil.rmtree(staging, ignore_errors=True)
         if isinstance(folder, RunFolder):
             folder.release(published=False)
 

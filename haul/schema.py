@@ -171,6 +171,10 @@ class StreamConfig:
     format: str = "text"  # input=-: each window on stdout as text (start end label ms) or jsonl (a JSON object with its scores)
     bodies: bool = False  # input=-: each line is one body's frame, its id (an integer) after the time: every person tracked labelled apart
     body_timeout: Optional[float] = 5.0  # bodies with timestamps: a body not seen for this many seconds has left (its last window labelled then; its id seen again is a new body, ID#2); null: never
+    bad_lines: str = "skip"  # input=-: a bad line after the first frame: skip (a warning, counted in metrics.json), stop (the session ends there, its frames kept) or error (exit 2; the session's input kept for stream.recover); a bad first frame is always an error
+    max_bad_lines: int = 30  # input=-: this many bad lines in a row end the session as stop does (a sensor bridge gone wrong)
+    journal: bool = True  # input=-: every line read is on disk as it comes (live_input.txt in the run folder), so a session killed or crashed is recovered by stream.recover
+    recover: Optional[str] = None  # the run folder of a live session killed or failed before it wrote its files: its kept input labelled again into this run (the session's model and stream options)
     max_gap: int = 10  # longest run of untracked frames (all zero or NaN) interpolated inside a window
     min_tracked: float = 0.5  # a window needs a usable run of this fraction of its frames, else it is 'untracked'
     switch: float = 0.75  # frame labels: a change of class costs this many seconds of the median lead (0: each frame its best class; experiments/stream_cv.py)

@@ -125,6 +125,37 @@ def test_a_second_live_run_is_refused(tmp_path):
     assert_no_leftovers(folder)
 
 
+def test_a_kept_live_session_survives_every_clean_up_until_it_is_removed(tmp_path):
+    """A version folder holding a live session's input (haul.io.JOURNAL) is kept by abort, by the
+    next run's clean-up, by its publish and by release: only stream.recover removes it."""
+    from haul.io import JOURNAL, abandon_prepared, kept_session, prepare_run_folder, prepared
+
+    folder = tmp_path / "a" / "run"
+    session = RunOutputs(folder)
+    session.path(JOURNAL).write_text("1 2 3\n")
+    session.path("haul.log").write_text("")
+    session.abort()  # a failed session
+    kept = session.staging
+    assert kept_session(kept) and (kept / JOURNAL).read_text() == "1 2 3\n" and not os.path.lexists(folder)
+    other = RunOutputs(folder)  # a killed run's leftover (no journal) goes, the session stays
+    other.path("x.txt").write_text("x")
+    other.folder.release(published=False)
+    later = RunOutputs(folder)
+    assert not other.staging.exists() and kept.is_dir()
+    later.path("metrics.json").write_text("{}")
+    later.commit()
+    assert contents(folder) == {"metrics.json": "{}"} and kept_session(kept)
+    staging = prepare_run_folder(folder)  # the app's way: a failure outside the task abandons its staging
+    Path(staging, JOURNAL).write_text("4 5 6\n")
+    assert prepared(staging) is not None
+    abandon_prepared()
+    assert kept_session(Path(staging)) and kept_session(kept) and contents(folder) == {"metrics.json": "{}"}
+    lone = RunOutputs(tmp_path / "b" / "run")  # nothing ever published there: the folders to it stay too
+    lone.path(JOURNAL).write_text("x\n")
+    lone.abort()
+    assert kept_session(lone.staging)
+
+
 def test_nothing_published_leaves_no_folder(tmp_path):
     out = RunOutputs(tmp_path / "a" / "b" / "run")
     out.path("x.txt").write_text("x")

@@ -383,6 +383,67 @@ def test_stdin_frames_are_parsed_or_refused_with_the_line():
         list(stdin_frames(good, 2, up="x"))
 
 
+def test_stdin_frames_skip_bad_lines_when_told_and_a_skipped_line_changes_nothing():
+    from haul.errors import DataFormatError
+    from haul.tasks.stream import stdin_frames
+
+    seen = []
+    lines = ["0.0 1 2 3\n", "0.1 1 2\n", "0.05 1 2 3\n", "0.2 1 2 x\n", "0.1 4 5 6\n", "0.3 9 9 inf\n", "0.4 7 8 9\n"]
+    got = list(stdin_frames(lines, 1, up="z", timestamps=True, on_bad=seen.append))
+    # the line of 0.05 s is after the last good line's time (0 s): the bad line of 0.1 s before it does not count
+    assert [t for t, _ in got] == [0.0, 0.05, 0.1, 0.4]
+    np.testing.assert_array_equal(got[2][1], [[4, 5, 6]])
+    assert [(e.line, type(e)) for e in seen] == [(2, DataFormatError), (4, DataFormatError), (6, DataFormatError)]
+
+    def stop(exc):
+        raise RuntimeError(exc.line)
+
+    with pytest.raises(RuntimeError, match="2"):
+        list(stdin_frames(lines, 1, up="z", timestamps=True, on_bad=stop))
+
+
+def test_bad_lines_of_a_live_session_are_skipped_or_end_it_as_configured(trained, tmp_path, monkeypatch, capsys):
+    from haul.model_io import save_model
+
+    rec, test = trained
+    save_model(tmp_path / "model.pt", rec.payload(), skeleton=test[0].skeleton)
+    good = [" ".join(f"{v:.5f}" for v in f.reshape(-1)) + "\n" for f in test[0].positions[:80]]
+    args = ["task=stream", f"model={tmp_path / 'model.pt'}", "input=-", "stream.up=z"]
+    fast = FastRecognizer.from_recognizer(rec)
+
+    def session(name, lines, *more):
+        p = _stdin_run(args + list(more) + [f"hydra.run.dir={tmp_path / name}"], "".join(lines), tmp_path, monkeypatch,
+                       capsys)
+        assert p.returncode == 0, p.stderr
+        m = json.loads((tmp_path / name / "metrics.json").read_text())
+        return p, m, [r.split(",")[1] for r in (tmp_path / name / "frame_labels.csv").read_text().splitlines()[1:]]
+
+    def labels(n):
+        return label_stream(fast, test[0].positions[:n], test[0].skeleton, window=30, hop=5)["frame_labels"]
+
+    # skip (the default): 12 bad lines, the first ten shown, every one counted, the frames all labelled
+    noisy = good[:40] + ["1 2 3\n"] * 12 + good[40:]
+    p, m, got = session("skip", noisy)
+    shown = [ln for ln in p.stderr.splitlines() if "the line is skipped" in ln]
+    assert len(shown) == 10 and "further bad lines are counted" in shown[-1] and "<stdin>:41:" in shown[0]
+    assert (m["bad_lines"], m["frames"], m["ended_by"]) == (12, 80, "end of input") and got == labels(80)
+    assert m["live_input"] == "live_input.txt" and (tmp_path / "skip" / "live_input.txt").read_text().endswith("".join(noisy))
+    # stop: the session ends at the first bad line, the frames before it kept and labelled as a whole run
+    p, m, got = session("stop", noisy, "stream.bad_lines=stop")
+    assert m["frames"] == 40 and got == labels(40) and m["ended_by"].startswith("bad input: a bad line, the last <stdin>:41:")
+    # stream.max_bad_lines in a row end it as stop does (a bridge gone wrong); fewer in a row do not
+    p, m, got = session("row", noisy, "stream.max_bad_lines=12")
+    assert m["frames"] == 40 and m["ended_by"].startswith("bad input: 12 bad lines in a row, the last <stdin>:52:")
+    p, m, got = session("apart", good[:40] + ["1 2 3\n"] * 11 + good[40:50] + ["x\n"] * 11 + good[50:],
+                        "stream.max_bad_lines=12", "stream.journal=false")
+    assert (m["frames"], m["bad_lines"], m["live_input"] if "live_input" in m else None) == (80, 22, None)
+    assert not (tmp_path / "apart" / "live_input.txt").exists()
+    for key, value in (("stream.bad_lines", "ignore"), ("stream.max_bad_lines", "0")):
+        p = _stdin_run(args + [f"{key}={value}", f"hydra.run.dir={tmp_path / 'refused'}"], "".join(good), tmp_path,
+                       monkeypatch, capsys)
+        assert p.returncode == 2 and key in p.stderr and not (tmp_path / "refused").exists()
+
+
 def _with_gaps(pos, gaps):
     """A copy of ``pos`` with the frames of ``gaps`` ([(start, stop, value)]) untracked."""
     out = np.array(pos, np.float64)
@@ -591,13 +652,32 @@ def test_stream_task_labels_frames_from_standard_input(trained, tmp_path, monkey
         [(bd, int(a), int(b), c, t0, t1) for bd, a, b, c, _, t0, t1 in shown]
     assert all(max(o["scores"], key=o["scores"].get) == o["label"] and set(o["scores"]) == set(rec.classes_)
                for o in objs)
-    # a bad line: exit status 2, one line naming it, and no run folder published
+    # a bad line after the frames: skipped with a warning naming it, and counted
     bad = tmp_path / "bad"
     p = run_in(args[:-1] + [f"hydra.run.dir={bad}"], input=text.encode() + b"1 2 3\xff\n", cwd=tmp_path,
                        capture_output=True, timeout=600, env={**os.environ, "LC_ALL": "C.UTF-8"})  # not UTF-8
+    assert p.returncode == 0, p.stderr
+    assert f"<stdin>:{len(pos) + 1}: 3 numbers; expected 60 (x y z of 20 joints); the line is skipped" in p.stderr.decode()
+    m = json.loads((bad / "metrics.json").read_text())
+    assert (m["bad_lines"], m["frames"], m["ended_by"]) == (1, len(pos), "end of input")
+    assert m["first_bad_line"].startswith(f"<stdin>:{len(pos) + 1}: 3 numbers")
+    # with stream.bad_lines=error: exit status 2, one line naming it, no run folder published, the frames kept
+    bad = tmp_path / "bad_error"
+    p = run_in(args[:-1] + ["stream.bad_lines=error", f"hydra.run.dir={bad}"], input=text.encode() + b"1 2 3\xff\n",
+               cwd=tmp_path, capture_output=True, timeout=600)
     assert p.returncode == 2, p.stderr
-    assert f"<stdin>:{len(pos) + 1}: 3 numbers; expected 60" in p.stderr.decode()
-    assert not (bad / "frame_labels.csv").exists()
+    err = p.stderr.decode().strip().splitlines()[-1]
+    assert err.startswith(f"haul: error: <stdin>:{len(pos) + 1}: 3 numbers; expected 60") and \
+        f"the session's {len(pos)} frames read are kept: python -m haul task=stream stream.recover={bad}" in err
+    assert not os.path.lexists(bad)
+    p = run_in(args[:4] + [f"stream.recover={bad}", f"hydra.run.dir={tmp_path / 'bad_recovered'}"], input="")
+    assert p.returncode == 0, p.stderr
+    assert (tmp_path / "bad_recovered" / "frame_labels.csv").read_text() == (run / "frame_labels.csv").read_text()
+    assert not (tmp_path / ".bad_error.haul").exists()  # recovered: the kept session is gone, and its folder
+    # a bad first frame is an error whatever stream.bad_lines says (the options do not fit the lines), and keeps nothing
+    p = run_in(args[:-1] + [f"hydra.run.dir={bad}"], input="1 2 3\n" + text, cwd=tmp_path, capture_output=True)
+    assert p.returncode == 2 and "<stdin>:1: 3 numbers; expected 60" in p.stderr and "kept" not in p.stderr
+    assert not (tmp_path / ".bad_error.haul").exists()
     p = run_in(args[:-1] + ["stream.skeleton=kinect21", f"hydra.run.dir={bad}"], input=text, cwd=tmp_path,
                        capture_output=True, text=True, timeout=600)
     assert p.returncode == 2 and "stream.skeleton" in p.stderr and "kinect21" in p.stderr
@@ -680,9 +760,11 @@ def test_ctrl_c_ends_a_live_stream_and_keeps_the_frames_read_so_far(trained, tmp
     assert metrics["ended_by"] == "SIGINT" and metrics["frames"] == len(pos) and metrics["windows"] == len(ref["windows"])
 
 
-def test_a_live_session_killed_by_sigkill_leaves_the_earlier_run_and_its_kept_input_replays_it(trained, tmp_path):
-    """SIGKILL (a crash) loses a live session but not the run before it; its input, kept as the
-    README says (``tee``), replayed gives the windows the session printed, label for label."""
+def test_a_live_session_killed_by_sigkill_is_recovered_label_for_label_and_the_earlier_run_is_untouched(trained,
+                                                                                                      tmp_path):
+    """SIGKILL (a crash) leaves the run before it whole and the session's input on disk: a later
+    run into the folder keeps it, ``stream.recover`` refuses it while the session still runs and
+    then labels it into a run of its own, the windows the session printed label for label."""
     import signal
     import subprocess
     import sys
@@ -692,39 +774,98 @@ def test_a_live_session_killed_by_sigkill_leaves_the_earlier_run_and_its_kept_in
     rec, test = trained
     save_model(tmp_path / "model.pt", rec.payload(), skeleton=test[0].skeleton)
     lines = [" ".join(f"{v:.5f}" for v in f.reshape(-1)) + "\n" for r in test[:3] for f in r.positions]
+    lines.insert(50, "# a comment\n")
+    lines.insert(80, "not a frame\n")  # skipped, and skipped again when recovered
     run = tmp_path / "run"
-    cmd = [sys.executable, "-m", "haul", "task=stream", f"model={tmp_path / 'model.pt'}", "input=-", "stream.up=z",
-           "stream.live_switch=0.1"]
-    first = subprocess.run(cmd + [f"hydra.run.dir={run}"], input="".join(lines[:40]), cwd=tmp_path, capture_output=True,
-                           text=True, timeout=300)
+    haul = [sys.executable, "-m", "haul", "task=stream"]
+    cmd = haul + [f"model={tmp_path / 'model.pt'}", "input=-", "stream.up=z", "stream.live_switch=0.1"]
+
+    def app(args, **kw):
+        return subprocess.run(args, cwd=tmp_path, capture_output=True, text=True, timeout=300, **kw)
+
+    first = app(cmd + [f"hydra.run.dir={run}"], input="".join(lines[:40]))
     assert first.returncode == 0, first.stderr
     before = {f.name: f.read_bytes() for f in run.iterdir() if f.is_file()}
-    kept = tmp_path / "session.txt"  # what tee keeps
     p = subprocess.Popen(cmd + [f"hydra.run.dir={run}"], cwd=tmp_path, stdin=subprocess.PIPE, stdout=subprocess.PIPE,
                          stderr=subprocess.PIPE, text=True)
     n = len(lines) // 2
+    frames = sum(not ln.startswith(("#", "not")) for ln in lines[:n])
     try:
-        with kept.open("w") as tee:
-            tee.writelines(lines[:n])
         p.stdin.write("".join(lines[:n]))
         p.stdin.flush()
         printed = []
-        while len(printed) < n - 19:  # every frame sent: its live window printed
+        while len(printed) < frames - 19:  # every frame sent: its live window printed
             line = p.stdout.readline()
             assert line, p.stderr.read()
-            printed.append(line.split()[:3])  # start end label (not the ms)
+            if line[:1].isdigit():
+                printed.append(line.split()[:3])  # start end label (not the ms)
+        early = app(haul + [f"stream.recover={run}", f"hydra.run.dir={tmp_path / 'early'}"])
+        assert early.returncode == 2 and f"run folder {run} is in use by another haul run (pid {p.pid})" in early.stderr
         p.send_signal(signal.SIGKILL)
         p.wait(timeout=60)
     finally:
         p.kill()
     assert p.returncode == -signal.SIGKILL
     assert {f.name: f.read_bytes() for f in run.iterdir() if f.is_file()} == before  # the earlier run, whole
-    with kept.open() as f:
+    assert not (tmp_path / "early").exists()
+    later = app(cmd + [f"hydra.run.dir={run}"], input="".join(lines[:30]))  # a later run into the folder keeps it
+    assert later.returncode == 0, later.stderr
+    got = app(haul + [f"stream.recover={run}", f"hydra.run.dir={tmp_path / 'recovered'}"])
+    assert got.returncode == 0, got.stderr
+    out = tmp_path / "recovered"
+    live = json.loads((out / "stream.json").read_text())["live_windows"]
+    assert [[str(w["start"]), str(w["end"]), w["label"]] for w in live] == printed
+    m = json.loads((out / "metrics.json").read_text())
+    assert m["frames"] == frames and m["bad_lines"] == 1 and m["recovered_from"].startswith(str(tmp_path / ".run.haul"))
+    assert "recovered" in m["ended_by"] and (out / "live_input.txt").read_text().endswith("".join(lines[:n]))
+    # what it recovered, replayed as a session's input, gives the same frame labels
+    with (out / "live_input.txt").open() as f:
         again = subprocess.run(cmd + [f"hydra.run.dir={tmp_path / 'replayed'}"], stdin=f, cwd=tmp_path,
                                capture_output=True, text=True, timeout=300)
     assert again.returncode == 0, again.stderr
-    assert [l.split()[:3] for l in again.stdout.splitlines() if l[:1].isdigit()] == printed
-    assert json.loads((tmp_path / "replayed" / "metrics.json").read_text())["frames"] == n
+    assert (tmp_path / "replayed" / "frame_labels.csv").read_text() == (out / "frame_labels.csv").read_text()
+    # recovered once: the kept session is gone, the later run stays, and there is nothing more to recover
+    assert json.loads((run / "metrics.json").read_text())["frames"] == 30
+    assert [v.name for v in (tmp_path / ".run.haul").glob("run-*")] == [os.readlink(run).split("/")[-1]]
+    none = app(haul + [f"stream.recover={run}", f"hydra.run.dir={tmp_path / 'none'}"])
+    assert none.returncode == 2 and "holds no live session to recover" in none.stderr
+
+
+def test_a_live_session_recovered_into_its_own_folder_and_without_a_journal_nothing_is_kept(trained, tmp_path):
+    import signal
+    import subprocess
+    import sys
+
+    from haul.model_io import save_model
+
+    rec, test = trained
+    save_model(tmp_path / "model.pt", rec.payload(), skeleton=test[0].skeleton)
+    lines = "".join(" ".join(f"{v:.5f}" for v in f.reshape(-1)) + "\n" for f in test[0].positions[:60])
+    cmd = [sys.executable, "-m", "haul", "task=stream", f"model={tmp_path / 'model.pt'}", "input=-", "stream.up=z"]
+    for journal, run in (("true", tmp_path / "run"), ("false", tmp_path / "nojournal")):
+        p = subprocess.Popen(cmd + [f"stream.journal={journal}", f"hydra.run.dir={run}"], cwd=tmp_path,
+                             stdin=subprocess.PIPE, stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
+        try:
+            p.stdin.write(lines)
+            p.stdin.flush()
+            shown = 0
+            while shown < 60 - 19:
+                line = p.stdout.readline()
+                assert line, p.stderr.read()
+                shown += line[:1].isdigit()
+            p.send_signal(signal.SIGKILL)
+            p.wait(timeout=60)
+        finally:
+            p.kill()
+    # the session's own folder: hydra.run.dir=RUN names the folder the session never published
+    got = subprocess.run([sys.executable, "-m", "haul", "task=stream", f"stream.recover={tmp_path / 'run'}",
+                          f"hydra.run.dir={tmp_path / 'run'}"], cwd=tmp_path, capture_output=True, text=True, timeout=300)
+    assert got.returncode == 0, got.stderr
+    assert json.loads((tmp_path / "run" / "metrics.json").read_text())["frames"] == 60
+    assert [v.name for v in (tmp_path / ".run.haul").glob("run-*")] == [os.readlink(tmp_path / "run").split("/")[-1]]
+    none = subprocess.run([sys.executable, "-m", "haul", "task=stream", f"stream.recover={tmp_path / 'nojournal'}"],
+                          cwd=tmp_path, capture_output=True, text=True, timeout=300)
+    assert none.returncode == 2 and "holds no live session to recover" in none.stderr
 
 
 def test_sigterm_stops_a_live_stream_after_the_frame_being_pushed_or_at_once_while_it_waits(trained, tmp_path,
@@ -1257,7 +1398,7 @@ def test_live_benchmarks_run_and_measure(trained, tmp_path):
     paced = re.search(r"90 frames, (\d+) live windows: .* median ([\d.]+) ms, 95th percentile ([\d.]+) ms, largest ([\d.]+)",
                       r.stdout)
     assert paced and int(paced[1]) == 90 - 19 and 0 < float(paced[2]) <= float(paced[3]) <= float(paced[4]), r.stdout
-    assert re.search(r"flood: 90 frames labelled in [\d.]+ s, \d+ frames per second", r.stdout), r.stdout
+    assert re.search(r"flood, journal on: 90 frames labelled in [\d.]+ s, \d+ frames per second", r.stdout), r.stdout
     r = subprocess.run([sys.executable, str(bench / "bench_stream_memory.py"), "--frames", "400"], capture_output=True,
                        text=True, cwd=tmp_path, timeout=600)
     assert r.returncode == 0, r.stderr

@@ -18,7 +18,13 @@ follows a change of action sooner (``stream.live_window=null``: the frame labels
 ``stream.live_switch`` > 0 makes the printed label steadier (:class:`haul.stream.LiveSwitch`).  The
 files above are written at the end of the stream, ``stream.json`` with the live windows too; the
 stream ends with its input, or with Ctrl-C or SIGTERM (:class:`StopSignals`: the frames read so
-far make a whole run, ``ended_by`` in ``metrics.json``).  For example, from a Kinect bridge::
+far make a whole run, ``ended_by`` in ``metrics.json``).  A bad line after the first frame is
+skipped with a warning (``stream.bad_lines=skip``; ``stop`` ends the session there, ``error`` fails
+it), and ``stream.max_bad_lines`` of them in a row end it; a bad first line is an error (the
+options do not fit the lines).  The lines read are on disk as they come (``stream.journal``,
+:mod:`haul.tasks.live_journal`): the run's ``live_input.txt``, and for a session killed or failed
+before it wrote its files, ``stream.recover=RUN`` labels them into a run (:func:`_recover`).  For
+example, from a Kinect bridge::
 
     kinect_bridge | python -m haul task=stream model=outputs/.../model.pt input=- stream.fps=30
 
@@ -52,7 +58,7 @@ import math
 import signal
 import sys
 from pathlib import Path
-from typing import Dict, Iterable, Iterator, List, Optional, Sequence, Tuple
+from typing import Callable, Dict, Iterable, Iterator, List, Optional, Sequence, Tuple
 
 import numpy as np
 from omegaconf import OmegaConf
@@ -63,6 +69,7 @@ from haul.data.textio import is_number, quote
 from haul.data.sources.kinect import _to_canonical
 from haul.errors import ConfigError, DataFormatError, HaulError
 from haul.fast import FastRecognizer
+from haul.io import JOURNAL, RunFolder
 from haul.model_io import load_model
 from haul.registry import RegistryError
 from haul.schema import StreamConfig
@@ -70,6 +77,7 @@ from haul.skeleton.shared import shared_sources
 from haul.stream import (UNTRACKED, MultiBodyRecognizer, OnlineRecognizer, frame_accuracy, input_frames, label_stream,
                          live_labels, timeline_png)
 from haul.tasks.context import RunContext
+from haul.tasks.live_journal import KEPT_INPUT, Journal, find_kept, journal_header, kept_lines, owner_folder, session_config
 
 
 def load_fast(path: Path, registries) -> Tuple[FastRecognizer, object]:
@@ -96,7 +104,8 @@ _UNITS = {"m": 1.0, "mm": 1e-3}
 def stdin_frames(lines: Iterable[str], n_joints: int, name: str = "<stdin>", up: str = StreamConfig.up,
                  units: str = StreamConfig.units, columns: int = StreamConfig.columns,
                  min_state: float = StreamConfig.min_state, required: Optional[Sequence[int]] = None,
-                 timestamps: bool = StreamConfig.timestamps, bodies: bool = StreamConfig.bodies) -> Iterator:
+                 timestamps: bool = StreamConfig.timestamps, bodies: bool = StreamConfig.bodies,
+                 on_bad: Optional[Callable[[DataFormatError], None]] = None) -> Iterator:
     """Frames in haul's z-up frame, metres, from text lines of ``columns`` numbers per joint.
 
     Parameters
@@ -124,6 +133,10 @@ def stdin_frames(lines: Iterable[str], n_joints: int, name: str = "<stdin>", up:
     bodies : bool
         Each line holds one body's frame, its id (a non-negative integer of at most 20 digits,
         a Kinect v2's 64-bit tracking id) after the time, or first without times.
+    on_bad : callable, optional
+        Called with the :class:`haul.errors.DataFormatError` of a bad line, which is then skipped
+        (it may raise to end the frames); without it, a bad line raises that error.  A skipped
+        line changes nothing: the next line's time is checked against the last good line's.
 
     Yields
     ------
@@ -143,11 +156,10 @@ def stdin_frames(lines: Iterable[str], n_joints: int, name: str = "<stdin>", up:
     need = np.arange(n_joints) if required is None else np.asarray(required, np.int64)
     what = ", then ".join((["the time"] if timestamps else []) + (["the body id"] if bodies else [])
                           + ["x y z" if columns == 3 else "x y z state"])
-    last, last_of = -math.inf, {}  # the last line's time, and each body's
-    for i, line in enumerate(lines, 1):
-        text = line.strip()
-        if not text or text.startswith("#"):
-            continue
+    last, last_of = -math.inf, {}  # the last good line's time, and each body's
+
+    def parse(i: int, text: str):
+        nonlocal last
         fields = text.replace(",", " ").split()
         if len(fields) != want:
             raise DataFormatError(name, i, f"{len(fields)} numbers; expected {want} ({what} of {n_joints} joints)")
@@ -162,6 +174,7 @@ def stdin_frames(lines: Iterable[str], n_joints: int, name: str = "<stdin>", up:
         if bad is not None:
             raise DataFormatError(name, i, f"{quote(bad)} is not a number; expected {want} numbers ({what})")
         v = np.array([float(f) for f in fields])
+        t = None
         if timestamps:
             t = float(v[0])
             if not math.isfinite(t):
@@ -173,7 +186,6 @@ def stdin_frames(lines: Iterable[str], n_joints: int, name: str = "<stdin>", up:
                     f"the previous frame's ({last:g} s)"
                 raise DataFormatError(name, i, f"time {fields[0]!r} is not after {whose}; expected increasing times in "
                                                "seconds" + (" (the bodies of one frame at the same time)" if bodies else ""))
-            last = last_of[body] = t
         v = v[nt:].reshape(n_joints, columns)
         p = v[:, :3] * scale
         if np.isinf(p).any() or (np.abs(np.nan_to_num(p)) > MAX_COORD).any():
@@ -185,15 +197,43 @@ def stdin_frames(lines: Iterable[str], n_joints: int, name: str = "<stdin>", up:
                 raise DataFormatError(name, i, "a joint's tracking state is not a finite number; expected x y z state")
             if (state < min_state).any():
                 p = np.full_like(p, np.nan)  # a joint the features need is lost: the frame has no skeleton
+        if timestamps:  # a good line: its time is the one the next must follow
+            last = last_of[body] = t
         p = p if turn is None else _to_canonical(p * turn)
-        head = ((last,) if timestamps else ()) + ((body,) if bodies else ())
-        yield head + (p,) if head else p
+        head = ((t,) if timestamps else ()) + ((body,) if bodies else ())
+        return head + (p,) if head else p
+
+    for i, line in enumerate(lines, 1):
+        text = line.strip()
+        if not text or text.startswith("#"):
+            continue
+        try:
+            item = parse(i, text)
+        except DataFormatError as exc:
+            if on_bad is None:
+                raise
+            on_bad(exc)
+            continue
+        yield item
 
 
-def _live(ctx: RunContext, fast: FastRecognizer, trained_skeleton) -> None:
+#: Bad lines of a live session shown on standard error one by one; the later ones are only counted.
+SHOWN_BAD_LINES = 10
+
+
+class _BadEnd(Exception):
+    """A bad line ends a live session (``stream.bad_lines=stop``, or ``stream.max_bad_lines`` in a row)."""
+
+
+def _live(ctx: RunContext, fast: FastRecognizer, trained_skeleton, s=None, lines: Optional[Iterable[str]] = None) -> None:
     """``input=-``: label the frames of standard input as they arrive (with ``stream.bodies``,
-    every body apart: :class:`haul.stream.MultiBodyRecognizer`)."""
-    cfg, s = ctx.cfg, ctx.cfg.stream
+    every body apart: :class:`haul.stream.MultiBodyRecognizer`).
+
+    ``s`` and ``lines`` replay a kept session instead (``stream.recover``): its ``stream``
+    options and its lines; nothing is printed for its windows and no journal is written."""
+    cfg = ctx.cfg
+    replay = lines is not None
+    s = cfg.stream if s is None else s
     name = s.skeleton or trained_skeleton
     if not name:
         raise ConfigError("stream.skeleton", "input=- needs the skeleton model of the frames (e.g. stream.skeleton=kinect20)")
@@ -207,6 +247,12 @@ def _live(ctx: RunContext, fast: FastRecognizer, trained_skeleton) -> None:
                                            "(a JSON object per window)")
     if timed and s.fps is not None:
         raise ConfigError("stream.fps", "with stream.timestamps=true the frames' times give their rate; leave stream.fps null")
+    policy, max_bad = str(s.bad_lines), int(s.max_bad_lines)
+    if policy not in ("skip", "stop", "error"):
+        raise ConfigError("stream.bad_lines", f"{policy!r}; expected skip (a warning, the line skipped), stop (the "
+                                              "session ends there, its frames kept) or error (exit status 2)")
+    if max_bad < 1:
+        raise ConfigError("stream.max_bad_lines", f"{max_bad}; expected at least 1 (bad lines in a row that end a session)")
     extra = {"expire": None if s.body_timeout is None else float(s.body_timeout)} if multi else {}
     online = (MultiBodyRecognizer if multi else OnlineRecognizer)(fast, str(name), **_options(s, None), **extra,
                                                                   live_memory=s.live_memory)
@@ -216,7 +262,7 @@ def _live(ctx: RunContext, fast: FastRecognizer, trained_skeleton) -> None:
     def show() -> None:  # the live windows completed since the last call, one line each
         nonlocal shown
         n = online.n_live
-        for i in range(shown, n):
+        for i in range(shown, n if not replay else 0):
             w = online.live_window_at(i)
             clock = (online.bodies[w["body"]] if multi else online).clock
             if s.format == "jsonl":
@@ -225,28 +271,86 @@ def _live(ctx: RunContext, fast: FastRecognizer, trained_skeleton) -> None:
             times = f" {clock.time(w['start']):.3f} {clock.time(w['end'] - 1):.3f}" if timed else ""
             body = f"{w['body']} " if multi else ""
             out.write(f"{body}{w['start']} {w['end']} {w['label']} {w['ms']:.2f}{times}\n")
-        if n > shown:
+        if n > shown and not replay:
             out.flush()
         shown = n
 
+    def warn(text: str) -> None:
+        print(text, file=sys.stderr, flush=True)
+
+    bad = {"count": 0, "row": 0, "first": None}
+
+    def on_bad(exc: DataFormatError) -> None:  # stream.bad_lines: a bad line after the first frame
+        if policy == "error" or not pushed:
+            raise exc
+        bad["count"] += 1
+        bad["row"] += 1
+        bad["first"] = bad["first"] or str(exc)
+        if not replay and bad["count"] <= SHOWN_BAD_LINES:
+            warn(f"haul: warning: {exc}; the line is skipped"
+                 + (" (further bad lines are counted: bad_lines in metrics.json)" if bad["count"] == SHOWN_BAD_LINES else ""))
+        if policy == "stop" or bad["row"] >= max_bad:
+            raise _BadEnd(f"{'a bad line' if policy == 'stop' else f'{max_bad} bad lines in a row'}, the last {exc}")
+
     from threadpoolctl import threadpool_limits
 
-    if hasattr(sys.stdin, "reconfigure"):  # a byte that is not UTF-8 is a bad number on its line, not a crash
-        sys.stdin.reconfigure(errors="replace")
-    frames = stdin_frames(sys.stdin, model.n_joints, up=str(s.up), units=str(s.units), columns=int(s.columns),
-                          min_state=float(s.min_state), required=shared_sources(model), timestamps=timed, bodies=multi)
-    with ctx.timer("stream"), threadpool_limits(max(1, int(cfg.threads))), StopSignals() as stop:
-        for item in stop.items(frames):
-            *head, frame = item if isinstance(item, tuple) else (item,)
-            t = head[0] if timed else None
-            if multi:
-                online.push(head[-1], frame, t)
-            else:
-                online.push(frame, t)
+    journal = None
+    if replay:
+        source = lines
+    else:
+        if hasattr(sys.stdin, "reconfigure"):  # a byte that is not UTF-8 is a bad number on its line, not a crash
+            sys.stdin.reconfigure(errors="replace")
+        source = sys.stdin
+        if s.journal:
+            journal = Journal(sys.stdin, ctx.outputs.path(JOURNAL), journal_header(), warn)
+            source = journal
+    frames = stdin_frames(source, model.n_joints, up=str(s.up), units=str(s.units), columns=int(s.columns),
+                          min_state=float(s.min_state), required=shared_sources(model), timestamps=timed, bodies=multi,
+                          on_bad=on_bad)
+    pushed, bad_end = 0, None
+    try:
+        with ctx.timer("stream"), threadpool_limits(max(1, int(cfg.threads))), StopSignals() as stop:
+            try:
+                for item in stop.items(frames):
+                    *head, frame = item if isinstance(item, tuple) else (item,)
+                    t = head[0] if timed else None
+                    if multi:
+                        online.push(head[-1], frame, t)
+                    else:
+                        online.push(frame, t)
+                    pushed += 1
+                    bad["row"] = 0
+                    if journal is not None:
+                        journal.commit()  # on disk before its label is shown
+                        if pushed == 1 and journal.started:
+                            warn(f"haul: live session: its input is kept as it comes; if haul is killed, python -m "
+                                 f"haul task=stream stream.recover={ctx.run_dir} labels what it read")
+                    show()
+            except _BadEnd as exc:
+                bad_end = str(exc)
+                warn(f"haul: warning: the session ends at {exc}; the frames before are kept")
+            online.finish()
             show()
-        online.finish()
-        show()
-    ctx.metrics["ended_by"] = stop.stopped or "end of input"
+    except HaulError as exc:
+        if journal is not None and journal.started:  # kept in the staging folder: haul.io leaves it
+            journal.close()
+            raise HaulError(f"{exc}; the session's {pushed} frames read are kept: python -m haul task=stream "
+                            f"stream.recover={ctx.run_dir} labels them") from None
+        raise
+    except BaseException:
+        if journal is not None and journal.started:
+            journal.close()
+            warn(f"haul: the session's {pushed} frames read are kept: python -m haul task=stream "
+                 f"stream.recover={ctx.run_dir} labels them")
+        raise
+    ctx.metrics["ended_by"] = (stop.stopped or ("bad input: " + bad_end if bad_end else "end of input"))
+    ctx.metrics["bad_lines"] = bad["count"]
+    ctx.metrics["first_bad_line"] = bad["first"]
+    if journal is not None:
+        kept = journal.finish()
+        ctx.metrics["live_input"] = kept.name if kept is not None else None
+        if journal.error is not None:
+            ctx.metrics["live_input_error"] = str(journal.error)
     streams = online.bodies if multi else {None: online}
     if not any(o.n_frames for o in streams.values()):
         raise ConfigError("input", "standard input held no frame" + (f" before {stop.stopped}" if stop.stopped else ""))
@@ -257,7 +361,50 @@ def _live(ctx: RunContext, fast: FastRecognizer, trained_skeleton) -> None:
     windows = online.windows
     _write(ctx, fast, "<stdin>", {b: o.frame_labels() for b, o in streams.items()}, windows,
            [w["ms"] for w in windows], fps, times={b: o.frame_times() for b, o in streams.items()} if timed else None,
-           live=online.live_windows)
+           live=online.live_windows, s=s)
+
+
+def _recover(ctx: RunContext) -> None:
+    """``stream.recover=RUN``: label the input a live session kept, with its own options, into this run."""
+    cfg = ctx.cfg
+    where = Path(str(cfg.stream.recover))
+    kept = find_kept(where)
+    if not kept:
+        raise ConfigError("stream.recover", f"{where} holds no live session to recover (a session killed or failed "
+                                            f"before it wrote its files leaves {RunFolder(where).store}/run-*/{JOURNAL})")
+    version = kept[-1]
+    session, cwd = session_config(version)
+    owner = owner_folder(version)
+    if owner.resolve() != Path(ctx.run_dir).resolve():  # lock it: a session still running is not recovered
+        folder = RunFolder(owner).acquire()
+    else:  # recovered into its own folder, locked already by this run
+        folder = None
+
+    def done(published: bool) -> None:
+        if published:
+            import shutil
+
+            shutil.rmtree(version, ignore_errors=True)
+        if folder is not None:
+            folder.release(published=False)
+
+    ctx.outputs.at_end.append(done)
+    model = Path(str(cfg.model or session.model))
+    if not model.is_absolute():
+        model = cwd / model
+    if not model.is_file():
+        raise ConfigError("model", f"the session's model {model} is not a file; give model=PATH")
+    with ctx.timer("load_model"):
+        fast, trained = load_fast(model, ctx.registries)
+    lines = kept_lines(version)
+    _live(ctx, fast, trained, s=session.stream, lines=lines)
+    import shutil
+
+    shutil.copy2(version / JOURNAL, ctx.outputs.path(KEPT_INPUT))
+    shutil.copy2(version / ".hydra" / "config.yaml", ctx.outputs.path("session_config.yaml"))  # the options it ran with
+    ctx.metrics.update(model=str(model), recovered_from=str(version), live_input=KEPT_INPUT,
+                       ended_by="killed or failed before it wrote its files (recovered by stream.recover)")
+    ctx.echo(f"{version}: a live session of {ctx.metrics['frames']} frames recovered, {ctx.metrics['windows']} windows")
 
 
 class _Stop(BaseException):
@@ -350,7 +497,7 @@ def _options(s, file_fps: Optional[float]) -> Dict:
 
 
 def _write(ctx: RunContext, fast: FastRecognizer, name: str, labels, windows: List, ms: List[float],
-           fps: float, times=None, live: Optional[List] = None) -> None:
+           fps: float, times=None, live: Optional[List] = None, s=None) -> None:
     """frame_labels.csv, timeline.png, stream.json and the metrics of a labelled stream.
 
     ``labels`` is the label of every frame (list of str), or a dict of body id to those of
@@ -358,8 +505,9 @@ def _write(ctx: RunContext, fast: FastRecognizer, name: str, labels, windows: Li
     key None is a stream without bodies).  ``fps`` is the input's rate; ``times`` (an array,
     or a dict as ``labels``) the times of the frames labelled when they are timestamped frames
     put on the model's rate (a ``time`` column; the frames and windows are then the model's);
-    ``live`` the live windows (:attr:`haul.stream.OnlineRecognizer.live_windows`)."""
-    s = ctx.cfg.stream
+    ``live`` the live windows (:attr:`haul.stream.OnlineRecognizer.live_windows`); ``s`` the
+    ``stream`` options (default ``cfg.stream``; a recovered session's own)."""
+    s = ctx.cfg.stream if s is None else s
     per = labels if isinstance(labels, dict) else {None: labels}
     when = times if isinstance(times, dict) or times is None else {None: times}
     multi = list(per) != [None]
@@ -412,6 +560,9 @@ def _write(ctx: RunContext, fast: FastRecognizer, name: str, labels, windows: Li
 
 def run(ctx: RunContext) -> None:
     cfg = ctx.cfg
+    if cfg.stream.recover:
+        _recover(ctx)
+        return
     if not cfg.model:
         raise ConfigError("model", "task=stream needs model=PATH (a model.pt of an encoder=fisher run)")
     if not cfg.input:

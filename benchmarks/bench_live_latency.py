@@ -89,6 +89,7 @@ def main(argv=None) -> int:
     ap.add_argument("--source", default="synthetic")
     ap.add_argument("--frames", type=int, default=3000, help="frames sent (the recordings repeated as needed)")
     ap.add_argument("--fps", type=float, default=30.0, help="the sensor's rate")
+    ap.add_argument("--repeats", type=int, default=5, help="flood runs of each mode (their median)")
     ap.add_argument("--journal", choices=("both", "on", "off"), default="both",
                     help="stream.journal of the sessions (both: each run with it and without, side by side)")
     args = ap.parse_args(argv)
@@ -106,13 +107,18 @@ def main(argv=None) -> int:
             print(f"paced at {args.fps:g} fps, journal {on}, {args.frames} frames, {len(lat)} live windows: from the "
                   f"write of a window's last frame to its line, median {np.median(lat):.2f} ms, 95th percentile "
                   f"{np.percentile(lat, 95):.2f} ms, largest {lat.max():.2f} ms")
+        took = {journal: [] for journal in modes}
+        for r in range(args.repeats):  # short runs: repeated, the modes taking turns
+            for journal in modes:
+                on = "on" if journal else "off"
+                sent, got, last = session(args.model, lines, args.fps, False, Path(tmp) / f"flood-{on}-{r}", journal)
+                windows = [t for t, line in got if line[:1].isdigit()]
+                took[journal].append(windows[-1] - sent[0])
         for journal in modes:
-            on = "on" if journal else "off"
-            sent, got, last = session(args.model, lines, args.fps, False, Path(tmp) / f"flood-{on}", journal)
-            windows = [t for t, line in got if line[:1].isdigit()]
-            rate = rates[journal] = args.frames / (windows[-1] - sent[0])
-            print(f"flood, journal {on}: {args.frames} frames labelled in {windows[-1] - sent[0]:.2f} s, {rate:.0f} "
-                  f"frames per second ({rate / args.fps:.1f} x a {args.fps:g} fps sensor)")
+            t = float(np.median(took[journal]))
+            rate = rates[journal] = args.frames / t
+            print(f"flood, journal {'on' if journal else 'off'}: {args.frames} frames labelled in {t:.2f} s (median of "
+                  f"{args.repeats}), {rate:.0f} frames per second ({rate / args.fps:.1f} x a {args.fps:g} fps sensor)")
     if len(modes) == 2:
         print(f"journal on / off: paced median latency {med[True] / med[False]:.3f}, flood rate "
               f"{rates[True] / rates[False]:.3f}")

@@ -1393,12 +1393,13 @@ def test_live_benchmarks_run_and_measure(trained, tmp_path):
     save_model(tmp_path / "model.pt", rec.payload(), skeleton=test[0].skeleton)
     bench = Path(__file__).resolve().parents[1] / "benchmarks"
     r = subprocess.run([sys.executable, str(bench / "bench_live_latency.py"), "--model", str(tmp_path / "model.pt"),
-                        "--frames", "90"], capture_output=True, text=True, cwd=tmp_path, timeout=600)
+                        "--frames", "90", "--repeats", "1"], capture_output=True, text=True, cwd=tmp_path, timeout=600)
     assert r.returncode == 0, r.stderr
     paced = re.search(r"90 frames, (\d+) live windows: .* median ([\d.]+) ms, 95th percentile ([\d.]+) ms, largest ([\d.]+)",
                       r.stdout)
     assert paced and int(paced[1]) == 90 - 19 and 0 < float(paced[2]) <= float(paced[3]) <= float(paced[4]), r.stdout
-    assert re.search(r"flood, journal on: 90 frames labelled in [\d.]+ s, \d+ frames per second", r.stdout), r.stdout
+    assert re.search(r"flood, journal on: 90 frames labelled in [\d.]+ s \(median of 1\), \d+ frames per second", r.stdout), r.stdout
+    assert re.search(r"journal on / off: paced median latency [\d.]+, flood rate [\d.]+", r.stdout), r.stdout
     r = subprocess.run([sys.executable, str(bench / "bench_stream_memory.py"), "--frames", "400"], capture_output=True,
                        text=True, cwd=tmp_path, timeout=600)
     assert r.returncode == 0, r.stderr

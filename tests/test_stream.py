@@ -444,6 +444,47 @@ def test_bad_lines_of_a_live_session_are_skipped_or_end_it_as_configured(trained
         assert p.returncode == 2 and key in p.stderr and not (tmp_path / "refused").exists()
 
 
+def test_a_failed_session_is_kept_and_an_interrupted_recovery_drops_only_itself(trained, tmp_path, monkeypatch, capsys):
+    import signal
+
+    from haul.io import JOURNAL
+    from haul.model_io import save_model
+    from haul.stream import OnlineRecognizer
+
+    rec, test = trained
+    save_model(tmp_path / "model.pt", rec.payload(), skeleton=test[0].skeleton)
+    good = "".join(" ".join(f"{v:.5f}" for v in f.reshape(-1)) + "\n" for f in test[0].positions[:50])
+    args = ["task=stream", f"model={tmp_path / 'model.pt'}", "input=-", "stream.up=z"]
+    push = OnlineRecognizer.push
+
+    def failing(self, *a, **k):  # a crash inside haul at the 31st frame
+        if self.n_frames == 30:
+            raise RuntimeError("a bug")
+        return push(self, *a, **k)
+
+    monkeypatch.setattr(OnlineRecognizer, "push", failing)
+    with pytest.raises(RuntimeError, match="a bug"):
+        _stdin_run(args + [f"hydra.run.dir={tmp_path / 'run'}"], good, tmp_path, monkeypatch, capsys)
+    assert "the session's 30 frames read are kept: python -m haul task=stream stream.recover=" in capsys.readouterr().err
+    kept = list((tmp_path / ".run.haul").glob(f"run-*/{JOURNAL}"))
+    assert len(kept) == 1 and kept[0].read_text().endswith("".join(good.splitlines(True)[:30]))
+
+    def interrupted(self, *a, **k):  # Ctrl-C while the kept session is labelled again
+        if self.n_frames == 10:
+            os.kill(os.getpid(), signal.SIGINT)
+        return push(self, *a, **k)
+
+    monkeypatch.setattr(OnlineRecognizer, "push", interrupted)
+    recover = ["task=stream", f"stream.recover={tmp_path / 'run'}"]
+    p = _stdin_run(recover + [f"hydra.run.dir={tmp_path / 'rec'}"], "", tmp_path, monkeypatch, capsys)
+    assert p.returncode == 130 and "nothing of this run was kept" in p.stderr and kept[0].is_file()
+    assert not os.path.lexists(tmp_path / "rec")
+    monkeypatch.setattr(OnlineRecognizer, "push", push)
+    p = _stdin_run(recover + [f"hydra.run.dir={tmp_path / 'rec'}"], "", tmp_path, monkeypatch, capsys)
+    assert p.returncode == 0, p.stderr
+    assert json.loads((tmp_path / "rec" / "metrics.json").read_text())["frames"] == 30 and not kept[0].exists()
+
+
 def _with_gaps(pos, gaps):
     """A copy of ``pos`` with the frames of ``gaps`` ([(start, stop, value)]) untracked."""
     out = np.array(pos, np.float64)

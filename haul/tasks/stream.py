@@ -309,7 +309,9 @@ def _live(ctx: RunContext, fast: FastRecognizer, trained_skeleton, s=None, lines
                           on_bad=on_bad)
     pushed, bad_end = 0, None
     try:
-        with ctx.timer("stream"), threadpool_limits(max(1, int(cfg.threads))), StopSignals() as stop:
+        # a replay is a run as any other: Ctrl-C drops it, and the kept session stays
+        stop = _NoStop() if replay else StopSignals()
+        with ctx.timer("stream"), threadpool_limits(max(1, int(cfg.threads))), stop:
             try:
                 for item in stop.items(frames):
                     *head, frame = item if isinstance(item, tuple) else (item,)
@@ -405,6 +407,22 @@ def _recover(ctx: RunContext) -> None:
     ctx.metrics.update(model=str(model), recovered_from=str(version), live_input=KEPT_INPUT,
                        ended_by="killed or failed before it wrote its files (recovered by stream.recover)")
     ctx.echo(f"{version}: a live session of {ctx.metrics['frames']} frames recovered, {ctx.metrics['windows']} windows")
+
+
+class _NoStop:
+    """:class:`StopSignals`' interface without its handlers (a replay)."""
+
+    stopped: Optional[str] = None
+
+    def __enter__(self) -> "_NoStop":
+        return self
+
+    def __exit__(self, *exc) -> None:
+        return None
+
+    @staticmethod
+    def items(it: Iterable) -> Iterable:
+        return it
 
 
 class _Stop(BaseException):

@@ -85,15 +85,30 @@ def test_corrupted_real_frames_on_standard_input_parse_sane_or_fail_cleanly(colu
         data = text
         for name, seed in mutations:
             data = MUTATIONS[name](data, npr.default_rng(seed))
-        stream = io.TextIOWrapper(io.BytesIO(data), encoding="utf-8", errors="replace")  # as _live reads stdin
         n_lines = data.count(b"\n") + data.count(b"\r") + 1
-        try:
-            frames = list(stdin_frames(stream, 20, columns=columns, min_state=0.0, timestamps=timestamps, bodies=bodies))
-        except DataFormatError as exc:
+
+        def ours(exc):
             msg = str(exc)
             m = re.match(r"<stdin>:(\d+): ", msg)
             assert m and 1 <= int(m.group(1)) <= n_lines and len(msg) <= MAX_MESSAGE and "\n" not in msg, msg
+            return int(m.group(1))
+
+        def read(**kw):
+            stream = io.TextIOWrapper(io.BytesIO(data), encoding="utf-8", errors="replace")  # as _live reads stdin
+            return list(stdin_frames(stream, 20, columns=columns, min_state=0.0, timestamps=timestamps, bodies=bodies, **kw))
+
+        skipped = []  # stream.bad_lines=skip, a live session's default: the bad lines left out, the rest as sane
+        sane(read(on_bad=lambda exc: skipped.append(ours(exc))))
+        assert skipped == sorted(set(skipped))
+        try:
+            frames = read()
+        except DataFormatError as exc:
+            assert ours(exc) == skipped[0]  # the first line skipped is the line refused
             return
+        assert not skipped
+        sane(frames)
+
+    def sane(frames):
         ids = [item[-2] for item in frames] if bodies else [None] * len(frames)
         assert all(b is None or (b.isdigit() and b == str(int(b))) for b in ids)
         if timestamps:

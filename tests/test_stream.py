@@ -485,6 +485,35 @@ def test_a_failed_session_is_kept_and_an_interrupted_recovery_drops_only_itself(
     assert json.loads((tmp_path / "rec" / "metrics.json").read_text())["frames"] == 30 and not kept[0].exists()
 
 
+def test_a_journal_that_cannot_be_written_warns_once_and_the_session_goes_on(trained, tmp_path, monkeypatch, capsys):
+    import errno
+
+    from haul.model_io import save_model
+    from haul.tasks import live_journal
+
+    rec, test = trained
+    save_model(tmp_path / "model.pt", rec.payload(), skeleton=test[0].skeleton)
+    good = "".join(" ".join(f"{v:.5f}" for v in f.reshape(-1)) + "\n" for f in test[0].positions[:60])
+    write, calls = os.write, []
+
+    def full(fd, data):  # the disk fills up at the 20th frame
+        calls.append(fd)
+        if len(calls) >= 20:
+            raise OSError(errno.ENOSPC, "No space left on device")
+        return write(fd, data)
+
+    monkeypatch.setattr(live_journal.os, "write", full)
+    p = _stdin_run(["task=stream", f"model={tmp_path / 'model.pt'}", "input=-", "stream.up=z",
+                    f"hydra.run.dir={tmp_path / 'run'}"], good, tmp_path, monkeypatch, capsys)
+    assert p.returncode == 0, p.stderr
+    warned = [ln for ln in p.stderr.splitlines() if "cannot write the session's input" in ln]
+    assert len(warned) == 1 and "No space left on device" in warned[0] and "a crash now loses it" in warned[0]
+    assert len(calls) == 20  # not tried again
+    m = json.loads((tmp_path / "run" / "metrics.json").read_text())
+    assert m["frames"] == 60 and m["live_input"] is None and "No space left" in m["live_input_error"]
+    assert not (tmp_path / "run" / "live_input.txt").exists() and not list(tmp_path.glob(".run.haul/run-*/*.journal"))
+
+
 def _with_gaps(pos, gaps):
     """A copy of ``pos`` with the frames of ``gaps`` ([(start, stop, value)]) untracked."""
     out = np.array(pos, np.float64)

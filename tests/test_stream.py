@@ -936,6 +936,18 @@ def test_a_live_session_recovered_into_its_own_folder_and_without_a_journal_noth
     none = subprocess.run([sys.executable, "-m", "haul", "task=stream", f"stream.recover={tmp_path / 'nojournal'}"],
                           cwd=tmp_path, capture_output=True, text=True, timeout=300)
     assert none.returncode == 2 and "holds no live session to recover" in none.stderr
+    # a folder above the run folders: the error names those that hold one
+    from haul.io import JOURNAL, RunOutputs
+
+    for name in ("b", "a"):
+        kept = RunOutputs(tmp_path / "day" / name)
+        kept.path(JOURNAL).write_text("1 2 3\n")
+        kept.abort()
+    RunOutputs(tmp_path / "day" / "c").abort()  # nothing kept there
+    up = subprocess.run([sys.executable, "-m", "haul", "task=stream", f"stream.recover={tmp_path / 'day'}"],
+                        cwd=tmp_path, capture_output=True, text=True, timeout=300)
+    assert up.returncode == 2 and up.stderr.strip().endswith(
+        f"run folders under it that do: {tmp_path / 'day' / 'a'}, {tmp_path / 'day' / 'b'}"), up.stderr
 
 
 def test_sigterm_stops_a_live_stream_after_the_frame_being_pushed_or_at_once_while_it_waits(trained, tmp_path,

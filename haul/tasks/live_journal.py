@@ -115,6 +115,20 @@ def find_kept(path: Path) -> List[Path]:
     return sorted((v for v in store.glob("run-*") if kept_session(v)), key=lambda v: (v / JOURNAL).stat().st_mtime)
 
 
+def kept_below(root: Path, limit: int = 5) -> List[Path]:
+    """The run folders under ``root`` with a kept session (at most ``limit``, sorted)."""
+    found = set()
+    for dirpath, dirs, files in os.walk(root):
+        here = Path(dirpath)
+        if here.name.startswith(".") and here.name.endswith(STORE_SUFFIX):
+            if any(kept_session(here / d) for d in dirs if d.startswith("run-")):
+                found.add(here.parent / here.name[1:-len(STORE_SUFFIX)])
+            dirs[:] = []
+        if len(found) > limit:
+            break
+    return sorted(found)[:limit]
+
+
 def owner_folder(version: Path) -> Path:
     """The run folder a version folder belongs to (``.NAME.haul/run-*`` → ``NAME``)."""
     store = version.parent

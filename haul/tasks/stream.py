@@ -77,7 +77,8 @@ from haul.skeleton.shared import shared_sources
 from haul.stream import (UNTRACKED, MultiBodyRecognizer, OnlineRecognizer, frame_accuracy, input_frames, label_stream,
                          live_labels, timeline_png)
 from haul.tasks.context import RunContext
-from haul.tasks.live_journal import KEPT_INPUT, Journal, find_kept, journal_header, kept_lines, owner_folder, session_config
+from haul.tasks.live_journal import (KEPT_INPUT, Journal, find_kept, journal_header, kept_below, kept_lines, owner_folder,
+                                     session_config)
 
 
 def load_fast(path: Path, registries) -> Tuple[FastRecognizer, object]:
@@ -372,8 +373,10 @@ def _recover(ctx: RunContext) -> None:
     where = Path(str(cfg.stream.recover))
     kept = find_kept(where)
     if not kept:
+        below = kept_below(where) if where.is_dir() else []
         raise ConfigError("stream.recover", f"{where} holds no live session to recover (a session killed or failed "
-                                            f"before it wrote its files leaves {RunFolder(where).store}/run-*/{JOURNAL})")
+                                            f"before it wrote its files leaves {RunFolder(where).store}/run-*/{JOURNAL})"
+                          + (f"; run folders under it that do: {', '.join(map(str, below))}" if below else ""))
     version = kept[-1]
     session, cwd = session_config(version)
     owner = owner_folder(version)

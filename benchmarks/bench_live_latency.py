@@ -25,6 +25,12 @@ Measured 2026-12-24 on this machine (2 shared cores, nothing else running), one 
   subject 1 resampled to 30 fps: paced, median 1.89 ms, 95th percentile 2.98 ms, largest
   4.29 ms (1481 live windows); flood, 2546 frames per second (84.9 x).
 
+Those runs were before ``stream.journal`` (on by default since), which every run now measures
+with it and without, side by side (``--journal both``).  Measured 2026-12-24 later (the same
+machine, busier: the figures above were not reached that day), the first command's model,
+``--frames 3000 --repeats 6``: paced, median 2.55 ms with the journal and 2.48 ms without (95th
+percentile 3.88 / 3.85 ms; ratio 1.029); flood, 1079 and 1095 frames per second (ratio 0.985).
+
 Usage::
 
     python benchmarks/bench_live_latency.py --model RUN/model.pt [--frames 3000] [--fps 30]
@@ -108,8 +114,8 @@ def main(argv=None) -> int:
                   f"write of a window's last frame to its line, median {np.median(lat):.2f} ms, 95th percentile "
                   f"{np.percentile(lat, 95):.2f} ms, largest {lat.max():.2f} ms")
         took = {journal: [] for journal in modes}
-        for r in range(args.repeats):  # short runs: repeated, the modes taking turns
-            for journal in modes:
+        for r in range(args.repeats):  # short runs: repeated, the modes taking turns, each first every other time
+            for journal in (modes if r % 2 == 0 else modes[::-1]):
                 on = "on" if journal else "off"
                 sent, got, last = session(args.model, lines, args.fps, False, Path(tmp) / f"flood-{on}-{r}", journal)
                 windows = [t for t, line in got if line[:1].isdigit()]

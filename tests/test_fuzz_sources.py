@@ -100,6 +100,11 @@ def test_corrupted_real_frames_on_standard_input_parse_sane_or_fail_cleanly(colu
         skipped = []  # stream.bad_lines=skip, a live session's default: the bad lines left out, the rest as sane
         sane(read(on_bad=lambda exc: skipped.append(ours(exc))))
         assert skipped == sorted(set(skipped))
+        if timestamps:  # and a time far back taken as the sensor's clock restarting (stream.clock_restart)
+            def restarted(line, before, t):
+                assert 1 <= line <= n_lines and t < before - 1.0, (line, before, t)
+
+            sane(read(on_bad=ours, restart=1.0, on_restart=restarted))
         try:
             frames = read()
         except DataFormatError as exc:

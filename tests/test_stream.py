@@ -402,6 +402,27 @@ def test_stdin_frames_skip_bad_lines_when_told_and_a_skipped_line_changes_nothin
         list(stdin_frames(lines, 1, up="z", timestamps=True, on_bad=stop))
 
 
+def test_stdin_frames_follow_on_after_the_sensors_clock_restarts():
+    from haul.tasks.stream import stdin_frames
+
+    lines = ["10.0 1 2 3\n", "10.1 1 2 3\n", "10.05 1 2 3\n", "0.5 1 2 3\n", "0.6 1 2 3\n", "0.4 1 2 3\n", "0.7 1 2 3\n"]
+    bad, seen = [], []
+    got = list(stdin_frames(lines, 1, up="z", timestamps=True, on_bad=bad.append, restart=1.0,
+                            on_restart=lambda *a: seen.append(a)))
+    # 10.05 is a step back of less than a second: a bad line; 0.5 is the clock restarting, one step (0.1 s) after 10.1
+    np.testing.assert_allclose([t for t, _ in got], [10.0, 10.1, 10.2, 10.3, 10.4])
+    assert [e.line for e in bad] == [3, 6] and seen == [(4, 10.1, 0.5)]
+    # without restart, every line of the restarted clock is bad
+    bad.clear()
+    assert [t for t, _ in stdin_frames(lines, 1, up="z", timestamps=True, on_bad=bad.append)] == [10.0, 10.1]
+    assert [e.line for e in bad] == [3, 4, 5, 6, 7]
+    # with bodies: each body's times follow on too
+    two = ["5.0 1 1 2 3\n", "5.0 2 1 2 3\n", "5.1 1 1 2 3\n", "5.1 2 1 2 3\n", "0.0 1 1 2 3\n", "0.0 2 1 2 3\n", "0.1 2 1 2 3\n"]
+    got = list(stdin_frames(two, 1, up="z", timestamps=True, bodies=True, restart=1.0))
+    np.testing.assert_allclose([t for t, _, _ in got], [5.0, 5.0, 5.1, 5.1, 5.2, 5.2, 5.3])
+    assert [b for _, b, _ in got] == ["1", "2", "1", "2", "1", "2", "2"]
+
+
 def test_bad_lines_of_a_live_session_are_skipped_or_end_it_as_configured(trained, tmp_path, monkeypatch, capsys):
     from haul.model_io import save_model
 
@@ -438,7 +459,17 @@ def test_bad_lines_of_a_live_session_are_skipped_or_end_it_as_configured(trained
                         "stream.max_bad_lines=12", "stream.journal=false")
     assert (m["frames"], m["bad_lines"], m["live_input"] if "live_input" in m else None) == (80, 22, None)
     assert not (tmp_path / "apart" / "live_input.txt").exists()
-    for key, value in (("stream.bad_lines", "ignore"), ("stream.max_bad_lines", "0")):
+    # with times: a sensor whose clock restarts goes on (stream.clock_restart), or its lines are bad lines (null)
+    timed = [f"{k / 30:.4f} {ln}" for k, ln in enumerate(good[:50])] + [f"{k / 30:.4f} {ln}" for k, ln in enumerate(good[50:])]
+    _, once, never = session("continued", [f"{k / 30:.4f} {ln}" for k, ln in enumerate(good)], "stream.timestamps=true")
+    p, m, got = session("restart", timed, "stream.timestamps=true")
+    assert m["clock_restarts"] == [51] and m["bad_lines"] == 0 and m["frames"] == once["frames"] and once["clock_restarts"] == []
+    assert "<stdin>:51: the time went back from 1.6333 s to 0 s: taken as the sensor's clock restarting" in p.stderr
+    # on the continued clock, as if it had never restarted: the same frames, times and labels
+    assert (tmp_path / "restart" / "frame_labels.csv").read_text() == (tmp_path / "continued" / "frame_labels.csv").read_text()
+    p, m, got = session("norestart", timed, "stream.timestamps=true", "stream.clock_restart=null")
+    assert (m["clock_restarts"], m["bad_lines"]) == ([], 30) and m["ended_by"].startswith("bad input")
+    for key, value in (("stream.bad_lines", "ignore"), ("stream.max_bad_lines", "0"), ("stream.clock_restart", "0")):
         p = _stdin_run(args + [f"{key}={value}", f"hydra.run.dir={tmp_path / 'refused'}"], "".join(good), tmp_path,
                        monkeypatch, capsys)
         assert p.returncode == 2 and key in p.stderr and not (tmp_path / "refused").exists()

@@ -21,7 +21,8 @@ stream ends with its input, or with Ctrl-C or SIGTERM (:class:`StopSignals`: the
 far make a whole run, ``ended_by`` in ``metrics.json``).  A bad line after the first frame is
 skipped with a warning (``stream.bad_lines=skip``; ``stop`` ends the session there, ``error`` fails
 it), and ``stream.max_bad_lines`` of them in a row end it; a bad first line is an error (the
-options do not fit the lines).  The lines read are on disk as they come (``stream.journal``,
+options do not fit the lines); with times, ``stream.clock_restart`` takes a time far back as the
+sensor's clock restarting, and the times go on from where they were.  The lines read are on disk as they come (``stream.journal``,
 :mod:`haul.tasks.live_journal`): the run's ``live_input.txt``, and for a session killed or failed
 before it wrote its files, ``stream.recover=RUN`` labels them into a run (:func:`_recover`).  For
 example, from a Kinect bridge::
@@ -106,7 +107,8 @@ def stdin_frames(lines: Iterable[str], n_joints: int, name: str = "<stdin>", up:
                  units: str = StreamConfig.units, columns: int = StreamConfig.columns,
                  min_state: float = StreamConfig.min_state, required: Optional[Sequence[int]] = None,
                  timestamps: bool = StreamConfig.timestamps, bodies: bool = StreamConfig.bodies,
-                 on_bad: Optional[Callable[[DataFormatError], None]] = None) -> Iterator:
+                 on_bad: Optional[Callable[[DataFormatError], None]] = None, restart: Optional[float] = None,
+                 on_restart: Optional[Callable[[int, float, float], None]] = None) -> Iterator:
     """Frames in haul's z-up frame, metres, from text lines of ``columns`` numbers per joint.
 
     Parameters
@@ -138,6 +140,14 @@ def stdin_frames(lines: Iterable[str], n_joints: int, name: str = "<stdin>", up:
         Called with the :class:`haul.errors.DataFormatError` of a bad line, which is then skipped
         (it may raise to end the frames); without it, a bad line raises that error.  A skipped
         line changes nothing: the next line's time is checked against the last good line's.
+    restart : float, optional
+        With ``timestamps``: a time more than this many seconds before the last good line's is
+        the sensor's clock restarting (a sensor unplugged and plugged in again), not a bad line:
+        that line and the later ones are shifted to follow on, one step (the last step between
+        two lines' times) after the last good line.  None: such a line is bad too.
+    on_restart : callable, optional
+        Called with the line number, the last good line's time and the line's own time at every
+        restart.
 
     Yields
     ------
@@ -157,10 +167,11 @@ def stdin_frames(lines: Iterable[str], n_joints: int, name: str = "<stdin>", up:
     need = np.arange(n_joints) if required is None else np.asarray(required, np.int64)
     what = ", then ".join((["the time"] if timestamps else []) + (["the body id"] if bodies else [])
                           + ["x y z" if columns == 3 else "x y z state"])
-    last, last_of = -math.inf, {}  # the last good line's time, and each body's
+    last, last_of = -math.inf, {}  # the last good line's time, and each body's (on the shifted clock)
+    shift, step = 0.0, None  # added to the lines' times since a clock restart; the last step between two times
 
     def parse(i: int, text: str):
-        nonlocal last
+        nonlocal last, shift, step
         fields = text.replace(",", " ").split()
         if len(fields) != want:
             raise DataFormatError(name, i, f"{len(fields)} numbers; expected {want} ({what} of {n_joints} joints)")
@@ -175,12 +186,16 @@ def stdin_frames(lines: Iterable[str], n_joints: int, name: str = "<stdin>", up:
         if bad is not None:
             raise DataFormatError(name, i, f"{quote(bad)} is not a number; expected {want} numbers ({what})")
         v = np.array([float(f) for f in fields])
-        t = None
+        t = restarted = None
         if timestamps:
             t = float(v[0])
             if not math.isfinite(t):
                 raise DataFormatError(name, i, f"time {fields[0]!r} is not a finite number; expected the frame's "
                                                "time in seconds first")
+            t += shift
+            if restart is not None and t < last - restart:  # the sensor's clock restarted: follow on
+                restarted = last + (step or 1.0 / 30) - (t - shift)
+                t = last + (step or 1.0 / 30)
             before = last_of.get(body, -math.inf)
             if not (t > before and t >= last):
                 whose = f"body {body}'s previous frame's ({before:g} s)" if t <= before and bodies else \
@@ -199,6 +214,12 @@ def stdin_frames(lines: Iterable[str], n_joints: int, name: str = "<stdin>", up:
             if (state < min_state).any():
                 p = np.full_like(p, np.nan)  # a joint the features need is lost: the frame has no skeleton
         if timestamps:  # a good line: its time is the one the next must follow
+            if restarted is not None:
+                if on_restart is not None:
+                    on_restart(i, last, t - restarted)
+                shift = restarted
+            elif t > last > -math.inf:
+                step = t - last
             last = last_of[body] = t
         p = p if turn is None else _to_canonical(p * turn)
         head = ((t,) if timestamps else ()) + ((body,) if bodies else ())
@@ -305,9 +326,20 @@ def _live(ctx: RunContext, fast: FastRecognizer, trained_skeleton, s=None, lines
         if s.journal:
             journal = Journal(sys.stdin, ctx.outputs.path(JOURNAL), journal_header(), warn)
             source = journal
+    restarts = []
+
+    def on_restart(line: int, before: float, t: float) -> None:
+        restarts.append(line)
+        if not replay:
+            warn(f"haul: warning: <stdin>:{line}: the time went back from {before:g} s to {t:g} s: taken as the sensor's "
+                 f"clock restarting (stream.clock_restart), the times from here on follow on from {before:g} s")
+
+    restart = OmegaConf.select(s, "clock_restart", default=None)
+    if restart is not None and not float(restart) > 0:
+        raise ConfigError("stream.clock_restart", f"{restart}; expected seconds > 0, or null (a time going back is a bad line)")
     frames = stdin_frames(source, model.n_joints, up=str(s.up), units=str(s.units), columns=int(s.columns),
                           min_state=float(s.min_state), required=shared_sources(model), timestamps=timed, bodies=multi,
-                          on_bad=on_bad)
+                          on_bad=on_bad, restart=None if restart is None else float(restart), on_restart=on_restart)
     pushed, bad_end = 0, None
     try:
         # a replay is a run as any other: Ctrl-C drops it, and the kept session stays
@@ -348,6 +380,8 @@ def _live(ctx: RunContext, fast: FastRecognizer, trained_skeleton, s=None, lines
         raise
     ctx.metrics["ended_by"] = (stop.stopped or ("bad input: " + bad_end if bad_end else "end of input"))
     ctx.metrics["bad_lines"] = bad["count"]
+    if timed:
+        ctx.metrics["clock_restarts"] = restarts  # the lines at which the sensor's clock went back
     ctx.metrics["first_bad_line"] = bad["first"]
     if journal is not None:
         kept = journal.finish()

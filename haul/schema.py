@@ -173,7 +173,8 @@ class StreamConfig:
     body_timeout: Optional[float] = 5.0  # bodies with timestamps: a body not seen for this many seconds has left (its last window labelled then; its id seen again is a new body, ID#2); null: never
     bad_lines: str = "skip"  # input=-: a bad line after the first frame: skip (a warning, counted in metrics.json), stop (the session ends there, its frames kept) or error (exit 2; the session's input kept for stream.recover); a bad first frame is always an error
     max_bad_lines: int = 30  # input=-: this many bad lines in a row end the session as stop does (a sensor bridge gone wrong)
-    clock_restart: Optional[float] = 1.0  # input=- with timestamps: a time more than this many seconds before the previous line's is the sensor's clock restarting, and the times from there follow on (a warning; clock_restarts in metrics.json); null: a bad line, as a smaller step back always is
+    clock_restart: Optional[float] = 1.0  # input=- with timestamps: a time more than this many seconds before the previous line's is the sensor's clock restarting, and the times from there follow on (a warning; clock_jumps in metrics.json); null: a bad line, as a smaller step back always is
+    max_pause: Optional[float] = 600.0  # input=- with timestamps: a time more than this many seconds after the previous line's is the clock jumping ahead (a corrupted time), followed on as a restart is; a shorter pause is filled with untracked frames; null: every pause is
     journal: bool = True  # input=-: every line read is on disk as it comes (live_input.txt in the run folder), so a session killed or crashed is recovered by stream.recover
     recover: Optional[str] = None  # the run folder of a live session killed or failed before it wrote its files: its kept input labelled again into this run (the session's model and stream options)
     max_gap: int = 10  # longest run of untracked frames (all zero or NaN) interpolated inside a window

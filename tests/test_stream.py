@@ -416,6 +416,12 @@ def test_stdin_frames_follow_on_after_the_sensors_clock_restarts():
     bad.clear()
     assert [t for t, _ in stdin_frames(lines, 1, up="z", timestamps=True, on_bad=bad.append)] == [10.0, 10.1]
     assert [e.line for e in bad] == [3, 4, 5, 6, 7]
+    # a time far ahead is followed on too, with max_pause
+    ahead = ["1.0 1 2 3\n", "1.1 1 2 3\n", "5000 1 2 3\n", "5000.2 1 2 3\n", "1.3 1 2 3\n"]
+    seen.clear()
+    got = list(stdin_frames(ahead, 1, up="z", timestamps=True, restart=1.0, max_pause=600, on_restart=lambda *a: seen.append(a)))
+    np.testing.assert_allclose([t for t, _ in got], [1.0, 1.1, 1.2, 1.4, 1.6])  # one step (the last, 0.2 s) on
+    np.testing.assert_allclose(seen, [(3, 1.1, 5000.0), (5, 1.4, 1.3 + 1.2 - 5000)])  # times on the clock until then
     # with bodies: each body's times follow on too
     two = ["5.0 1 1 2 3\n", "5.0 2 1 2 3\n", "5.1 1 1 2 3\n", "5.1 2 1 2 3\n", "0.0 1 1 2 3\n", "0.0 2 1 2 3\n", "0.1 2 1 2 3\n"]
     got = list(stdin_frames(two, 1, up="z", timestamps=True, bodies=True, restart=1.0))
@@ -463,13 +469,22 @@ def test_bad_lines_of_a_live_session_are_skipped_or_end_it_as_configured(trained
     timed = [f"{k / 30:.4f} {ln}" for k, ln in enumerate(good[:50])] + [f"{k / 30:.4f} {ln}" for k, ln in enumerate(good[50:])]
     _, once, never = session("continued", [f"{k / 30:.4f} {ln}" for k, ln in enumerate(good)], "stream.timestamps=true")
     p, m, got = session("restart", timed, "stream.timestamps=true")
-    assert m["clock_restarts"] == [51] and m["bad_lines"] == 0 and m["frames"] == once["frames"] and once["clock_restarts"] == []
+    assert m["clock_jumps"] == [51] and m["bad_lines"] == 0 and m["frames"] == once["frames"] and once["clock_jumps"] == []
     assert "<stdin>:51: the time went back from 1.6333 s to 0 s: taken as the sensor's clock restarting" in p.stderr
     # on the continued clock, as if it had never restarted: the same frames, times and labels
     assert (tmp_path / "restart" / "frame_labels.csv").read_text() == (tmp_path / "continued" / "frame_labels.csv").read_text()
     p, m, got = session("norestart", timed, "stream.timestamps=true", "stream.clock_restart=null")
-    assert (m["clock_restarts"], m["bad_lines"]) == ([], 30) and m["ended_by"].startswith("bad input")
-    for key, value in (("stream.bad_lines", "ignore"), ("stream.max_bad_lines", "0"), ("stream.clock_restart", "0")):
+    assert (m["clock_jumps"], m["bad_lines"]) == ([], 30) and m["ended_by"].startswith("bad input")
+    # one time far ahead (a corrupted digit): two jumps, followed on, not a day of untracked frames to fill
+    glitch = timed[:50] + [f"86400.0 {good[50]}"] + [f"{(k + 51) / 30:.4f} {ln}" for k, ln in enumerate(good[51:])]
+    p, m, got = session("glitch", glitch, "stream.timestamps=true")
+    assert m["clock_jumps"] == [51, 52] and m["frames"] == once["frames"] and got == never
+    assert "<stdin>:51: the time jumped ahead from 1.6333 s to 86400 s: taken as the clock jumping" in p.stderr
+    p, m, got = session("pause", timed[:50] + [f"{k / 30 + 30:.4f} {ln}" for k, ln in enumerate(good[50:])],
+                        "stream.timestamps=true")  # half a minute without a line: a pause, filled with untracked frames
+    assert m["clock_jumps"] == [] and m["untracked_frames"] > 25 * 30 and m["frames"] > once["frames"] + 25 * 30
+    for key, value in (("stream.bad_lines", "ignore"), ("stream.max_bad_lines", "0"), ("stream.clock_restart", "0"),
+                       ("stream.max_pause", "-1")):
         p = _stdin_run(args + [f"{key}={value}", f"hydra.run.dir={tmp_path / 'refused'}"], "".join(good), tmp_path,
                        monkeypatch, capsys)
         assert p.returncode == 2 and key in p.stderr and not (tmp_path / "refused").exists()

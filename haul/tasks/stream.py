@@ -22,7 +22,8 @@ far make a whole run, ``ended_by`` in ``metrics.json``).  A bad line after the f
 skipped with a warning (``stream.bad_lines=skip``; ``stop`` ends the session there, ``error`` fails
 it), and ``stream.max_bad_lines`` of them in a row end it; a bad first line is an error (the
 options do not fit the lines); with times, ``stream.clock_restart`` takes a time far back as the
-sensor's clock restarting, and the times go on from where they were.  The lines read are on disk as they come (``stream.journal``,
+sensor's clock restarting, ``stream.max_pause`` a time far ahead as its clock jumping, and the
+times go on from where they were.  The lines read are on disk as they come (``stream.journal``,
 :mod:`haul.tasks.live_journal`): the run's ``live_input.txt``, and for a session killed or failed
 before it wrote its files, ``stream.recover=RUN`` labels them into a run (:func:`_recover`).  For
 example, from a Kinect bridge::
@@ -108,7 +109,8 @@ def stdin_frames(lines: Iterable[str], n_joints: int, name: str = "<stdin>", up:
                  min_state: float = StreamConfig.min_state, required: Optional[Sequence[int]] = None,
                  timestamps: bool = StreamConfig.timestamps, bodies: bool = StreamConfig.bodies,
                  on_bad: Optional[Callable[[DataFormatError], None]] = None, restart: Optional[float] = None,
-                 on_restart: Optional[Callable[[int, float, float], None]] = None) -> Iterator:
+                 max_pause: Optional[float] = None, on_restart: Optional[Callable[[int, float, float], None]] = None
+                 ) -> Iterator:
     """Frames in haul's z-up frame, metres, from text lines of ``columns`` numbers per joint.
 
     Parameters
@@ -145,9 +147,13 @@ def stdin_frames(lines: Iterable[str], n_joints: int, name: str = "<stdin>", up:
         the sensor's clock restarting (a sensor unplugged and plugged in again), not a bad line:
         that line and the later ones are shifted to follow on, one step (the last step between
         two lines' times) after the last good line.  None: such a line is bad too.
+    max_pause : float, optional
+        With ``timestamps``: a time more than this many seconds after the last good line's is the
+        clock jumping ahead (a corrupted time, a clock set forward), followed on as a restart is,
+        not a pause of that length to fill with untracked frames.  None: any pause is a pause.
     on_restart : callable, optional
-        Called with the line number, the last good line's time and the line's own time at every
-        restart.
+        Called with the line number, the last good line's time and the line's own time (on the
+        clock before this jump) at every restart or jump ahead.
 
     Yields
     ------
@@ -193,7 +199,8 @@ def stdin_frames(lines: Iterable[str], n_joints: int, name: str = "<stdin>", up:
                 raise DataFormatError(name, i, f"time {fields[0]!r} is not a finite number; expected the frame's "
                                                "time in seconds first")
             t += shift
-            if restart is not None and t < last - restart:  # the sensor's clock restarted: follow on
+            if (restart is not None and t < last - restart) or (max_pause is not None and -math.inf < last < t - max_pause):
+                # the sensor's clock restarted, or jumped ahead: follow on
                 restarted = last + (step or 1.0 / 30) - (t - shift)
                 t = last + (step or 1.0 / 30)
             before = last_of.get(body, -math.inf)
@@ -216,7 +223,7 @@ def stdin_frames(lines: Iterable[str], n_joints: int, name: str = "<stdin>", up:
         if timestamps:  # a good line: its time is the one the next must follow
             if restarted is not None:
                 if on_restart is not None:
-                    on_restart(i, last, t - restarted)
+                    on_restart(i, last, t - restarted + shift)  # the line's time on the clock until now
                 shift = restarted
             elif t > last > -math.inf:
                 step = t - last
@@ -326,20 +333,27 @@ def _live(ctx: RunContext, fast: FastRecognizer, trained_skeleton, s=None, lines
         if s.journal:
             journal = Journal(sys.stdin, ctx.outputs.path(JOURNAL), journal_header(), warn)
             source = journal
-    restarts = []
+    jumps = []
 
     def on_restart(line: int, before: float, t: float) -> None:
-        restarts.append(line)
+        jumps.append(line)
         if not replay:
-            warn(f"haul: warning: <stdin>:{line}: the time went back from {before:g} s to {t:g} s: taken as the sensor's "
-                 f"clock restarting (stream.clock_restart), the times from here on follow on from {before:g} s")
+            what = ("went back", "the sensor's clock restarting (stream.clock_restart)") if t < before else \
+                ("jumped ahead", "the clock jumping, not a pause (stream.max_pause)")
+            warn(f"haul: warning: <stdin>:{line}: the time {what[0]} from {before:g} s to {t:g} s: taken as {what[1]}; "
+                 f"the times from here on follow on from {before:g} s")
 
     restart = OmegaConf.select(s, "clock_restart", default=None)
     if restart is not None and not float(restart) > 0:
         raise ConfigError("stream.clock_restart", f"{restart}; expected seconds > 0, or null (a time going back is a bad line)")
+    max_pause = OmegaConf.select(s, "max_pause", default=None)
+    if max_pause is not None and not float(max_pause) > 0:
+        raise ConfigError("stream.max_pause", f"{max_pause}; expected seconds > 0, or null (any pause filled with "
+                                              "untracked frames)")
     frames = stdin_frames(source, model.n_joints, up=str(s.up), units=str(s.units), columns=int(s.columns),
                           min_state=float(s.min_state), required=shared_sources(model), timestamps=timed, bodies=multi,
-                          on_bad=on_bad, restart=None if restart is None else float(restart), on_restart=on_restart)
+                          on_bad=on_bad, restart=None if restart is None else float(restart),
+                          max_pause=None if max_pause is None else float(max_pause), on_restart=on_restart)
     pushed, bad_end = 0, None
     try:
         # a replay is a run as any other: Ctrl-C drops it, and the kept session stays
@@ -381,7 +395,7 @@ def _live(ctx: RunContext, fast: FastRecognizer, trained_skeleton, s=None, lines
     ctx.metrics["ended_by"] = (stop.stopped or ("bad input: " + bad_end if bad_end else "end of input"))
     ctx.metrics["bad_lines"] = bad["count"]
     if timed:
-        ctx.metrics["clock_restarts"] = restarts  # the lines at which the sensor's clock went back
+        ctx.metrics["clock_jumps"] = jumps  # the lines at which the clock went back or jumped ahead, followed on
     ctx.metrics["first_bad_line"] = bad["first"]
     if journal is not None:
         kept = journal.finish()

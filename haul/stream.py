@@ -87,7 +87,8 @@ def label_stream(fast, positions: np.ndarray, skeleton: str, *, window: int, hop
                  fps: Optional[float] = None, max_gap: int = StreamConfig.max_gap,
                  min_tracked: float = StreamConfig.min_tracked, switch: float = StreamConfig.switch,
                  live_window: Optional[int] = StreamConfig.live_window, live_hop: int = StreamConfig.live_hop,
-                 live_switch: float = StreamConfig.live_switch, times: Optional[np.ndarray] = None) -> Dict:
+                 live_switch: float = StreamConfig.live_switch, times: Optional[np.ndarray] = None,
+                 max_pause: Optional[float] = StreamConfig.max_pause) -> Dict:
     """Per-window and per-frame labels of one long recording.
 
     Parameters
@@ -101,7 +102,7 @@ def label_stream(fast, positions: np.ndarray, skeleton: str, *, window: int, hop
         :class:`OnlineRecognizer`; the stream's own frames when ``fps`` is None).
     smooth : int
         Average the scores of this many consecutive windows (1: none).
-    fps, max_gap, min_tracked, switch, live_window, live_hop, live_switch
+    fps, max_gap, min_tracked, switch, live_window, live_hop, live_switch, max_pause
         As :class:`OnlineRecognizer`.
     times : ndarray, shape (T,), optional
         Each frame's time in seconds, increasing (a sensor's timestamps): the frames are put on
@@ -122,7 +123,7 @@ def label_stream(fast, positions: np.ndarray, skeleton: str, *, window: int, hop
         raise ConfigError("input", "the recording has no frame")
     online = OnlineRecognizer(fast, skeleton, window=window, hop=hop, smooth=smooth, fps=fps, max_gap=max_gap,
                               min_tracked=min_tracked, switch=switch, live_window=live_window, live_hop=live_hop,
-                              live_switch=live_switch)
+                              live_switch=live_switch, max_pause=max_pause)
     if times is None:
         online.extend(positions)
     else:
@@ -167,12 +168,20 @@ class FrameClock:
         Rate of the grid (the model's).
     max_gap : int
         Longest run of grid frames interpolated between two received frames.
+    max_pause : float, optional
+        Longest time between two received frames, seconds (``stream.max_pause``): a frame later
+        than that is refused (ValueError), not met with that long a run of untracked grid frames
+        (a corrupted time a day ahead would fill memory).  None: any.
     """
 
-    def __init__(self, fps: float, max_gap: int = StreamConfig.max_gap) -> None:
+    def __init__(self, fps: float, max_gap: int = StreamConfig.max_gap,
+                 max_pause: Optional[float] = StreamConfig.max_pause) -> None:
         if not float(fps) > 0:
             raise ValueError(f"fps must be positive, got {fps}")
+        if max_pause is not None and not float(max_pause) > 0:
+            raise ConfigError("stream.max_pause", f"must be a number of seconds > 0 (or null), got {max_pause}")
         self.fps, self.max_gap = float(fps), int(max_gap)
+        self.max_pause = None if max_pause is None else float(max_pause)
         self.t0: Optional[float] = None
         self.n = 0  # grid frames given so far
         self.received = 0
@@ -199,13 +208,18 @@ class FrameClock:
         if not math.isfinite(t):
             raise ValueError(f"a frame's time must be a finite number of seconds, got {t}")
         tracked = bool(frame_validity(frame[None])[0])
-        self.received += 1
         if self._last is None:
+            self.received += 1
             self.t0, self.n, self._last = t, 1, (t, frame, tracked)
             return (frame if tracked else np.full_like(frame, np.nan))[None]
         tp, fp, kp = self._last
         if not t > tp:
             raise ValueError(f"a frame's time {t:g} s is not after the previous frame's {tp:g} s")
+        if self.max_pause is not None and t - tp > self.max_pause:
+            raise ValueError(f"a frame's time {t:g} s is {t - tp:g} s after the previous frame's, more than max_pause "
+                             f"({self.max_pause:g} s): a clock that jumped, not a pause to fill with untracked frames "
+                             "(the app follows such a jump on: stream.max_pause)")
+        self.received += 1  # a frame refused above is not counted
         t0, fps = self.t0, self.fps
         hi = int(math.floor((t - t0) * fps))  # the last grid time <= t, as time() computes it
         while t0 + (hi + 1) / fps <= t:
@@ -381,6 +395,9 @@ class OnlineRecognizer:
         ``stream.live_memory``).  A live display reads a window's scores as it comes, and the
         scores are most of what a long session holds; the live windows themselves (labels,
         times) are all kept.
+    max_pause : float, optional
+        Timestamped frames: the longest time between two, seconds (:class:`FrameClock`; a later
+        frame is refused with a ValueError); None: any.
 
     Attributes
     ----------
@@ -407,8 +424,12 @@ class OnlineRecognizer:
                  max_gap: int = StreamConfig.max_gap, min_tracked: float = StreamConfig.min_tracked,
                  switch: float = StreamConfig.switch, live_window: Optional[int] = StreamConfig.live_window,
                  live_hop: int = StreamConfig.live_hop, live_switch: float = StreamConfig.live_switch,
-                 live_memory: Optional[int] = StreamConfig.live_memory) -> None:
+                 live_memory: Optional[int] = StreamConfig.live_memory,
+                 max_pause: Optional[float] = StreamConfig.max_pause) -> None:
         window_starts(0, int(window), int(hop))  # the same checks of window and hop
+        if max_pause is not None and not float(max_pause) > 0:
+            raise ConfigError("stream.max_pause", f"must be a number of seconds > 0 (or null), got {max_pause}")
+        self.max_pause = None if max_pause is None else float(max_pause)
         if live_window is not None:
             window_starts(0, int(live_window), int(live_hop), ("stream.live_window", "stream.live_hop"))
         if smooth < 1:
@@ -490,7 +511,7 @@ class OnlineRecognizer:
             if not getattr(self.fast, "fps", None):
                 raise ConfigError("model", "timestamped frames need the model's frame rate; this model file does not "
                                            "keep it (train it again)")
-            self.clock = FrameClock(float(self.fast.fps), self.max_gap)
+            self.clock = FrameClock(float(self.fast.fps), self.max_gap, self.max_pause)
         last = None
         for f in self.clock.push(t, frame):
             last = self._add(f) or last

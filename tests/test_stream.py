@@ -429,6 +429,28 @@ def test_stdin_frames_follow_on_after_the_sensors_clock_restarts():
     assert [b for _, b, _ in got] == ["1", "2", "1", "2", "1", "2", "2"]
 
 
+def test_the_library_refuses_a_time_far_ahead_instead_of_filling_it(trained):
+    from haul.stream import OnlineRecognizer
+
+    rec, test = trained
+    fast = FastRecognizer.from_recognizer(rec)
+    pos = test[0].positions
+    online = OnlineRecognizer(fast, test[0].skeleton, window=30, hop=5)
+    online.push(pos[0], 0.0)
+    online.push(pos[1], 1 / 30)
+    with pytest.raises(ValueError, match=r"86400 s is 86400 s after the previous frame's, more than max_pause \(600 s\)"):
+        online.push(pos[2], 86400.0)
+    assert online.n_frames == 2 and online.clock.received == 2
+    online.push(pos[2], 2 / 30)  # refused, and nothing changed: the stream goes on
+    assert online.n_frames == 3 and online.clock.received_fps == pytest.approx(30.0)
+    paused = OnlineRecognizer(fast, test[0].skeleton, window=30, hop=5, max_pause=None)
+    paused.push(pos[0], 0.0)
+    paused.push(pos[1], 100.0)  # a pause of 100 s: untracked frames, as asked
+    assert paused.n_frames == 1 + 100 * int(fast.fps)
+    with pytest.raises(ConfigError, match="stream.max_pause"):
+        OnlineRecognizer(fast, test[0].skeleton, window=30, hop=5, max_pause=0)
+
+
 def test_bad_lines_of_a_live_session_are_skipped_or_end_it_as_configured(trained, tmp_path, monkeypatch, capsys):
     from haul.model_io import save_model
 

@@ -562,7 +562,8 @@ def _options(s, file_fps: Optional[float]) -> Dict:
     return {"window": int(s.window), "hop": int(s.hop), "smooth": int(s.smooth),
             "fps": None if fps is None else float(fps), "max_gap": int(s.max_gap), "min_tracked": float(s.min_tracked),
             "switch": float(s.switch), "live_window": None if s.live_window is None else int(s.live_window),
-            "live_hop": int(s.live_hop), "live_switch": float(s.live_switch)}
+            "live_hop": int(s.live_hop), "live_switch": float(s.live_switch),
+            "max_pause": None if OmegaConf.select(s, "max_pause", default=None) is None else float(s.max_pause)}
 
 
 def _write(ctx: RunContext, fast: FastRecognizer, name: str, labels, windows: List, ms: List[float],

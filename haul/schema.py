@@ -177,6 +177,7 @@ class StreamConfig:
     max_pause: Optional[float] = 600.0  # input=- with timestamps: a time more than this many seconds after the previous line's is the clock jumping ahead (a corrupted time), followed on as a restart is; a shorter pause is filled with untracked frames; null: every pause is
     journal: bool = True  # input=-: every line read is on disk as it comes (live_input.txt in the run folder), so a session killed or crashed is recovered by stream.recover
     recover: Optional[str] = None  # the run folder of a live session killed or failed before it wrote its files: its kept input labelled again into this run (the session's model and stream options)
+    snapshot: bool = False  # with stream.recover: label what the session (running or kept) has read so far into this run, without locking, changing or removing anything of it
     max_gap: int = 10  # longest run of untracked frames (all zero or NaN) interpolated inside a window
     min_tracked: float = 0.5  # a window needs a usable run of this fraction of its frames, else it is 'untracked'
     switch: float = 0.75  # frame labels: a change of class costs this many seconds of the median lead (0: each frame its best class; experiments/stream_cv.py)

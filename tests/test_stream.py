@@ -939,6 +939,15 @@ def test_a_live_session_killed_by_sigkill_is_recovered_label_for_label_and_the_e
                 printed.append(line.split()[:3])  # start end label (not the ms)
         early = app(haul + [f"stream.recover={run}", f"hydra.run.dir={tmp_path / 'early'}"])
         assert early.returncode == 2 and f"run folder {run} is in use by another haul run (pid {p.pid})" in early.stderr
+        # a snapshot of the running session: what it has labelled so far, the session untouched
+        look = app(haul + [f"stream.recover={run}", "stream.snapshot=true", f"hydra.run.dir={tmp_path / 'look'}"])
+        assert look.returncode == 0, look.stderr
+        seen = json.loads((tmp_path / "look" / "metrics.json").read_text())
+        assert seen["frames"] == frames and seen["ended_by"].startswith("a snapshot")
+        assert [[str(w["start"]), str(w["end"]), w["label"]]
+                for w in json.loads((tmp_path / "look" / "stream.json").read_text())["live_windows"]] == printed
+        mine = app(haul + [f"stream.recover={run}", "stream.snapshot=true", f"hydra.run.dir={run}"])
+        assert mine.returncode == 2 and "in use by another haul run" in mine.stderr
         p.send_signal(signal.SIGKILL)
         p.wait(timeout=60)
     finally:
@@ -995,6 +1004,11 @@ def test_a_live_session_recovered_into_its_own_folder_and_without_a_journal_noth
             p.wait(timeout=60)
         finally:
             p.kill()
+    # a snapshot goes into a folder of its own; then a kept session stays kept
+    own = subprocess.run([sys.executable, "-m", "haul", "task=stream", f"stream.recover={tmp_path / 'run'}",
+                          "stream.snapshot=true", f"hydra.run.dir={tmp_path / 'run'}"], cwd=tmp_path, capture_output=True,
+                         text=True, timeout=300)
+    assert own.returncode == 2 and "stream.snapshot" in own.stderr and not os.path.lexists(tmp_path / "run")
     # the session's own folder: hydra.run.dir=RUN names the folder the session never published
     got = subprocess.run([sys.executable, "-m", "haul", "task=stream", f"stream.recover={tmp_path / 'run'}",
                           f"hydra.run.dir={tmp_path / 'run'}"], cwd=tmp_path, capture_output=True, text=True, timeout=300)

@@ -25,7 +25,8 @@ options do not fit the lines); with times, ``stream.clock_restart`` takes a time
 sensor's clock restarting, ``stream.max_pause`` a time far ahead as its clock jumping, and the
 times go on from where they were.  The lines read are on disk as they come (``stream.journal``,
 :mod:`haul.tasks.live_journal`): the run's ``live_input.txt``, and for a session killed or failed
-before it wrote its files, ``stream.recover=RUN`` labels them into a run (:func:`_recover`).  For
+before it wrote its files, ``stream.recover=RUN`` labels them into a run (:func:`_recover`;
+``stream.snapshot=true``: what a session, running or not, has read so far, the session untouched).  For
 example, from a Kinect bridge::
 
     kinect_bridge | python -m haul task=stream model=outputs/.../model.pt input=- stream.fps=30
@@ -428,10 +429,13 @@ def _recover(ctx: RunContext) -> None:
     version = kept[-1]
     session, cwd = session_config(version)
     owner = owner_folder(version)
-    if owner.resolve() != Path(ctx.run_dir).resolve():  # lock it: a session still running is not recovered
+    snapshot, folder = bool(cfg.stream.snapshot), None
+    if snapshot:  # a look at a session, running or kept: nothing of it is locked, changed or removed
+        if owner.resolve() == Path(ctx.run_dir).resolve():
+            raise ConfigError("stream.snapshot", f"a snapshot of {owner} goes into a run folder of its own, not "
+                                                 "the session's (leave hydra.run.dir)")
+    elif owner.resolve() != Path(ctx.run_dir).resolve():  # lock it: a session still running is not recovered
         folder = RunFolder(owner).acquire()
-    else:  # recovered into its own folder, locked already by this run
-        folder = None
 
     def done(published: bool) -> None:
         if published:
@@ -441,7 +445,8 @@ def _recover(ctx: RunContext) -> None:
         if folder is not None:
             folder.release(published=False)
 
-    ctx.outputs.at_end.append(done)
+    if not snapshot:
+        ctx.outputs.at_end.append(done)
     model = Path(str(cfg.model or session.model))
     if not model.is_absolute():
         model = cwd / model
@@ -456,8 +461,10 @@ def _recover(ctx: RunContext) -> None:
     shutil.copy2(version / JOURNAL, ctx.outputs.path(KEPT_INPUT))
     shutil.copy2(version / ".hydra" / "config.yaml", ctx.outputs.path("session_config.yaml"))  # the options it ran with
     ctx.metrics.update(model=str(model), recovered_from=str(version), live_input=KEPT_INPUT,
-                       ended_by="killed or failed before it wrote its files (recovered by stream.recover)")
-    ctx.echo(f"{version}: a live session of {ctx.metrics['frames']} frames recovered, {ctx.metrics['windows']} windows")
+                       ended_by="a snapshot of the session's frames so far (stream.snapshot)" if snapshot else
+                       "killed or failed before it wrote its files (recovered by stream.recover)")
+    ctx.echo(f"{version}: {'a snapshot of' if snapshot else 'recovered'} a live session's {ctx.metrics['frames']} frames, "
+             f"{ctx.metrics['windows']} windows")
 
 
 class _NoStop:

@@ -175,6 +175,7 @@ class StreamConfig:
     max_bad_lines: int = 30  # input=-: this many bad lines in a row end the session as stop does (a sensor bridge gone wrong)
     clock_restart: Optional[float] = 1.0  # input=- with timestamps: a time more than this many seconds before the previous line's is the sensor's clock restarting, and the times from there follow on (a warning; clock_jumps in metrics.json); null: a bad line, as a smaller step back always is
     max_pause: Optional[float] = 600.0  # input=- with timestamps: a time more than this many seconds after the previous line's is the clock jumping ahead (a corrupted time), followed on as a restart is; a shorter pause is filled with untracked frames; null: every pause is
+    journal_sync: Optional[float] = 1.0  # stream.journal: seconds between two fsync of the session's input, by a thread of its own (a power cut loses at most that long; a frame's label never waits for the disk); null: none (a kill or crash still loses nothing)
     journal: bool = True  # input=-: every line read is on disk as it comes (live_input.txt in the run folder), so a session killed or crashed is recovered by stream.recover
     recover: Optional[str] = None  # the run folder of a live session killed or failed before it wrote its files: its kept input labelled again into this run (the session's model and stream options)
     snapshot: bool = False  # with stream.recover: label what the session (running or kept) has read so far into this run, without locking, changing or removing anything of it

@@ -477,6 +477,7 @@ def test_bad_lines_of_a_live_session_are_skipped_or_end_it_as_configured(trained
     assert len(shown) == 10 and "further bad lines are counted" in shown[-1] and "<stdin>:41:" in shown[0]
     assert (m["bad_lines"], m["frames"], m["ended_by"]) == (12, 80, "end of input") and got == labels(80)
     assert m["live_input"] == "live_input.txt" and (tmp_path / "skip" / "live_input.txt").read_text().endswith("".join(noisy))
+    assert m["live_input_syncs"] >= 1  # at its end at least
     # stop: the session ends at the first bad line, the frames before it kept and labelled as a whole run
     p, m, got = session("stop", noisy, "stream.bad_lines=stop")
     assert m["frames"] == 40 and got == labels(40) and m["ended_by"].startswith("bad input: a bad line, the last <stdin>:41:")
@@ -506,7 +507,7 @@ def test_bad_lines_of_a_live_session_are_skipped_or_end_it_as_configured(trained
                         "stream.timestamps=true")  # half a minute without a line: a pause, filled with untracked frames
     assert m["clock_jumps"] == [] and m["untracked_frames"] > 25 * 30 and m["frames"] > once["frames"] + 25 * 30
     for key, value in (("stream.bad_lines", "ignore"), ("stream.max_bad_lines", "0"), ("stream.clock_restart", "0"),
-                       ("stream.max_pause", "-1")):
+                       ("stream.max_pause", "-1"), ("stream.journal_sync", "0")):
         p = _stdin_run(args + [f"{key}={value}", f"hydra.run.dir={tmp_path / 'refused'}"], "".join(good), tmp_path,
                        monkeypatch, capsys)
         assert p.returncode == 2 and key in p.stderr and not (tmp_path / "refused").exists()
@@ -553,6 +554,40 @@ def test_a_failed_session_is_kept_and_an_interrupted_recovery_drops_only_itself(
     assert json.loads((tmp_path / "rec" / "metrics.json").read_text())["frames"] == 30 and not kept[0].exists()
 
 
+def test_the_journal_is_synced_by_a_thread_of_its_own_every_so_often_and_at_its_end(tmp_path, monkeypatch):
+    import threading
+    import time
+
+    from haul.tasks import live_journal
+    from haul.tasks.live_journal import Journal
+
+    synced, fsync = [], os.fsync
+
+    def recording(fd):
+        synced.append((fd, threading.current_thread().name))
+        return fsync(fd)
+
+    monkeypatch.setattr(live_journal.os, "fsync", recording)
+    lines = [f"{k} 1 2 3\n" for k in range(40)]
+    j = Journal(lines, tmp_path / "x.journal", "# h\n", print, sync=0.02)
+    for k, _ in enumerate(j):
+        j.commit()
+        time.sleep(0.005)
+    time.sleep(0.1)  # the last lines synced too
+    assert j.syncs >= 3 and any(name == "haul-journal-sync" for _, name in synced) and j._synced == j._written
+    n = len(synced)
+    time.sleep(0.1)  # nothing new written: nothing synced
+    assert len(synced) == n
+    assert j.finish() == tmp_path / "live_input.txt" and not any(t.name == "haul-journal-sync" for t in threading.enumerate())
+    assert (tmp_path / "live_input.txt").read_text() == "# h\n" + "".join(lines)
+    synced.clear()
+    quiet = Journal(lines, tmp_path / "y.journal", "# h\n", print)  # sync None: never
+    for _ in quiet:
+        quiet.commit()
+    quiet.finish()
+    assert synced == [] and quiet.syncs == 0
+
+
 def test_a_journal_that_cannot_be_written_warns_once_and_the_session_goes_on(trained, tmp_path, monkeypatch, capsys):
     import errno
 
@@ -579,6 +614,7 @@ def test_a_journal_that_cannot_be_written_warns_once_and_the_session_goes_on(tra
     assert len(calls) == 20  # not tried again
     m = json.loads((tmp_path / "run" / "metrics.json").read_text())
     assert m["frames"] == 60 and m["live_input"] is None and "No space left" in m["live_input_error"]
+    assert m["live_input_syncs"] == 0  # stopped before a second had passed
     assert not (tmp_path / "run" / "live_input.txt").exists() and not list(tmp_path.glob(".run.haul/run-*/*.journal"))
 
 

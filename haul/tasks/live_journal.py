@@ -3,8 +3,9 @@
 ``task=stream input=-`` with ``stream.journal`` (the default) writes every line it reads to
 :data:`haul.io.JOURNAL` in its staging version folder (:class:`Journal`): the lines up to a frame
 go to the kernel, in one ``write(2)``, once that frame is labelled and before its live window is
-printed, so every label a session printed is on disk.  There is no ``fsync``: a kill or crash of
-haul loses nothing the kernel got; a power cut loses what the kernel had not written out yet.  At
+printed, so every label a session printed is on disk: a kill or crash of haul loses nothing.  A
+thread of the journal's own ``fsync``s it every ``stream.journal_sync`` seconds (and at its end),
+so a power cut loses at most that long and no frame waits for the disk.  At
 the end of the session (its input's end, Ctrl-C, SIGTERM) the file becomes the run's
 ``live_input.txt``, which ``input=-`` with the session's ``stream`` options replays label for label.
 
@@ -16,6 +17,7 @@ into a run of their own, then removes it.
 from __future__ import annotations
 
 import os
+import threading
 import time
 from pathlib import Path
 from typing import Callable, Iterable, Iterator, List, Optional, Tuple
@@ -43,9 +45,15 @@ class Journal:
     warn : callable
         Called once with a line when the journal cannot be written (full disk): the session goes
         on without it.
+    sync : float, optional
+        Seconds between two ``fsync`` of the journal, by a thread of its own so that a frame's
+        label never waits for the disk (``stream.journal_sync``): a power cut then loses at most
+        that long of the session.  None: no ``fsync`` (a kill or crash of haul still loses
+        nothing; a power cut, what the kernel had not written out).
     """
 
-    def __init__(self, lines: Iterable[str], path: Path, header: str, warn: Callable[[str], None]) -> None:
+    def __init__(self, lines: Iterable[str], path: Path, header: str, warn: Callable[[str], None],
+                 sync: Optional[float] = None) -> None:
         self._lines, self.path, self._header, self._warn = lines, Path(path), header, warn
         self._pending: List[str] = []
         self._fd: Optional[int] = None
@@ -53,6 +61,14 @@ class Journal:
         self.error: Optional[OSError] = None
         #: Whether any line is on disk.
         self.started = False
+        self.sync = None if sync is None else float(sync)
+        #: ``fsync`` calls made so far (by the syncing thread and at :meth:`close`).
+        self.syncs = 0
+        self._written = 0  # bytes handed to the kernel, and of them made durable
+        self._synced = 0
+        self._lock = threading.Lock()  # the fd is not closed while it is synced
+        self._stop = threading.Event()
+        self._thread: Optional[threading.Thread] = None
 
     def __iter__(self) -> Iterator[str]:
         for line in self._lines:
@@ -69,9 +85,14 @@ class Journal:
         try:
             if self._fd is None:
                 self._fd = os.open(self.path, os.O_WRONLY | os.O_CREAT | os.O_EXCL | os.O_APPEND, _FILE_MODE)
+                if self.sync is not None:
+                    self._thread = threading.Thread(target=self._syncing, name="haul-journal-sync", daemon=True)
+                    self._thread.start()
             view = memoryview(data.encode("utf-8"))
             while view:
-                view = view[os.write(self._fd, view):]
+                n = os.write(self._fd, view)
+                view = view[n:]
+                self._written += n
             self.started = True
         except OSError as exc:
             self.error = exc
@@ -79,10 +100,46 @@ class Journal:
             self._warn(f"haul: warning: cannot write the session's input to {self.path}: {exc.strerror or exc}; "
                        "the session goes on, but a crash now loses it")
 
+    def _syncing(self) -> None:
+        """The syncing thread: what was written since the last ``fsync``, every :attr:`sync` s."""
+        first = True
+        while not self._stop.wait(self.sync):
+            self._sync_now(first)
+            first = False
+
+    def _sync_now(self, first: bool = False) -> None:
+        with self._lock:
+            if self._fd is None or self._written == self._synced:
+                return
+            upto = self._written
+            try:
+                os.fsync(self._fd)
+                if first:  # the file's own entry in its folder, once
+                    fd = os.open(self.path.parent, os.O_RDONLY)
+                    try:
+                        os.fsync(fd)
+                    finally:
+                        os.close(fd)
+            except OSError as exc:  # the disk refuses: the journal is still written, no longer synced
+                self._stop.set()
+                self._warn(f"haul: warning: cannot fsync the session's input {self.path}: {exc.strerror or exc}; "
+                           "a power cut may lose more of it")
+                return
+            self._synced = upto
+            self.syncs += 1
+
     def close(self) -> None:
-        if self._fd is not None:
-            os.close(self._fd)
-            self._fd = None
+        """Stop syncing (one last ``fsync`` when syncing) and close the file."""
+        if self._thread is not None:
+            self._stop.set()
+            self._thread.join()
+            self._thread = None
+            if self.error is None:
+                self._sync_now(first=self.syncs == 0)
+        with self._lock:
+            if self._fd is not None:
+                os.close(self._fd)
+                self._fd = None
 
     def finish(self) -> Optional[Path]:
         """The session ended: the journal becomes :data:`KEPT_INPUT` beside it (returned), or is

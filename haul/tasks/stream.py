@@ -332,7 +332,12 @@ def _live(ctx: RunContext, fast: FastRecognizer, trained_skeleton, s=None, lines
             sys.stdin.reconfigure(errors="replace")
         source = sys.stdin
         if s.journal:
-            journal = Journal(sys.stdin, ctx.outputs.path(JOURNAL), journal_header(), warn)
+            sync = s.journal_sync
+            if sync is not None and not float(sync) > 0:
+                raise ConfigError("stream.journal_sync", f"{sync}; expected seconds > 0 between two fsync of the "
+                                                         "session's input, or null (none)")
+            journal = Journal(sys.stdin, ctx.outputs.path(JOURNAL), journal_header(), warn,
+                              sync=None if sync is None else float(sync))
             source = journal
     jumps = []
 
@@ -401,6 +406,7 @@ def _live(ctx: RunContext, fast: FastRecognizer, trained_skeleton, s=None, lines
     if journal is not None:
         kept = journal.finish()
         ctx.metrics["live_input"] = kept.name if kept is not None else None
+        ctx.metrics["live_input_syncs"] = journal.syncs
         if journal.error is not None:
             ctx.metrics["live_input_error"] = str(journal.error)
     streams = online.bodies if multi else {None: online}

@@ -265,7 +265,11 @@ class RunFolder:
         legacy = sorted(self.store.glob("legacy-*"))
         if legacy and not os.path.lexists(self.path):
             os.rename(legacy[-1], self.path)
-        keep = self.current()
+        self._remove_others(self.current())
+
+    def _remove_others(self, keep: Optional[Path]) -> None:
+        """Remove every entry of the store but the lock, version ``keep`` and kept live sessions."""
+        keep = None if keep is None else Path(keep).resolve()
         for entry in self.store.iterdir():
             if entry.name == "lock" or (keep is not None and entry.resolve() == keep) or kept_session(entry):
                 continue
@@ -313,12 +317,7 @@ class RunFolder:
         _fsync_dir(self.path.parent)
         _step("switched")
         try:
-            for entry in self.store.iterdir():
-                if entry.name != "lock" and entry.resolve() != staging.resolve() and not kept_session(entry):
-                    if entry.is_dir() and not entry.is_symlink():
-                        shutil.rmtree(entry, ignore_errors=True)
-                    else:
-                        entry.unlink(missing_ok=True)
+            self._remove_others(staging)
         except OSError:
             pass
         _step("done")

@@ -153,6 +153,13 @@ def live_labels(windows: Sequence[Mapping], n: int) -> List[Optional[str]]:
     return out
 
 
+def pause_limit(max_pause: Optional[float]) -> Optional[float]:
+    """``stream.max_pause`` checked: seconds > 0, or None."""
+    if max_pause is not None and not float(max_pause) > 0:
+        raise ConfigError("stream.max_pause", f"must be a number of seconds > 0 (or null), got {max_pause}")
+    return None if max_pause is None else float(max_pause)
+
+
 class FrameClock:
     """Timestamped frames in, frames on an even grid of ``fps`` out: a live sensor's uneven rate
     and dropped frames put on the model's clock.
@@ -178,10 +185,7 @@ class FrameClock:
                  max_pause: Optional[float] = StreamConfig.max_pause) -> None:
         if not float(fps) > 0:
             raise ValueError(f"fps must be positive, got {fps}")
-        if max_pause is not None and not float(max_pause) > 0:
-            raise ConfigError("stream.max_pause", f"must be a number of seconds > 0 (or null), got {max_pause}")
-        self.fps, self.max_gap = float(fps), int(max_gap)
-        self.max_pause = None if max_pause is None else float(max_pause)
+        self.fps, self.max_gap, self.max_pause = float(fps), int(max_gap), pause_limit(max_pause)
         self.t0: Optional[float] = None
         self.n = 0  # grid frames given so far
         self.received = 0
@@ -427,9 +431,7 @@ class OnlineRecognizer:
                  live_memory: Optional[int] = StreamConfig.live_memory,
                  max_pause: Optional[float] = StreamConfig.max_pause) -> None:
         window_starts(0, int(window), int(hop))  # the same checks of window and hop
-        if max_pause is not None and not float(max_pause) > 0:
-            raise ConfigError("stream.max_pause", f"must be a number of seconds > 0 (or null), got {max_pause}")
-        self.max_pause = None if max_pause is None else float(max_pause)
+        self.max_pause = pause_limit(max_pause)  # checked now, though the clock comes with the first timestamp
         if live_window is not None:
             window_starts(0, int(live_window), int(live_hop), ("stream.live_window", "stream.live_hop"))
         if smooth < 1:

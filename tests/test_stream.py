@@ -1014,6 +1014,25 @@ def test_a_live_session_killed_by_sigkill_is_recovered_label_for_label_and_the_e
     assert none.returncode == 2 and "holds no live session to recover" in none.stderr
 
 
+def test_a_kept_sessions_config_gets_every_stream_key_and_an_unknown_one_is_refused(tmp_path):
+    from haul.io import JOURNAL
+    from haul.schema import StreamConfig
+    from haul.tasks.live_journal import session_config
+
+    version = tmp_path / ".run.haul" / "run-1"
+    (version / ".hydra").mkdir(parents=True)
+    (version / JOURNAL).write_text("")
+    (version / ".hydra" / "config.yaml").write_text("task: {name: stream}\ninput: '-'\nmodel: m.pt\n"
+                                                    "stream: {window: 20, up: z}\n")
+    (version / ".hydra" / "hydra.yaml").write_text(f"hydra: {{runtime: {{cwd: {tmp_path}}}}}\n")
+    cfg, cwd = session_config(version)
+    assert cwd == tmp_path and (cfg.stream.window, cfg.stream.up) == (20, "z")
+    assert (cfg.stream.max_pause, cfg.stream.clock_restart) == (StreamConfig.max_pause, StreamConfig.clock_restart)
+    (version / ".hydra" / "config.yaml").write_text("task: {name: stream}\ninput: '-'\nstream: {gone: 1}\n")
+    with pytest.raises(ConfigError, match="stream.recover.*its stream options cannot be read"):
+        session_config(version)
+
+
 def test_a_live_session_recovered_into_its_own_folder_and_without_a_journal_nothing_is_kept(trained, tmp_path):
     import signal
     import subprocess

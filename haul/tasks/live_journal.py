@@ -26,6 +26,7 @@ from omegaconf import DictConfig, OmegaConf
 
 from haul.errors import ConfigError
 from haul.io import _FILE_MODE, JOURNAL, STORE_SUFFIX, RunFolder, kept_session
+from haul.schema import StreamConfig
 
 #: What a run folder holds of its session's input once the session ended and wrote its files.
 KEPT_INPUT = "live_input.txt"
@@ -193,7 +194,8 @@ def owner_folder(version: Path) -> Path:
 
 
 def session_config(version: Path) -> Tuple[DictConfig, Path]:
-    """The composed config of the kept session in ``version`` and the folder it was started in."""
+    """The composed config of the kept session in ``version`` (its ``stream`` with every key of
+    :class:`haul.schema.StreamConfig`) and the folder it was started in."""
     cfg_file, hydra_file = version / ".hydra" / "config.yaml", version / ".hydra" / "hydra.yaml"
     if not cfg_file.is_file():
         raise ConfigError("stream.recover", f"{version} has no .hydra/config.yaml; expected the folder of a live session")
@@ -204,6 +206,10 @@ def session_config(version: Path) -> Tuple[DictConfig, Path]:
         raise ConfigError("stream.recover", f"{cfg_file}: cannot be read ({type(exc).__name__}: {exc})") from None
     if OmegaConf.select(cfg, "task.name") != "stream" or str(OmegaConf.select(cfg, "input")) != "-":
         raise ConfigError("stream.recover", f"{version} is not a live session's (task=stream input=-)")
+    try:  # every stream key, those a session of an older haul did not have at their defaults
+        cfg.stream = OmegaConf.merge(OmegaConf.structured(StreamConfig), cfg.stream)
+    except Exception as exc:  # a key haul no longer has
+        raise ConfigError("stream.recover", f"{cfg_file}: its stream options cannot be read ({exc})") from None
     return cfg, Path(cwd) if cwd else version
 
 

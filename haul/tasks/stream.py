@@ -58,6 +58,7 @@ from __future__ import annotations
 
 import json
 import math
+import shutil
 import signal
 import sys
 from pathlib import Path
@@ -284,7 +285,8 @@ def _live(ctx: RunContext, fast: FastRecognizer, trained_skeleton, s=None, lines
     if max_bad < 1:
         raise ConfigError("stream.max_bad_lines", f"{max_bad}; expected at least 1 (bad lines in a row that end a session)")
     extra = {"expire": None if s.body_timeout is None else float(s.body_timeout)} if multi else {}
-    online = (MultiBodyRecognizer if multi else OnlineRecognizer)(fast, str(name), **_options(s, None), **extra,
+    options = _options(s, None)  # checked by the recognizer, max_pause included
+    online = (MultiBodyRecognizer if multi else OnlineRecognizer)(fast, str(name), **options, **extra,
                                                                   live_memory=s.live_memory)
     out = sys.stdout
     shown = 0
@@ -349,17 +351,13 @@ def _live(ctx: RunContext, fast: FastRecognizer, trained_skeleton, s=None, lines
             warn(f"haul: warning: <stdin>:{line}: the time {what[0]} from {before:g} s to {t:g} s: taken as {what[1]}; "
                  f"the times from here on follow on from {before:g} s")
 
-    restart = OmegaConf.select(s, "clock_restart", default=None)
+    restart = s.clock_restart
     if restart is not None and not float(restart) > 0:
         raise ConfigError("stream.clock_restart", f"{restart}; expected seconds > 0, or null (a time going back is a bad line)")
-    max_pause = OmegaConf.select(s, "max_pause", default=None)
-    if max_pause is not None and not float(max_pause) > 0:
-        raise ConfigError("stream.max_pause", f"{max_pause}; expected seconds > 0, or null (any pause filled with "
-                                              "untracked frames)")
     frames = stdin_frames(source, model.n_joints, up=str(s.up), units=str(s.units), columns=int(s.columns),
                           min_state=float(s.min_state), required=shared_sources(model), timestamps=timed, bodies=multi,
                           on_bad=on_bad, restart=None if restart is None else float(restart),
-                          max_pause=None if max_pause is None else float(max_pause), on_restart=on_restart)
+                          max_pause=options["max_pause"], on_restart=on_restart)
     pushed, bad_end = 0, None
     try:
         # a replay is a run as any other: Ctrl-C drops it, and the kept session stays
@@ -445,8 +443,6 @@ def _recover(ctx: RunContext) -> None:
 
     def done(published: bool) -> None:
         if published:
-            import shutil
-
             shutil.rmtree(version, ignore_errors=True)
         if folder is not None:
             folder.release(published=False)
@@ -462,8 +458,6 @@ def _recover(ctx: RunContext) -> None:
         fast, trained = load_fast(model, ctx.registries)
     lines = kept_lines(version)
     _live(ctx, fast, trained, s=session.stream, lines=lines)
-    import shutil
-
     shutil.copy2(version / JOURNAL, ctx.outputs.path(KEPT_INPUT))
     shutil.copy2(version / ".hydra" / "config.yaml", ctx.outputs.path("session_config.yaml"))  # the options it ran with
     ctx.metrics.update(model=str(model), recovered_from=str(version), live_input=KEPT_INPUT,
@@ -576,7 +570,7 @@ def _options(s, file_fps: Optional[float]) -> Dict:
             "fps": None if fps is None else float(fps), "max_gap": int(s.max_gap), "min_tracked": float(s.min_tracked),
             "switch": float(s.switch), "live_window": None if s.live_window is None else int(s.live_window),
             "live_hop": int(s.live_hop), "live_switch": float(s.live_switch),
-            "max_pause": None if OmegaConf.select(s, "max_pause", default=None) is None else float(s.max_pause)}
+            "max_pause": None if s.max_pause is None else float(s.max_pause)}
 
 
 def _write(ctx: RunContext, fast: FastRecognizer, name: str, labels, windows: List, ms: List[float],

@@ -123,10 +123,44 @@ default).  On the held-out test subjects
 (``stream_eval.py --classifier fv_nbnn --train-windows 20,30``, once): as seen live 55.7 % (51.9 %
 without) and 79.8 % (74.6 %); frame labels 77.9 % (77.7 %) and 94.2 % (94.0 %).
 
+A live window just after a change of action holds the end of the one before, and names it
+(24.5 % right above).  ``--transitions 20`` adds, as records, windows of 20 frames across the
+change from one of a subject's training recordings to the next, in a seeded random order of
+them, of the class they *end* in (:func:`transition_windows`: at least ``--transition-min``, 0.3,
+of the window in the new recording, one every ``--transition-stride``, 2, frames), so the
+classifier learns to speak of a window's last part; ``--train-transitions 20`` has the
+recognizer make them itself (``mode.train_transitions``, :meth:`haul.recognition.Recognizer.transition_samples`:
+from the samples' features, the same fraction and stride).  ``--multi 10,20`` scores besides the
+live label of the mean scores of the windows of 10 and 20 frames that end at each frame.
+Measured 2026-12-24, one run each, pooled as above (as seen live, window 20 hop 1; in brackets
+the frames whose window lies inside one recording / holds the end of the one before):
+
+    MSR Action3D                               as seen live            frame labels (30 5 1 flat 0.75s)
+      --crops 20                               55.29 (80.24 / 28.72)
+      --crops 20 --multi 10,20                 55.65
+      --crops 20 --transitions 20              57.40 (76.03 / 37.59)
+      --crops 20 --transitions 20 --multi      55.46
+      --train-windows 20,30 (the README's)     54.14                   77.50
+      --train-windows 20,30 --train-transitions 20
+                                               55.80 (74.80 / 35.59)   74.44
+    synthetic
+      --train-windows 20,30                    80.54                   94.36
+      --train-windows 20,30 --train-transitions 20
+                                               81.61 (96.97 / 29.46)   93.83
+
+Per held-out subject (MSR Action3D 1, 3, 5, 7, 9), the live labels of ``--train-transitions 20``
+against ``--train-windows 20,30`` alone: +1.2, -2.6, +1.9, +5.0, +2.6.  The windows across a
+change are named right half again as often, and those inside one recording a little less, so the
+live labels gain 1.7 (MSR Action3D) and 1.1 points (synthetic); the frame labels, which spread a
+window's scores over all its frames, lose 3.1 and 0.5.  So ``mode.train_transitions=[20]`` is an
+option for a display or a robot that acts on the live label, not part of the README's model for
+streams; the test subjects were not read for it.  The mean of two window lengths does not help.
+
 Usage::
 
     /work/bin/hpy experiments/stream_cv.py [--data msr_action3d|synthetic] [--classifier fv_nbnn] [--live | --both]
         [--train-windows 20,30 [--window-stride 5]] [--crops 20 [--crop-stride 5]]
+        [--transitions 20 [--transition-min 0.3]] [--train-transitions 20] [--multi 10,20]
 """
 from __future__ import annotations
 
@@ -137,6 +171,7 @@ import json
 import os
 import sys
 import time
+import zlib
 from pathlib import Path
 from typing import Dict, Optional
 
@@ -297,6 +332,48 @@ def training_windows(records, lengths, stride: int):
     return out
 
 
+def transition_windows(records, lengths, stride: int, min_new: float, perms: int = 1):
+    """Windows of ``lengths`` frames that straddle the change from one recording to the next in
+    a seeded random order of each subject's ``records`` (``perms`` orders), as a live window does
+    after a change, as records of the class of the recording the window *ends* in (the frame it
+    is shown at): training copies that teach the classifier to speak of a window's last part.
+    Only windows with at least ``min_new`` of their frames in the new recording (and at least one
+    in the old), every ``stride`` frames of the new one."""
+    out = []
+    by_subject: Dict[str, list] = {}
+    for r in records:
+        by_subject.setdefault(r.subject, []).append(r.at_fps(r.fps))
+    for subj, mine in sorted(by_subject.items()):
+        rng = np.random.default_rng(zlib.crc32(f"transitions {subj}".encode()))
+        for p in range(perms):
+            order = [mine[i] for i in rng.permutation(len(mine))]
+            for a, b in zip(order[:-1], order[1:]):
+                if a.label == b.label:
+                    continue
+                pos = np.concatenate([a.positions, b.positions])
+                for L in lengths:
+                    for n_new in range(max(1, int(np.ceil(min_new * L))), L, stride):
+                        s0 = a.n_frames + n_new - L
+                        if s0 < 0 or n_new > b.n_frames:
+                            continue
+                        out.append(dataclasses.replace(b.with_positions(pos[s0:s0 + L]), take=f"{a.take}|{b.take}@{n_new}+{L}#{p}"))
+    return out
+
+
+def multi_scores(fast, pos, skeleton, lengths, cache=None) -> np.ndarray:
+    """For every frame ``t`` from ``max(lengths) - 1`` on, the mean raw scores of the windows of
+    ``lengths`` frames that end at ``t``, shape (T - max(lengths) + 1, n_classes), indexed as
+    :func:`window_scores` of the longest window (by start ``t - max + 1``)."""
+    W = max(lengths)
+    T = len(pos)
+    acc = None
+    for L in lengths:
+        raw = window_scores(fast, pos, skeleton, L, cache)[W - L:]  # windows ending at W-1, W, ...
+        raw = raw[:max(T - W, 0) + 1]
+        acc = raw if acc is None else acc + raw
+    return acc / len(lengths)
+
+
 def pooled_accuracy(rows: Dict, path: Path) -> Dict:
     """The accuracy of every setting over the folds' frames pooled (``rows``: setting to the
     folds' arrays of right/wrong frames), also written to ``path`` as JSON."""
@@ -329,7 +406,21 @@ def main(argv=None) -> int:
     ap.add_argument("--train-windows", default="", help="mode.train_windows (comma-separated): the windows the "
                     "recognizer itself adds, cut from the training samples' features")
     ap.add_argument("--window-stride", type=int, default=5, help="mode.window_stride")
+    ap.add_argument("--train-transitions", default="", help="mode.train_transitions (comma-separated): the windows "
+                    "across changes of action the recognizer itself adds")
+    ap.add_argument("--transition-min-app", type=float, default=0.3, help="mode.transition_min")
+    ap.add_argument("--transition-stride-app", type=int, default=2, help="mode.transition_stride")
+    ap.add_argument("--transitions", default="", help="window lengths (comma-separated): windows straddling the "
+                    "change between two of a subject's training recordings, as copies of the class they end in")
+    ap.add_argument("--transition-min", type=float, default=0.3, help="--transitions: at least this fraction of a "
+                    "window in the recording it ends in")
+    ap.add_argument("--transition-stride", type=int, default=2, help="--transitions: frames between such windows")
+    ap.add_argument("--transition-perms", type=int, default=1, help="--transitions: random orders per subject")
+    ap.add_argument("--multi", default="", help="--live: also the live label of the mean scores of the windows of "
+                    "these lengths (comma-separated) that end at each frame (key ('multi', lengths))")
     args = ap.parse_args(argv)
+    transitions = [int(c) for c in args.transitions.split(",") if c]
+    multi = [int(c) for c in args.multi.split(",") if c]
     crops = [int(c) for c in args.crops.split(",") if c]
     from threadpoolctl import threadpool_limits
 
@@ -337,7 +428,9 @@ def main(argv=None) -> int:
     threadpool_limits(1)
     cfg = {**CFG, "classifier": group_config("classifier", args.classifier),
            "mode": {"name": "individual", "train_windows": [int(c) for c in args.train_windows.split(",") if c],
-                    "window_stride": args.window_stride}}
+                    "window_stride": args.window_stride,
+                    "train_transitions": [int(c) for c in args.train_transitions.split(",") if c],
+                    "transition_min": args.transition_min_app, "transition_stride": args.transition_stride_app}}
     reg = build_registries()
     shared = Path(os.environ.get("HAUL_SHARED", Path(__file__).resolve().parents[2] / "shared"))
     for name, recs, train_subj, _test in datasets(shared):
@@ -347,7 +440,9 @@ def main(argv=None) -> int:
         for h in sorted(train_subj, key=int):
             t0 = time.perf_counter()
             train = [r for r in recs if r.subject in train_subj and r.subject != h]
-            train += training_windows(train, crops, args.crop_stride)
+            train = (train + training_windows(train, crops, args.crop_stride)
+                     + transition_windows(train, transitions, args.transition_stride, args.transition_min,
+                                          args.transition_perms))
             fast = fit_fast(cfg, reg, train)
             mine = [r.at_fps(fast.fps) for r in recs if r.subject == h]
             order = [mine[i] for i in np.random.default_rng(int(h)).permutation(len(mine))]
@@ -356,6 +451,11 @@ def main(argv=None) -> int:
             cache: Dict[int, np.ndarray] = {}  # window length -> raw scores of this fold's stream
             if args.live or args.both:
                 rows, changes = live_rows(fast, pos, order[0].skeleton, truth, list(fast.classes), cache)
+                if multi:
+                    idx = np.array([list(fast.classes).index(t) for t in truth])
+                    shown = live_shown(multi_scores(fast, pos, order[0].skeleton, multi, cache), len(pos), max(multi), 1, 1)
+                    rows[("multi", tuple(multi), 1, 0.0)] = live_correct(shown, idx)
+                    changes[("multi", tuple(multi), 1, 0.0)] = live_changes(shown)
                 for key, n in changes.items():
                     live_changed[key] = live_changed.get(key, 0) + n
                 for key in ((30, 5, 1, 0.0), (20, 1, 1, 0.0), (20, 1, 1, 0.5)):  # before stream.live_window, with it, and live_switch
@@ -394,10 +494,12 @@ def main(argv=None) -> int:
             acc = pooled_accuracy(live_pooled, out / f"{name}_live.json")
             print(f"\n{name}: pooled LOSO frame accuracy as seen live, window hop smooth live_switch")
             for key in sorted(acc, key=acc.get, reverse=True)[:15]:
-                print(f"  {key[0]:3d} {key[1]:2d} {key[2]:2d} {key[3]:4} {100 * acc[key]:.2f} %")
+                print(f"  {key[0]!s:>3} {key[1]!s:>2} {key[2]:2d} {key[3]:4} {100 * acc[key]:.2f} %")
             print(f"  printed before stream.live_window (30, 5, 1): {100 * acc[(30, 5, 1, 0.0)]:.2f} %; (20, 1, 1): "
                   f"{100 * acc[(20, 1, 1, 0.0)]:.2f} %; hop 5 smooth 1 by window: "
                   + ", ".join(f"{w}: {100 * acc[(w, 5, 1, 0.0)]:.2f}" for w in LIVE_WINDOWS))
+            if multi:
+                print(f"  multi {multi}: {100 * acc[('multi', tuple(multi), 1, 0.0)]:.2f} %")
             ok, ins = np.concatenate(live_pooled[LIVE_SPLIT]), np.concatenate(inside)
             print(f"  {LIVE_SPLIT}: the frames whose live window lies inside one recording ({100 * ins.mean():.1f} % of "
                   f"them): {100 * ok[ins].mean():.2f} %; those whose window holds the end of the recording before: "

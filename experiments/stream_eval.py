@@ -165,10 +165,13 @@ def main(argv=None) -> int:
     ap.add_argument("--train-windows", default="", help="mode.train_windows (comma-separated frame counts): the "
                     "model is trained on windows of the training recordings too")
     ap.add_argument("--window-stride", type=int, default=5, help="mode.window_stride")
+    ap.add_argument("--train-transitions", default="", help="mode.train_transitions (comma-separated frame counts): "
+                    "windows across changes of action as training samples of the action they end in")
     args = ap.parse_args(argv)
     cfg = {**CFG, "classifier": group_config("classifier", args.classifier),
            "mode": {"name": "individual", "train_windows": [int(c) for c in args.train_windows.split(",") if c],
-                    "window_stride": args.window_stride}}
+                    "window_stride": args.window_stride,
+                    "train_transitions": [int(c) for c in args.train_transitions.split(",") if c]}}
     from threadpoolctl import threadpool_limits
 
     torch.set_num_threads(1)
@@ -179,7 +182,8 @@ def main(argv=None) -> int:
     shared = Path(os.environ.get("HAUL_SHARED", Path(__file__).resolve().parents[2] / "shared"))
     report = {"window": args.window, "hop": args.hop, "smooth": args.smooth, "switch": args.switch, "classifier": args.classifier,
               "fps": args.fps, "naive": args.naive, "lost": args.lost, "gap": args.gap,
-              "train_windows": cfg["mode"]["train_windows"], "window_stride": args.window_stride, "datasets": {}}
+              "train_windows": cfg["mode"]["train_windows"], "window_stride": args.window_stride,
+              "train_transitions": cfg["mode"]["train_transitions"], "datasets": {}}
     for name, recs, train_subj, test_subj in datasets(shared):
         train = [r for r in recs if r.subject in train_subj]
         fast = fit_fast(cfg, reg, train)

@@ -159,6 +159,8 @@ class Recognizer:
         self.fps_: Optional[float] = None
         #: training windows :meth:`fit` added (``mode.train_windows``)
         self.n_window_samples_ = 0
+        #: training windows across changes of action :meth:`fit` added (``mode.train_transitions``)
+        self.n_transition_samples_ = 0
 
     def new_encoder(self):
         return self.registries.encoders.create(self.cfg.encoder, "encoder", random_state=int(self.cfg.seed),
@@ -252,6 +254,55 @@ class Recognizer:
         return [Sample(s.xi[s0:s0 + L], _times(L, s.xi.dtype), s.label, s.subject, list(s.members))
                 for s in samples for L in lengths for s0 in range(0, s.xi.shape[0] - L, stride)]
 
+    def transition_samples(self, samples: Sequence[Sample]) -> List[Sample]:
+        """Windows across changes of action that :meth:`fit` adds (``mode.train_transitions``).
+
+        Each subject's training ``samples`` are put in a random order (seeded by ``seed``), as
+        the recordings of a stream follow one another, and for every two consecutive samples of
+        different classes a window of ``L`` frames is cut from their features concatenated, every
+        ``mode.transition_stride`` frames, that holds at least ``mode.transition_min`` of its
+        frames (and fewer than all) in the second; it is a sample of the second's class, with its
+        own normalised time.  A live window just after a person changes action holds the end of
+        the action before: a model trained on such windows names the action they end in sooner.
+
+        Returns
+        -------
+        list of Sample, each ``xi`` of shape (L, F, 3); empty when ``mode.train_transitions`` is.
+        """
+        mode = self.cfg.mode
+        lengths = [int(L) for L in (mode.get("train_transitions") or [])]
+        if not lengths:
+            return []
+        stride = int(mode.get("transition_stride", ModeConfig.transition_stride))
+        lo = float(mode.get("transition_min", ModeConfig.transition_min))
+        if self.mode != "individual":
+            raise ConfigError("mode.train_transitions", f"windows across the training samples are made in individual "
+                                                        f"mode only; got mode={self.mode}")
+        if min(lengths) < 2 or stride < 1 or not 0.0 < lo < 1.0:
+            key = "mode.train_transitions" if min(lengths) < 2 else "mode.transition_stride" if stride < 1 else "mode.transition_min"
+            raise ConfigError(key, f"expected window lengths >= 2 frames, a stride >= 1 and a fraction in (0, 1); got "
+                                   f"{lengths}, stride {stride}, fraction {lo}")
+        rng = np.random.default_rng(int(self.cfg.seed))
+        by_subject: Dict[str, List[Sample]] = {}
+        for s in samples:
+            by_subject.setdefault(s.subject, []).append(s)
+        out = []
+        for subject in sorted(by_subject):
+            mine = by_subject[subject]
+            order = [mine[i] for i in rng.permutation(len(mine))]
+            for a, b in zip(order[:-1], order[1:]):
+                if a.label == b.label:
+                    continue
+                xi = torch.cat([a.xi, b.xi])
+                na, nb = a.xi.shape[0], b.xi.shape[0]
+                for L in lengths:
+                    for n_new in range(max(1, int(np.ceil(lo * L))), min(L, nb + 1), stride):
+                        s0 = na + n_new - L
+                        if s0 >= 0:
+                            out.append(Sample(xi[s0:s0 + L], _times(L, xi.dtype), b.label, subject,
+                                              list(a.members) + list(b.members)))
+        return out
+
     def fit(self, reps: np.ndarray, labels: Sequence[str], groups: Optional[Sequence[str]] = None,
             samples: Optional[Sequence[Sample]] = None) -> "Recognizer":
         """Fit the classifier on the representations ``reps`` (n, R) of ``samples`` (needed by a
@@ -259,14 +310,18 @@ class Recognizer:
         ``mode.train_windows``: their :meth:`window_samples` are encoded, by the universal encoder
         :meth:`represent` fitted, and added to the training samples; ``n_window_samples_``)."""
         windows = [] if samples is None else self.window_samples(samples)
-        if samples is None and self.cfg.mode.get("train_windows"):
-            raise ConfigError("mode.train_windows", "the windows are cut from the training samples: pass samples= to fit")
+        transitions = [] if samples is None else self.transition_samples(samples)
+        for key in ("train_windows", "train_transitions"):
+            if samples is None and self.cfg.mode.get(key):
+                raise ConfigError(f"mode.{key}", "the windows are cut from the training samples: pass samples= to fit")
+        self.n_transition_samples_ = len(transitions)
+        windows = windows + transitions
         if windows:
             reps = np.concatenate([np.asarray(reps), self.represent(windows)])
             labels = list(labels) + [w.label for w in windows]
             groups = None if groups is None else list(groups) + [w.subject for w in windows]
             samples = list(samples) + windows
-        self.n_window_samples_ = len(windows)
+        self.n_window_samples_ = len(windows) - self.n_transition_samples_
         self.classifier = self.registries.classifiers.create(self.cfg.classifier, "classifier",
                                                              random_state=int(self.cfg.seed))
         self.classifier.fit(reps, list(labels), groups=groups, **self._frames_kw(samples))

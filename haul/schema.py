@@ -244,6 +244,9 @@ class ModeConfig:
     groups_per_subject: int = 2
     train_windows: List[int] = field(default_factory=list)  # individual mode: windows of these many frames of every training sample (every window_stride frames) are training samples of its class too: a model for task=stream, whose windows are parts of actions (e.g. [20, 30]: stream.live_window, stream.window); []: none
     window_stride: int = 5  # frames between the starts of those windows
+    train_transitions: List[int] = field(default_factory=list)  # individual mode: windows of these many frames across the change from one training sample to the next of the same subject (a seeded random order), as training samples of the class they end in: a live window just after a change of action (e.g. [20]: stream.live_window); []: none
+    transition_min: float = 0.3  # train_transitions: at least this fraction of such a window in the sample it ends in
+    transition_stride: int = 2  # train_transitions: frames between such windows
 
 
 @dataclass

@@ -220,6 +220,15 @@ def _check_stages(cfg: DictConfig, task: str) -> None:
             f"got {tw!r}; expected a list of window lengths, integers >= 2 (frames at the model's rate), or []")
     _expect(not tw or cfg.mode.name == "individual", "mode.train_windows",
             f"windows of the training samples are made in individual mode only; got mode={cfg.mode.name}")
+    tt = OmegaConf.select(cfg, "mode.train_transitions")
+    _expect(tt is None or (OmegaConf.is_list(tt) and all(_is_int(L) and L >= 2 for L in tt)), "mode.train_transitions",
+            f"got {tt!r}; expected a list of window lengths, integers >= 2 (frames at the model's rate), or []")
+    _expect(not tt or cfg.mode.name == "individual", "mode.train_transitions",
+            f"windows across the training samples are made in individual mode only; got mode={cfg.mode.name}")
+    _int_at_least(cfg, "mode.transition_stride", 1, " (frames between the windows across changes of action)")
+    lo = OmegaConf.select(cfg, "mode.transition_min")
+    _expect(lo is None or (_is_num(lo) and 0 < lo < 1), "mode.transition_min",
+            f"got {lo!r}; expected a fraction strictly between 0 and 1")
     _int_at_least(cfg, "encoder.K", 1)
     _int_at_least(cfg, "aligner.length", 2, " (frames of an aligned sequence)")
     w = OmegaConf.select(cfg, "aligner.window")

@@ -899,6 +899,43 @@ def test_train_windows_are_the_training_samples_parts_encoded_by_the_fitted_enco
         batch.window_samples(samples)
 
 
+def test_train_transitions_are_windows_across_changes_of_action_labelled_by_the_action_they_end_in():
+    import torch
+
+    from haul.data.synthetic import SyntheticSource
+
+    recs = SyntheticSource(progress=False, n_subjects=3, n_reps=2, classes=CLASSES).load()
+    mode = {"name": "individual", "train_transitions": [20, 12], "transition_min": 0.25, "transition_stride": 3}
+    rec = Recognizer(OmegaConf.create(dict(CFG, mode=mode)), get_registries())
+    samples = rec.samples(rec.preprocess(recs), [r.label for r in recs], [r.subject for r in recs])
+    wins = rec.transition_samples(samples)
+    assert len(wins) > len(samples)
+    seen_pairs = set()
+    for w in wins:
+        a, b = (samples[i] for i in w.members)  # the two samples it is cut across, in order
+        assert a.subject == b.subject == w.subject and a.label != b.label and w.label == b.label
+        L = w.xi.shape[0]
+        assert L in (20, 12) and torch.allclose(w.times, torch.linspace(0, 1, L))
+        both = torch.cat([a.xi, b.xi])
+        # where it lies: its last n_new frames are b's first ones, at least a quarter and not all of it
+        hits = [n for n in range(1, L) if a.xi.shape[0] + n - L >= 0 and torch.equal(w.xi, both[a.xi.shape[0] + n - L:][:L])]
+        assert len(hits) == 1 and 0.25 * L <= hits[0] < L and (hits[0] - int(np.ceil(0.25 * L))) % 3 == 0
+        seen_pairs.add(tuple(w.members))
+    # each subject's samples follow one another once, in a random order: every sample starts at most one pair
+    firsts = [p[0] for p in seen_pairs]
+    assert len(firsts) == len(set(firsts))
+    # the same seed gives the same windows; another seed another order
+    again = Recognizer(OmegaConf.create(dict(CFG, mode=mode)), get_registries()).transition_samples(samples)
+    assert [w.members for w in again] == [w.members for w in wins]
+    other = Recognizer(OmegaConf.create(dict(CFG, mode=mode, seed=7)), get_registries()).transition_samples(samples)
+    assert {tuple(w.members) for w in other} != seen_pairs
+    assert Recognizer(OmegaConf.create(CFG), get_registries()).transition_samples(samples) == []
+    for bad, key in (({"transition_min": 1.0}, "mode.transition_min"), ({"transition_stride": 0}, "mode.transition_stride"),
+                     ({"train_transitions": [1]}, "mode.train_transitions"), ({"name": "batch"}, "mode.train_transitions")):
+        with pytest.raises(ConfigError, match=key):
+            Recognizer(OmegaConf.create(dict(CFG, mode=dict(mode, **bad))), get_registries()).transition_samples(samples)
+
+
 def test_ctrl_c_ends_a_live_stream_and_keeps_the_frames_read_so_far(trained, tmp_path):
     """A live session is stopped by Ctrl-C: the frames read are labelled and written as a whole run."""
     import signal

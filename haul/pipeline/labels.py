@@ -192,7 +192,8 @@ def learn_labels(ctx, ds, rec: Recognizer, xi, fold_list, train_subj, test_subj)
     ctx.metrics.update(result)
     ctx.metrics.update({"folds": per_fold, "classify_ms_per_activity": ms,
                         "test_instances": len(truth), "train_samples": int(len(itrain)),
-                        "train_window_samples": int(rec.n_window_samples_)})
+                        "train_window_samples": int(rec.n_window_samples_),
+                        "train_transition_samples": int(rec.n_transition_samples_)})
     _report(ctx, ds, result, per_fold, len(truth), ms)
 
 

@@ -15,7 +15,9 @@ then the same arithmetic as ``OnlineRecognizer`` on them (checked against
 * ``weight``: how a window's (smoothed) scores count for the frames it covers when the frames'
   labels are made: ``flat`` (every frame alike, the packaged rule) or ``triangle`` (in proportion
   to the distance from the window's nearer end, + 1: a frame near a window's edge is more often
-  in the next or the previous action than one at its centre).
+  in the next or the previous action than one at its centre) or ``tail`` (in proportion to the
+  distance from the window's start, + 1: for a model trained to name the action a window ends
+  in, ``--train-transitions``).
 
 * ``switch``: the frames' labels are the best path under a cost per change of class
   (:func:`haul.stream.switch_path`), ``0``: each frame its best class; a number: the cost in
@@ -156,6 +158,15 @@ window's scores over all its frames, lose 3.1 and 0.5.  So ``mode.train_transiti
 option for a display or a robot that acts on the live label, not part of the README's model for
 streams; the test subjects were not read for it.  The mean of two window lengths does not help.
 
+The frame labels of such a model with the ``tail`` weight (``--train-windows 20,30
+--train-transitions 20``, frame labels only, MSR Action3D, one run, 2026-12-24; ``flat`` gave
+74.44 % again): at the packaged window 30, hop 5, smoothing 1 and switch 0.75 s, **77.57 %**
+(``triangle`` 76.92 %, ``flat`` 74.44 %, against 77.50 % ``flat`` for ``--train-windows 20,30``
+alone), and 78.59 % with hop 2; the best row of the grid, 30 2 2 triangle 1.0 s, 78.87 %.  So
+a weighting that follows the window's end would let one model give both the better live labels
+and the frame labels; the app's frame labels weight every frame alike (``tail`` is not in
+``haul.stream`` yet), and it was not measured on the synthetic data.
+
 Usage::
 
     /work/bin/hpy experiments/stream_cv.py [--data msr_action3d|synthetic] [--classifier fv_nbnn] [--live | --both]
@@ -190,7 +201,7 @@ from haul.stream import LiveSwitch, label_stream, live_labels, switch_path, swit
 WINDOWS = (20, 30, 40, 50, 60, 75)
 HOPS = (2, 5)
 SMOOTHS = (1, 2)
-WEIGHTS = ("flat", "triangle")
+WEIGHTS = ("flat", "triangle", "tail")
 #: switch penalties of the Viterbi decoding (0: each frame its argmax), in score x frames
 SWITCH = (0.0, 1.0, 3.0, 10.0, 30.0, 100.0)
 #: the same in seconds at the stream's rate of the stream's median top-two margin: a penalty of
@@ -215,6 +226,8 @@ def profile(weight: str, n: int) -> np.ndarray:
     if weight == "flat":
         return np.ones(n)
     k = np.arange(n)
+    if weight == "tail":  # in proportion to the distance from the window's start, + 1: for a model
+        return k + 1.0    # that names the action a window ends in (mode.train_transitions)
     return np.minimum(k, n - 1 - k) + 1.0
 
 

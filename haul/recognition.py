@@ -229,6 +229,13 @@ class Recognizer:
         frames, times = self.frames_of(samples)
         return {"frames": frames, "times": times}
 
+    def _window_lengths(self, key: str, what: str) -> List[int]:
+        """The window lengths of ``mode.<key>`` ([] for none); made in individual mode only."""
+        lengths = [int(L) for L in (self.cfg.mode.get(key) or [])]
+        if lengths and self.mode != "individual":
+            raise ConfigError(f"mode.{key}", f"{what} are made in individual mode only; got mode={self.mode}")
+        return lengths
+
     def window_samples(self, samples: Sequence[Sample]) -> List[Sample]:
         """Windows of the training ``samples`` that :meth:`fit` adds (``mode.train_windows``).
 
@@ -241,13 +248,10 @@ class Recognizer:
         -------
         list of Sample, each ``xi`` of shape (L, F, 3); empty when ``mode.train_windows`` is.
         """
-        lengths = [int(L) for L in (self.cfg.mode.get("train_windows") or [])]
+        lengths = self._window_lengths("train_windows", "windows of the training samples")
         if not lengths:
             return []
         stride = int(self.cfg.mode.get("window_stride", ModeConfig.window_stride))
-        if self.mode != "individual":
-            raise ConfigError("mode.train_windows", f"windows of the training samples are made in individual mode "
-                                                    f"only; got mode={self.mode}")
         if min(lengths) < 2 or stride < 1:
             raise ConfigError("mode.train_windows" if min(lengths) < 2 else "mode.window_stride",
                               f"expected window lengths >= 2 frames and a stride >= 1; got {lengths}, stride {stride}")
@@ -270,14 +274,11 @@ class Recognizer:
         list of Sample, each ``xi`` of shape (L, F, 3); empty when ``mode.train_transitions`` is.
         """
         mode = self.cfg.mode
-        lengths = [int(L) for L in (mode.get("train_transitions") or [])]
+        lengths = self._window_lengths("train_transitions", "windows across the training samples")
         if not lengths:
             return []
         stride = int(mode.get("transition_stride", ModeConfig.transition_stride))
         lo = float(mode.get("transition_min", ModeConfig.transition_min))
-        if self.mode != "individual":
-            raise ConfigError("mode.train_transitions", f"windows across the training samples are made in individual "
-                                                        f"mode only; got mode={self.mode}")
         if min(lengths) < 2 or stride < 1 or not 0.0 < lo < 1.0:
             key = "mode.train_transitions" if min(lengths) < 2 else "mode.transition_stride" if stride < 1 else "mode.transition_min"
             raise ConfigError(key, f"expected window lengths >= 2 frames, a stride >= 1 and a fraction in (0, 1); got "
@@ -307,21 +308,21 @@ class Recognizer:
             samples: Optional[Sequence[Sample]] = None) -> "Recognizer":
         """Fit the classifier on the representations ``reps`` (n, R) of ``samples`` (needed by a
         classifier with ``needs_frames``, which labels from the samples' frames too, and by
-        ``mode.train_windows``: their :meth:`window_samples` are encoded, by the universal encoder
-        :meth:`represent` fitted, and added to the training samples; ``n_window_samples_``)."""
-        windows = [] if samples is None else self.window_samples(samples)
-        transitions = [] if samples is None else self.transition_samples(samples)
+        ``mode.train_windows`` and ``mode.train_transitions``: their :meth:`window_samples` and
+        :meth:`transition_samples` are encoded, by the universal encoder :meth:`represent` fitted,
+        and added to the training samples; ``n_window_samples_``, ``n_transition_samples_``)."""
         for key in ("train_windows", "train_transitions"):
             if samples is None and self.cfg.mode.get(key):
                 raise ConfigError(f"mode.{key}", "the windows are cut from the training samples: pass samples= to fit")
-        self.n_transition_samples_ = len(transitions)
+        windows = [] if samples is None else self.window_samples(samples)
+        transitions = [] if samples is None else self.transition_samples(samples)
+        self.n_window_samples_, self.n_transition_samples_ = len(windows), len(transitions)
         windows = windows + transitions
         if windows:
             reps = np.concatenate([np.asarray(reps), self.represent(windows)])
             labels = list(labels) + [w.label for w in windows]
             groups = None if groups is None else list(groups) + [w.subject for w in windows]
             samples = list(samples) + windows
-        self.n_window_samples_ = len(windows) - self.n_transition_samples_
         self.classifier = self.registries.classifiers.create(self.cfg.classifier, "classifier",
                                                              random_state=int(self.cfg.seed))
         self.classifier.fit(reps, list(labels), groups=groups, **self._frames_kw(samples))

@@ -215,16 +215,13 @@ def _check_stages(cfg: DictConfig, task: str) -> None:
     _one_of(cfg, "mode.name", MODES)
     _int_at_least(cfg, "mode.groups_per_subject", 1)
     _int_at_least(cfg, "mode.window_stride", 1, " (frames between the training windows' starts)")
-    tw = OmegaConf.select(cfg, "mode.train_windows")
-    _expect(tw is None or (OmegaConf.is_list(tw) and all(_is_int(L) and L >= 2 for L in tw)), "mode.train_windows",
-            f"got {tw!r}; expected a list of window lengths, integers >= 2 (frames at the model's rate), or []")
-    _expect(not tw or cfg.mode.name == "individual", "mode.train_windows",
-            f"windows of the training samples are made in individual mode only; got mode={cfg.mode.name}")
-    tt = OmegaConf.select(cfg, "mode.train_transitions")
-    _expect(tt is None or (OmegaConf.is_list(tt) and all(_is_int(L) and L >= 2 for L in tt)), "mode.train_transitions",
-            f"got {tt!r}; expected a list of window lengths, integers >= 2 (frames at the model's rate), or []")
-    _expect(not tt or cfg.mode.name == "individual", "mode.train_transitions",
-            f"windows across the training samples are made in individual mode only; got mode={cfg.mode.name}")
+    for key, what in (("train_windows", "windows of the training samples"),
+                      ("train_transitions", "windows across the training samples")):
+        tw = OmegaConf.select(cfg, f"mode.{key}")
+        _expect(tw is None or (OmegaConf.is_list(tw) and all(_is_int(L) and L >= 2 for L in tw)), f"mode.{key}",
+                f"got {tw!r}; expected a list of window lengths, integers >= 2 (frames at the model's rate), or []")
+        _expect(not tw or cfg.mode.name == "individual", f"mode.{key}",
+                f"{what} are made in individual mode only; got mode={cfg.mode.name}")
     _int_at_least(cfg, "mode.transition_stride", 1, " (frames between the windows across changes of action)")
     lo = OmegaConf.select(cfg, "mode.transition_min")
     _expect(lo is None or (_is_num(lo) and 0 < lo < 1), "mode.transition_min",

@@ -196,12 +196,12 @@ from stream_eval import CFG, datasets, fit_fast  # noqa: E402
 
 from haul.estimators._config import group_config  # noqa: E402
 from haul.registry import build_registries  # noqa: E402
-from haul.stream import LiveSwitch, label_stream, live_labels, switch_path, switch_penalty, window_starts  # noqa: E402
+from haul.stream import (WEIGHTS, LiveSwitch, label_stream, live_labels, switch_path, switch_penalty,  # noqa: E402
+                         window_profile, window_starts)
 
 WINDOWS = (20, 30, 40, 50, 60, 75)
 HOPS = (2, 5)
 SMOOTHS = (1, 2)
-WEIGHTS = ("flat", "triangle", "tail")
 #: switch penalties of the Viterbi decoding (0: each frame its argmax), in score x frames
 SWITCH = (0.0, 1.0, 3.0, 10.0, 30.0, 100.0)
 #: the same in seconds at the stream's rate of the stream's median top-two margin: a penalty of
@@ -221,27 +221,17 @@ def window_scores(fast, pos, skeleton, w: int, cache: Optional[Dict[int, np.ndar
     return raw
 
 
-def profile(weight: str, n: int) -> np.ndarray:
-    """A window's weight on each of its ``n`` frames."""
-    if weight == "flat":
-        return np.ones(n)
-    k = np.arange(n)
-    if weight == "tail":  # in proportion to the distance from the window's start, + 1: for a model
-        return k + 1.0    # that names the action a window ends in (mode.train_transitions)
-    return np.minimum(k, n - 1 - k) + 1.0
-
-
 def frame_scores(raw: np.ndarray, T: int, window: int, hop: int, smooth: int, weight: str) -> np.ndarray:
     """Scores of every frame of a fully tracked stream of ``T`` frames, shape (T, n_classes): the
     weighted mean of the (smoothed) scores of the windows that cover it, from ``raw``, shape
     (T - window + 1, n_classes): the raw scores of the window starting at each frame.  Its
-    argmax is :meth:`haul.stream.OnlineRecognizer.frame_labels` for the flat weight."""
+    argmax is :meth:`haul.stream.OnlineRecognizer.frame_labels` (``stream.weight``)."""
     starts = window_starts(T, window, hop)
     acc, wsum = np.zeros((T, raw.shape[1])), np.zeros(T)
     for k, s in enumerate(starts):
         sc = raw[starts[max(0, k - smooth + 1):k + 1]].mean(0)
         e = min(s + window, T)
-        p = profile(weight, e - s)
+        p = window_profile(weight, e - s)
         acc[s:e] += p[:, None] * sc
         wsum[s:e] += p
     return acc / wsum[:, None]
@@ -488,13 +478,14 @@ def main(argv=None) -> int:
             if args.live and not args.both:
                 continue
             rows = fold_rows(fast, pos, order[0].skeleton, truth, list(fast.classes), cache)
-            for key, sw in (((30, 5, 1, "flat", 0.0), 0.0), ((30, 5, 1, "flat", "0.75s"), 0.75)):  # through the app
-                ref = label_stream(fast, pos, order[0].skeleton, window=30, hop=5, switch=sw)
+            for key, sw in (((30, 5, 1, "flat", 0.0), 0.0), ((30, 5, 1, "flat", "0.75s"), 0.75),
+                            ((30, 5, 1, "tail", "0.75s"), 0.75)):  # through the app
+                ref = label_stream(fast, pos, order[0].skeleton, window=30, hop=5, switch=sw, weight=key[3])
                 lib = np.array(ref["frame_labels"]) == np.array(truth)
                 check(rows[key], lib, f"subject {h}: {key}")
                 if sw == 0.0:
                     base = lib
-                else:
+                elif key[3] == "flat":
                     packaged = lib
             for key, ok in rows.items():
                 pooled.setdefault(key, []).append(ok)

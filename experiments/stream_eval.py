@@ -110,7 +110,7 @@ from haul.registry import build_registries  # noqa: E402
 from haul.schema import StreamConfig  # noqa: E402
 from haul.data.record import median_fps  # noqa: E402
 from haul.data.resample import resample_even  # noqa: E402
-from haul.stream import UNTRACKED, frame_accuracy, input_frames, label_stream, live_labels, timeline_png  # noqa: E402
+from haul.stream import UNTRACKED, WEIGHTS, frame_accuracy, input_frames, label_stream, live_labels, timeline_png  # noqa: E402
 
 # the packaged options (haul.schema defaults), features=combined_arms as for Kinect recognition
 CFG = {"skeleton": {"name": "shared", "center": "frame", "scale": "height", "body_frame": "heading", "reference_frames": 10},
@@ -151,6 +151,7 @@ def main(argv=None) -> int:
     ap.add_argument("--hop", type=int, default=d.hop)
     ap.add_argument("--smooth", type=int, default=d.smooth)
     ap.add_argument("--switch", type=float, default=d.switch, help="stream.switch (0: each frame its best class)")
+    ap.add_argument("--weight", default=d.weight, choices=list(WEIGHTS), help="stream.weight (of the frame labels)")
     ap.add_argument("--live-window", type=int, default=d.live_window,
                     help="stream.live_window (0: the windows above, as before stream.live_window)")
     ap.add_argument("--live-hop", type=int, default=d.live_hop, help="stream.live_hop")
@@ -180,7 +181,7 @@ def main(argv=None) -> int:
     out_dir.mkdir(parents=True, exist_ok=True)
     reg = build_registries()
     shared = Path(os.environ.get("HAUL_SHARED", Path(__file__).resolve().parents[2] / "shared"))
-    report = {"window": args.window, "hop": args.hop, "smooth": args.smooth, "switch": args.switch, "classifier": args.classifier,
+    report = {"window": args.window, "hop": args.hop, "smooth": args.smooth, "switch": args.switch, "weight": args.weight, "classifier": args.classifier,
               "fps": args.fps, "naive": args.naive, "lost": args.lost, "gap": args.gap,
               "train_windows": cfg["mode"]["train_windows"], "window_stride": args.window_stride,
               "train_transitions": cfg["mode"]["train_transitions"], "datasets": {}}
@@ -223,16 +224,16 @@ def main(argv=None) -> int:
                 times = np.flatnonzero(keep) / fps
                 if args.naive:
                     res = label_stream(fast, pos, order[0].skeleton, window=window, hop=hop, smooth=args.smooth,
-                                       switch=args.switch, **live_opts)
+                                       switch=args.switch, weight=args.weight, **live_opts)
                 else:
                     res = label_stream(fast, pos, order[0].skeleton, window=window, hop=hop, smooth=args.smooth,
-                                       switch=args.switch, times=times, **live_opts)
+                                       switch=args.switch, weight=args.weight, times=times, **live_opts)
                     # the frames labelled are on the model's clock: each kept frame gets the nearest one's label
                     near = np.clip(np.rint((times - res["times"][0]) * fps0).astype(int), 0, len(res["times"]) - 1)
                     res["frame_labels"] = [res["frame_labels"][k] for k in near]
             else:
                 res = label_stream(fast, pos, order[0].skeleton, window=window, hop=hop, smooth=args.smooth,
-                                   fps=None if args.naive else fps, switch=args.switch, **live_opts)
+                                   fps=None if args.naive else fps, switch=args.switch, weight=args.weight, **live_opts)
             truth = truth.tolist()
             # CPU per window scored: the frame labels' windows and the live ones (when they are others)
             cpu_ms = 1000 * (time.thread_time() - c0) / (len(res["windows"]) + (len(res["live_windows"]) if lw else 0))

@@ -181,6 +181,7 @@ class StreamConfig:
     snapshot: bool = False  # with stream.recover: label what the session (running or kept) has read so far into this run, without locking, changing or removing anything of it
     max_gap: int = 10  # longest run of untracked frames (all zero or NaN) interpolated inside a window
     min_tracked: float = 0.5  # a window needs a usable run of this fraction of its frames, else it is 'untracked'
+    weight: str = "flat"  # frame labels: how a window's scores count for its frames: flat, tail (in proportion to the distance from its start: for a mode.train_transitions model, which names the action a window ends in) or triangle (haul.stream.window_profile; experiments/stream_cv.py)
     switch: float = 0.75  # frame labels: a change of class costs this many seconds of the median lead (0: each frame its best class; experiments/stream_cv.py)
 
 

@@ -44,11 +44,31 @@ from haul.errors import ConfigError
 from haul.schema import StreamConfig
 from haul.skeleton.shared import shared_sources
 
-__all__ = ["FrameClock", "LiveSwitch", "MultiBodyRecognizer", "OnlineRecognizer", "UNTRACKED", "label_stream", "frame_accuracy", "input_frames",
-           "live_labels", "rate_ratio", "switch_path", "switch_penalty", "timeline_png", "window_starts"]
+__all__ = ["FrameClock", "LiveSwitch", "MultiBodyRecognizer", "OnlineRecognizer", "UNTRACKED", "WEIGHTS", "label_stream",
+           "frame_accuracy", "input_frames", "live_labels", "rate_ratio", "switch_path", "switch_penalty", "timeline_png",
+           "window_profile", "window_starts"]
 
 #: the label of a window (and of a frame) without enough tracked skeleton frames
 UNTRACKED = "untracked"
+
+#: ``stream.weight``: how a window's scores count for the frames it covers (:func:`window_profile`)
+WEIGHTS = ("flat", "tail", "triangle")
+
+
+def window_profile(weight: str, n: int) -> np.ndarray:
+    """A window's weight on each of its ``n`` frames, shape (n,) (``stream.weight``).
+
+    ``flat``: 1 on every frame.  ``tail``: ``k + 1`` on its ``k``-th frame, in proportion to the
+    distance from its start, for a model that names the action a window *ends* in
+    (``mode.train_transitions``): a frame near a window's start is then more often of the action
+    before.  ``triangle``: ``min(k, n - 1 - k) + 1``, in proportion to the distance from the
+    nearer end."""
+    if weight not in WEIGHTS:
+        raise ConfigError("stream.weight", f"must be one of {', '.join(WEIGHTS)}, got {weight!r}")
+    if weight == "flat":
+        return np.ones(n)
+    k = np.arange(n, dtype=np.float64)
+    return k + 1.0 if weight == "tail" else np.minimum(k, n - 1 - k) + 1.0
 
 
 def window_starts(T: int, window: int, hop: int, keys: Tuple[str, str] = ("stream.window", "stream.hop")) -> List[int]:
@@ -88,7 +108,7 @@ def label_stream(fast, positions: np.ndarray, skeleton: str, *, window: int, hop
                  min_tracked: float = StreamConfig.min_tracked, switch: float = StreamConfig.switch,
                  live_window: Optional[int] = StreamConfig.live_window, live_hop: int = StreamConfig.live_hop,
                  live_switch: float = StreamConfig.live_switch, times: Optional[np.ndarray] = None,
-                 max_pause: Optional[float] = StreamConfig.max_pause) -> Dict:
+                 max_pause: Optional[float] = StreamConfig.max_pause, weight: str = StreamConfig.weight) -> Dict:
     """Per-window and per-frame labels of one long recording.
 
     Parameters
@@ -102,7 +122,7 @@ def label_stream(fast, positions: np.ndarray, skeleton: str, *, window: int, hop
         :class:`OnlineRecognizer`; the stream's own frames when ``fps`` is None).
     smooth : int
         Average the scores of this many consecutive windows (1: none).
-    fps, max_gap, min_tracked, switch, live_window, live_hop, live_switch, max_pause
+    fps, max_gap, min_tracked, switch, live_window, live_hop, live_switch, max_pause, weight
         As :class:`OnlineRecognizer`.
     times : ndarray, shape (T,), optional
         Each frame's time in seconds, increasing (a sensor's timestamps): the frames are put on
@@ -123,7 +143,7 @@ def label_stream(fast, positions: np.ndarray, skeleton: str, *, window: int, hop
         raise ConfigError("input", "the recording has no frame")
     online = OnlineRecognizer(fast, skeleton, window=window, hop=hop, smooth=smooth, fps=fps, max_gap=max_gap,
                               min_tracked=min_tracked, switch=switch, live_window=live_window, live_hop=live_hop,
-                              live_switch=live_switch, max_pause=max_pause)
+                              live_switch=live_switch, max_pause=max_pause, weight=weight)
     if times is None:
         online.extend(positions)
     else:
@@ -381,6 +401,9 @@ class OnlineRecognizer:
     switch : float
         Seconds of a typical lead that a change of class costs when the frames' labels are
         made (:meth:`frame_labels`); 0: each frame its best class.
+    weight : str
+        How a window's scores count for the frames it covers in :meth:`frame_scores`:
+        ``flat``, ``tail`` or ``triangle`` (:func:`window_profile`).
     live_window, live_hop : int
         The windows whose labels are shown as the frames come (:attr:`live_windows`): a window of
         ``live_window`` frames every ``live_hop`` frames (at the model's rate, as ``window``),
@@ -429,8 +452,9 @@ class OnlineRecognizer:
                  switch: float = StreamConfig.switch, live_window: Optional[int] = StreamConfig.live_window,
                  live_hop: int = StreamConfig.live_hop, live_switch: float = StreamConfig.live_switch,
                  live_memory: Optional[int] = StreamConfig.live_memory,
-                 max_pause: Optional[float] = StreamConfig.max_pause) -> None:
+                 max_pause: Optional[float] = StreamConfig.max_pause, weight: str = StreamConfig.weight) -> None:
         window_starts(0, int(window), int(hop))  # the same checks of window and hop
+        window_profile(weight, 0)  # the check of weight
         self.max_pause = pause_limit(max_pause)  # checked now, though the clock comes with the first timestamp
         if live_window is not None:
             window_starts(0, int(live_window), int(live_hop), ("stream.live_window", "stream.live_hop"))
@@ -449,6 +473,7 @@ class OnlineRecognizer:
         self.fast, self.skeleton = fast, skeleton
         self.smooth = int(smooth)
         self.max_gap, self.min_tracked, self.switch = int(max_gap), float(min_tracked), float(switch)
+        self.weight = str(weight)
         model_fps = getattr(fast, "fps", None)
         self._fps = fps if fps is not None else model_fps  # the rate of the frames pushed (None: unknown)
         #: the model's rate over the stream's: windows are resampled by it (1.0: not at all)
@@ -627,18 +652,28 @@ class OnlineRecognizer:
 
     def frame_scores(self) -> np.ndarray:
         """The (smoothed) scores of the labelled windows that cover each frame, averaged, shape
-        (n_frames, n_classes); ``nan`` for an untracked frame and for one that no labelled window
-        covers."""
+        (n_frames, n_classes), each window's weighted on its frames by ``weight``
+        (:func:`window_profile`; ``flat``: the plain mean); ``nan`` for an untracked frame and
+        for one that no labelled window covers."""
         C, T = len(self.fast.classes), self.n_frames
         scored = np.frombuffer(self._win_cols[2], np.int16) >= 0  # the windows with scores
         start, end = (np.frombuffer(c, np.int64)[scored] for c in self._win_cols[:2])
         scores = np.frombuffer(self._win_scores, np.float64).reshape(-1, C)[scored]
-        # every window adds its scores to the frames [start, end): as differences at its ends, summed over the frames
-        step = np.zeros((T + 1, C + 1))
-        np.add.at(step, start, np.c_[scores, np.ones(len(start))])
-        np.subtract.at(step, end, np.c_[scores, np.ones(len(end))])
-        total = np.cumsum(step[:T], 0)
-        acc, count = total[:, :C], np.rint(total[:, C])
+        if self.weight == "flat":
+            # every window adds its scores to the frames [start, end): as differences at its ends, summed over the frames
+            step = np.zeros((T + 1, C + 1))
+            np.add.at(step, start, np.c_[scores, np.ones(len(start))])
+            np.subtract.at(step, end, np.c_[scores, np.ones(len(end))])
+            total = np.cumsum(step[:T], 0)
+            acc, count = total[:, :C], np.rint(total[:, C])
+        else:  # the windows of each length at once, frame k of each with its weight
+            acc, count = np.zeros((T, C)), np.zeros(T)
+            length = end - start
+            for n in np.unique(length):
+                at, sc = start[length == n], scores[length == n]
+                for k, p in enumerate(window_profile(self.weight, int(n))):
+                    np.add.at(acc, at + k, p * sc)
+                    np.add.at(count, at + k, p)
         ok = (count > 0) & np.frombuffer(self._tracked, np.uint8).astype(bool)
         out = np.full_like(acc, np.nan)
         out[ok] = acc[ok] / count[ok, None]
@@ -747,7 +782,7 @@ class MultiBodyRecognizer:
 
     Parameters
     ----------
-    fast, skeleton, window, hop, smooth, fps, max_gap, min_tracked, switch, live_window, live_hop
+    fast, skeleton, window, hop, smooth, fps, max_gap, min_tracked, switch, live_window, live_hop, weight
         As :class:`OnlineRecognizer`, for every body.
     expire : float, optional
         Seconds after which a body not seen has left (only for frames with times); None: never.

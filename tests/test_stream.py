@@ -81,13 +81,21 @@ def test_stream_task_end_to_end(trained, tmp_path):
     np.savetxt(inp, pos.reshape(len(pos), -1), delimiter=",", header=header, comments="", fmt="%.5f")
     run = tmp_path / "run"
     haul("task=stream", "+dataset=csv", f"model={tmp_path / 'model.pt'}", f"input={inp}", "stream.window=30",
-         "stream.hop=10", f"hydra.run.dir={run}", cwd=tmp_path)
+         "stream.hop=10", "stream.weight=tail", f"hydra.run.dir={run}", cwd=tmp_path)
     lines = (run / "frame_labels.csv").read_text().splitlines()
     assert lines[0] == "frame,label" and len(lines) == len(pos) + 1
     m = json.loads((run / "metrics.json").read_text())
     assert m["frames"] == len(pos) and m["ms_per_window_median"] > 0 and m["ms_per_live_window_median"] > 0
     assert (run / "timeline.png").stat().st_size > 1000
-    ref = label_stream(FastRecognizer.from_recognizer(rec), pos.astype(np.float64), test[0].skeleton, window=30, hop=10)
+    ref = label_stream(FastRecognizer.from_recognizer(rec), pos.astype(np.float64), test[0].skeleton, window=30, hop=10,
+                       weight="tail")
+    assert m["weight"] == "tail" and m["switch"] == 0.75
+    bad = haul("task=stream", "+dataset=csv", f"model={tmp_path / 'model.pt'}", f"input={inp}", "stream.weight=end",
+               f"hydra.run.dir={tmp_path / 'bad'}", cwd=tmp_path, check=False)
+    err = [l for l in bad.stderr.splitlines() if l.strip()]
+    assert bad.returncode == 2 and len(err) == 1 and "stream.weight" in err[0] and "got 'end'" in err[0], bad.stderr
+    assert not (tmp_path / "bad" / "metrics.json").exists()
+    assert [l.split(",")[1] for l in lines[1:]] == ref["frame_labels"]
     assert m["frame_accuracy"] == pytest.approx(np.mean([l == "squat" for l in ref["frame_labels"]]))
     shown = live_labels(ref["live_windows"], len(pos))  # as seen live: from the 20th frame on
     assert shown[18] is None and m["live_frame_accuracy"] == pytest.approx(np.mean([l == "squat" for l in shown[19:]]))
@@ -334,6 +342,62 @@ def test_online_recognizer_gives_the_windows_and_frame_labels_of_sliding_windows
     ref = _sliding_reference(fast, pos, test[0].skeleton, window, hop, smooth)
     assert plain.frame_labels() == ref["frame_labels"] != label_stream(fast, pos, test[0].skeleton, window=window, hop=hop,
                                                                       smooth=smooth)["frame_labels"]
+
+
+def test_window_profile_weighs_a_windows_frames_and_refuses_an_unknown_weight():
+    from haul.stream import WEIGHTS, window_profile
+
+    assert WEIGHTS == ("flat", "tail", "triangle")
+    np.testing.assert_array_equal(window_profile("flat", 4), [1, 1, 1, 1])
+    np.testing.assert_array_equal(window_profile("tail", 4), [1, 2, 3, 4])
+    np.testing.assert_array_equal(window_profile("triangle", 5), [1, 2, 3, 2, 1])
+    assert window_profile("tail", 0).shape == (0,)
+    with pytest.raises(ConfigError, match="config key 'stream.weight': must be one of flat, tail, triangle, got 'end'"):
+        window_profile("end", 3)
+
+
+@pytest.mark.parametrize("weight", ["flat", "tail", "triangle"])
+def test_frame_scores_weigh_each_windows_frames_by_stream_weight(trained, weight):
+    """frame_scores against a loop over the windows and their frames, on a stream at another rate
+    than the model's (windows resampled), with an untracked gap and an unaligned last window."""
+    from haul.data.resample import resample_even
+    from haul.stream import UNTRACKED, OnlineRecognizer, window_profile
+
+    rec, test = trained
+    fast = FastRecognizer.from_recognizer(rec)
+    pos = np.concatenate([r.positions for r in test]).astype(np.float64)
+    pos = resample_even(np.arange(len(pos), dtype=np.float64), pos, 0.5)[:-7]  # 60 fps
+    pos = _with_gaps(pos, [(300, 420, 0.0)])
+    online = OnlineRecognizer(fast, test[0].skeleton, window=30, hop=5, smooth=2, fps=60.0, switch=0.0, weight=weight)
+    online.extend(pos)
+    online.finish()
+    T, C = len(pos), len(fast.classes)
+    acc, wsum = np.zeros((T, C)), np.zeros(T)
+    windows = online.windows
+    assert windows[-1]["end"] == T and (T - online.window) % online.hop != 0  # the unaligned last window
+    assert any(w["label"] == UNTRACKED for w in windows)
+    for w, sc in zip(windows, online.scores):
+        if sc is not None:
+            p = window_profile(weight, w["end"] - w["start"])
+            acc[w["start"]:w["end"]] += p[:, None] * sc
+            wsum[w["start"]:w["end"]] += p
+    got = online.frame_scores()
+    tracked = ~np.isnan(pos).any(axis=(1, 2)) & (np.abs(pos).sum(axis=(1, 2)) > 0)
+    covered = (wsum > 0) & tracked
+    np.testing.assert_array_equal(~np.isnan(got[:, 0]), covered)
+    np.testing.assert_allclose(got[covered], acc[covered] / wsum[covered, None], rtol=1e-9, atol=1e-12)
+    labels = online.frame_labels()
+    assert [fast.classes[i] for i in got[covered].argmax(1)] == [l for l, c in zip(labels, covered) if c]
+    if weight != "flat":  # the weight changes the scores of the frames that several windows cover
+        flat = OnlineRecognizer(fast, test[0].skeleton, window=30, hop=5, smooth=2, fps=60.0, switch=0.0)
+        flat.extend(pos)
+        flat.finish()
+        assert not np.allclose(flat.frame_scores()[covered], got[covered], atol=1e-6)
+        kw = dict(window=30, hop=5, smooth=2, fps=60.0, switch=0.0)
+        out = label_stream(fast, pos, test[0].skeleton, weight=weight, **kw)["frame_labels"]
+        assert out == labels != label_stream(fast, pos, test[0].skeleton, **kw)["frame_labels"]
+    with pytest.raises(ConfigError, match="stream.weight"):
+        OnlineRecognizer(fast, test[0].skeleton, window=30, hop=5, weight="Tail")
 
 
 def test_online_recognizer_rejects_frames_of_another_shape(trained):

@@ -161,7 +161,7 @@ class ActionRecognizer(ClassifierMixin, BaseEstimator):
                switch: float = StreamConfig.switch, bodies: bool = StreamConfig.bodies,
                live_window: Optional[int] = StreamConfig.live_window, live_hop: int = StreamConfig.live_hop,
                live_switch: float = StreamConfig.live_switch, live_memory: Optional[int] = StreamConfig.live_memory,
-               max_pause: Optional[float] = StreamConfig.max_pause):
+               max_pause: Optional[float] = StreamConfig.max_pause, weight: str = StreamConfig.weight):
         """A :class:`haul.stream.OnlineRecognizer` for a live stream of frames (the fast path of
         ``encoder=fisher classifier=linear_svm``, the defaults): ``push(frame)`` with a frame
         of shape (J, 3) returns the window it completes, if any.  With ``bodies``, a
@@ -186,6 +186,10 @@ class ActionRecognizer(ClassifierMixin, BaseEstimator):
         switch : float
             As ``stream.switch``: the seconds of a typical lead a change of class costs in
             ``frame_labels()`` (0: each frame its best class).
+        weight : str
+            As ``stream.weight``: how a window's scores count for its frames in
+            ``frame_labels()``: ``flat``, ``tail`` (for a model fitted with ``options={"mode":
+            {"train_transitions": [20]}}``, which names the action a window ends in) or ``triangle``.
         live_window, live_hop : int
             As ``stream.live_window``, ``stream.live_hop``: the shorter windows whose labels a
             live display shows (``live_label``, ``live_windows``); None: the windows above.
@@ -214,4 +218,4 @@ class ActionRecognizer(ClassifierMixin, BaseEstimator):
         return (MultiBodyRecognizer if bodies else OnlineRecognizer)(
             fast, skeleton or self.skeleton, window=window, hop=hop, smooth=smooth, fps=fps, max_gap=max_gap,
             min_tracked=min_tracked, switch=switch, live_window=live_window, live_hop=live_hop, live_switch=live_switch,
-            live_memory=live_memory, max_pause=max_pause)
+            live_memory=live_memory, max_pause=max_pause, weight=weight)

@@ -568,7 +568,7 @@ def _options(s, file_fps: Optional[float]) -> Dict:
     fps = s.fps if s.fps is not None else file_fps
     return {"window": int(s.window), "hop": int(s.hop), "smooth": int(s.smooth),
             "fps": None if fps is None else float(fps), "max_gap": int(s.max_gap), "min_tracked": float(s.min_tracked),
-            "switch": float(s.switch), "live_window": None if s.live_window is None else int(s.live_window),
+            "switch": float(s.switch), "weight": str(s.weight), "live_window": None if s.live_window is None else int(s.live_window),
             "live_hop": int(s.live_hop), "live_switch": float(s.live_switch),
             "max_pause": None if s.max_pause is None else float(s.max_pause)}
 
@@ -619,6 +619,7 @@ def _write(ctx: RunContext, fast: FastRecognizer, name: str, labels, windows: Li
     ctx.metrics.update({"task": "stream", "model": str(ctx.cfg.model), "input": name, "frames": len(all_labels),
                         "windows": len(windows), "window": int(s.window), "hop": int(s.hop),
                         "window_input_frames": win, "hop_input_frames": hop,
+                        "switch": float(s.switch), "weight": str(s.weight),
                         "live_window": lw, "live_hop": None if lw is None else int(s.live_hop),
                         "live_window_input_frames": lwin, "live_hop_input_frames": lhop, "live_windows": len(live),
                         "ms_per_live_window_median": float(np.median([w["ms"] for w in live])) if live else None,

@@ -158,14 +158,21 @@ window's scores over all its frames, lose 3.1 and 0.5.  So ``mode.train_transiti
 option for a display or a robot that acts on the live label, not part of the README's model for
 streams; the test subjects were not read for it.  The mean of two window lengths does not help.
 
-The frame labels of such a model with the ``tail`` weight (``--train-windows 20,30
---train-transitions 20``, frame labels only, MSR Action3D, one run, 2026-12-24; ``flat`` gave
-74.44 % again): at the packaged window 30, hop 5, smoothing 1 and switch 0.75 s, **77.57 %**
-(``triangle`` 76.92 %, ``flat`` 74.44 %, against 77.50 % ``flat`` for ``--train-windows 20,30``
-alone), and 78.59 % with hop 2; the best row of the grid, 30 2 2 triangle 1.0 s, 78.87 %.  So
-a weighting that follows the window's end would let one model give both the better live labels
-and the frame labels; the app's frame labels weight every frame alike (``tail`` is not in
-``haul.stream`` yet), and it was not measured on the synthetic data.
+The frame labels of such a model with the ``tail`` weight (``stream.weight=tail``;
+``--train-windows 20,30 --train-transitions 20``, frame labels only, one run each,
+2026-12-24; ``flat`` gave 74.44 % and 93.83 % again), at the packaged window 30, hop 5,
+smoothing 1 and switch 0.75 s:
+
+    weight     MSR Action3D   synthetic
+    flat       74.44          93.83      (77.50 / 94.36 for --train-windows 20,30 alone)
+    tail       77.57          92.61
+    triangle   76.92          93.43
+
+with hop 2, tail 78.59 % and 92.45 %; the best rows of the grids, 30 2 2 triangle 1.0 s
+(78.87 %) and 20 5 2 flat 0.75 s (95.13 %).  The tail weight recovers the frame labels of a
+transitions model on MSR Action3D, not on the synthetic data, so ``stream.weight`` stays
+``flat`` by default; ``mode.train_windows=[20,30]`` alone keeps the best frame labels on both.
+The test subjects were not read for it.
 
 Usage::
 

@@ -130,6 +130,26 @@ def test_trajectory_learner_and_retargeter(data):
     assert r.report_["error_after_mean"] < 0.05
 
 
+def test_every_stream_keyword_of_the_library_has_the_apps_default():
+    """ActionRecognizer.online, label_stream and OnlineRecognizer take the options of
+    haul.stream.OnlineRecognizer under the names and defaults of cfg.stream (StreamConfig)."""
+    import dataclasses
+
+    from haul.schema import StreamConfig
+    from haul.stream import OnlineRecognizer, label_stream
+
+    app = {f.name: getattr(StreamConfig, f.name) for f in dataclasses.fields(StreamConfig)}
+    online = set(_defaults(OnlineRecognizer)) - {"fps"}  # fps: None in the library, the input's rate in the app
+    assert online <= set(app), online - set(app)
+    for fn in (OnlineRecognizer.__init__, label_stream, haul.ActionRecognizer.online):
+        params = inspect.signature(fn).parameters
+        missing = online - set(params)
+        assert not missing or fn is label_stream and missing == {"live_memory"}, (fn.__qualname__, missing)
+        for k, p in params.items():  # skeleton: the model's training one in the app, the library's None
+            if k in app and k not in ("fps", "skeleton") and p.default is not inspect.Parameter.empty:
+                assert p.default == app[k], f"{fn.__qualname__}({k}={p.default!r}) but stream.{k} is {app[k]!r}"
+
+
 def test_recognizer_online_labels_a_live_stream_as_task_stream_does(data):
     from haul.stream import label_stream
 

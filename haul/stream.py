@@ -652,7 +652,7 @@ class OnlineRecognizer:
 
     def frame_scores(self) -> np.ndarray:
         """The (smoothed) scores of the labelled windows that cover each frame, averaged, shape
-        (n_frames, n_classes), each window's weighted on its frames by ``weight``
+        (n_frames, n_classes), a window's scores weighted on each of its frames by ``weight``
         (:func:`window_profile`; ``flat``: the plain mean); ``nan`` for an untracked frame and
         for one that no labelled window covers."""
         C, T = len(self.fast.classes), self.n_frames

@@ -315,6 +315,43 @@ def live_rows(fast, pos, skeleton, truth, classes, cache=None):
     return out, changes
 
 
+#: ``--lag``: windows (hop 1) and lags (seconds at the stream's rate) of the labels shown a lag behind
+LAG_WINDOWS = (20, 30, 40)
+LAG_S = (0.0, 0.1, 0.2, 0.35, 0.5, 0.75, 1.0, 1.5)
+
+
+def lagged_shown(raw: np.ndarray, T: int, window: int, lag: int) -> np.ndarray:
+    """The class index shown for each frame ``lag`` frames after it, shape (T,), -1 for a frame
+    that no window has covered by then: the argmax of the mean raw scores of the windows (hop 1)
+    that cover the frame and have ended by then, ``raw`` the raw scores of the window starting at
+    each frame, shape (T - window + 1, n_classes).  ``lag`` 0 is the live label of windows of
+    ``window`` frames every frame; ``lag`` >= ``window - 1`` every window over the frame, the
+    frame labels of hop 1 without smoothing or switch cost."""
+    n = raw.shape[0]
+    prefix = np.vstack([np.zeros((1, raw.shape[1])), np.cumsum(raw, 0)])
+    f = np.arange(T)
+    lo = np.maximum(f - window + 1, 0)
+    hi = np.minimum(f + min(lag, window - 1) - window + 1, n - 1)  # the starts s with lo <= s <= hi
+    shown = np.full(T, -1)
+    ok = hi >= lo
+    shown[ok] = ((prefix[hi[ok] + 1] - prefix[lo[ok]]) / (hi[ok] - lo[ok] + 1)[:, None]).argmax(1)
+    return shown
+
+
+def lag_rows(fast, pos, skeleton, truth, classes, cache=None):
+    """Frame accuracy of the labels shown a lag behind (:func:`lagged_shown`) for every window of
+    ``LAG_WINDOWS`` and lag of ``LAG_S``, keyed (window, seconds): each frame against its own truth."""
+    T = len(pos)
+    idx = np.array([classes.index(t) for t in truth])
+    out = {}
+    for w in LAG_WINDOWS:
+        raw = window_scores(fast, pos, skeleton, w, cache)
+        for sec in LAG_S:
+            shown = lagged_shown(raw, T, w, int(round(sec * float(fast.fps))))
+            out[(w, sec)] = live_correct(shown, idx)
+    return out
+
+
 #: the live setting whose accuracy is split by where its windows lie (:func:`one_recording`)
 LIVE_SPLIT = (20, 1, 1, 0.0)
 
@@ -426,6 +463,8 @@ def main(argv=None) -> int:
                     "window in the recording it ends in")
     ap.add_argument("--transition-stride", type=int, default=2, help="--transitions: frames between such windows")
     ap.add_argument("--transition-perms", type=int, default=1, help="--transitions: random orders per subject")
+    ap.add_argument("--lag", action="store_true", help="only the labels shown a lag behind the frame they label "
+                    "(grid LAG_*; windows every frame, each frame scored against its own truth)")
     ap.add_argument("--multi", default="", help="--live: also the live label of the mean scores of the windows of "
                     "these lengths (comma-separated) that end at each frame (key ('multi', lengths))")
     args = ap.parse_args(argv)
@@ -446,7 +485,7 @@ def main(argv=None) -> int:
     for name, recs, train_subj, _test in datasets(shared):
         if args.data and name != args.data:
             continue
-        pooled, live_pooled, inside, live_changed, orders = {}, {}, [], {}, []
+        pooled, live_pooled, inside, live_changed, orders, lag_pooled = {}, {}, [], {}, [], {}
         for h in sorted(train_subj, key=int):
             t0 = time.perf_counter()
             train = [r for r in recs if r.subject in train_subj and r.subject != h]
@@ -459,6 +498,20 @@ def main(argv=None) -> int:
             pos = np.concatenate([r.positions for r in order]).astype(np.float64)
             truth = [r.label for r in order for _ in range(r.n_frames)]
             cache: Dict[int, np.ndarray] = {}  # window length -> raw scores of this fold's stream
+            if args.lag:
+                rows = lag_rows(fast, pos, order[0].skeleton, truth, list(fast.classes), cache)
+                idx = np.array([list(fast.classes).index(t) for t in truth])
+                for w in LAG_WINDOWS:  # lag 0: the live label of such windows; the longest: hop 1's frame labels
+                    np.testing.assert_array_equal(rows[(w, 0.0)], live_correct(live_shown(cache[w], len(pos), w, 1, 1), idx))
+                    flat = switch_path(frame_scores(cache[w], len(pos), w, 1, 1, "flat"), 0.0) == idx
+                    assert (lagged_shown(cache[w], len(pos), w, w - 1) == -1).sum() == 0
+                    check(live_correct(lagged_shown(cache[w], len(pos), w, w - 1), idx), flat, f"subject {h}: lag {w - 1}")
+                for key, ok in rows.items():
+                    lag_pooled.setdefault(key, []).append(ok)
+                print(f"{name} held-out subject {h}: {len(pos)} frames, lag 0 / 0.5 s / 1.0 s (window 20): "
+                      + " / ".join(f"{100 * rows[(20, sec)].mean():.1f}" for sec in (0.0, 0.5, 1.0))
+                      + f" % ({time.perf_counter() - t0:.0f} s)", flush=True)
+                continue
             if args.live or args.both:
                 rows, changes = live_rows(fast, pos, order[0].skeleton, truth, list(fast.classes), cache)
                 if multi:
@@ -501,6 +554,13 @@ def main(argv=None) -> int:
                   f"({time.perf_counter() - t0:.0f} s)", flush=True)
         out = Path(args.out)
         out.mkdir(parents=True, exist_ok=True)
+        if lag_pooled:
+            acc = pooled_accuracy(lag_pooled, out / f"{name}_lag.json")
+            print(f"\n{name}: pooled LOSO frame accuracy of the labels shown a lag behind (windows every frame); "
+                  "lag s: " + ", ".join(f"{sec:g}" for sec in LAG_S))
+            for w in LAG_WINDOWS:
+                print(f"  window {w:2d}: " + ", ".join(f"{100 * acc[(w, sec)]:.2f}" for sec in LAG_S))
+            continue
         if live_pooled:
             acc = pooled_accuracy(live_pooled, out / f"{name}_live.json")
             print(f"\n{name}: pooled LOSO frame accuracy as seen live, window hop smooth live_switch")

@@ -616,6 +616,46 @@ class OnlineRecognizer:
         """The label to show now: that of the last live window (None before the first)."""
         return self.live_window_at(self.n_live - 1)["label"] if self.n_live else None
 
+    def lagged_label(self, seconds: float) -> Optional[str]:
+        """The label of the frame ``seconds`` before the last one pushed, from the live windows
+        that cover it and have ended by now: the best class of their mean scores.
+
+        A label a moment behind is more often right than the live one: a live window just
+        after a change of action still holds the end of the one before, and the windows that
+        come after a frame see it from later on too.  ``seconds`` 0 is the live window's own
+        best class (:attr:`live_label` without ``live_switch``); a lag of a live window's span
+        (``(live_window - 1) / fps``) or more takes every live window over the frame.  For a
+        robot that can act a little late: ``experiments/stream_cv.py --lag`` measures the
+        accuracy of every lag.  The lag counts the stream's frames at ``fps`` (else the model's
+        rate, else 30 fps); it must stay within the live windows whose scores are kept
+        (``live_memory``).
+
+        Returns
+        -------
+        str or None
+            None when no live window covers that frame yet (or it is before the stream);
+            :data:`UNTRACKED` for an untracked frame, or one only untracked windows cover.
+        """
+        if not (math.isfinite(float(seconds)) and float(seconds) >= 0.0):
+            raise ValueError(f"a lag must be a number of seconds >= 0, got {seconds}")
+        f = self.n_frames - 1 - int(round(float(seconds) * (self._fps or self.fast.fps or 30.0)))
+        if f < 0:
+            return None
+        if not self._tracked[f]:
+            return UNTRACKED
+        cols = self._win_cols if self.live_window is None else self._live_cols
+        total, seen, k = None, False, self.n_live - 1
+        while k >= 0 and cols[1][k] > f:  # the live windows end in order: those after k cannot cover f
+            if cols[0][k] <= f:
+                seen = True
+                sc = self.live_window_scores(k)
+                if sc is not None:
+                    total = sc if total is None else total + sc
+            k -= 1
+        if total is None:
+            return UNTRACKED if seen else None
+        return self.fast.classes[int(np.argmax(total))]
+
     def frame_times(self) -> Optional[np.ndarray]:
         """Times of the frames counted, seconds on the input's clock, shape (n_frames,); None when
         the frames had no times."""

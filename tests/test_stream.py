@@ -400,6 +400,44 @@ def test_frame_scores_weigh_each_windows_frames_by_stream_weight(trained, weight
         OnlineRecognizer(fast, test[0].skeleton, window=30, hop=5, weight="Tail")
 
 
+@pytest.mark.parametrize("live_window", [20, None])
+def test_lagged_label_is_the_best_class_of_the_live_windows_over_the_frame_that_have_ended(trained, live_window):
+    from haul.stream import UNTRACKED, OnlineRecognizer
+
+    rec, test = trained
+    fast = FastRecognizer.from_recognizer(rec)
+    pos = _with_gaps(np.concatenate([r.positions for r in test[:4]]).astype(np.float64), [(150, 200, 0.0)])
+    online = OnlineRecognizer(fast, test[0].skeleton, window=30, hop=5, live_window=live_window, live_hop=1)
+    lags = (0, 6, 15, 40)  # frames at 30 fps (the model's rate)
+    got = {lag: [] for lag in lags}
+    assert online.lagged_label(0.0) is None
+    for t in range(len(pos)):
+        online.push(pos[t])
+        for lag in lags:
+            got[lag].append(online.lagged_label(lag / 30.0))
+    live = online.live_windows
+    scores = [online.live_window_scores(k) for k in range(len(live))]
+    untracked = ~np.isfinite(pos).all(axis=(1, 2)) | (np.abs(pos).sum(axis=(1, 2)) == 0)
+    for lag in lags:
+        ref = []
+        for t in range(len(pos)):  # at frame t, the frame t - lag from the live windows ended by then
+            f = t - lag
+            over = [k for k, w in enumerate(live) if w["end"] <= t + 1 and w["start"] <= f < w["end"]]
+            tracked = [scores[k] for k in over if scores[k] is not None]
+            ref.append(None if f < 0 or (not over and not untracked[f]) else UNTRACKED if untracked[f] or not tracked
+                       else fast.classes[int(np.argmax(np.sum(tracked, 0)))])
+        assert got[lag] == ref, lag
+    if live_window is not None:  # lag 0, hop 1: the live window ending at a tracked frame names it
+        ending = {w["end"] - 1: w["label"] for w in live}
+        same = [(got[0][t], ending[t]) for t in range(len(pos)) if t in ending and not untracked[t]]
+        assert len(same) > len(pos) / 2 and all(a == b for a, b in same)
+    right = {lag: np.mean([l == truth for l, truth in zip(got[lag], [r.label for r in test[:4] for _ in range(r.n_frames)])
+                           if l not in (None, UNTRACKED)]) for lag in lags}
+    assert right[15] >= right[0] - 0.05  # a lag of half a second does not make it worse
+    with pytest.raises(ValueError, match="seconds >= 0"):
+        online.lagged_label(-0.1)
+
+
 def test_online_recognizer_rejects_frames_of_another_shape(trained):
     from haul.stream import OnlineRecognizer
 

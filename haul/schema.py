@@ -160,6 +160,7 @@ class StreamConfig:
     live_window: Optional[int] = 20  # the label printed as the frames come: of the last window of this many frames (model's rate), shorter than window so that it follows a change sooner; null: the windows above (experiments/stream_cv.py --live)
     live_hop: int = 1  # frames between the printed windows' starts, at the model's rate
     live_memory: Optional[int] = 1024  # input=-: the class scores of only this many last live windows are kept (a display reads them as they come; null: all), so a session of days holds little
+    live_lag: float = 0.0  # also the label of the frame this many seconds back, from the live windows over it that have ended (haul.stream.OnlineRecognizer.lagged_label; more often right, for a robot that can act that late; experiments/stream_cv.py --lag): input=- adds it to each printed window, a labelled file gets lagged_frame_accuracy; 0: none
     live_switch: float = 0.0  # the printed label: a change of class costs this many seconds of the median lead, from the windows so far (haul.stream.LiveSwitch; 0: each window's own best class; experiments/stream_cv.py --live)
     skeleton: Optional[str] = None  # input=-: skeleton model of the frames on stdin (null: the model's training one)
     up: str = "y"  # input=-: the frames' vertical axis: y (a Kinect's camera space, as every dataset file), -y (y down: Azure Kinect) or z (haul's)

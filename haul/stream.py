@@ -108,7 +108,8 @@ def label_stream(fast, positions: np.ndarray, skeleton: str, *, window: int, hop
                  min_tracked: float = StreamConfig.min_tracked, switch: float = StreamConfig.switch,
                  live_window: Optional[int] = StreamConfig.live_window, live_hop: int = StreamConfig.live_hop,
                  live_switch: float = StreamConfig.live_switch, times: Optional[np.ndarray] = None,
-                 max_pause: Optional[float] = StreamConfig.max_pause, weight: str = StreamConfig.weight) -> Dict:
+                 max_pause: Optional[float] = StreamConfig.max_pause, weight: str = StreamConfig.weight,
+                 live_lag: float = StreamConfig.live_lag) -> Dict:
     """Per-window and per-frame labels of one long recording.
 
     Parameters
@@ -127,6 +128,9 @@ def label_stream(fast, positions: np.ndarray, skeleton: str, *, window: int, hop
     times : ndarray, shape (T,), optional
         Each frame's time in seconds, increasing (a sensor's timestamps): the frames are put on
         the model's clock first (``OnlineRecognizer.push(frame, t)``; ``fps`` must be None).
+    live_lag : float
+        Seconds: also the label each frame is given that long after it
+        (:meth:`OnlineRecognizer.lagged_label`, ``lagged_labels``); 0: none.
 
     Returns
     -------
@@ -136,26 +140,34 @@ def label_stream(fast, positions: np.ndarray, skeleton: str, *, window: int, hop
         float: wall milliseconds of each window's labelling), ``live_windows`` and
         ``ms_per_live_window`` (the same of :attr:`OnlineRecognizer.live_windows`, whose labels a
         live stream shows as its frames come: :func:`live_labels`) and ``times``
-        (:meth:`OnlineRecognizer.frame_times`: None without ``times``).
+        (:meth:`OnlineRecognizer.frame_times`: None without ``times``); with ``live_lag`` > 0,
+        ``lagged_labels`` (one per frame counted: its lagged label, None for a frame the stream
+        ended too soon after, or no live window covered by then).
     """
     T = int(positions.shape[0])
     if T == 0:
         raise ConfigError("input", "the recording has no frame")
     online = OnlineRecognizer(fast, skeleton, window=window, hop=hop, smooth=smooth, fps=fps, max_gap=max_gap,
                               min_tracked=min_tracked, switch=switch, live_window=live_window, live_hop=live_hop,
-                              live_switch=live_switch, max_pause=max_pause, weight=weight)
-    if times is None:
+                              live_switch=live_switch, max_pause=max_pause, weight=weight,
+                              live_memory=None if live_lag else StreamConfig.live_memory)
+    lag = online.lag_frames(live_lag)
+    lagged: List[Optional[str]] = []
+    if times is None and not live_lag:
         online.extend(positions)
     else:
-        for f, t in zip(positions, times):
-            online.push(f, float(t))
+        for k, f in enumerate(positions):
+            done = online.n_frames
+            online.push(f) if times is None else online.push(f, float(times[k]))
+            if live_lag:  # every frame counted since: the label of the one lag frames before it
+                lagged += [online.lagged_label(live_lag, now=n) for n in range(done + 1, online.n_frames + 1)]
     online.finish()
     every = online.windows
     windows = [{"start": w["start"], "end": w["end"], "label": w["label"]} for w in every]
     live = [{"start": w["start"], "end": w["end"], "label": w["label"]} for w in online.live_windows]
     return {"frame_labels": online.frame_labels(), "windows": windows, "ms_per_window": [w["ms"] for w in every],
             "live_windows": live, "ms_per_live_window": [w["ms"] for w in online.live_windows],
-            "times": online.frame_times()}
+            "times": online.frame_times(), **({"lagged_labels": lagged[lag:] + [None] * min(lag, len(lagged))} if live_lag else {})}
 
 
 def live_labels(windows: Sequence[Mapping], n: int) -> List[Optional[str]]:
@@ -616,19 +628,36 @@ class OnlineRecognizer:
         """The label to show now: that of the last live window (None before the first)."""
         return self.live_window_at(self.n_live - 1)["label"] if self.n_live else None
 
-    def lagged_label(self, seconds: float) -> Optional[str]:
-        """The label of the frame ``seconds`` before the last one pushed, from the live windows
-        that cover it and have ended by now: the best class of their mean scores.
+    def lag_frames(self, seconds: float) -> int:
+        """A lag of ``seconds`` in the stream's frames, at ``fps`` (else the model's rate, else
+        30 fps); a ConfigError (``stream.live_lag``) for one below 0 or beyond the live windows
+        whose scores are kept (``live_memory``)."""
+        if not (math.isfinite(float(seconds)) and float(seconds) >= 0.0):
+            raise ConfigError("stream.live_lag", f"must be a number of seconds >= 0, got {seconds}")
+        lag = int(round(float(seconds) * (self._fps or self.fast.fps or 30.0)))
+        if self.live_memory is not None:
+            span = self.window if self.live_window is None else self.live_window
+            hop = self.hop if self.live_window is None else self.live_hop
+            kept = (self.live_memory - 1) * hop - span  # frames back that the kept live windows still cover
+            if lag > kept:
+                raise ConfigError("stream.live_lag", f"{seconds} s is {lag} frames; the scores of the last "
+                                                     f"{self.live_memory} live windows (stream.live_memory) cover "
+                                                     f"{max(kept, 0)} frames back")
+        return lag
+
+    def lagged_label(self, seconds: float, now: Optional[int] = None) -> Optional[str]:
+        """The label of the frame ``seconds`` before the last one pushed (or before frame
+        ``now - 1``), from the live windows that cover it and had ended by then: the best class
+        of their mean scores.
 
         A label a moment behind is more often right than the live one: a live window just
         after a change of action still holds the end of the one before, and the windows that
         come after a frame see it from later on too.  ``seconds`` 0 is the live window's own
         best class (:attr:`live_label` without ``live_switch``); a lag of a live window's span
         (``(live_window - 1) / fps``) or more takes every live window over the frame.  For a
-        robot that can act a little late: ``experiments/stream_cv.py --lag`` measures the
-        accuracy of every lag.  The lag counts the stream's frames at ``fps`` (else the model's
-        rate, else 30 fps); it must stay within the live windows whose scores are kept
-        (``live_memory``).
+        robot that can act a little late (``stream.live_lag``); ``experiments/stream_cv.py
+        --lag`` measures the accuracy of every lag.  The lag counts the stream's frames
+        (:meth:`lag_frames`).
 
         Returns
         -------
@@ -636,16 +665,17 @@ class OnlineRecognizer:
             None when no live window covers that frame yet (or it is before the stream);
             :data:`UNTRACKED` for an untracked frame, or one only untracked windows cover.
         """
-        if not (math.isfinite(float(seconds)) and float(seconds) >= 0.0):
-            raise ValueError(f"a lag must be a number of seconds >= 0, got {seconds}")
-        f = self.n_frames - 1 - int(round(float(seconds) * (self._fps or self.fast.fps or 30.0)))
+        now = self.n_frames if now is None else int(now)
+        f = now - 1 - self.lag_frames(seconds)
         if f < 0:
             return None
         if not self._tracked[f]:
             return UNTRACKED
         cols = self._win_cols if self.live_window is None else self._live_cols
         total, seen, k = None, False, self.n_live - 1
-        while k >= 0 and cols[1][k] > f:  # the live windows end in order: those after k cannot cover f
+        while k >= 0 and cols[1][k] > now:  # ended after ``now``
+            k -= 1
+        while k >= 0 and cols[1][k] > f:  # the live windows end in order: those before k cannot cover f
             if cols[0][k] <= f:
                 seen = True
                 sc = self.live_window_scores(k)

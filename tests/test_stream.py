@@ -81,7 +81,7 @@ def test_stream_task_end_to_end(trained, tmp_path):
     np.savetxt(inp, pos.reshape(len(pos), -1), delimiter=",", header=header, comments="", fmt="%.5f")
     run = tmp_path / "run"
     haul("task=stream", "+dataset=csv", f"model={tmp_path / 'model.pt'}", f"input={inp}", "stream.window=30",
-         "stream.hop=10", "stream.weight=tail", f"hydra.run.dir={run}", cwd=tmp_path)
+         "stream.hop=10", "stream.weight=tail", "stream.live_lag=0.5", f"hydra.run.dir={run}", cwd=tmp_path)
     lines = (run / "frame_labels.csv").read_text().splitlines()
     assert lines[0] == "frame,label" and len(lines) == len(pos) + 1
     m = json.loads((run / "metrics.json").read_text())
@@ -89,7 +89,11 @@ def test_stream_task_end_to_end(trained, tmp_path):
     assert (run / "timeline.png").stat().st_size > 1000
     ref = label_stream(FastRecognizer.from_recognizer(rec), pos.astype(np.float64), test[0].skeleton, window=30, hop=10,
                        weight="tail")
-    assert m["weight"] == "tail" and m["switch"] == 0.75
+    assert m["weight"] == "tail" and m["switch"] == 0.75 and m["live_lag"] == 0.5
+    lagged = label_stream(FastRecognizer.from_recognizer(rec), pos.astype(np.float64), test[0].skeleton, window=30, hop=10,
+                          live_lag=0.5)["lagged_labels"]
+    assert lagged[-15:] == [None] * 15 and m["lagged_frame_accuracy"] == \
+        pytest.approx(np.mean([l == "squat" for l in lagged if l is not None]))
     bad = haul("task=stream", "+dataset=csv", f"model={tmp_path / 'model.pt'}", f"input={inp}", "stream.weight=end",
                f"hydra.run.dir={tmp_path / 'bad'}", cwd=tmp_path, check=False)
     err = [l for l in bad.stderr.splitlines() if l.strip()]
@@ -434,8 +438,20 @@ def test_lagged_label_is_the_best_class_of_the_live_windows_over_the_frame_that_
     right = {lag: np.mean([l == truth for l, truth in zip(got[lag], [r.label for r in test[:4] for _ in range(r.n_frames)])
                            if l not in (None, UNTRACKED)]) for lag in lags}
     assert right[15] >= right[0] - 0.05  # a lag of half a second does not make it worse
-    with pytest.raises(ValueError, match="seconds >= 0"):
+    for lag in lags:  # asked afterwards, with the frame count of then: the same labels; label_stream's per frame
+        assert [online.lagged_label(lag / 30.0, now=t + 1) for t in range(len(pos))] == got[lag]
+        if lag:
+            out = label_stream(fast, pos, test[0].skeleton, window=30, hop=5, live_window=live_window, live_hop=1,
+                               live_lag=lag / 30.0)
+            assert out["lagged_labels"] == got[lag][lag:] + [None] * lag
+        else:
+            assert "lagged_labels" not in label_stream(fast, pos, test[0].skeleton, window=30, hop=5)
+    with pytest.raises(ConfigError, match="stream.live_lag.: must be a number of seconds >= 0"):
         online.lagged_label(-0.1)
+    short = OnlineRecognizer(fast, test[0].skeleton, window=30, hop=5, live_window=live_window, live_hop=1, live_memory=50)
+    assert short.lag_frames(0.5) == 15
+    with pytest.raises(ConfigError, match=r"stream.live_lag.: 10.0 s is 300 frames; the scores of the last 50 live windows"):
+        short.lag_frames(10.0)
 
 
 def test_online_recognizer_rejects_frames_of_another_shape(trained):
@@ -919,7 +935,7 @@ def test_stream_task_labels_frames_from_standard_input(trained, tmp_path, monkey
     bm = json.loads((brun / "metrics.json").read_text())["bodies"]
     assert list(bm) == ["5", kv2] and bm[kv2]["frames"] == len(other) and bm[kv2]["first_time"] == 3.0
     # the same windows as JSON objects, with their scores, for a program reading the pipe
-    p = run_in(args[:-1] + ["stream.timestamps=true", "stream.bodies=true", "stream.format=jsonl",
+    p = run_in(args[:-1] + ["stream.timestamps=true", "stream.bodies=true", "stream.format=jsonl", "stream.live_lag=0.5",
                                     f"hydra.run.dir={tmp_path / 'jrun'}"],
                        input="\n".join(both) + "\n", cwd=tmp_path, capture_output=True, text=True, timeout=600)
     assert p.returncode == 0, p.stderr
@@ -928,6 +944,23 @@ def test_stream_task_labels_frames_from_standard_input(trained, tmp_path, monkey
         [(bd, int(a), int(b), c, t0, t1) for bd, a, b, c, _, t0, t1 in shown]
     assert all(max(o["scores"], key=o["scores"].get) == o["label"] and set(o["scores"]) == set(rec.classes_)
                for o in objs)
+    # stream.live_lag: each window also names the frame 0.5 s (15 frames) before its last, as label_stream does
+    for body, frames, t0 in (("5", pos, 2.0), (kv2, other, 3.0)):
+        lag_ref = label_stream(FastRecognizer.from_recognizer(rec), frames, test[0].skeleton, window=30, hop=10,
+                               times=t0 + np.arange(len(frames)) / 30, live_lag=0.5)["lagged_labels"]
+        mine = [o for o in objs if o["body"] == body]
+        assert [o["lagged_frame"] for o in mine] == [o["end"] - 16 if o["end"] >= 16 else None for o in mine]
+        assert [o["lagged_label"] for o in mine] == [lag_ref[o["end"] - 16] for o in mine]
+    p = run_in(args[:-1] + ["stream.live_lag=0.5", f"hydra.run.dir={tmp_path / 'lrun'}"], input=text)
+    assert p.returncode == 0, p.stderr
+    lag_ref = label_stream(FastRecognizer.from_recognizer(rec), pos, test[0].skeleton, window=30, hop=10,
+                           live_lag=0.5)["lagged_labels"]
+    printed = [ln.split() for ln in p.stdout.splitlines() if ln and ln[0].isdigit()]
+    assert [ln[4:] for ln in printed] == [[str(w["end"] - 16), lag_ref[w["end"] - 16]] for w in ref["live_windows"]]
+    assert [ln[:3] for ln in printed] == [[str(w["start"]), str(w["end"]), w["label"]] for w in ref["live_windows"]]
+    p = run_in(args[:-1] + ["stream.live_lag=-1", f"hydra.run.dir={tmp_path / 'lbad'}"], input=text)
+    err = [ln for ln in p.stderr.splitlines() if ln.strip()]
+    assert p.returncode == 2 and len(err) == 1 and "stream.live_lag" in err[0] and "got -1" in err[0], p.stderr
     # a bad line after the frames: skipped with a warning naming it, and counted
     bad = tmp_path / "bad"
     p = run_in(args[:-1] + [f"hydra.run.dir={bad}"], input=text.encode() + b"1 2 3\xff\n", cwd=tmp_path,

@@ -15,7 +15,10 @@ the window's class scores: :func:`_window_json`), through :class:`haul.stream.On
 a window of ``stream.live_window`` frames every ``stream.live_hop`` (20 and 1 at the model's rate:
 1.3 s of a 15 fps model), shorter than the frame labels' windows so that the label on screen
 follows a change of action sooner (``stream.live_window=null``: the frame labels' windows);
-``stream.live_switch`` > 0 makes the printed label steadier (:class:`haul.stream.LiveSwitch`).  The
+``stream.live_switch`` > 0 makes the printed label steadier (:class:`haul.stream.LiveSwitch`), and
+``stream.live_lag`` > 0 adds to each line the frame that many seconds before the window's last and
+its label from the live windows over it so far, more often right (a ``lagged_frame`` and a
+``lagged_label`` in jsonl; :meth:`haul.stream.OnlineRecognizer.lagged_label`).  The
 files above are written at the end of the stream, ``stream.json`` with the live windows too; the
 stream ends with its input, or with Ctrl-C or SIGTERM (:class:`StopSignals`: the frames read so
 far make a whole run, ``ended_by`` in ``metrics.json``).  A bad line after the first frame is
@@ -286,6 +289,8 @@ def _live(ctx: RunContext, fast: FastRecognizer, trained_skeleton, s=None, lines
         raise ConfigError("stream.max_bad_lines", f"{max_bad}; expected at least 1 (bad lines in a row that end a session)")
     extra = {"expire": None if s.body_timeout is None else float(s.body_timeout)} if multi else {}
     options = _options(s, None)  # checked by the recognizer, max_pause included
+    lag_s = float(s.live_lag)
+    OnlineRecognizer(fast, str(name), **options, live_memory=s.live_memory).lag_frames(lag_s)  # checked too
     online = (MultiBodyRecognizer if multi else OnlineRecognizer)(fast, str(name), **options, **extra,
                                                                   live_memory=s.live_memory)
     out = sys.stdout
@@ -296,13 +301,22 @@ def _live(ctx: RunContext, fast: FastRecognizer, trained_skeleton, s=None, lines
         n = online.n_live
         for i in range(shown, n if not replay else 0):
             w = online.live_window_at(i)
-            clock = (online.bodies[w["body"]] if multi else online).clock
+            own = online.bodies[w["body"]] if multi else online
+            clock = own.clock
+            lagged = None
+            if lag_s:  # stream.live_lag: the frame that long before the window's last, and its label then
+                back = w["end"] - 1 - own.lag_frames(lag_s)
+                lagged = (back, own.lagged_label(lag_s, now=w["end"])) if back >= 0 else (None, None)
             if s.format == "jsonl":
-                out.write(json.dumps(_window_json(w, online.live_window_scores(i), fast.classes, clock)) + "\n")
+                obj = _window_json(w, online.live_window_scores(i), fast.classes, clock)
+                if lagged is not None:
+                    obj.update(lagged_frame=lagged[0], lagged_label=lagged[1])
+                out.write(json.dumps(obj) + "\n")
                 continue
             times = f" {clock.time(w['start']):.3f} {clock.time(w['end'] - 1):.3f}" if timed else ""
             body = f"{w['body']} " if multi else ""
-            out.write(f"{body}{w['start']} {w['end']} {w['label']} {w['ms']:.2f}{times}\n")
+            tail = "" if lagged is None else f" {'-' if lagged[0] is None else lagged[0]} {lagged[1] or '-'}"
+            out.write(f"{body}{w['start']} {w['end']} {w['label']} {w['ms']:.2f}{times}{tail}\n")
         if n > shown and not replay:
             out.flush()
         shown = n
@@ -619,7 +633,7 @@ def _write(ctx: RunContext, fast: FastRecognizer, name: str, labels, windows: Li
     ctx.metrics.update({"task": "stream", "model": str(ctx.cfg.model), "input": name, "frames": len(all_labels),
                         "windows": len(windows), "window": int(s.window), "hop": int(s.hop),
                         "window_input_frames": win, "hop_input_frames": hop,
-                        "switch": float(s.switch), "weight": str(s.weight),
+                        "switch": float(s.switch), "weight": str(s.weight), "live_lag": float(s.live_lag),
                         "live_window": lw, "live_hop": None if lw is None else int(s.live_hop),
                         "live_window_input_frames": lwin, "live_hop_input_frames": lhop, "live_windows": len(live),
                         "ms_per_live_window_median": float(np.median([w["ms"] for w in live])) if live else None,
@@ -666,12 +680,12 @@ def run(ctx: RunContext) -> None:
     if not records:
         raise ConfigError("input", f"no usable recording in {inp} for source '{cfg.dataset.source}'")
     s = cfg.stream
-    rows, windows, ms, labels, live, shown = [], [], [], [], [], []
+    rows, windows, ms, labels, live, shown, lagged = [], [], [], [], [], [], []
     from threadpoolctl import threadpool_limits
 
     with ctx.timer("stream"), threadpool_limits(max(1, int(cfg.threads))):  # NumPy's BLAS as torch: cfg.threads
         for r in records:  # a file with several segments is streamed segment after segment
-            out = label_stream(fast, r.positions, r.skeleton, **_options(s, float(r.fps)))
+            out = label_stream(fast, r.positions, r.skeleton, **_options(s, float(r.fps)), live_lag=float(s.live_lag))
             base = len(labels)
             labels += out["frame_labels"]
             windows += [dict(w, start=w["start"] + base, end=w["end"] + base) for w in out["windows"]]
@@ -679,6 +693,7 @@ def run(ctx: RunContext) -> None:
             live += [dict(w, start=w["start"] + base, end=w["end"] + base, ms=t)
                      for w, t in zip(out["live_windows"], out["ms_per_live_window"])]
             shown += live_labels(out["live_windows"], len(out["frame_labels"]))
+            lagged += out.get("lagged_labels", [])
     _write(ctx, fast, str(inp), labels, windows, ms, float(s.fps or records[0].fps), live=live)
     truth = [r.label for r in records for _ in range(r.n_frames)]
     if all(t in fast.classes for t in truth):  # a labelled file: frame-wise accuracy against its label
@@ -686,5 +701,8 @@ def run(ctx: RunContext) -> None:
         # as seen live: each frame by the label on screen when it came (frames before the first live window left out)
         seen = [(p, t) for p, t in zip(shown, truth) if p is not None]
         ctx.metrics["live_frame_accuracy"] = frame_accuracy([p for p, _ in seen], [t for _, t in seen]) if seen else None
+        if lagged:  # stream.live_lag: each frame by its label that long after it (frames never given one left out)
+            seen = [(p, t) for p, t in zip(lagged, truth) if p is not None]
+            ctx.metrics["lagged_frame_accuracy"] = frame_accuracy([p for p, _ in seen], [t for _, t in seen]) if seen else None
     ctx.echo(f"{inp}: {len(labels)} frames, {len(windows)} windows, {np.median(ms):.2f} ms per window (median); "
              f"labels in {ctx.outputs.path('frame_labels.csv').name}, timeline in timeline.png")

@@ -194,9 +194,11 @@ streams, lag in seconds 0 / 0.1 / 0.2 / 0.35 / 0.5 / 0.75 / 1.0 / 1.5:
                                         window 30: 73.39 75.29 77.25 80.00 83.28 87.26 89.98 89.98
                                         window 40: 64.85 66.77 68.79 71.58 75.08 79.84 84.50 88.42
 
-The packaged live window (20) is the best or within 0.2 points of it at every lag up to 1 s, so
-the lag is the one knob there: half a second buys 5.9 to 8.5 points; beyond 1 s a longer window
-gains (MSR Action3D, window 30 at 1.5 s: 75.14 %).
+With ``--train-windows 20,30`` (the README's model for streams), the packaged live window (20)
+is the best or within 0.2 points of it at every lag up to 1 s, so the lag is the one knob there;
+trained on whole recordings, 30 frames do 1.0 to 1.6 points better on MSR Action3D from 0.35 s
+on.  Half a second buys 5.9 (synthetic, whole recordings) to 8.5 points; beyond 1 s a longer
+window gains (MSR Action3D, window 30 at 1.5 s: 75.14 %).
 
 Usage::
 

@@ -196,7 +196,7 @@ streams, lag in seconds 0 / 0.1 / 0.2 / 0.35 / 0.5 / 0.75 / 1.0 / 1.5:
 
 With ``--train-windows 20,30`` (the README's model for streams), the packaged live window (20)
 is the best or within 0.2 points of it at every lag up to 1 s, so the lag is the one knob there;
-trained on whole recordings, 30 frames do 1.0 to 1.6 points better on MSR Action3D from 0.35 s
+trained on whole recordings, 30 frames do 1.0 to 1.6 points better on MSR Action3D from 0.5 s
 on.  Half a second buys 5.9 (synthetic, whole recordings) to 8.5 points; beyond 1 s a longer
 window gains (MSR Action3D, window 30 at 1.5 s: 75.14 %).
 

@@ -155,6 +155,8 @@ def main(argv=None) -> int:
     ap.add_argument("--live-window", type=int, default=d.live_window,
                     help="stream.live_window (0: the windows above, as before stream.live_window)")
     ap.add_argument("--live-hop", type=int, default=d.live_hop, help="stream.live_hop")
+    ap.add_argument("--live-lag", type=float, default=d.live_lag, help="stream.live_lag: also score each frame by its "
+                    "label that many seconds after it (not with --drop)")
     ap.add_argument("--classifier", default="linear_svm", choices=["linear_svm", "fv_nbnn"])
     ap.add_argument("--out", default="/tmp/haul_stream_eval")
     ap.add_argument("--fps", type=float, default=None, help="play the test streams at this rate")
@@ -189,7 +191,7 @@ def main(argv=None) -> int:
         train = [r for r in recs if r.subject in train_subj]
         fast = fit_fast(cfg, reg, train)
         rng = np.random.default_rng(0)
-        rows, all_pred, all_truth, all_tracked, ms, live_pairs, live_ms = [], [], [], [], [], [], []
+        rows, all_pred, all_truth, all_tracked, ms, live_pairs, live_ms, lag_pairs = [], [], [], [], [], [], [], []
         fps0 = float(fast.fps)
         fps = args.fps or fps0
         # the window and hop count frames at the model's rate; told the rate, the recognizer spans
@@ -233,7 +235,8 @@ def main(argv=None) -> int:
                     res["frame_labels"] = [res["frame_labels"][k] for k in near]
             else:
                 res = label_stream(fast, pos, order[0].skeleton, window=window, hop=hop, smooth=args.smooth,
-                                   fps=None if args.naive else fps, switch=args.switch, weight=args.weight, **live_opts)
+                                   fps=None if args.naive else fps, switch=args.switch, weight=args.weight,
+                                   live_lag=args.live_lag, **live_opts)
             truth = truth.tolist()
             # CPU per window scored: the frame labels' windows and the live ones (when they are others)
             cpu_ms = 1000 * (time.thread_time() - c0) / (len(res["windows"]) + (len(res["live_windows"]) if lw else 0))
@@ -244,6 +247,7 @@ def main(argv=None) -> int:
             live_ms += res["ms_per_live_window"]
             seen = [(p, t) for p, t in zip(shown, truth) if p is not None]
             live_pairs += seen
+            lag_pairs += [(p, t) for p, t in zip(res.get("lagged_labels", []), truth) if p is not None]
             acc_tr = frame_accuracy([p for p, k in zip(res["frame_labels"], tracked) if k],
                                     [t for t, k in zip(truth, tracked) if k])
             rows.append({"subject": s, "frames": len(pos), "recordings": len(order), "windows": len(res["windows"]),
@@ -266,8 +270,10 @@ def main(argv=None) -> int:
         total_tr = frame_accuracy([p for p, k in zip(all_pred, all_tracked) if k],
                                   [t for t, k in zip(all_truth, all_tracked) if k])
         live = float(np.mean([p == t for p, t in live_pairs])) if live_pairs else None
+        lagged = float(np.mean([p == t for p, t in lag_pairs])) if lag_pairs else None
         report["datasets"][name] = {"subjects": rows, "frame_accuracy": total, "frame_accuracy_tracked": total_tr,
-                                    "live_frame_accuracy": live, "live_window": lw, "live_hop": args.live_hop,
+                                    "live_frame_accuracy": live, "lagged_frame_accuracy": lagged,
+                                    "live_lag": args.live_lag, "live_window": lw, "live_hop": args.live_hop,
                                     "ms_per_live_window_median": float(np.median(live_ms)) if live_ms else None,
                                     "fps": fps, "model_fps": fps0, "window": w_in, "hop": h_in,
                                     "ms_per_window_median": float(np.median(ms))}
@@ -276,7 +282,8 @@ def main(argv=None) -> int:
               f"window {w_in}, hop {h_in}{' (rate not given)' if args.naive else ''}; "
               f"{np.median(ms):.2f} ms per window (median wall)"
               + (f"; as seen live (the last label printed at each frame, live window {lw or args.window}): {100 * live:.1f}%, "
-                 f"{np.median(live_ms):.2f} ms per live window" if live is not None else ""),
+                 f"{np.median(live_ms):.2f} ms per live window" if live is not None else "")
+              + (f"; {args.live_lag:g} s late (stream.live_lag): {100 * lagged:.1f}%" if lagged is not None else ""),
               flush=True)
     (out_dir / "stream_eval.json").write_text(json.dumps(report, indent=1))
     print(f"wrote {out_dir / 'stream_eval.json'}")

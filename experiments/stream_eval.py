@@ -15,6 +15,9 @@ the training recordings as training samples too: a model for streams; chosen by
 fv_nbnn``: frame labels 77.9 % on MSR Action3D and 94.2 % on the synthetic data (77.7 % and
 94.0 % without), as seen live 55.7 % and 79.8 % (51.9 % and 74.6 %); 1.70 / 1.37 ms per window,
 1.47 / 1.17 ms per live window.
+With ``--live-lag 0.5`` too (``stream.live_lag``: each frame scored by its label half a second
+after it; once, 2026-12-24): 63.9 % on MSR Action3D and 89.6 % on the synthetic data, the frame
+labels (77.9 %, 94.2 %) and the live labels (55.7 %, 79.8 %) as before.
 
 What a live sensor changes (the defaults change nothing):
 

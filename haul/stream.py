@@ -158,7 +158,10 @@ def label_stream(fast, positions: np.ndarray, skeleton: str, *, window: int, hop
     else:
         for k, f in enumerate(positions):
             done = online.n_frames
-            online.push(f) if times is None else online.push(f, float(times[k]))
+            if times is None:
+                online.push(f)
+            else:
+                online.push(f, float(times[k]))
             if live_lag:  # every frame counted since: the label of the one lag frames before it
                 lagged += [online.lagged_label(live_lag, now=n) for n in range(done + 1, online.n_frames + 1)]
     online.finish()
@@ -167,7 +170,8 @@ def label_stream(fast, positions: np.ndarray, skeleton: str, *, window: int, hop
     live = [{"start": w["start"], "end": w["end"], "label": w["label"]} for w in online.live_windows]
     return {"frame_labels": online.frame_labels(), "windows": windows, "ms_per_window": [w["ms"] for w in every],
             "live_windows": live, "ms_per_live_window": [w["ms"] for w in online.live_windows],
-            "times": online.frame_times(), **({"lagged_labels": lagged[lag:] + [None] * min(lag, len(lagged))} if live_lag else {})}
+            "times": online.frame_times(),
+            **({"lagged_labels": lagged[lag:] + [None] * min(lag, len(lagged))} if live_lag else {})}
 
 
 def live_labels(windows: Sequence[Mapping], n: int) -> List[Optional[str]]:
@@ -636,13 +640,14 @@ class OnlineRecognizer:
             raise ConfigError("stream.live_lag", f"must be a number of seconds >= 0, got {seconds}")
         lag = int(round(float(seconds) * (self._fps or self.fast.fps or 30.0)))
         if self.live_memory is not None:
-            span = self.window if self.live_window is None else self.live_window
             hop = self.hop if self.live_window is None else self.live_hop
-            kept = (self.live_memory - 1) * hop - span  # frames back that the kept live windows still cover
+            # every live window over a frame this far back is still kept (one hop less for the
+            # last, unaligned window that finish() adds)
+            kept = max(0, (self.live_memory - 2) * hop)
             if lag > kept:
                 raise ConfigError("stream.live_lag", f"{seconds} s is {lag} frames; the scores of the last "
                                                      f"{self.live_memory} live windows (stream.live_memory) cover "
-                                                     f"{max(kept, 0)} frames back")
+                                                     f"{kept} frames back")
         return lag
 
     def lagged_label(self, seconds: float, now: Optional[int] = None) -> Optional[str]:
@@ -657,7 +662,8 @@ class OnlineRecognizer:
         (``(live_window - 1) / fps``) or more takes every live window over the frame.  For a
         robot that can act a little late (``stream.live_lag``); ``experiments/stream_cv.py
         --lag`` measures the accuracy of every lag.  The lag counts the stream's frames
-        (:meth:`lag_frames`).
+        (:meth:`lag_frames`); with ``now`` well before the last frame, the live windows it needs
+        must still have their scores (``live_memory``; an IndexError says so).
 
         Returns
         -------

@@ -449,7 +449,23 @@ def test_lagged_label_is_the_best_class_of_the_live_windows_over_the_frame_that_
     with pytest.raises(ConfigError, match="stream.live_lag.: must be a number of seconds >= 0"):
         online.lagged_label(-0.1)
     short = OnlineRecognizer(fast, test[0].skeleton, window=30, hop=5, live_window=live_window, live_hop=1, live_memory=50)
-    assert short.lag_frames(0.5) == 15
+    hop = 1 if live_window else 5
+    most = 48 * hop  # the longest lag whose live windows are all kept, the last unaligned one too
+    assert short.lag_frames(0.5) == 15 and short.lag_frames(most / 30.0) == most
+    with pytest.raises(ConfigError, match="stream.live_lag"):
+        short.lag_frames((most + 1) / 30.0)
+    for frames in (pos, pos[:-3]):  # aligned or not: finish() adds an unaligned last window
+        a = OnlineRecognizer(fast, test[0].skeleton, window=30, hop=5, live_window=live_window, live_hop=1, live_memory=50)
+        b = OnlineRecognizer(fast, test[0].skeleton, window=30, hop=5, live_window=live_window, live_hop=1, live_memory=None)
+        seq_a, seq_b = [], []
+        for fr in frames:
+            a.push(fr)
+            b.push(fr)
+            seq_a.append(a.lagged_label(most / 30.0))
+            seq_b.append(b.lagged_label(most / 30.0))
+        a.finish()
+        b.finish()
+        assert seq_a == seq_b and a.lagged_label(most / 30.0) == b.lagged_label(most / 30.0)
     with pytest.raises(ConfigError, match=r"stream.live_lag.: 10.0 s is 300 frames; the scores of the last 50 live windows"):
         short.lag_frames(10.0)
 

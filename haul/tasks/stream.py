@@ -680,7 +680,7 @@ def run(ctx: RunContext) -> None:
     if not records:
         raise ConfigError("input", f"no usable recording in {inp} for source '{cfg.dataset.source}'")
     s = cfg.stream
-    rows, windows, ms, labels, live, shown, lagged = [], [], [], [], [], [], []
+    windows, ms, labels, live, shown, lagged = [], [], [], [], [], []
     from threadpoolctl import threadpool_limits
 
     with ctx.timer("stream"), threadpool_limits(max(1, int(cfg.threads))):  # NumPy's BLAS as torch: cfg.threads

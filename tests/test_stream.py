@@ -1786,7 +1786,7 @@ def test_emit_refuses_bad_input_with_one_line_and_ends_quietly_when_the_reader_s
     assert time.monotonic() - t0 >= 9 / 30
 
 
-def test_live_benchmarks_run_and_measure(trained, tmp_path):
+def test_live_benchmarks_run_and_measure(trained, tmp_path, capsys):
     """``benchmarks/bench_live_latency.py``, ``bench_stream_memory.py`` and ``bench_lagged_label.py``
     on a few frames: their lines carry measured numbers (the figures themselves are the README's,
     from full runs)."""
@@ -1813,9 +1813,20 @@ def test_live_benchmarks_run_and_measure(trained, tmp_path):
     assert r.returncode == 0, r.stderr
     held = re.search(r"memory held: (-?\d+) bytes per frame pushed", r.stdout)
     assert held and 0 < int(held[1]) < 2000, r.stdout
-    r = subprocess.run([sys.executable, str(bench / "bench_lagged_label.py"), "--model", str(tmp_path / "model.pt"),
-                        "--frames", "120", "--lag", "0.5"], capture_output=True, text=True, cwd=tmp_path, timeout=600)
-    assert r.returncode == 0, r.stderr
+    import importlib.util
+
+    spec = importlib.util.spec_from_file_location("bench_lagged_label", bench / "bench_lagged_label.py")
+    lagged = importlib.util.module_from_spec(spec)
+    spec.loader.exec_module(lagged)  # in this process: the model is loaded as the app loads it
+    capsys.readouterr()
+    import torch
+
+    threads = torch.get_num_threads()
+    try:  # the benchmark sets one thread: this process's other tests keep theirs
+        assert lagged.main(["--model", str(tmp_path / "model.pt"), "--frames", "120", "--lag", "0.5"]) == 0
+    finally:
+        torch.set_num_threads(threads)
+    out = capsys.readouterr().out
     cost = re.search(r"120 frames at 30 fps, 3 classes, (\d+) live windows: push median ([\d.]+) ms, "
-                     r"lagged_label\(0.5\) median ([\d.]+) ms; lagged_label / push ([\d.]+)", r.stdout)
-    assert cost and int(cost[1]) == 120 - 19 and float(cost[2]) > 0 and float(cost[3]) > 0, r.stdout
+                     r"lagged_label\(0.5\) median ([\d.]+) ms; lagged_label / push ([\d.]+)", out)
+    assert cost and int(cost[1]) == 120 - 19 and float(cost[2]) > 0 and float(cost[3]) > 0, out

@@ -31,7 +31,7 @@ def main(argv=None) -> int:
     import torch
     from threadpoolctl import threadpool_limits
 
-    from haul.emit import recordings
+    from haul.emit import add_recording_arguments, recordings
     from haul.registry import get_registries
     from haul.schema import StreamConfig
     from haul.stream import OnlineRecognizer
@@ -39,8 +39,7 @@ def main(argv=None) -> int:
 
     ap = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
     ap.add_argument("--model", required=True, help="a run's model.pt (encoder=fisher)")
-    ap.add_argument("files", nargs="*", help="recordings to play (read by --source); none: the synthetic test subjects")
-    ap.add_argument("--source", default="synthetic")
+    add_recording_arguments(ap)
     ap.add_argument("--frames", type=int, default=1500, help="frames pushed (the recordings repeated as needed)")
     ap.add_argument("--lag", type=float, default=0.5, help="stream.live_lag, seconds")
     args = ap.parse_args(argv)

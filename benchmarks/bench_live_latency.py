@@ -87,12 +87,11 @@ def session(model: str, lines: List[str], fps: float, paced: bool, folder: Path,
 
 
 def main(argv=None) -> int:
-    from haul.emit import frame_lines, recordings
+    from haul.emit import add_recording_arguments, frame_lines, recordings
 
     ap = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
     ap.add_argument("--model", required=True, help="a run's model.pt (encoder=fisher)")
-    ap.add_argument("files", nargs="*", help="recordings to play (read by --source); none: the synthetic test subjects")
-    ap.add_argument("--source", default="synthetic")
+    add_recording_arguments(ap)
     ap.add_argument("--frames", type=int, default=3000, help="frames sent (the recordings repeated as needed)")
     ap.add_argument("--fps", type=float, default=30.0, help="the sensor's rate")
     ap.add_argument("--repeats", type=int, default=5, help="flood runs of each mode (their median)")

@@ -90,10 +90,16 @@ def frame_lines(positions: np.ndarray, up: str = StreamConfig.up, units: str = S
         yield " ".join(f"{v:.{digits}f}" for v in f.reshape(-1))
 
 
+def add_recording_arguments(ap: argparse.ArgumentParser) -> None:
+    """The arguments of :func:`recordings` that every player of recordings takes (this module's
+    command and the live benchmarks): ``files`` and ``--source``."""
+    ap.add_argument("files", nargs="*", help="recordings to play (read by --source); none: the synthetic test subjects")
+    ap.add_argument("--source", default="synthetic", help="skeleton source of the files (as dataset.source)")
+
+
 def main(argv: Optional[Sequence[str]] = None) -> int:
     ap = argparse.ArgumentParser(prog="python -m haul.emit", description=__doc__.split("\n\n")[0].replace("``", ""))
-    ap.add_argument("files", nargs="*", help="recordings to play (read by --source); none: the synthetic dataset")
-    ap.add_argument("--source", default="synthetic", help="skeleton source of the files (as dataset.source)")
+    add_recording_arguments(ap)
     ap.add_argument("--subjects", default="5,6", help="without files: the synthetic subjects played (comma-separated)")
     ap.add_argument("--seed", type=int, default=0, help="without files: the seed of their random order")
     ap.add_argument("--fps", type=float, default=None, help="resample every recording to this rate (default: its own)")

@@ -1786,6 +1786,7 @@ def test_emit_refuses_bad_input_with_one_line_and_ends_quietly_when_the_reader_s
     assert time.monotonic() - t0 >= 9 / 30
 
 
+@pytest.mark.slow  # three benchmark scripts, about 50 s: in CI's slow run, out of the README's test command
 def test_live_benchmarks_run_and_measure(trained, tmp_path, capsys):
     """``benchmarks/bench_live_latency.py``, ``bench_stream_memory.py`` and ``bench_lagged_label.py``
     on a few frames: their lines carry measured numbers (the figures themselves are the README's,

@@ -50,15 +50,14 @@ def main(argv=None) -> int:
     d = StreamConfig()
     online = OnlineRecognizer(fast, skeleton or recs[0].skeleton, window=d.window, hop=d.hop, smooth=d.smooth,
                               switch=d.switch, live_window=d.live_window, live_hop=d.live_hop,
-                              live_memory=d.live_memory, weight=d.weight)
-    online.lag_frames(args.lag)  # checked before any frame
+                              live_memory=d.live_memory, weight=d.weight, live_lag=args.lag)
     push, lagged = [], []
     with threadpool_limits(1):
         for f in pos[np.arange(args.frames) % len(pos)]:
             t0 = time.perf_counter()
             online.push(f)
             t1 = time.perf_counter()
-            online.lagged_label(args.lag)
+            online.lagged_label()
             t2 = time.perf_counter()
             push.append(t1 - t0)
             lagged.append(t2 - t1)

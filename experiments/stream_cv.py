@@ -177,8 +177,9 @@ The test subjects were not read for it.
 ``--lag`` scores the labels shown a lag behind the frame they label
 (:meth:`haul.stream.OnlineRecognizer.lagged_label`, ``stream.live_lag``): each frame's label from
 the windows (every frame) that cover it and have ended by the lag, against its own truth
-(:func:`lagged_shown`; lag 0 checked against the live labels, and the longest against the frame
-labels of hop 1, on every fold).  Measured 2026-12-24, one run each, pooled over the same
+(:func:`lagged_shown`; lag 0 checked against the live labels, the longest against the frame
+labels of hop 1, and 0.5 s of window 20 against :func:`haul.stream.label_stream`'s
+``lagged_labels``, on every fold).  Measured 2026-12-24, one run each, pooled over the same
 streams, lag in seconds 0 / 0.1 / 0.2 / 0.35 / 0.5 / 0.75 / 1.0 / 1.5:
 
     MSR Action3D, whole recordings      window 20: 50.07 51.77 52.53 54.31 57.32 60.46 64.27 67.02
@@ -532,6 +533,13 @@ def main(argv=None) -> int:
                     flat = switch_path(frame_scores(cache[w], len(pos), w, 1, 1, "flat"), 0.0) == idx
                     assert (lagged_shown(cache[w], len(pos), w, w - 1) == -1).sum() == 0
                     check(live_correct(lagged_shown(cache[w], len(pos), w, w - 1), idx), flat, f"subject {h}: lag {w - 1}")
+                ref = label_stream(fast, pos, order[0].skeleton, window=30, hop=5, live_window=20, live_hop=1,
+                                   live_lag=0.5)["lagged_labels"]  # through the app: stream.live_lag=0.5
+                lag = int(round(0.5 * float(fast.fps)))  # the last frames: the stream ends before their lag
+                lib = np.array([-1 if l is None else list(fast.classes).index(l) for l in ref])
+                assert (lib[len(pos) - lag:] == -1).all()
+                check(lagged_shown(cache[20], len(pos), 20, lag)[:len(pos) - lag], lib[:len(pos) - lag],
+                      f"subject {h}: lag 0.5 s")
                 for key, ok in rows.items():
                     lag_pooled.setdefault(key, []).append(ok)
                 print(f"{name} held-out subject {h}: {len(pos)} frames, lag 0 / 0.5 s / 1.0 s (window 20): "

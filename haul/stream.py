@@ -123,14 +123,12 @@ def label_stream(fast, positions: np.ndarray, skeleton: str, *, window: int, hop
         :class:`OnlineRecognizer`; the stream's own frames when ``fps`` is None).
     smooth : int
         Average the scores of this many consecutive windows (1: none).
-    fps, max_gap, min_tracked, switch, live_window, live_hop, live_switch, max_pause, weight
-        As :class:`OnlineRecognizer`.
+    fps, max_gap, min_tracked, switch, live_window, live_hop, live_switch, max_pause, weight, live_lag
+        As :class:`OnlineRecognizer`; with ``live_lag`` > 0, also the label each frame is given that
+        many seconds after it (``lagged_labels``).
     times : ndarray, shape (T,), optional
         Each frame's time in seconds, increasing (a sensor's timestamps): the frames are put on
         the model's clock first (``OnlineRecognizer.push(frame, t)``; ``fps`` must be None).
-    live_lag : float
-        Seconds: also the label each frame is given that long after it
-        (:meth:`OnlineRecognizer.lagged_label`, ``lagged_labels``); 0: none.
 
     Returns
     -------
@@ -149,7 +147,7 @@ def label_stream(fast, positions: np.ndarray, skeleton: str, *, window: int, hop
         raise ConfigError("input", "the recording has no frame")
     online = OnlineRecognizer(fast, skeleton, window=window, hop=hop, smooth=smooth, fps=fps, max_gap=max_gap,
                               min_tracked=min_tracked, switch=switch, live_window=live_window, live_hop=live_hop,
-                              live_switch=live_switch, max_pause=max_pause, weight=weight,
+                              live_switch=live_switch, max_pause=max_pause, weight=weight, live_lag=live_lag,
                               live_memory=None if live_lag else StreamConfig.live_memory)
     lag = online.lag_frames(live_lag)
     lagged: List[Optional[str]] = []
@@ -163,7 +161,7 @@ def label_stream(fast, positions: np.ndarray, skeleton: str, *, window: int, hop
             else:
                 online.push(f, float(times[k]))
             if live_lag:  # every frame counted since: the label of the one lag frames before it
-                lagged += [online.lagged_label(live_lag, now=n) for n in range(done + 1, online.n_frames + 1)]
+                lagged += [online.lagged_label(now=n) for n in range(done + 1, online.n_frames + 1)]
     online.finish()
     every = online.windows
     windows = [{"start": w["start"], "end": w["end"], "label": w["label"]} for w in every]
@@ -438,6 +436,9 @@ class OnlineRecognizer:
         ``stream.live_memory``).  A live display reads a window's scores as it comes, and the
         scores are most of what a long session holds; the live windows themselves (labels,
         times) are all kept.
+    live_lag : float
+        Seconds back of the frame :meth:`lagged_label` names by default (``stream.live_lag``; 0:
+        the live window's own label).
     max_pause : float, optional
         Timestamped frames: the longest time between two, seconds (:class:`FrameClock`; a later
         frame is refused with a ValueError); None: any.
@@ -468,7 +469,8 @@ class OnlineRecognizer:
                  switch: float = StreamConfig.switch, live_window: Optional[int] = StreamConfig.live_window,
                  live_hop: int = StreamConfig.live_hop, live_switch: float = StreamConfig.live_switch,
                  live_memory: Optional[int] = StreamConfig.live_memory,
-                 max_pause: Optional[float] = StreamConfig.max_pause, weight: str = StreamConfig.weight) -> None:
+                 max_pause: Optional[float] = StreamConfig.max_pause, weight: str = StreamConfig.weight,
+                 live_lag: float = StreamConfig.live_lag) -> None:
         window_starts(0, int(window), int(hop))  # the same checks of window and hop
         window_profile(weight, 0)  # the check of weight
         self.max_pause = pause_limit(max_pause)  # checked now, though the clock comes with the first timestamp
@@ -523,6 +525,8 @@ class OnlineRecognizer:
         #: the :class:`FrameClock` of timestamped frames (None until a frame with a time is pushed)
         self.clock: Optional[FrameClock] = None
         self._finished = False
+        self.live_lag = float(live_lag)
+        self.lag_frames(self.live_lag)  # checked now: within the live windows whose scores are kept
 
     def push(self, frame: np.ndarray, t: Optional[float] = None) -> Optional[Dict]:
         """Add one frame (J, 3); the window it completes, if any (:meth:`_label`'s dict), else None.
@@ -650,10 +654,10 @@ class OnlineRecognizer:
                                                      f"{kept} frames back")
         return lag
 
-    def lagged_label(self, seconds: float, now: Optional[int] = None) -> Optional[str]:
-        """The label of the frame ``seconds`` before the last one pushed (or before frame
-        ``now - 1``), from the live windows that cover it and had ended by then: the best class
-        of their mean scores.
+    def lagged_label(self, seconds: Optional[float] = None, now: Optional[int] = None) -> Optional[str]:
+        """The label of the frame ``seconds`` (default ``live_lag``) before the last one pushed
+        (or before frame ``now - 1``), from the live windows that cover it and had ended by then:
+        the best class of their mean scores.
 
         A label a moment behind is more often right than the live one: a live window just
         after a change of action still holds the end of the one before, and the windows that
@@ -672,7 +676,7 @@ class OnlineRecognizer:
             :data:`UNTRACKED` for an untracked frame, or one only untracked windows cover.
         """
         now = self.n_frames if now is None else int(now)
-        f = now - 1 - self.lag_frames(seconds)
+        f = now - 1 - self.lag_frames(self.live_lag if seconds is None else seconds)
         if f < 0:
             return None
         if not self._tracked[f]:
@@ -858,7 +862,7 @@ class MultiBodyRecognizer:
 
     Parameters
     ----------
-    fast, skeleton, window, hop, smooth, fps, max_gap, min_tracked, switch, live_window, live_hop, weight
+    fast, skeleton, window, hop, smooth, fps, max_gap, min_tracked, switch, live_window, live_hop, weight, live_lag
         As :class:`OnlineRecognizer`, for every body.
     expire : float, optional
         Seconds after which a body not seen has left (only for frames with times); None: never.

@@ -161,7 +161,8 @@ class ActionRecognizer(ClassifierMixin, BaseEstimator):
                switch: float = StreamConfig.switch, bodies: bool = StreamConfig.bodies,
                live_window: Optional[int] = StreamConfig.live_window, live_hop: int = StreamConfig.live_hop,
                live_switch: float = StreamConfig.live_switch, live_memory: Optional[int] = StreamConfig.live_memory,
-               max_pause: Optional[float] = StreamConfig.max_pause, weight: str = StreamConfig.weight):
+               max_pause: Optional[float] = StreamConfig.max_pause, weight: str = StreamConfig.weight,
+               live_lag: float = StreamConfig.live_lag):
         """A :class:`haul.stream.OnlineRecognizer` for a live stream of frames (the fast path of
         ``encoder=fisher classifier=linear_svm``, the defaults): ``push(frame)`` with a frame
         of shape (J, 3) returns the window it completes, if any.  With ``bodies``, a
@@ -196,6 +197,9 @@ class ActionRecognizer(ClassifierMixin, BaseEstimator):
         live_switch : float
             As ``stream.live_switch``: the seconds of a typical lead a change of the live label
             costs (:class:`haul.stream.LiveSwitch`; 0: each live window's own best class).
+        live_lag : float
+            As ``stream.live_lag``: the seconds back of the frame ``lagged_label()`` names (0: the
+            live window's own label).
         live_memory : int, optional
             As ``stream.live_memory``: the class scores of only this many last live windows are
             kept (``live_window_scores``; None: all).
@@ -218,4 +222,4 @@ class ActionRecognizer(ClassifierMixin, BaseEstimator):
         return (MultiBodyRecognizer if bodies else OnlineRecognizer)(
             fast, skeleton or self.skeleton, window=window, hop=hop, smooth=smooth, fps=fps, max_gap=max_gap,
             min_tracked=min_tracked, switch=switch, live_window=live_window, live_hop=live_hop, live_switch=live_switch,
-            live_memory=live_memory, max_pause=max_pause, weight=weight)
+            live_memory=live_memory, max_pause=max_pause, weight=weight, live_lag=live_lag)

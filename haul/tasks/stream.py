@@ -289,8 +289,6 @@ def _live(ctx: RunContext, fast: FastRecognizer, trained_skeleton, s=None, lines
         raise ConfigError("stream.max_bad_lines", f"{max_bad}; expected at least 1 (bad lines in a row that end a session)")
     extra = {"expire": None if s.body_timeout is None else float(s.body_timeout)} if multi else {}
     options = _options(s, None)  # checked by the recognizer, max_pause included
-    lag_s = float(s.live_lag)
-    OnlineRecognizer(fast, str(name), **options, live_memory=s.live_memory).lag_frames(lag_s)  # checked too
     online = (MultiBodyRecognizer if multi else OnlineRecognizer)(fast, str(name), **options, **extra,
                                                                   live_memory=s.live_memory)
     out = sys.stdout
@@ -304,9 +302,9 @@ def _live(ctx: RunContext, fast: FastRecognizer, trained_skeleton, s=None, lines
             own = online.bodies[w["body"]] if multi else online
             clock = own.clock
             lagged = None
-            if lag_s:  # stream.live_lag: the frame that long before the window's last, and its label then
-                back = w["end"] - 1 - own.lag_frames(lag_s)
-                lagged = (back, own.lagged_label(lag_s, now=w["end"])) if back >= 0 else (None, None)
+            if own.live_lag:  # stream.live_lag: the frame that long before the window's last, and its label then
+                back = w["end"] - 1 - own.lag_frames(own.live_lag)
+                lagged = (back, own.lagged_label(now=w["end"])) if back >= 0 else (None, None)
             if s.format == "jsonl":
                 obj = _window_json(w, online.live_window_scores(i), fast.classes, clock)
                 if lagged is not None:
@@ -583,7 +581,7 @@ def _options(s, file_fps: Optional[float]) -> Dict:
     return {"window": int(s.window), "hop": int(s.hop), "smooth": int(s.smooth),
             "fps": None if fps is None else float(fps), "max_gap": int(s.max_gap), "min_tracked": float(s.min_tracked),
             "switch": float(s.switch), "weight": str(s.weight), "live_window": None if s.live_window is None else int(s.live_window),
-            "live_hop": int(s.live_hop), "live_switch": float(s.live_switch),
+            "live_hop": int(s.live_hop), "live_switch": float(s.live_switch), "live_lag": float(s.live_lag),
             "max_pause": None if s.max_pause is None else float(s.max_pause)}
 
 
@@ -685,7 +683,7 @@ def run(ctx: RunContext) -> None:
 
     with ctx.timer("stream"), threadpool_limits(max(1, int(cfg.threads))):  # NumPy's BLAS as torch: cfg.threads
         for r in records:  # a file with several segments is streamed segment after segment
-            out = label_stream(fast, r.positions, r.skeleton, **_options(s, float(r.fps)), live_lag=float(s.live_lag))
+            out = label_stream(fast, r.positions, r.skeleton, **_options(s, float(r.fps)))
             base = len(labels)
             labels += out["frame_labels"]
             windows += [dict(w, start=w["start"] + base, end=w["end"] + base) for w in out["windows"]]

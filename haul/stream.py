@@ -149,19 +149,11 @@ def label_stream(fast, positions: np.ndarray, skeleton: str, *, window: int, hop
                               min_tracked=min_tracked, switch=switch, live_window=live_window, live_hop=live_hop,
                               live_switch=live_switch, max_pause=max_pause, weight=weight, live_lag=live_lag,
                               live_memory=None if live_lag else StreamConfig.live_memory)
-    lag = online.lag_frames(live_lag)
-    lagged: List[Optional[str]] = []
-    if times is None and not live_lag:
+    if times is None:
         online.extend(positions)
     else:
-        for k, f in enumerate(positions):
-            done = online.n_frames
-            if times is None:
-                online.push(f)
-            else:
-                online.push(f, float(times[k]))
-            if live_lag:  # every frame counted since: the label of the one lag frames before it
-                lagged += [online.lagged_label(now=n) for n in range(done + 1, online.n_frames + 1)]
+        for f, t in zip(positions, times):
+            online.push(f, float(t))
     online.finish()
     every = online.windows
     windows = [{"start": w["start"], "end": w["end"], "label": w["label"]} for w in every]
@@ -169,7 +161,7 @@ def label_stream(fast, positions: np.ndarray, skeleton: str, *, window: int, hop
     return {"frame_labels": online.frame_labels(), "windows": windows, "ms_per_window": [w["ms"] for w in every],
             "live_windows": live, "ms_per_live_window": [w["ms"] for w in online.live_windows],
             "times": online.frame_times(),
-            **({"lagged_labels": lagged[lag:] + [None] * min(lag, len(lagged))} if live_lag else {})}
+            **({"lagged_labels": online.lagged_labels()} if live_lag else {})}
 
 
 def live_labels(windows: Sequence[Mapping], n: int) -> List[Optional[str]]:
@@ -526,7 +518,10 @@ class OnlineRecognizer:
         self.clock: Optional[FrameClock] = None
         self._finished = False
         self.live_lag = float(live_lag)
-        self.lag_frames(self.live_lag)  # checked now: within the live windows whose scores are kept
+        self._lag = self.lag_frames(self.live_lag)  # checked now: within the live windows whose scores are kept
+        # with live_lag: lagged_label() as each frame came, a class index (-1: None, -2: untracked)
+        self._lagged = array("h") if self.live_lag else None
+        self._index = {c: i for i, c in enumerate(fast.classes)}
 
     def push(self, frame: np.ndarray, t: Optional[float] = None) -> Optional[Dict]:
         """Add one frame (J, 3); the window it completes, if any (:meth:`_label`'s dict), else None.
@@ -696,6 +691,18 @@ class OnlineRecognizer:
             return UNTRACKED if seen else None
         return self.fast.classes[int(np.argmax(total))]
 
+    def lagged_labels(self) -> List[Optional[str]]:
+        """The label of every frame counted as :meth:`lagged_label` gave it ``live_lag`` seconds
+        after the frame (:meth:`lag_frames` frames), when the frame that far on was pushed: what a
+        robot acting that late does, frame by frame.  None for a frame of the last lag, which
+        the stream ended too soon after, and for one no live window covered by then; kept as one
+        small number a frame.  A ValueError without ``live_lag`` (nothing is kept then)."""
+        if self._lagged is None:
+            raise ValueError("lagged_labels() needs an OnlineRecognizer with live_lag > 0 (stream.live_lag)")
+        names = [UNTRACKED, None] + list(self.fast.classes)  # code c is names[c + 2]
+        got = [names[c + 2] for c in self._lagged[self._lag:]]
+        return got + [None] * min(self._lag, len(self._lagged))
+
     def frame_times(self) -> Optional[np.ndarray]:
         """Times of the frames counted, seconds on the input's clock, shape (n_frames,); None when
         the frames had no times."""
@@ -709,6 +716,9 @@ class OnlineRecognizer:
         out = self._label(n - w, n) if n >= w and (n - w) % self.hop == 0 else None
         if lw is not None and n >= lw and (n - lw) % self.live_hop == 0:
             self._label_live(n - lw, n)
+        if self._lagged is not None:  # the label of the frame live_lag back, as it stands now
+            got = self.lagged_label(now=n)
+            self._lagged.append(-1 if got is None else -2 if got == UNTRACKED else self._index[got])
         return out
 
     def extend(self, frames: np.ndarray) -> List[Dict]:
@@ -985,7 +995,8 @@ def timeline_png(path: Path, frame_labels, classes: Sequence[str], *,
     """Per-frame labels as coloured bands (one row, two with ``truth``), legend by class.
 
     ``frame_labels`` is a sequence of str, or a mapping of row names to sequences (one row each:
-    the bodies of a :class:`MultiBodyRecognizer`); ``starts`` gives a row's first frame's place
+    the bodies of a :class:`MultiBodyRecognizer`; the frame labels and those seen live); a
+    label None is a frame with no label yet (white); ``starts`` gives a row's first frame's place
     on the axis (seconds with ``fps``, else frames; default 0)."""
     import matplotlib
 
@@ -996,7 +1007,9 @@ def timeline_png(path: Path, frame_labels, classes: Sequence[str], *,
     classes = list(classes)
     idx = {c: i for i, c in enumerate(classes)}
     # frames of no class (UNTRACKED) in light grey, not in the first class's colour
-    cmap = ListedColormap(plt.get_cmap("tab20")(np.linspace(0, 1, max(len(classes), 2)))).with_extremes(under="0.85")
+    # and a frame of no label yet (None: a live row before its first window) white
+    cmap = ListedColormap(plt.get_cmap("tab20")(np.linspace(0, 1, max(len(classes), 2)))).with_extremes(under="0.85",
+                                                                                                       bad="white")
     rows = list(frame_labels.items()) if isinstance(frame_labels, Mapping) else [("predicted", frame_labels)]
     if not rows:
         raise ValueError("timeline_png needs at least one row of frame labels")
@@ -1005,7 +1018,7 @@ def timeline_png(path: Path, frame_labels, classes: Sequence[str], *,
     span = [(starts.get(name, 0.0), starts.get(name, 0.0) + (len(labs) / fps if fps > 0 else len(labs))) for name, labs in rows]
     fig, axes = plt.subplots(len(rows), 1, figsize=(11, 1.0 + 0.8 * len(rows)), squeeze=False, sharex=True)
     for ax, (name, labs), (x0, x1) in zip(axes[:, 0], rows, span):
-        ax.imshow(np.array([[idx.get(l, -1) for l in labs]], float), aspect="auto", cmap=cmap, vmin=0,
+        ax.imshow(np.array([[np.nan if l is None else idx.get(l, -1) for l in labs]], float), aspect="auto", cmap=cmap, vmin=0,
                   vmax=max(len(classes) - 1, 1), extent=(x0, x1, 0, 1), interpolation="nearest")
         ax.set_yticks([])
         ax.set_ylabel(name, rotation=0, ha="right", va="center")
@@ -1016,6 +1029,8 @@ def timeline_png(path: Path, frame_labels, classes: Sequence[str], *,
     handles = [plt.Rectangle((0, 0), 1, 1, color=cmap(idx[c])) for c in present]
     if UNTRACKED in seen:
         present, handles = present + [UNTRACKED], handles + [plt.Rectangle((0, 0), 1, 1, color="0.85")]
+    if None in seen:
+        present, handles = present + ["no label yet"], handles + [plt.Rectangle((0, 0), 1, 1, fc="white", ec="0.6")]
     fig.legend(handles, present, loc="lower center", ncol=min(len(present), 6), fontsize=7, frameon=False)
     if title:
         axes[0, 0].set_title(title, fontsize=9)

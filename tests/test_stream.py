@@ -1,6 +1,7 @@
 """task=stream: window-by-window labelling of a long recording with the fisher fast path."""
 import json
 import os
+from pathlib import Path
 
 import numpy as np
 import pytest
@@ -104,6 +105,12 @@ def test_stream_task_end_to_end(trained, tmp_path):
     shown = live_labels(ref["live_windows"], len(pos))  # as seen live: from the 20th frame on
     assert shown[18] is None and m["live_frame_accuracy"] == pytest.approx(np.mean([l == "squat" for l in shown[19:]]))
     assert m["live_windows"] == len(pos) - 19 and m["live_window_input_frames"] == 20
+    # live_labels.csv: each frame's label as seen live and stream.live_lag's, an empty cell for none
+    rows = [r.split(",") for r in (run / "live_labels.csv").read_text().splitlines()]
+    assert rows[0] == ["frame", "live_label", "lagged_label"] and len(rows) == len(pos) + 1
+    assert [r[0] for r in rows[1:]] == [str(i) for i in range(len(pos))]
+    assert [r[1] or None for r in rows[1:]] == shown and [r[2] or None for r in rows[1:]] == lagged
+    assert _png_size(run / "timeline.png")[1] == 100 + 80 * 4  # rows: frame labels, live, live 0.5 s late, truth
 
 
 def test_live_windows_are_the_short_windows_scored_alone_and_live_labels_what_is_on_screen(trained):
@@ -444,8 +451,17 @@ def test_lagged_label_is_the_best_class_of_the_live_windows_over_the_frame_that_
             out = label_stream(fast, pos, test[0].skeleton, window=30, hop=5, live_window=live_window, live_hop=1,
                                live_lag=lag / 30.0)
             assert out["lagged_labels"] == got[lag][lag:] + [None] * lag
+            # the recognizer keeps them as the frames come: with live_memory, no window's scores are asked late
+            kept = OnlineRecognizer(fast, test[0].skeleton, window=30, hop=5, live_window=live_window, live_hop=1,
+                                    live_lag=lag / 30.0, **({"live_memory": 50} if lag < 40 else {}))
+            kept.extend(pos[:200])
+            assert kept.lagged_labels() == got[lag][lag:200] + [None] * lag
+            kept.extend(pos[200:])
+            assert kept.lagged_labels() == out["lagged_labels"]
         else:
             assert "lagged_labels" not in label_stream(fast, pos, test[0].skeleton, window=30, hop=5)
+            with pytest.raises(ValueError, match="lagged_labels.. needs an OnlineRecognizer with live_lag > 0"):
+                online.lagged_labels()
     with pytest.raises(ConfigError, match="stream.live_lag.: must be a number of seconds >= 0"):
         online.lagged_label(-0.1)
     short = OnlineRecognizer(fast, test[0].skeleton, window=30, hop=5, live_window=live_window, live_hop=1, live_memory=50)
@@ -752,6 +768,13 @@ def test_a_journal_that_cannot_be_written_warns_once_and_the_session_goes_on(tra
     assert not (tmp_path / "run" / "live_input.txt").exists() and not list(tmp_path.glob(".run.haul/run-*/*.journal"))
 
 
+def _png_size(path):
+    """(width, height) of a PNG file, from its header."""
+    head = Path(path).read_bytes()[:24]
+    assert head[:8] == b"\x89PNG\r\n\x1a\n"
+    return int.from_bytes(head[16:20], "big"), int.from_bytes(head[20:24], "big")
+
+
 def _with_gaps(pos, gaps):
     """A copy of ``pos`` with the frames of ``gaps`` ([(start, stop, value)]) untracked."""
     out = np.array(pos, np.float64)
@@ -967,6 +990,9 @@ def test_stream_task_labels_frames_from_standard_input(trained, tmp_path, monkey
         mine = [o for o in objs if o["body"] == body]
         assert [o["lagged_frame"] for o in mine] == [o["end"] - 16 if o["end"] >= 16 else None for o in mine]
         assert [o["lagged_label"] for o in mine] == [lag_ref[o["end"] - 16] for o in mine]
+        rows = [r.split(",") for r in (tmp_path / "jrun" / "live_labels.csv").read_text().splitlines()]
+        assert rows[0] == ["body", "frame", "time", "live_label", "lagged_label"]
+        assert [r[4] or None for r in rows[1:] if r[0] == body] == lag_ref
     p = run_in(args[:-1] + ["stream.live_lag=0.5", f"hydra.run.dir={tmp_path / 'lrun'}"], input=text)
     assert p.returncode == 0, p.stderr
     lag_ref = label_stream(FastRecognizer.from_recognizer(rec), pos, test[0].skeleton, window=30, hop=10,
@@ -974,6 +1000,11 @@ def test_stream_task_labels_frames_from_standard_input(trained, tmp_path, monkey
     printed = [ln.split() for ln in p.stdout.splitlines() if ln and ln[0].isdigit()]
     assert [ln[4:] for ln in printed] == [[str(w["end"] - 16), lag_ref[w["end"] - 16]] for w in ref["live_windows"]]
     assert [ln[:3] for ln in printed] == [[str(w["start"]), str(w["end"]), w["label"]] for w in ref["live_windows"]]
+    rows = [r.split(",") for r in (tmp_path / "lrun" / "live_labels.csv").read_text().splitlines()]
+    assert rows[0] == ["frame", "live_label", "lagged_label"] and len(rows) == len(pos) + 1
+    assert [r[1] or None for r in rows[1:]] == live_labels(ref["live_windows"], len(pos))
+    assert [r[2] or None for r in rows[1:]] == lag_ref
+    assert _png_size(tmp_path / "lrun" / "timeline.png")[1] == 100 + 80 * 3  # no truth on standard input
     p = run_in(args[:-1] + ["stream.live_lag=-1", f"hydra.run.dir={tmp_path / 'lbad'}"], input=text)
     err = [ln for ln in p.stderr.splitlines() if ln.strip()]
     assert p.returncode == 2 and len(err) == 1 and "stream.live_lag" in err[0] and "got -1" in err[0], p.stderr

@@ -2,8 +2,10 @@
 
 Needs a model.pt from a run with ``encoder=fisher classifier=linear_svm`` or ``classifier=fv_nbnn`` (its fast path).
 Writes ``frame_labels.csv`` (frame, label: the best path of the covering windows' scores, a
-change of class costing ``stream.switch`` seconds of the median lead), ``stream.json`` (windows
-and timings) and ``timeline.png``; the window and hop are ``stream.window`` / ``stream.hop`` (frames at the model's
+change of class costing ``stream.switch`` seconds of the median lead), ``live_labels.csv`` (frame,
+live_label: the label on screen as the frame came; with ``stream.live_lag``, lagged_label: the
+frame's label that long after it), ``stream.json`` (windows and timings) and ``timeline.png``
+(those labels a row each, and a labelled file's truth); the window and hop are ``stream.window`` / ``stream.hop`` (frames at the model's
 rate: the same time at any input rate; ``window_input_frames`` in ``metrics.json``).
 
 ``input=-`` reads a live stream from standard input instead, one frame per line: the ``x y z``
@@ -429,7 +431,8 @@ def _live(ctx: RunContext, fast: FastRecognizer, trained_skeleton, s=None, lines
     windows = online.windows
     _write(ctx, fast, "<stdin>", {b: o.frame_labels() for b, o in streams.items()}, windows,
            [w["ms"] for w in windows], fps, times={b: o.frame_times() for b, o in streams.items()} if timed else None,
-           live=online.live_windows, s=s)
+           live=online.live_windows, s=s, shown={b: live_labels(o.live_windows, o.n_frames) for b, o in streams.items()},
+           lagged={b: o.lagged_labels() for b, o in streams.items()} if float(s.live_lag) else None)
 
 
 def _recover(ctx: RunContext) -> None:
@@ -585,29 +588,51 @@ def _options(s, file_fps: Optional[float]) -> Dict:
             "max_pause": None if s.max_pause is None else float(s.max_pause)}
 
 
+def _frames_csv(per: Dict, when: Optional[Dict], columns: Dict[str, Dict]) -> str:
+    """A CSV of one row per frame: ``body`` (when ``per`` has bodies), ``frame``, ``time`` (with
+    ``when``) and ``columns`` (name to a dict as ``per`` of one value per frame; None an empty
+    cell)."""
+    multi = list(per) != [None]
+    head = ["body"] * multi + ["frame"] + ["time"] * (when is not None) + list(columns)
+    rows = [",".join(head) + "\n"]
+    for b, labs in per.items():
+        lead = f"{b}," if multi else ""
+        cols = [columns[c][b] for c in columns]
+        for i in range(len(labs)):
+            t = "" if when is None else f"{when[b][i]:.4f},"
+            rows.append(f"{lead}{i},{t}" + ",".join("" if c[i] is None else str(c[i]) for c in cols) + "\n")
+    return "".join(rows)
+
+
 def _write(ctx: RunContext, fast: FastRecognizer, name: str, labels, windows: List, ms: List[float],
-           fps: float, times=None, live: Optional[List] = None, s=None) -> None:
-    """frame_labels.csv, timeline.png, stream.json and the metrics of a labelled stream.
+           fps: float, times=None, live: Optional[List] = None, s=None, shown=None, lagged=None,
+           truth: Optional[Sequence[str]] = None) -> None:
+    """frame_labels.csv, live_labels.csv, timeline.png, stream.json and the metrics of a labelled stream.
 
     ``labels`` is the label of every frame (list of str), or a dict of body id to those of
     that body's frames (``stream.bodies``: a ``body`` column and a timeline row per body; the
     key None is a stream without bodies).  ``fps`` is the input's rate; ``times`` (an array,
     or a dict as ``labels``) the times of the frames labelled when they are timestamped frames
     put on the model's rate (a ``time`` column; the frames and windows are then the model's);
-    ``live`` the live windows (:attr:`haul.stream.OnlineRecognizer.live_windows`); ``s`` the
-    ``stream`` options (default ``cfg.stream``; a recovered session's own)."""
+    ``live`` the live windows (:attr:`haul.stream.OnlineRecognizer.live_windows`, with a
+    ``body`` key with bodies); ``s`` the ``stream`` options (default ``cfg.stream``; a recovered
+    session's own); ``shown`` (a list, or a dict as ``labels``) the label on screen at each frame
+    as it came (:func:`haul.stream.live_labels`; None before the first live window); ``lagged`` (a list, or a dict as ``labels``) each frame's label ``stream.live_lag``
+    after it (:meth:`haul.stream.OnlineRecognizer.lagged_labels`); ``truth`` a labelled file's
+    label of every frame (a row of the timeline).
+
+    ``live_labels.csv`` has, per frame, ``shown`` (``live_label``; an empty cell for None) and with
+    ``lagged`` its ``lagged_label``."""
     s = ctx.cfg.stream if s is None else s
     per = labels if isinstance(labels, dict) else {None: labels}
     when = times if isinstance(times, dict) or times is None else {None: times}
     multi = list(per) != [None]
-    head = ("body," if multi else "") + ("frame,label" if when is None else "frame,time,label")
-    rows = [head + "\n"]
-    for b, labs in per.items():
-        lead = f"{b}," if multi else ""
-        if when is None:
-            rows += [f"{lead}{i},{l}\n" for i, l in enumerate(labs)]
-        else:
-            rows += [f"{lead}{i},{t:.4f},{l}\n" for i, (t, l) in enumerate(zip(when[b], labs))]
+    ctx.outputs.write_text("frame_labels.csv", _frames_csv(per, when, {"label": per}))
+    # as seen live: the label on screen at each frame (stream.live_lag: and the one that long after it)
+    shown = shown if isinstance(shown, dict) else {None: shown}
+    late = None if lagged is None else lagged if isinstance(lagged, dict) else {None: lagged}
+    ctx.outputs.write_text("live_labels.csv", _frames_csv(per, when, {"live_label": shown, **(
+        {"lagged_label": late} if late is not None else {})}))
     lw = None if s.live_window is None else int(s.live_window)
     if when is None:
         frame_fps = fps
@@ -616,7 +641,6 @@ def _write(ctx: RunContext, fast: FastRecognizer, name: str, labels, windows: Li
     else:
         frame_fps, win, hop = float(fast.fps), int(s.window), int(s.hop)
         lwin, lhop = (win, hop) if lw is None else (lw, int(s.live_hop))
-    ctx.outputs.write_text("frame_labels.csv", "".join(rows))
     all_labels = [l for labs in per.values() for l in labs]
     title = f"{Path(name).name}: {len(windows)} windows of {win} frames, hop {hop}"
     if multi:  # a row per body, on the input's clock when the frames have times
@@ -624,8 +648,10 @@ def _write(ctx: RunContext, fast: FastRecognizer, name: str, labels, windows: Li
         starts = {f"body {b}": float(when[b][0] - t0) for b in per if len(per[b])} if when is not None else None
         timeline_png(ctx.outputs.path("timeline.png"), {f"body {b}": labs for b, labs in per.items()}, fast.classes,
                      fps=frame_fps, title=title, starts=starts)
-    else:
-        timeline_png(ctx.outputs.path("timeline.png"), all_labels, fast.classes, fps=frame_fps, title=title)
+    else:  # the frame labels, those seen live (and stream.live_lag's) and a labelled file's truth
+        rows = {"frame labels": all_labels, "live": shown[None],
+                **({f"live, {float(s.live_lag):g} s late": late[None]} if late is not None else {})}
+        timeline_png(ctx.outputs.path("timeline.png"), rows, fast.classes, fps=frame_fps, title=title, truth=truth)
     live = windows if live is None else live
     ctx.outputs.write_json("stream.json", {"windows": windows, "ms_per_window": ms, "live_windows": live})
     ctx.metrics.update({"task": "stream", "model": str(ctx.cfg.model), "input": name, "frames": len(all_labels),
@@ -692,9 +718,11 @@ def run(ctx: RunContext) -> None:
                      for w, t in zip(out["live_windows"], out["ms_per_live_window"])]
             shown += live_labels(out["live_windows"], len(out["frame_labels"]))
             lagged += out.get("lagged_labels", [])
-    _write(ctx, fast, str(inp), labels, windows, ms, float(s.fps or records[0].fps), live=live)
     truth = [r.label for r in records for _ in range(r.n_frames)]
-    if all(t in fast.classes for t in truth):  # a labelled file: frame-wise accuracy against its label
+    labelled = all(t in fast.classes for t in truth)
+    _write(ctx, fast, str(inp), labels, windows, ms, float(s.fps or records[0].fps), live=live, shown=shown,
+           lagged=lagged if float(s.live_lag) else None, truth=truth if labelled else None)
+    if labelled:  # a labelled file: frame-wise accuracy against its label
         ctx.metrics["frame_accuracy"] = frame_accuracy(labels, truth)
         # as seen live: each frame by the label on screen when it came (frames before the first live window left out)
         seen = [(p, t) for p, t in zip(shown, truth) if p is not None]
@@ -703,4 +731,4 @@ def run(ctx: RunContext) -> None:
             seen = [(p, t) for p, t in zip(lagged, truth) if p is not None]
             ctx.metrics["lagged_frame_accuracy"] = frame_accuracy([p for p, _ in seen], [t for _, t in seen]) if seen else None
     ctx.echo(f"{inp}: {len(labels)} frames, {len(windows)} windows, {np.median(ms):.2f} ms per window (median); "
-             f"labels in {ctx.outputs.path('frame_labels.csv').name}, timeline in timeline.png")
+             f"labels in {ctx.outputs.path('frame_labels.csv').name} (as seen live: live_labels.csv), timeline in timeline.png")

@@ -44,9 +44,9 @@ from haul.errors import ConfigError
 from haul.schema import StreamConfig
 from haul.skeleton.shared import shared_sources
 
-__all__ = ["FrameClock", "LiveSwitch", "MultiBodyRecognizer", "OnlineRecognizer", "UNTRACKED", "WEIGHTS", "label_stream",
-           "frame_accuracy", "input_frames", "live_labels", "rate_ratio", "switch_path", "switch_penalty", "timeline_png",
-           "window_profile", "window_starts"]
+__all__ = ["ClockFollower", "FrameClock", "LiveSwitch", "MultiBodyRecognizer", "OnlineRecognizer", "UNTRACKED", "WEIGHTS",
+           "frame_accuracy", "input_frames", "label_stream", "live_labels", "rate_ratio", "switch_path", "switch_penalty",
+           "timeline_png", "window_profile", "window_starts"]
 
 #: the label of a window (and of a frame) without enough tracked skeleton frames
 UNTRACKED = "untracked"
@@ -109,7 +109,7 @@ def label_stream(fast, positions: np.ndarray, skeleton: str, *, window: int, hop
                  live_window: Optional[int] = StreamConfig.live_window, live_hop: int = StreamConfig.live_hop,
                  live_switch: float = StreamConfig.live_switch, times: Optional[np.ndarray] = None,
                  max_pause: Optional[float] = StreamConfig.max_pause, weight: str = StreamConfig.weight,
-                 live_lag: float = StreamConfig.live_lag) -> Dict:
+                 live_lag: float = StreamConfig.live_lag, clock_restart: Optional[float] = StreamConfig.clock_restart) -> Dict:
     """Per-window and per-frame labels of one long recording.
 
     Parameters
@@ -123,7 +123,7 @@ def label_stream(fast, positions: np.ndarray, skeleton: str, *, window: int, hop
         :class:`OnlineRecognizer`; the stream's own frames when ``fps`` is None).
     smooth : int
         Average the scores of this many consecutive windows (1: none).
-    fps, max_gap, min_tracked, switch, live_window, live_hop, live_switch, max_pause, weight, live_lag
+    fps, max_gap, min_tracked, switch, live_window, live_hop, live_switch, max_pause, weight, live_lag, clock_restart
         As :class:`OnlineRecognizer`; with ``live_lag`` > 0, also the label each frame is given that
         many seconds after it (``lagged_labels``).
     times : ndarray, shape (T,), optional
@@ -148,6 +148,7 @@ def label_stream(fast, positions: np.ndarray, skeleton: str, *, window: int, hop
     online = OnlineRecognizer(fast, skeleton, window=window, hop=hop, smooth=smooth, fps=fps, max_gap=max_gap,
                               min_tracked=min_tracked, switch=switch, live_window=live_window, live_hop=live_hop,
                               live_switch=live_switch, max_pause=max_pause, weight=weight, live_lag=live_lag,
+                              clock_restart=clock_restart,
                               live_memory=None if live_lag else StreamConfig.live_memory)
     if times is None:
         online.extend(positions)
@@ -184,6 +185,75 @@ def pause_limit(max_pause: Optional[float]) -> Optional[float]:
     if max_pause is not None and not float(max_pause) > 0:
         raise ConfigError("stream.max_pause", f"must be a number of seconds > 0 (or null), got {max_pause}")
     return None if max_pause is None else float(max_pause)
+
+
+class ClockFollower:
+    """A sensor's timestamps, followed on where its clock restarts or jumps ahead.
+
+    A Kinect unplugged and plugged in again starts its clock anew (the times go back by
+    minutes), and a corrupted time or a clock set forward jumps far ahead: neither is a pause of
+    the person.  A time more than ``restart`` seconds before the last one, or more than
+    ``max_pause`` seconds after it, is taken as such a jump: it, and every time after it, is
+    shifted to follow on one step (the last step between two times; 1/30 s before there is
+    one) after the last time.  :meth:`place` gives a time on the followed clock and changes
+    nothing; :meth:`commit` takes it, so that a frame refused in between (a bad line, a time
+    not after the one before) leaves the clock as it was.
+
+    Parameters
+    ----------
+    restart : float, optional
+        Seconds back that are a restart (``stream.clock_restart``); None: no time going back
+        is followed on (the frame's own check refuses it).
+    max_pause : float, optional
+        Seconds ahead that are a jump (``stream.max_pause``); None: any pause is a pause.
+
+    Attributes
+    ----------
+    last : float
+        The last time taken, on the followed clock (``-inf`` before the first).
+    shift : float
+        Added to the sensor's times since the last jump.
+    jumps : list of (float, float)
+        Every jump taken: the last time before it and the jump's time on the clock until then.
+
+    Examples
+    --------
+    >>> c = ClockFollower(restart=1.0, max_pause=600.0)
+    >>> for t in (10.0, 10.1, 0.0, 0.1):  # unplugged after 10.1 s: the clock starts again at 0
+    ...     placed, jumped = c.place(t)
+    ...     c.commit(t, placed, jumped)
+    >>> round(c.last, 6), c.jumps
+    (10.3, [(10.1, 0.0)])
+    """
+
+    def __init__(self, restart: Optional[float] = StreamConfig.clock_restart,
+                 max_pause: Optional[float] = StreamConfig.max_pause) -> None:
+        if restart is not None and not float(restart) > 0:
+            raise ConfigError("stream.clock_restart", f"must be a number of seconds > 0 (or null: a time going back is "
+                                                      f"refused), got {restart}")
+        self.restart = None if restart is None else float(restart)
+        self.max_pause = pause_limit(max_pause)
+        self.last, self.shift = -math.inf, 0.0
+        self._step: Optional[float] = None
+        self.jumps: List[Tuple[float, float]] = []
+
+    def place(self, t: float) -> Tuple[float, bool]:
+        """The time ``t`` of the sensor's clock on the followed clock, and whether it is a jump
+        (a restart or a jump ahead); nothing changes until :meth:`commit`."""
+        placed, last = float(t) + self.shift, self.last
+        if (self.restart is not None and placed < last - self.restart) or \
+                (self.max_pause is not None and -math.inf < last < placed - self.max_pause):
+            return last + (self._step or 1.0 / 30), True
+        return placed, False
+
+    def commit(self, t: float, placed: float, jumped: bool) -> None:
+        """Take the sensor's time ``t`` as :meth:`place` placed it."""
+        if jumped:
+            self.jumps.append((self.last, float(t) + self.shift))
+            self.shift = placed - float(t)
+        elif placed > self.last > -math.inf:
+            self._step = placed - self.last
+        self.last = placed
 
 
 class FrameClock:
@@ -248,7 +318,7 @@ class FrameClock:
         if self.max_pause is not None and t - tp > self.max_pause:
             raise ValueError(f"a frame's time {t:g} s is {t - tp:g} s after the previous frame's, more than max_pause "
                              f"({self.max_pause:g} s): a clock that jumped, not a pause to fill with untracked frames "
-                             "(the app follows such a jump on: stream.max_pause)")
+                             "(OnlineRecognizer follows such a jump on: ClockFollower)")
         self.received += 1  # a frame refused above is not counted
         t0, fps = self.t0, self.fps
         hi = int(math.floor((t - t0) * fps))  # the last grid time <= t, as time() computes it
@@ -432,8 +502,15 @@ class OnlineRecognizer:
         Seconds back of the frame :meth:`lagged_label` names by default (``stream.live_lag``; 0:
         the live window's own label).
     max_pause : float, optional
-        Timestamped frames: the longest time between two, seconds (:class:`FrameClock`; a later
-        frame is refused with a ValueError); None: any.
+        Timestamped frames: the longest time between two, seconds; a later frame is the
+        sensor's clock jumping ahead, and its time and the later ones follow on from the last
+        (:class:`ClockFollower`; :attr:`clock_jumps`), not a pause to fill with untracked
+        frames; None: any pause is one (``stream.max_pause``).
+    clock_restart : float, optional
+        Timestamped frames: a time more than this many seconds before the last is the sensor's
+        clock restarting (unplugged and plugged in again), followed on as a jump ahead is; a
+        time going back less is refused (ValueError); None: every time going back is
+        (``stream.clock_restart``).
 
     Attributes
     ----------
@@ -442,6 +519,9 @@ class OnlineRecognizer:
         ``max(1, round(hop / rate))`` for ``rate`` the model's frame rate over the stream's.
     n_frames : int
         Frames pushed so far.
+    follower : ClockFollower
+        The sensor's times followed on (``max_pause``, ``clock_restart``); its ``jumps`` are
+        every restart and jump ahead met so far (:attr:`clock_jumps`).
     windows : list of dict
         Every window labelled so far: ``start``, ``end`` (frames ``[start, end)``), ``label``
         (:data:`UNTRACKED` for a window without enough tracked frames), ``tracked`` (its usable
@@ -462,10 +542,14 @@ class OnlineRecognizer:
                  live_hop: int = StreamConfig.live_hop, live_switch: float = StreamConfig.live_switch,
                  live_memory: Optional[int] = StreamConfig.live_memory,
                  max_pause: Optional[float] = StreamConfig.max_pause, weight: str = StreamConfig.weight,
-                 live_lag: float = StreamConfig.live_lag) -> None:
+                 live_lag: float = StreamConfig.live_lag,
+                 clock_restart: Optional[float] = StreamConfig.clock_restart) -> None:
         window_starts(0, int(window), int(hop))  # the same checks of window and hop
         window_profile(weight, 0)  # the check of weight
-        self.max_pause = pause_limit(max_pause)  # checked now, though the clock comes with the first timestamp
+        #: the sensor's times followed on at a restart or jump (:class:`ClockFollower`); checked now,
+        #: though the clock comes with the first timestamp
+        self.follower: Optional[ClockFollower] = ClockFollower(clock_restart, max_pause)
+        self.max_pause = self.follower.max_pause
         if live_window is not None:
             window_starts(0, int(live_window), int(live_hop), ("stream.live_window", "stream.live_hop"))
         if smooth < 1:
@@ -554,8 +638,12 @@ class OnlineRecognizer:
                 raise ConfigError("model", "timestamped frames need the model's frame rate; this model file does not "
                                            "keep it (train it again)")
             self.clock = FrameClock(float(self.fast.fps), self.max_gap, self.max_pause)
+        placed, jumped = (float(t), False) if self.follower is None else self.follower.place(t)
+        grid = self.clock.push(placed, frame)  # a time not after the last is refused here, the follower untouched
+        if self.follower is not None:
+            self.follower.commit(t, placed, jumped)
         last = None
-        for f in self.clock.push(t, frame):
+        for f in grid:
             last = self._add(f) or last
         return last
 
@@ -702,6 +790,13 @@ class OnlineRecognizer:
         names = [UNTRACKED, None] + list(self.fast.classes)  # code c is names[c + 2]
         got = [names[c + 2] for c in self._lagged[self._lag:]]
         return got + [None] * min(self._lag, len(self._lagged))
+
+    @property
+    def clock_jumps(self) -> List[Tuple[float, float]]:
+        """Every restart and jump ahead of the sensor's clock followed on so far: the last time
+        before it and the jump's time on the clock until then (:attr:`ClockFollower.jumps`); the
+        times of :meth:`frame_times` follow on across them."""
+        return [] if self.follower is None else list(self.follower.jumps)
 
     def frame_times(self) -> Optional[np.ndarray]:
         """Times of the frames counted, seconds on the input's clock, shape (n_frames,); None when
@@ -868,12 +963,18 @@ class MultiBodyRecognizer:
     A person who walks away is no longer reported by the sensor.  With times and ``expire``,
     a body not seen for ``expire`` seconds of the other bodies' times has left: its stream is
     finished then (its last window labelled, not at the end of the whole stream), and its id
-    seen again later is a new body, ``ID#2`` (then ``ID#3``, ...).
+    seen again later is a new body, ``ID#2`` (then ``ID#3``, ...).  A body seen again after more
+    than ``max_pause`` seconds has left too, with ``expire`` None.
+
+    The sensor's clock is one for all bodies: a restart or a jump ahead (``clock_restart``,
+    ``max_pause``) is followed on for all of them at once (:attr:`follower`).
 
     Parameters
     ----------
     fast, skeleton, window, hop, smooth, fps, max_gap, min_tracked, switch, live_window, live_hop, weight, live_lag
         As :class:`OnlineRecognizer`, for every body.
+    max_pause, clock_restart
+        As :class:`OnlineRecognizer`, for the sensor's clock.
     expire : float, optional
         Seconds after which a body not seen has left (only for frames with times); None: never.
 
@@ -889,10 +990,14 @@ class MultiBodyRecognizer:
         The same of :attr:`OnlineRecognizer.live_windows`: what a live display shows, body by
         body (made on each access, from packed numbers: in a loop, use :attr:`n_live` and
         :meth:`live_window_at`).
+    follower : ClockFollower
+        The sensor's times followed on, for every body (its bodies' own are off).
     """
 
     def __init__(self, fast, skeleton: str, *, expire: Optional[float] = StreamConfig.body_timeout, **options) -> None:
-        OnlineRecognizer(fast, skeleton, **options)  # the options' checks, before any body is seen
+        #: the options' checks, before any body is seen; and the clock of all bodies
+        self.follower = OnlineRecognizer(fast, skeleton, **options).follower
+        self._last_t: Dict[str, float] = {}  # every body's last time (on the followed clock)
         if expire is not None and not (math.isfinite(float(expire)) and float(expire) > 0):
             raise ConfigError("stream.body_timeout", f"must be a positive number of seconds (or null), got {expire}")
         self.fast, self.skeleton, self.options = fast, skeleton, options
@@ -913,23 +1018,32 @@ class MultiBodyRecognizer:
         each as :meth:`OnlineRecognizer.push` gives it (with its ``scores``) and its ``body``."""
         if self._finished:
             raise RuntimeError("MultiBodyRecognizer.push after finish()")
-        out = []
-        if t is not None and self.expire is not None:  # the bodies not seen for too long have left
-            for k in [k for k, last in self._seen.items() if float(t) - last > self.expire]:
+        out, placed, jumped = [], None, False
+        if t is not None:
+            placed, jumped = self.follower.place(t)
+        if placed is not None and self.expire is not None:  # the bodies not seen for too long have left
+            for k in [k for k, last in self._seen.items() if placed - last > self.expire]:
                 del self._seen[k]
                 out += self._end(k)
         raw = str(body)
         key = self._key.get(raw, raw)
+        pause = self.follower.max_pause
+        if key in self.bodies and not self.bodies[key].finished and placed is not None and pause is not None \
+                and placed - self._last_t[key] > pause:  # not seen for longer than a pause: it left
+            self._seen.pop(key, None)
+            out += self._end(key)
         if key in self.bodies and self.bodies[key].finished:  # it left, and is back: a new body
             key = f"{raw}#{sum(k == raw or k.startswith(raw + '#') for k in self.bodies) + 1}"
         self._key[raw] = key
         online = self.bodies.get(key)
         if online is None:
             online = self.bodies[key] = OnlineRecognizer(self.fast, self.skeleton, **self.options)
+            online.follower = None  # the sensor's clock is followed here, for all bodies
         n = online.n_windows, online.n_live
-        online.push(frame, t)
-        if t is not None:
-            self._seen[key] = float(t)
+        online.push(frame, placed)
+        if placed is not None:
+            self.follower.commit(t, placed, jumped)
+            self._seen[key] = self._last_t[key] = placed
         return out + self._new(key, online, n)
 
     @property

@@ -579,26 +579,82 @@ def test_stdin_frames_follow_on_after_the_sensors_clock_restarts():
     assert [b for _, b, _ in got] == ["1", "2", "1", "2", "1", "2", "2"]
 
 
-def test_the_library_refuses_a_time_far_ahead_instead_of_filling_it(trained):
-    from haul.stream import OnlineRecognizer
+def test_clock_follower_follows_a_restart_and_a_jump_on_and_a_placed_time_changes_nothing():
+    from haul.stream import ClockFollower
+
+    c = ClockFollower(restart=1.0, max_pause=600.0)
+    got = []
+    for t in (10.0, 10.1, 0.0, 0.1, 9000.0, 9000.1):
+        placed, jumped = c.place(t)
+        assert c.place(t) == (placed, jumped)  # placing twice changes nothing
+        c.commit(t, placed, jumped)
+        got.append(placed)
+    np.testing.assert_allclose(got, [10.0, 10.1, 10.2, 10.3, 10.4, 10.5])
+    np.testing.assert_allclose(c.jumps, [(10.1, 0.0), (10.3, 9000.0 + 10.2)])  # the jump's time on the clock until then
+    assert c.place(10.45 - c.shift) == (pytest.approx(10.45), False)  # a small step back: not a jump (refused later)
+    loose = ClockFollower(restart=None, max_pause=None)
+    assert loose.place(5.0) == (5.0, False)
+    loose.commit(5.0, 5.0, False)
+    assert loose.place(-100.0) == (-100.0, False) and loose.place(1e6) == (1e6, False)
+    for key, kw in (("stream.clock_restart", {"restart": 0}), ("stream.max_pause", {"max_pause": -1})):
+        with pytest.raises(ConfigError, match=key):
+            ClockFollower(**kw)
+
+
+def test_the_library_follows_a_restart_or_a_jump_of_the_sensors_clock_on_as_the_app_does(trained):
+    from haul.stream import MultiBodyRecognizer, OnlineRecognizer
 
     rec, test = trained
     fast = FastRecognizer.from_recognizer(rec)
-    pos = test[0].positions
-    online = OnlineRecognizer(fast, test[0].skeleton, window=30, hop=5)
-    online.push(pos[0], 0.0)
-    online.push(pos[1], 1 / 30)
-    with pytest.raises(ValueError, match=r"86400 s is 86400 s after the previous frame's, more than max_pause \(600 s\)"):
-        online.push(pos[2], 86400.0)
-    assert online.n_frames == 2 and online.clock.received == 2
-    online.push(pos[2], 2 / 30)  # refused, and nothing changed: the stream goes on
-    assert online.n_frames == 3 and online.clock.received_fps == pytest.approx(30.0)
-    paused = OnlineRecognizer(fast, test[0].skeleton, window=30, hop=5, max_pause=None)
-    paused.push(pos[0], 0.0)
-    paused.push(pos[1], 100.0)  # a pause of 100 s: untracked frames, as asked
-    assert paused.n_frames == 1 + 100 * int(fast.fps)
-    with pytest.raises(ConfigError, match="stream.max_pause"):
-        OnlineRecognizer(fast, test[0].skeleton, window=30, hop=5, max_pause=0)
+    pos = np.concatenate([r.positions for r in test[:3]]).astype(np.float64)
+    n = len(pos)
+    even = np.arange(n) * 0.03125  # a 32 fps sensor: times exact in binary, so that following on is exact too
+    jumped = even.copy()
+    jumped[100:] += 86400.0 - even[100]  # a corrupted clock a day ahead from frame 100
+    jumped[200:] += 5.0 - jumped[200]  # then unplugged: the clock starts again at 5 s
+    kw = dict(window=30, hop=5, live_lag=0.5)
+    ref = OnlineRecognizer(fast, test[0].skeleton, **kw)
+    online = OnlineRecognizer(fast, test[0].skeleton, **kw)
+    for f, t, u in zip(pos, even, jumped):
+        ref.push(f, t)
+        online.push(f, u)
+    ref.finish()
+    online.finish()
+    # followed on one step after the last time: the same frames, windows and labels as the clock that never jumped
+    assert online.n_frames == ref.n_frames == int((n - 1) * 0.03125 * 30) + 1 and online.frame_labels() == ref.frame_labels()
+    assert [w["label"] for w in online.live_windows] == [w["label"] for w in ref.live_windows]
+    assert online.lagged_labels() == ref.lagged_labels()
+    np.testing.assert_array_equal(online.frame_times(), ref.frame_times())
+    # each jump: the last time before it, and its own time on the clock until then (the first jump's shift added)
+    assert online.clock_jumps == [(even[99], 86400.0), (even[199], 5.0 + even[100] - 86400.0)] and ref.clock_jumps == []
+    # as label_stream: the labels of the app's file path
+    out = label_stream(fast, pos, test[0].skeleton, times=jumped, **kw)
+    assert out["frame_labels"] == ref.frame_labels()
+    # without following: a time going back is refused, and one far ahead is a pause
+    strict = OnlineRecognizer(fast, test[0].skeleton, window=30, hop=5, clock_restart=None, max_pause=None)
+    for f, u in zip(pos[:101], list(even[:100]) + [even[99] + 100.0]):
+        strict.push(f, u)
+    assert strict.n_frames > 100 * 30 and strict.clock_jumps == []  # 100 s of untracked frames
+    with pytest.raises(ValueError, match="is not after the previous frame's"):
+        strict.push(pos[101], 5.0)
+    # two people: the clock is one for both, followed on for both at once
+    multi = MultiBodyRecognizer(fast, test[0].skeleton, window=30, hop=5, expire=None)
+    for f, u in zip(pos, jumped):
+        multi.push(7, f, u)
+        multi.push(8, f, u)
+    multi.finish()
+    assert list(multi.bodies) == ["7", "8"] and multi.follower.jumps == online.follower.jumps
+    assert multi.bodies["7"].frame_labels() == ref.frame_labels() == multi.bodies["8"].frame_labels()
+    # a body not seen for longer than max_pause has left (with expire None): seen again, it is a new body
+    late = MultiBodyRecognizer(fast, test[0].skeleton, window=30, hop=5, expire=None, max_pause=60.0)
+    for k in range(60):
+        late.push(1, pos[k], k / 30)
+        late.push(2, pos[k], k / 30)
+    for k in range(60, 2000, 3):  # body 2 alone for a minute and more (no jump of the clock: a step of 0.1 s)
+        late.push(2, pos[k % n], k / 30)
+    late.push(1, pos[0], 2000 / 30)
+    late.finish()
+    assert list(late.bodies) == ["1", "2", "1#2"] and late.bodies["1"].n_frames == 60 and late.follower.jumps == []
 
 
 def test_bad_lines_of_a_live_session_are_skipped_or_end_it_as_configured(trained, tmp_path, monkeypatch, capsys):

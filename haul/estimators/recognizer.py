@@ -162,7 +162,7 @@ class ActionRecognizer(ClassifierMixin, BaseEstimator):
                live_window: Optional[int] = StreamConfig.live_window, live_hop: int = StreamConfig.live_hop,
                live_switch: float = StreamConfig.live_switch, live_memory: Optional[int] = StreamConfig.live_memory,
                max_pause: Optional[float] = StreamConfig.max_pause, weight: str = StreamConfig.weight,
-               live_lag: float = StreamConfig.live_lag):
+               live_lag: float = StreamConfig.live_lag, clock_restart: Optional[float] = StreamConfig.clock_restart):
         """A :class:`haul.stream.OnlineRecognizer` for a live stream of frames (the fast path of
         ``encoder=fisher classifier=linear_svm``, the defaults): ``push(frame)`` with a frame
         of shape (J, 3) returns the window it completes, if any.  With ``bodies``, a
@@ -203,9 +203,11 @@ class ActionRecognizer(ClassifierMixin, BaseEstimator):
         live_memory : int, optional
             As ``stream.live_memory``: the class scores of only this many last live windows are
             kept (``live_window_scores``; None: all).
-        max_pause : float, optional
-            As ``stream.max_pause``: timestamped frames more than this many seconds apart are
-            refused (a ValueError; a clock that jumped), not filled with untracked frames.
+        max_pause, clock_restart : float, optional
+            As ``stream.max_pause``, ``stream.clock_restart``: a timestamped frame more than
+            ``max_pause`` seconds after the last, or more than ``clock_restart`` before it, is the
+            sensor's clock jumping or restarting, and the times follow on from the last
+            (``clock_jumps``), not a pause filled with untracked frames or a refused frame.
         bodies : bool
             As ``stream.bodies``: a :class:`haul.stream.MultiBodyRecognizer`, one recognizer per
             body id (``push(body_id, frame)``), for a sensor that tracks several people; a body
@@ -222,4 +224,4 @@ class ActionRecognizer(ClassifierMixin, BaseEstimator):
         return (MultiBodyRecognizer if bodies else OnlineRecognizer)(
             fast, skeleton or self.skeleton, window=window, hop=hop, smooth=smooth, fps=fps, max_gap=max_gap,
             min_tracked=min_tracked, switch=switch, live_window=live_window, live_hop=live_hop, live_switch=live_switch,
-            live_memory=live_memory, max_pause=max_pause, weight=weight, live_lag=live_lag)
+            live_memory=live_memory, max_pause=max_pause, weight=weight, live_lag=live_lag, clock_restart=clock_restart)

@@ -83,8 +83,8 @@ from haul.model_io import load_model
 from haul.registry import RegistryError
 from haul.schema import StreamConfig
 from haul.skeleton.shared import shared_sources
-from haul.stream import (UNTRACKED, MultiBodyRecognizer, OnlineRecognizer, frame_accuracy, input_frames, label_stream,
-                         live_labels, timeline_png)
+from haul.stream import (UNTRACKED, ClockFollower, MultiBodyRecognizer, OnlineRecognizer, frame_accuracy, input_frames,
+                         label_stream, live_labels, timeline_png)
 from haul.tasks.context import RunContext
 from haul.tasks.live_journal import (KEPT_INPUT, Journal, find_kept, journal_header, kept_below, kept_lines, owner_folder,
                                      session_config)
@@ -180,11 +180,10 @@ def stdin_frames(lines: Iterable[str], n_joints: int, name: str = "<stdin>", up:
     need = np.arange(n_joints) if required is None else np.asarray(required, np.int64)
     what = ", then ".join((["the time"] if timestamps else []) + (["the body id"] if bodies else [])
                           + ["x y z" if columns == 3 else "x y z state"])
-    last, last_of = -math.inf, {}  # the last good line's time, and each body's (on the shifted clock)
-    shift, step = 0.0, None  # added to the lines' times since a clock restart; the last step between two times
+    clock = ClockFollower(restart, max_pause)  # the good lines' times, followed on at a restart or jump
+    last_of = {}  # each body's last good line's time (on the followed clock)
 
     def parse(i: int, text: str):
-        nonlocal last, shift, step
         fields = text.replace(",", " ").split()
         if len(fields) != want:
             raise DataFormatError(name, i, f"{len(fields)} numbers; expected {want} ({what} of {n_joints} joints)")
@@ -199,18 +198,14 @@ def stdin_frames(lines: Iterable[str], n_joints: int, name: str = "<stdin>", up:
         if bad is not None:
             raise DataFormatError(name, i, f"{quote(bad)} is not a number; expected {want} numbers ({what})")
         v = np.array([float(f) for f in fields])
-        t = restarted = None
+        t = jumped = None
         if timestamps:
-            t = float(v[0])
-            if not math.isfinite(t):
+            raw = float(v[0])
+            if not math.isfinite(raw):
                 raise DataFormatError(name, i, f"time {fields[0]!r} is not a finite number; expected the frame's "
                                                "time in seconds first")
-            t += shift
-            if (restart is not None and t < last - restart) or (max_pause is not None and -math.inf < last < t - max_pause):
-                # the sensor's clock restarted, or jumped ahead: follow on
-                restarted = last + (step or 1.0 / 30) - (t - shift)
-                t = last + (step or 1.0 / 30)
-            before = last_of.get(body, -math.inf)
+            t, jumped = clock.place(raw)  # the sensor's clock restarted, or jumped ahead: followed on
+            last, before = clock.last, last_of.get(body, -math.inf)
             if not (t > before and t >= last):
                 whose = f"body {body}'s previous frame's ({before:g} s)" if t <= before and bodies else \
                     f"the previous frame's ({last:g} s)"
@@ -228,13 +223,10 @@ def stdin_frames(lines: Iterable[str], n_joints: int, name: str = "<stdin>", up:
             if (state < min_state).any():
                 p = np.full_like(p, np.nan)  # a joint the features need is lost: the frame has no skeleton
         if timestamps:  # a good line: its time is the one the next must follow
-            if restarted is not None:
-                if on_restart is not None:
-                    on_restart(i, last, t - restarted + shift)  # the line's time on the clock until now
-                shift = restarted
-            elif t > last > -math.inf:
-                step = t - last
-            last = last_of[body] = t
+            if jumped and on_restart is not None:
+                on_restart(i, clock.last, raw + clock.shift)  # the line's time on the clock until now
+            clock.commit(raw, t, jumped)
+            last_of[body] = t
         p = p if turn is None else _to_canonical(p * turn)
         head = ((t,) if timestamps else ()) + ((body,) if bodies else ())
         return head + (p,) if head else p
@@ -290,7 +282,7 @@ def _live(ctx: RunContext, fast: FastRecognizer, trained_skeleton, s=None, lines
     if max_bad < 1:
         raise ConfigError("stream.max_bad_lines", f"{max_bad}; expected at least 1 (bad lines in a row that end a session)")
     extra = {"expire": None if s.body_timeout is None else float(s.body_timeout)} if multi else {}
-    options = _options(s, None)  # checked by the recognizer, max_pause included
+    options = _options(s, None)  # checked by the recognizer, max_pause and clock_restart included
     online = (MultiBodyRecognizer if multi else OnlineRecognizer)(fast, str(name), **options, **extra,
                                                                   live_memory=s.live_memory)
     out = sys.stdout
@@ -365,13 +357,10 @@ def _live(ctx: RunContext, fast: FastRecognizer, trained_skeleton, s=None, lines
             warn(f"haul: warning: <stdin>:{line}: the time {what[0]} from {before:g} s to {t:g} s: taken as {what[1]}; "
                  f"the times from here on follow on from {before:g} s")
 
-    restart = s.clock_restart
-    if restart is not None and not float(restart) > 0:
-        raise ConfigError("stream.clock_restart", f"{restart}; expected seconds > 0, or null (a time going back is a bad line)")
     frames = stdin_frames(source, model.n_joints, up=str(s.up), units=str(s.units), columns=int(s.columns),
                           min_state=float(s.min_state), required=shared_sources(model), timestamps=timed, bodies=multi,
-                          on_bad=on_bad, restart=None if restart is None else float(restart),
-                          max_pause=options["max_pause"], on_restart=on_restart)
+                          on_bad=on_bad, restart=options["clock_restart"], max_pause=options["max_pause"],
+                          on_restart=on_restart)  # both checked by the recognizer
     pushed, bad_end = 0, None
     try:
         # a replay is a run as any other: Ctrl-C drops it, and the kept session stays
@@ -585,7 +574,8 @@ def _options(s, file_fps: Optional[float]) -> Dict:
             "fps": None if fps is None else float(fps), "max_gap": int(s.max_gap), "min_tracked": float(s.min_tracked),
             "switch": float(s.switch), "weight": str(s.weight), "live_window": None if s.live_window is None else int(s.live_window),
             "live_hop": int(s.live_hop), "live_switch": float(s.live_switch), "live_lag": float(s.live_lag),
-            "max_pause": None if s.max_pause is None else float(s.max_pause)}
+            "max_pause": None if s.max_pause is None else float(s.max_pause),
+            "clock_restart": None if s.clock_restart is None else float(s.clock_restart)}
 
 
 def _frames_csv(per: Dict, when: Optional[Dict], columns: Dict[str, Dict]) -> str:

@@ -236,6 +236,7 @@ class ClockFollower:
         self.last, self.shift = -math.inf, 0.0
         self._step: Optional[float] = None
         self.jumps: List[Tuple[float, float]] = []
+        self._marks: List[Tuple[float, float]] = []  # every jump: its time on the followed clock, the shift from there
 
     def place(self, t: float) -> Tuple[float, bool]:
         """The time ``t`` of the sensor's clock on the followed clock, and whether it is a jump
@@ -251,9 +252,20 @@ class ClockFollower:
         if jumped:
             self.jumps.append((self.last, float(t) + self.shift))
             self.shift = placed - float(t)
+            self._marks.append((placed, self.shift))
         elif placed > self.last > -math.inf:
             self._step = placed - self.last
         self.last = placed
+
+    def sensor_time(self, t) -> np.ndarray:
+        """Time(s) ``t`` of the followed clock on the sensor's own clock, as it gave them (the
+        shift in effect at each: that of the last jump at or before it; a time between the last
+        before a jump and the jump's own is on the clock before it)."""
+        t = np.asarray(t, np.float64)
+        if not self._marks:
+            return t.copy()
+        at, shift = (np.array(c) for c in zip(*self._marks))
+        return t - np.r_[0.0, shift][np.searchsorted(at, t, side="right")]
 
 
 class FrameClock:
@@ -798,10 +810,16 @@ class OnlineRecognizer:
         times of :meth:`frame_times` follow on across them."""
         return [] if self.follower is None else list(self.follower.jumps)
 
-    def frame_times(self) -> Optional[np.ndarray]:
+    def frame_times(self, sensor: bool = False) -> Optional[np.ndarray]:
         """Times of the frames counted, seconds on the input's clock, shape (n_frames,); None when
-        the frames had no times."""
-        return None if self.clock is None else self.clock.time(np.arange(self.n_frames))
+        the frames had no times.  They follow on across the sensor's clock jumps
+        (:attr:`clock_jumps`); ``sensor``: on the sensor's own clock instead, as it gave them
+        (:meth:`ClockFollower.sensor_time`; a body of a :class:`MultiBodyRecognizer` has its
+        ``follower``'s)."""
+        if self.clock is None:
+            return None
+        times = self.clock.time(np.arange(self.n_frames))
+        return self.follower.sensor_time(times) if sensor and self.follower is not None else times
 
     def _add(self, frame: np.ndarray) -> Optional[Dict]:
         self._frames.append(frame)

@@ -627,6 +627,10 @@ def test_the_library_follows_a_restart_or_a_jump_of_the_sensors_clock_on_as_the_
     np.testing.assert_array_equal(online.frame_times(), ref.frame_times())
     # each jump: the last time before it, and its own time on the clock until then (the first jump's shift added)
     assert online.clock_jumps == [(even[99], 86400.0), (even[199], 5.0 + even[100] - 86400.0)] and ref.clock_jumps == []
+    g = ref.frame_times()  # and on the sensor's own clock: as it gave them, from each jump on
+    np.testing.assert_allclose(online.frame_times(sensor=True), np.where(
+        g < even[100], g, np.where(g < even[200], g - even[100] + 86400.0, g - even[200] + 5.0)), rtol=0, atol=1e-9)
+    np.testing.assert_array_equal(ref.frame_times(sensor=True), g)
     # as label_stream: the labels of the app's file path
     out = label_stream(fast, pos, test[0].skeleton, times=jumped, **kw)
     assert out["frame_labels"] == ref.frame_labels()
@@ -700,8 +704,12 @@ def test_bad_lines_of_a_live_session_are_skipped_or_end_it_as_configured(trained
     p, m, got = session("restart", timed, "stream.timestamps=true")
     assert m["clock_jumps"] == [51] and m["bad_lines"] == 0 and m["frames"] == once["frames"] and once["clock_jumps"] == []
     assert "<stdin>:51: the time went back from 1.6333 s to 0 s: taken as the sensor's clock restarting" in p.stderr
-    # on the continued clock, as if it had never restarted: the same frames, times and labels
-    assert (tmp_path / "restart" / "frame_labels.csv").read_text() == (tmp_path / "continued" / "frame_labels.csv").read_text()
+    # on the continued clock, as if it had never restarted: the same frames, times and labels; sensor_time: its own clock
+    rows, cont = ([r.split(",") for r in (tmp_path / d / "frame_labels.csv").read_text().splitlines()] for d in ("restart", "continued"))
+    assert rows[0] == cont[0] == ["frame", "time", "sensor_time", "label"] and len(rows) == len(cont)
+    assert [r[:2] + r[3:] for r in rows] == [r[:2] + r[3:] for r in cont] and all(r[1] == r[2] for r in cont[1:])
+    np.testing.assert_allclose([float(r[2]) for r in rows[1:]], [k / 30 if k < 50 else (k - 50) / 30 for k in range(len(rows) - 1)],
+                               atol=2e-3)
     p, m, got = session("norestart", timed, "stream.timestamps=true", "stream.clock_restart=null")
     assert (m["clock_jumps"], m["bad_lines"]) == ([], 30) and m["ended_by"].startswith("bad input")
     # one time far ahead (a corrupted digit): two jumps, followed on, not a day of untracked frames to fill
@@ -1006,7 +1014,7 @@ def test_stream_task_labels_frames_from_standard_input(trained, tmp_path, monkey
     assert [(int(a), int(b), c) for a, b, c, *_ in timed] == [(w["start"], w["end"], w["label"]) for w in ref["live_windows"]]
     assert [float(t) for t in timed[1][4:]] == [round(2 + 1 / 30, 3), round(2 + 20 / 30, 3)]  # its first and last frame
     trows = (trun / "frame_labels.csv").read_text().splitlines()
-    assert trows[0] == "frame,time,label" and [r.split(",")[2] for r in trows[1:]] == ref["frame_labels"]
+    assert trows[0] == "frame,time,sensor_time,label" and [r.split(",")[3] for r in trows[1:]] == ref["frame_labels"]
     assert json.loads((trun / "metrics.json").read_text())["input_fps"] == pytest.approx(30.0, rel=1e-4)
     # two people, their lines interleaved by time, each with its body id: each labelled as if alone
     other = np.concatenate([r.positions for r in test[4:7]])
@@ -1024,9 +1032,9 @@ def test_stream_task_labels_frames_from_standard_input(trained, tmp_path, monkey
         assert [(int(a), int(b), c) for bd, a, b, c, *_ in shown if bd == body] == \
             [(w["start"], w["end"], w["label"]) for w in r["live_windows"]]
     brows = (brun / "frame_labels.csv").read_text().splitlines()
-    assert brows[0] == "body,frame,time,label"
+    assert brows[0] == "body,frame,time,sensor_time,label"
     assert [r.split(",", 1)[1] for r in brows[1:] if r.startswith("5,")] == trows[1:]
-    assert [r.split(",")[3] for r in brows[1:] if r.startswith(kv2 + ",")] == oref["frame_labels"]
+    assert [r.split(",")[4] for r in brows[1:] if r.startswith(kv2 + ",")] == oref["frame_labels"]
     bm = json.loads((brun / "metrics.json").read_text())["bodies"]
     assert list(bm) == ["5", kv2] and bm[kv2]["frames"] == len(other) and bm[kv2]["first_time"] == 3.0
     # the same windows as JSON objects, with their scores, for a program reading the pipe
@@ -1047,8 +1055,8 @@ def test_stream_task_labels_frames_from_standard_input(trained, tmp_path, monkey
         assert [o["lagged_frame"] for o in mine] == [o["end"] - 16 if o["end"] >= 16 else None for o in mine]
         assert [o["lagged_label"] for o in mine] == [lag_ref[o["end"] - 16] for o in mine]
         rows = [r.split(",") for r in (tmp_path / "jrun" / "live_labels.csv").read_text().splitlines()]
-        assert rows[0] == ["body", "frame", "time", "live_label", "lagged_label"]
-        assert [r[4] or None for r in rows[1:] if r[0] == body] == lag_ref
+        assert rows[0] == ["body", "frame", "time", "sensor_time", "live_label", "lagged_label"]
+        assert [r[5] or None for r in rows[1:] if r[0] == body] == lag_ref
     p = run_in(args[:-1] + ["stream.live_lag=0.5", f"hydra.run.dir={tmp_path / 'lrun'}"], input=text)
     assert p.returncode == 0, p.stderr
     lag_ref = label_stream(FastRecognizer.from_recognizer(rec), pos, test[0].skeleton, window=30, hop=10,
@@ -1838,12 +1846,12 @@ def test_emit_plays_people_seen_at_once_into_a_multi_body_session(trained, tmp_p
     assert emit.wait(timeout=60) == 0 and live.returncode == 0, live.stderr
     played = recordings(subjects=["6"])
     fast = FastRecognizer.from_recognizer(rec)
-    want, truth = ["body,frame,time,label"], ["body,frame,label"]
+    want, truth = ["body,frame,time,sensor_time,label"], ["body,frame,label"]
     for b in (1, 2):
         mine = played[b - 1::2]
         pos = np.concatenate([r.positions for r in mine]).astype(np.float64)
         ref = label_stream(fast, pos, mine[0].skeleton, window=30, hop=5)
-        want += [f"{b},{i},{i / fast.fps:.4f},{l}" for i, l in enumerate(ref["frame_labels"])]
+        want += [f"{b},{i},{i / fast.fps:.4f},{i / fast.fps:.4f},{l}" for i, l in enumerate(ref["frame_labels"])]
         truth += [f"{b},{i},{r.label}" for i, r in enumerate(r for r in mine for _ in range(r.n_frames))]
     assert (tmp_path / "run" / "frame_labels.csv").read_text().splitlines() == want
     assert (tmp_path / "truth.csv").read_text().splitlines() == truth

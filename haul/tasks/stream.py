@@ -116,8 +116,8 @@ def stdin_frames(lines: Iterable[str], n_joints: int, name: str = "<stdin>", up:
                  min_state: float = StreamConfig.min_state, required: Optional[Sequence[int]] = None,
                  timestamps: bool = StreamConfig.timestamps, bodies: bool = StreamConfig.bodies,
                  on_bad: Optional[Callable[[DataFormatError], None]] = None, restart: Optional[float] = None,
-                 max_pause: Optional[float] = None, on_restart: Optional[Callable[[int, float, float], None]] = None
-                 ) -> Iterator:
+                 max_pause: Optional[float] = None, on_restart: Optional[Callable[[int, float, float], None]] = None,
+                 clock: Optional[ClockFollower] = None) -> Iterator:
     """Frames in haul's z-up frame, metres, from text lines of ``columns`` numbers per joint.
 
     Parameters
@@ -161,6 +161,10 @@ def stdin_frames(lines: Iterable[str], n_joints: int, name: str = "<stdin>", up:
     on_restart : callable, optional
         Called with the line number, the last good line's time and the line's own time (on the
         clock before this jump) at every restart or jump ahead.
+    clock : ClockFollower, optional
+        The follower of the lines' times to use (default: a new one of ``restart`` and
+        ``max_pause``, which it then replaces): its :meth:`~haul.stream.ClockFollower.sensor_time`
+        gives a time yielded on the sensor's own clock.
 
     Yields
     ------
@@ -180,7 +184,7 @@ def stdin_frames(lines: Iterable[str], n_joints: int, name: str = "<stdin>", up:
     need = np.arange(n_joints) if required is None else np.asarray(required, np.int64)
     what = ", then ".join((["the time"] if timestamps else []) + (["the body id"] if bodies else [])
                           + ["x y z" if columns == 3 else "x y z state"])
-    clock = ClockFollower(restart, max_pause)  # the good lines' times, followed on at a restart or jump
+    clock = ClockFollower(restart, max_pause) if clock is None else clock  # the good lines' times, followed on
     last_of = {}  # each body's last good line's time (on the followed clock)
 
     def parse(i: int, text: str):
@@ -357,10 +361,10 @@ def _live(ctx: RunContext, fast: FastRecognizer, trained_skeleton, s=None, lines
             warn(f"haul: warning: <stdin>:{line}: the time {what[0]} from {before:g} s to {t:g} s: taken as {what[1]}; "
                  f"the times from here on follow on from {before:g} s")
 
+    follower = ClockFollower(options["clock_restart"], options["max_pause"])  # both checked by the recognizer
     frames = stdin_frames(source, model.n_joints, up=str(s.up), units=str(s.units), columns=int(s.columns),
                           min_state=float(s.min_state), required=shared_sources(model), timestamps=timed, bodies=multi,
-                          on_bad=on_bad, restart=options["clock_restart"], max_pause=options["max_pause"],
-                          on_restart=on_restart)  # both checked by the recognizer
+                          on_bad=on_bad, on_restart=on_restart, clock=follower)
     pushed, bad_end = 0, None
     try:
         # a replay is a run as any other: Ctrl-C drops it, and the kept session stays
@@ -420,6 +424,7 @@ def _live(ctx: RunContext, fast: FastRecognizer, trained_skeleton, s=None, lines
     windows = online.windows
     _write(ctx, fast, "<stdin>", {b: o.frame_labels() for b, o in streams.items()}, windows,
            [w["ms"] for w in windows], fps, times={b: o.frame_times() for b, o in streams.items()} if timed else None,
+           sensor_time=follower.sensor_time,
            live=online.live_windows, s=s, shown={b: live_labels(o.live_windows, o.n_frames) for b, o in streams.items()},
            lagged={b: o.lagged_labels() for b, o in streams.items()} if float(s.live_lag) else None)
 
@@ -578,32 +583,35 @@ def _options(s, file_fps: Optional[float]) -> Dict:
             "clock_restart": None if s.clock_restart is None else float(s.clock_restart)}
 
 
-def _frames_csv(per: Dict, when: Optional[Dict], columns: Dict[str, Dict]) -> str:
-    """A CSV of one row per frame: ``body`` (when ``per`` has bodies), ``frame``, ``time`` (with
-    ``when``) and ``columns`` (name to a dict as ``per`` of one value per frame; None an empty
-    cell)."""
+def _frames_csv(per: Dict, when: Optional[Dict], columns: Dict[str, Dict], sensor: Optional[Dict] = None) -> str:
+    """A CSV of one row per frame: ``body`` (when ``per`` has bodies), ``frame``, ``time`` and
+    ``sensor_time`` (with ``when``: the frames' times, and ``sensor``, those on the sensor's own
+    clock, by default the same; dicts as ``per``) and ``columns`` (name to a dict as ``per`` of
+    one value per frame; None an empty cell)."""
     multi = list(per) != [None]
-    head = ["body"] * multi + ["frame"] + ["time"] * (when is not None) + list(columns)
+    head = ["body"] * multi + ["frame"] + ["time", "sensor_time"] * (when is not None) + list(columns)
+    sensor = when if sensor is None else sensor
     rows = [",".join(head) + "\n"]
     for b, labs in per.items():
         lead = f"{b}," if multi else ""
         cols = [columns[c][b] for c in columns]
         for i in range(len(labs)):
-            t = "" if when is None else f"{when[b][i]:.4f},"
+            t = "" if when is None else f"{when[b][i]:.4f},{sensor[b][i]:.4f},"
             rows.append(f"{lead}{i},{t}" + ",".join("" if c[i] is None else str(c[i]) for c in cols) + "\n")
     return "".join(rows)
 
 
 def _write(ctx: RunContext, fast: FastRecognizer, name: str, labels, windows: List, ms: List[float],
            fps: float, times=None, live: Optional[List] = None, s=None, shown=None, lagged=None,
-           truth: Optional[Sequence[str]] = None) -> None:
+           truth: Optional[Sequence[str]] = None, sensor_time: Optional[Callable] = None) -> None:
     """frame_labels.csv, live_labels.csv, timeline.png, stream.json and the metrics of a labelled stream.
 
     ``labels`` is the label of every frame (list of str), or a dict of body id to those of
     that body's frames (``stream.bodies``: a ``body`` column and a timeline row per body; the
     key None is a stream without bodies).  ``fps`` is the input's rate; ``times`` (an array,
     or a dict as ``labels``) the times of the frames labelled when they are timestamped frames
-    put on the model's rate (a ``time`` column; the frames and windows are then the model's);
+    put on the model's rate (a ``time`` column, and ``sensor_time``: those times through
+    ``sensor_time``, the sensor's own clock across its jumps; the frames and windows are then the model's);
     ``live`` the live windows (:attr:`haul.stream.OnlineRecognizer.live_windows`, with a
     ``body`` key with bodies); ``s`` the ``stream`` options (default ``cfg.stream``; a recovered
     session's own); ``shown`` (a list, or a dict as ``labels``) the label on screen at each frame
@@ -617,12 +625,13 @@ def _write(ctx: RunContext, fast: FastRecognizer, name: str, labels, windows: Li
     per = labels if isinstance(labels, dict) else {None: labels}
     when = times if isinstance(times, dict) or times is None else {None: times}
     multi = list(per) != [None]
-    ctx.outputs.write_text("frame_labels.csv", _frames_csv(per, when, {"label": per}))
+    sensor = None if when is None or sensor_time is None else {b: sensor_time(t) for b, t in when.items()}
+    ctx.outputs.write_text("frame_labels.csv", _frames_csv(per, when, {"label": per}, sensor))
     # as seen live: the label on screen at each frame (stream.live_lag: and the one that long after it)
     shown = shown if isinstance(shown, dict) else {None: shown}
     late = None if lagged is None else lagged if isinstance(lagged, dict) else {None: lagged}
     ctx.outputs.write_text("live_labels.csv", _frames_csv(per, when, {"live_label": shown, **(
-        {"lagged_label": late} if late is not None else {})}))
+        {"lagged_label": late} if late is not None else {})}, sensor))
     lw = None if s.live_window is None else int(s.live_window)
     if when is None:
         frame_fps = fps

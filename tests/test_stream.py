@@ -113,6 +113,44 @@ def test_stream_task_end_to_end(trained, tmp_path):
     assert _png_size(run / "timeline.png")[1] == 100 + 80 * 4  # rows: frame labels, live, live 0.5 s late, truth
 
 
+def test_stream_task_puts_a_files_tracked_frames_on_their_times_grid(trained, tmp_path):
+    """A UTKinect joints file keeps only the frames the skeleton was tracked in; with
+    ``resample_fps=null`` its records carry the frame ids as times, and ``task=stream`` labels them
+    on the even grid of those times, as the recordings are classified."""
+    from haul.data.sources.kinect import UTKinectSource
+    from haul.model_io import save_model
+    from tests.test_app import haul
+
+    rec, test = trained
+    assert test[0].skeleton == "kinect20"
+    save_model(tmp_path / "model.pt", rec.payload())
+    pos = np.concatenate([r.positions for r in test[:3]]).astype(np.float64)[::2]  # every other frame tracked
+    ids = 2 * np.arange(len(pos))
+    cam = np.stack([pos[..., 0], pos[..., 2], -pos[..., 1]], axis=-1)  # haul's z-up frame back to a Kinect's camera space
+    root = tmp_path / "ut"
+    (root / "joints").mkdir(parents=True)
+    inp = root / "joints" / "joints_s01_e01.txt"
+    inp.write_text("".join(f"{i} " + " ".join(f"{v:.6f}" for v in f.ravel()) + "\n" for i, f in zip(ids, cam)))
+    (root / "actionLabel.txt").write_text(f"s01_e01\nsquat: 0 {ids[-1]}\n")
+    run = tmp_path / "run"
+    haul("task=stream", "+dataset=utkinect", "+dataset.options.resample_fps=null", f"model={tmp_path / 'model.pt'}",
+         f"input={inp}", "stream.window=30", "stream.hop=10", f"hydra.run.dir={run}", cwd=tmp_path)
+    (r,) = UTKinectSource(root, resample_fps=None, progress=False).read_file(inp)
+    assert r.times is not None and r.n_frames == len(pos)
+    grid = r.uniform_positions()
+    assert len(grid) == ids[-1] + 1
+    even = r.at_fps(r.fps)  # at its own rate: evenly spaced too (the fast path's predict_records, haul.emit)
+    assert even.times is None and np.array_equal(even.positions, grid) and even.at_fps(r.fps) is even
+    fast = FastRecognizer.from_recognizer(rec)
+    assert fast.predict_records([r]) == [fast.predict(grid, "kinect20")]
+    ref = label_stream(FastRecognizer.from_recognizer(rec), grid, "kinect20", window=30, hop=10)
+    rows = (run / "frame_labels.csv").read_text().splitlines()
+    assert [ln.split(",")[1] for ln in rows[1:]] == ref["frame_labels"]
+    m = json.loads((run / "metrics.json").read_text())
+    assert m["frames"] == len(grid) and m["windows"] == len(ref["windows"])
+    assert m["frame_accuracy"] == pytest.approx(np.mean([l == "squat" for l in ref["frame_labels"]]))
+
+
 def test_live_windows_are_the_short_windows_scored_alone_and_live_labels_what_is_on_screen(trained):
     from haul.stream import OnlineRecognizer
 

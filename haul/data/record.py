@@ -89,12 +89,13 @@ class SkeletonRecord:
         return resample_even(self.times, self.positions, 1.0 / float(self.fps)).astype(np.float32)
 
     def at_fps(self, fps: Optional[float]) -> "SkeletonRecord":
-        """The record at frame rate ``fps`` (Hz): itself when it is at that rate already (or
-        ``fps`` is None), else a copy whose frames are linearly interpolated over
+        """The record at frame rate ``fps`` (Hz): itself when it is at that rate already, evenly
+        spaced (or ``fps`` is None), else a copy whose frames are linearly interpolated over
         :attr:`frame_times` onto ``0, 1/fps, 2/fps, ...`` (``meta["resampled_from_fps"]``: the
-        rate it had).  A model labels recordings at the rate it was trained at
+        rate it had; a record with :attr:`times` at its own rate: :meth:`uniform_positions`).  A
+        model labels recordings at the rate it was trained at
         (:attr:`haul.recognition.Recognizer.fps_`)."""
-        if fps is None or abs(float(fps) - float(self.fps)) <= 1e-6 * float(fps):
+        if fps is None or (self.times is None and abs(float(fps) - float(self.fps)) <= 1e-6 * float(fps)):
             return self
         pos = resample_even(self.frame_times, self.positions, 1.0 / float(fps)).astype(np.float32)
         return replace(self, positions=pos, fps=float(fps), times=None, meta=dict(self.meta, resampled_from_fps=float(self.fps)))

@@ -708,7 +708,9 @@ def run(ctx: RunContext) -> None:
 
     with ctx.timer("stream"), threadpool_limits(max(1, int(cfg.threads))):  # NumPy's BLAS as torch: cfg.threads
         for r in records:  # a file with several segments is streamed segment after segment
-            out = label_stream(fast, r.positions, r.skeleton, **_options(s, float(r.fps)))
+            # a record with times (UTKinect's tracked frames by id, resample_fps=null): on an even grid at its
+            # rate first, as the recordings are classified; the frames counted are then the grid's
+            out = label_stream(fast, r.uniform_positions(), r.skeleton, **_options(s, float(r.fps)))
             base = len(labels)
             labels += out["frame_labels"]
             windows += [dict(w, start=w["start"] + base, end=w["end"] + base) for w in out["windows"]]
@@ -717,7 +719,7 @@ def run(ctx: RunContext) -> None:
                      for w, t in zip(out["live_windows"], out["ms_per_live_window"])]
             shown += live_labels(out["live_windows"], len(out["frame_labels"]))
             lagged += out.get("lagged_labels", [])
-    truth = [r.label for r in records for _ in range(r.n_frames)]
+    truth = [r.label for r in records for _ in range(len(r.uniform_positions()))]
     labelled = all(t in fast.classes for t in truth)
     _write(ctx, fast, str(inp), labels, windows, ms, float(s.fps or records[0].fps), live=live, shown=shown,
            lagged=lagged if float(s.live_lag) else None, truth=truth if labelled else None)

@@ -542,7 +542,7 @@ class FastRecognizer:
             best = []
             for _ in range(repeat):
                 t0 = time.perf_counter()
-                lab = self.predict(r.positions, r.skeleton)
+                lab = self.predict(r.at_fps(self.fps).positions, r.skeleton)  # as predict_records
                 best.append(1000.0 * (time.perf_counter() - t0))
             labels.append(lab)
             ms.append(float(np.median(best)))
@@ -756,5 +756,5 @@ def record_predictor(rec):
     the prediction itself)."""
     if has_fast_path(rec):
         fast = FastRecognizer.from_recognizer(rec)
-        return lambda r: fast.predict(r.positions, r.skeleton)
+        return lambda r: fast.predict(r.at_fps(fast.fps).positions, r.skeleton)  # as predict_records
     return lambda r: rec.predict_records([r])[0]

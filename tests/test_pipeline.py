@@ -99,3 +99,19 @@ def test_second_run_restores_the_cached_stages(tmp_path):
     for f in ("trajectories/squat.npz", "trajectories.pt", "robot/squat_naoqi.json", "generalisation.json"):
         assert (tmp_path / "a" / f).read_bytes() == (tmp_path / "b" / f).read_bytes(), f
     assert (tmp_path / "outputs" / ".cache" / "trajectories").is_dir()
+
+
+def test_the_records_digest_tells_records_with_other_times_apart():
+    """Tracked frames at their times (UTKinect with resample_fps=null): the same positions at other
+    times are other records, whose cached features must not be reused."""
+    from haul.data.record import SkeletonRecord
+    from haul.pipeline.cache import records_digest
+
+    pos = np.zeros((4, 20, 3), np.float32)
+    pos[:, :, 2] = np.arange(4)[:, None]
+    kw = dict(skeleton="kinect20", label="a", subject="1", take="1", path="x")
+    even = SkeletonRecord(pos, 30.0, **kw)
+    sparse = SkeletonRecord(pos, 30.0, times=np.array([0.0, 2, 4, 6]) / 30, **kw)
+    other = SkeletonRecord(pos, 30.0, times=np.array([0.0, 1, 4, 6]) / 30, **kw)
+    digests = {records_digest([r]) for r in (even, sparse, other)}
+    assert len(digests) == 3 and records_digest([sparse]) == records_digest([SkeletonRecord(pos, 30.0, times=sparse.times, **kw)])

@@ -66,13 +66,15 @@ def digest(*parts: Any) -> str:
 
 
 def records_digest(records: Sequence) -> str:
-    """Content hash of records: positions, fps, label, subject, take, skeleton, path of each."""
+    """Content hash of records: positions, fps, label, subject, take, skeleton, path and times of each."""
     h = hashlib.sha256()
     for r in records:
         P = np.ascontiguousarray(r.positions)
         h.update(json.dumps([str(r.path), r.label, r.subject, str(r.take), r.skeleton, float(r.fps),
                              list(P.shape), str(P.dtype)]).encode())
         h.update(P.tobytes())
+        if getattr(r, "times", None) is not None:  # tracked frames at their times (UTKinect, resample_fps=null)
+            h.update(b"times" + np.ascontiguousarray(r.times, np.float64).tobytes())
     return h.hexdigest()
 
 

@@ -1095,6 +1095,7 @@ def test_stream_task_labels_frames_from_standard_input(trained, tmp_path, monkey
         rows = [r.split(",") for r in (tmp_path / "jrun" / "live_labels.csv").read_text().splitlines()]
         assert rows[0] == ["body", "frame", "time", "sensor_time", "live_label", "lagged_label"]
         assert [r[5] or None for r in rows[1:] if r[0] == body] == lag_ref
+    assert _png_size(tmp_path / "jrun" / "timeline.png")[1] == 100 + 80 * 6  # per body: frame labels, live, lagged
     p = run_in(args[:-1] + ["stream.live_lag=0.5", f"hydra.run.dir={tmp_path / 'lrun'}"], input=text)
     assert p.returncode == 0, p.stderr
     lag_ref = label_stream(FastRecognizer.from_recognizer(rec), pos, test[0].skeleton, window=30, hop=10,

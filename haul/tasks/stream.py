@@ -642,14 +642,19 @@ def _write(ctx: RunContext, fast: FastRecognizer, name: str, labels, windows: Li
         lwin, lhop = (win, hop) if lw is None else (lw, int(s.live_hop))
     all_labels = [l for labs in per.values() for l in labs]
     title = f"{Path(name).name}: {len(windows)} windows of {win} frames, hop {hop}"
-    if multi:  # a row per body, on the input's clock when the frames have times
+    lag_row = f"live, {float(s.live_lag):g} s late"
+    if multi:  # rows per body (its frame labels, those seen live, stream.live_lag's), on the input's clock with times
         t0 = min((when[b][0] for b in per if len(per[b])), default=0.0) if when is not None else 0.0
-        starts = {f"body {b}": float(when[b][0] - t0) for b in per if len(per[b])} if when is not None else None
-        timeline_png(ctx.outputs.path("timeline.png"), {f"body {b}": labs for b, labs in per.items()}, fast.classes,
-                     fps=frame_fps, title=title, starts=starts)
+        rows, starts = {}, {}
+        for b, labs in per.items():
+            mine = {f"body {b}": labs, f"body {b} live": shown[b], **({f"body {b} {lag_row}": late[b]} if late else {})}
+            rows.update(mine)
+            if when is not None and len(labs):
+                starts.update({name: float(when[b][0] - t0) for name in mine})
+        timeline_png(ctx.outputs.path("timeline.png"), rows, fast.classes, fps=frame_fps, title=title,
+                     starts=starts if when is not None else None)
     else:  # the frame labels, those seen live (and stream.live_lag's) and a labelled file's truth
-        rows = {"frame labels": all_labels, "live": shown[None],
-                **({f"live, {float(s.live_lag):g} s late": late[None]} if late is not None else {})}
+        rows = {"frame labels": all_labels, "live": shown[None], **({lag_row: late[None]} if late is not None else {})}
         timeline_png(ctx.outputs.path("timeline.png"), rows, fast.classes, fps=frame_fps, title=title, truth=truth)
     live = windows if live is None else live
     ctx.outputs.write_json("stream.json", {"windows": windows, "ms_per_window": ms, "live_windows": live})

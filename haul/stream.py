@@ -109,7 +109,8 @@ def label_stream(fast, positions: np.ndarray, skeleton: str, *, window: int, hop
                  live_window: Optional[int] = StreamConfig.live_window, live_hop: int = StreamConfig.live_hop,
                  live_switch: float = StreamConfig.live_switch, times: Optional[np.ndarray] = None,
                  max_pause: Optional[float] = StreamConfig.max_pause, weight: str = StreamConfig.weight,
-                 live_lag: float = StreamConfig.live_lag, clock_restart: Optional[float] = StreamConfig.clock_restart) -> Dict:
+                 live_lag: float = StreamConfig.live_lag,
+                 clock_restart: Optional[float] = StreamConfig.clock_restart) -> Dict:
     """Per-window and per-frame labels of one long recording.
 
     Parameters
@@ -1140,8 +1141,8 @@ def timeline_png(path: Path, frame_labels, classes: Sequence[str], *,
     idx = {c: i for i, c in enumerate(classes)}
     # frames of no class (UNTRACKED) in light grey, not in the first class's colour
     # and a frame of no label yet (None: a live row before its first window) white
-    cmap = ListedColormap(plt.get_cmap("tab20")(np.linspace(0, 1, max(len(classes), 2)))).with_extremes(under="0.85",
-                                                                                                       bad="white")
+    colours = ListedColormap(plt.get_cmap("tab20")(np.linspace(0, 1, max(len(classes), 2))))
+    cmap = colours.with_extremes(under="0.85", bad="white")
     rows = list(frame_labels.items()) if isinstance(frame_labels, Mapping) else [("predicted", frame_labels)]
     if not rows:
         raise ValueError("timeline_png needs at least one row of frame labels")
@@ -1150,8 +1151,9 @@ def timeline_png(path: Path, frame_labels, classes: Sequence[str], *,
     span = [(starts.get(name, 0.0), starts.get(name, 0.0) + (len(labs) / fps if fps > 0 else len(labs))) for name, labs in rows]
     fig, axes = plt.subplots(len(rows), 1, figsize=(11, 1.0 + 0.8 * len(rows)), squeeze=False, sharex=True)
     for ax, (name, labs), (x0, x1) in zip(axes[:, 0], rows, span):
-        ax.imshow(np.array([[np.nan if l is None else idx.get(l, -1) for l in labs]], float), aspect="auto", cmap=cmap, vmin=0,
-                  vmax=max(len(classes) - 1, 1), extent=(x0, x1, 0, 1), interpolation="nearest")
+        codes = np.array([[np.nan if l is None else idx.get(l, -1) for l in labs]], float)
+        ax.imshow(codes, aspect="auto", cmap=cmap, vmin=0, vmax=max(len(classes) - 1, 1), extent=(x0, x1, 0, 1),
+                  interpolation="nearest")
         ax.set_yticks([])
         ax.set_ylabel(name, rotation=0, ha="right", va="center")
     axes[-1, 0].set_xlim(min(a for a, _ in span), max(b for _, b in span))

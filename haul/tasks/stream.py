@@ -615,9 +615,10 @@ def _write(ctx: RunContext, fast: FastRecognizer, name: str, labels, windows: Li
     ``live`` the live windows (:attr:`haul.stream.OnlineRecognizer.live_windows`, with a
     ``body`` key with bodies); ``s`` the ``stream`` options (default ``cfg.stream``; a recovered
     session's own); ``shown`` (a list, or a dict as ``labels``) the label on screen at each frame
-    as it came (:func:`haul.stream.live_labels`; None before the first live window); ``lagged`` (a list, or a dict as ``labels``) each frame's label ``stream.live_lag``
-    after it (:meth:`haul.stream.OnlineRecognizer.lagged_labels`); ``truth`` a labelled file's
-    label of every frame (a row of the timeline).
+    as it came (:func:`haul.stream.live_labels`; None before the first live window; default:
+    none); ``lagged`` (the same) each frame's label ``stream.live_lag`` after it
+    (:meth:`haul.stream.OnlineRecognizer.lagged_labels`); ``truth`` a labelled file's label of
+    every frame (a row of the timeline).
 
     ``live_labels.csv`` has, per frame, ``shown`` (``live_label``; an empty cell for None) and with
     ``lagged`` its ``lagged_label``."""
@@ -628,7 +629,8 @@ def _write(ctx: RunContext, fast: FastRecognizer, name: str, labels, windows: Li
     sensor = None if when is None or sensor_time is None else {b: sensor_time(t) for b, t in when.items()}
     ctx.outputs.write_text("frame_labels.csv", _frames_csv(per, when, {"label": per}, sensor))
     # as seen live: the label on screen at each frame (stream.live_lag: and the one that long after it)
-    shown = shown if isinstance(shown, dict) else {None: shown}
+    shown = shown if isinstance(shown, dict) else {None: shown} if shown is not None else \
+        {b: [None] * len(labs) for b, labs in per.items()}
     late = None if lagged is None else lagged if isinstance(lagged, dict) else {None: lagged}
     ctx.outputs.write_text("live_labels.csv", _frames_csv(per, when, {"live_label": shown, **(
         {"lagged_label": late} if late is not None else {})}, sensor))

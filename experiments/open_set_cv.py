@@ -36,6 +36,15 @@ Measured 2026-12-24, one run each, windows of 20 frames, the training windows' 5
     synthetic, NBNN distance      0.680   78.4 %       47.8 %
     synthetic, GMM density        0.667   93.8 %       27.4 %
 
+``--knn`` adds a score that uses every direction of the Fisher vectors, not only those the SVM
+weighs: the cosine similarity of the window's Fisher vector to its nearest training window's
+(1-NN; the mean of the 5 nearest is no better).  Measured 2026-12-25, one run, ``--data
+msr_action3d --classifier linear_svm --knn``: pooled AUROC 0.589 (mean over the 20 folds
+0.596), against 0.697 (0.706) for the best class score of the same run; it is better in some
+folds (class fold 2, subject 3: 0.680 against 0.562) and far worse in others (class fold 3,
+subject 7: 0.487 against 0.741).  The unknown actions' windows are as near the known ones' as
+those are to each other.
+
 A threshold on these scores would refuse less than half of the windows of actions it does not
 know, and 8 to 16 % of those it does: the actions left out are other arm and body motions,
 which score like the known ones, and whose frames are poses the training frames hold too (the
@@ -46,7 +55,7 @@ future work.
 Usage::
 
     /work/bin/hpy experiments/open_set_cv.py [--data msr_action3d|synthetic] [--classifier fv_nbnn]
-        [--window 20] [--quantile 0.05]
+        [--window 20] [--quantile 0.05] [--knn]
 """
 from __future__ import annotations
 
@@ -111,6 +120,24 @@ def window_scores(fast, records, window: int):
     return np.array(scores), labels, (np.array(nearest) if len(nearest) == len(scores) else None), np.array(loglik)
 
 
+def window_vectors(fast, records, window: int) -> np.ndarray:
+    """The L2-normalised Fisher vector of every window of ``window`` frames (one every
+    :data:`STRIDE`) of every record, as :func:`window_scores` cuts them, shape (n, R)."""
+    out = []
+    for r in records:
+        pos = r.at_fps(fast.fps).positions.astype(np.float64)
+        for s0 in range(0, max(len(pos) - window, 0) + 1, STRIDE):
+            v = fast.encode(fast.features(fast.positions(pos[s0:s0 + window], r.skeleton))).astype(np.float32)
+            out.append(v / max(float(np.linalg.norm(v)), 1e-12))
+    return np.array(out)
+
+
+def nearest_similarity(fast, records, train, window: int) -> np.ndarray:
+    """Each window of ``records``: the cosine similarity of its Fisher vector to the nearest
+    training window's (of ``train``), shape (n,)."""
+    return (window_vectors(fast, records, window) @ window_vectors(fast, train, window).T).max(1)
+
+
 def mean_log_density(pts: np.ndarray, gmm) -> float:
     """The mean over a window's frames of the universal GMMs' log-density of its points ``pts``
     (F, D, T), summed over the F features (up to a constant): how much the window's frames look
@@ -130,6 +157,8 @@ def main(argv=None) -> int:
     ap.add_argument("--window", type=int, default=20, help="frames per window at the model's rate")
     ap.add_argument("--quantile", type=float, default=0.05, help="the threshold: this quantile of the training "
                                                                    "windows' best scores")
+    ap.add_argument("--knn", action="store_true", help="also the cosine similarity of a window's Fisher vector to "
+                                                       "its nearest training window's (AUROC only)")
     args = ap.parse_args(argv)
     from threadpoolctl import threadpool_limits
 
@@ -146,6 +175,7 @@ def main(argv=None) -> int:
         kept, refused = 0, 0
         near_known, near_unknown, near_kept, near_refused = [], [], 0, 0
         ll_known, ll_unknown, ll_kept, ll_refused = [], [], 0, 0
+        nn_known, nn_unknown = [], []
         for cf in range(CLASS_FOLDS):
             unknown = set(classes[cf::CLASS_FOLDS])
             for h in sorted(train_subj, key=int):
@@ -172,6 +202,10 @@ def main(argv=None) -> int:
                     near_unknown.append(-near[~is_known])
                     near_kept += int((near[is_known] <= dthr).sum())
                     near_refused += int((near[~is_known] > dthr).sum())
+                if args.knn:
+                    sim = nearest_similarity(fast, [r for r in recs if r.subject == h], train, args.window)
+                    nn_known.append(sim[is_known])
+                    nn_unknown.append(sim[~is_known])
                 keep = best >= thr
                 kept += int(keep[is_known].sum())
                 refused += int((~keep[~is_known]).sum())
@@ -179,7 +213,9 @@ def main(argv=None) -> int:
                 n_known += int(is_known.sum())
                 print(f"{name} class fold {cf} (unknown {sorted(unknown)}), held-out subject {h}: "
                       f"{int(is_known.sum())} / {int((~is_known).sum())} windows, AUROC "
-                      f"{auroc(best[is_known], best[~is_known]):.3f} ({time.perf_counter() - t0:.0f} s)", flush=True)
+                      f"{auroc(best[is_known], best[~is_known]):.3f}"
+                      + (f", 1-NN {auroc(nn_known[-1], nn_unknown[-1]):.3f}" if args.knn else "")
+                      + f" ({time.perf_counter() - t0:.0f} s)", flush=True)
         kb, ub = np.concatenate(known_best), np.concatenate(unknown_best)
         print(f"\n{name}: {len(kb)} known / {len(ub)} unknown windows of {args.window} frames, pooled AUROC "
               f"{auroc(kb, ub):.3f}; at the training windows' {args.quantile:g} quantile: known kept "
@@ -189,6 +225,11 @@ def main(argv=None) -> int:
         print(f"{name}: the universal GMMs' log-density of the window's frames instead: pooled AUROC "
               f"{auroc(lk, lu):.3f}; at the training windows' {args.quantile:g} quantile: known kept "
               f"{100 * ll_kept / len(lk):.1f} %, unknown refused {100 * ll_refused / len(lu):.1f} %")
+        if nn_known:
+            print(f"{name}: the 1-NN cosine similarity of the Fisher vectors instead: pooled AUROC "
+                  f"{auroc(np.concatenate(nn_known), np.concatenate(nn_unknown)):.3f}, mean over the folds "
+                  f"{np.mean([auroc(a, b) for a, b in zip(nn_known, nn_unknown)]):.3f} (the best class score's: "
+                  f"{np.mean([auroc(a, b) for a, b in zip(known_best, unknown_best)]):.3f})")
         if near_known:
             nk, nu = np.concatenate(near_known), np.concatenate(near_unknown)
             print(f"{name}: the NBNN distance to the nearest class instead: pooled AUROC {auroc(nk, nu):.3f}; at the "

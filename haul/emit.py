@@ -114,10 +114,12 @@ def main(argv: Optional[Sequence[str]] = None) -> int:
                                                   "with --bodies body,frame,label)")
     args = ap.parse_args(argv)
     try:
+        if args.bodies < 0:  # before the recordings are read
+            raise HaulError(f"--bodies: must be from 0 to the number of recordings played, got {args.bodies}")
         recs = recordings(args.source, args.files, [s for s in args.subjects.split(",") if s], args.seed, args.fps)
         if len({r.skeleton for r in recs}) > 1:
             raise HaulError(f"the recordings have different skeleton models: {sorted({r.skeleton for r in recs})}")
-        if args.bodies < 0 or args.bodies > len(recs):
+        if args.bodies > len(recs):
             raise HaulError(f"--bodies: must be from 0 to the {len(recs)} recordings played, got {args.bodies}")
         people = [recs[b::args.bodies] for b in range(args.bodies)] if args.bodies else [recs]
         if args.truth:

@@ -1256,6 +1256,7 @@ def test_ctrl_c_ends_a_live_stream_and_keeps_the_frames_read_so_far(trained, tmp
     assert metrics["ended_by"] == "SIGINT" and metrics["frames"] == len(pos) and metrics["windows"] == len(ref["windows"])
 
 
+@pytest.mark.slow  # eight app processes, about 40 s: in CI's slow run (test_run_folder.py kills runs in the default one)
 def test_a_live_session_killed_by_sigkill_is_recovered_label_for_label_and_the_earlier_run_is_untouched(trained,
                                                                                                       tmp_path):
     """SIGKILL (a crash) leaves the run before it whole and the session's input on disk: a later
@@ -1896,22 +1897,26 @@ def test_emit_plays_people_seen_at_once_into_a_multi_body_session(trained, tmp_p
     assert (tmp_path / "truth.csv").read_text().splitlines() == truth
 
 
-def test_emit_refuses_bad_input_with_one_line_and_ends_quietly_when_the_reader_stops(tmp_path):
+def test_emit_refuses_bad_input_with_one_line_and_ends_quietly_when_the_reader_stops(tmp_path, capsys):
     import subprocess
     import sys
     import time
 
-    for args, what in ((["--source", "msr_action3d", str(tmp_path / "none.txt")], "none.txt: no such file"),
-                       (["--source", "msr_action3d"], "needs the files"), (["--subjects", "99"], "no subject"),
-                       (["--fps", "0"], "--fps"), (["--bodies", "-1"], "--bodies")):
-        r = subprocess.run([sys.executable, "-m", "haul.emit", *args], capture_output=True, text=True, cwd=tmp_path,
-                           timeout=120)
-        assert r.returncode == 2 and r.stdout == "" and what in r.stderr and len(r.stderr.splitlines()) == 1, r.stderr
+    from haul.emit import main as emit_main
+
     bad = tmp_path / "a01_s01_e01_skeleton3D.txt"
     bad.write_text("1 2 3 1\n" * 19)  # not a whole frame of 20 joints
-    r = subprocess.run([sys.executable, "-m", "haul.emit", "--source", "msr_action3d", str(bad)], capture_output=True,
-                       text=True, cwd=tmp_path, timeout=120)
-    assert r.returncode == 2 and r.stdout == "" and str(bad) in r.stderr, r.stderr
+    # in this process: main() is what python -m haul.emit exits with (its __main__: sys.exit(main()))
+    for args, what in ((["--source", "msr_action3d", str(tmp_path / "none.txt")], "none.txt: no such file"),
+                       (["--source", "msr_action3d"], "needs the files"), (["--subjects", "99"], "no subject"),
+                       (["--fps", "0"], "--fps"), (["--bodies", "-1"], "--bodies"),
+                       (["--source", "msr_action3d", str(bad)], str(bad))):
+        assert emit_main(args) == 2, args
+        out, err = capsys.readouterr()
+        assert out == "" and what in err and len(err.splitlines()) == 1 and err.startswith("haul.emit: error: "), err
+    r = subprocess.run([sys.executable, "-m", "haul.emit", "--fps", "0"], capture_output=True, text=True, cwd=tmp_path,
+                       timeout=120)  # and through the module's entry point
+    assert r.returncode == 2 and r.stdout == "" and len(r.stderr.splitlines()) == 1 and "--fps" in r.stderr, r.stderr
     # a reader that stops: as from a sensor, 10 frames at 30 fps take at least 0.3 s; then a closed pipe ends it
     t0 = time.monotonic()
     r = subprocess.run(f"'{sys.executable}' -m haul.emit --realtime --fps 30 | head -n 10", shell=True,

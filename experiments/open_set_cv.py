@@ -38,7 +38,7 @@ Measured 2026-12-24, one run each, windows of 20 frames, the training windows' 5
 
 ``--knn`` adds a score that uses every direction of the Fisher vectors, not only those the SVM
 weighs: the cosine similarity of the window's Fisher vector to its nearest training window's
-(1-NN; the mean of the 5 nearest is no better).  Measured 2026-12-25, one run, ``--data
+(1-NN).  Measured 2026-12-25, one run, ``--data
 msr_action3d --classifier linear_svm --knn``: pooled AUROC 0.589 (mean over the 20 folds
 0.596), against 0.697 (0.706) for the best class score of the same run; it is better in some
 folds (class fold 2, subject 3: 0.680 against 0.562) and far worse in others (class fold 3,

@@ -110,7 +110,7 @@ def label_stream(fast, positions: np.ndarray, skeleton: str, *, window: int, hop
                  live_switch: float = StreamConfig.live_switch, times: Optional[np.ndarray] = None,
                  max_pause: Optional[float] = StreamConfig.max_pause, weight: str = StreamConfig.weight,
                  live_lag: float = StreamConfig.live_lag,
-                 clock_restart: Optional[float] = StreamConfig.clock_restart) -> Dict:
+                 clock_restart: Optional[float] = StreamConfig.clock_restart, scores: bool = False) -> Dict:
     """Per-window and per-frame labels of one long recording.
 
     Parameters
@@ -130,6 +130,8 @@ def label_stream(fast, positions: np.ndarray, skeleton: str, *, window: int, hop
     times : ndarray, shape (T,), optional
         Each frame's time in seconds, increasing (a sensor's timestamps): the frames are put on
         the model's clock first (``OnlineRecognizer.push(frame, t)``; ``fps`` must be None).
+    scores : bool
+        Also each live window's class scores and tracked frames (``live_scores``, ``live_tracked``).
 
     Returns
     -------
@@ -141,7 +143,9 @@ def label_stream(fast, positions: np.ndarray, skeleton: str, *, window: int, hop
         live stream shows as its frames come: :func:`live_labels`) and ``times``
         (:meth:`OnlineRecognizer.frame_times`: None without ``times``); with ``live_lag`` > 0,
         ``lagged_labels`` (one per frame counted: its lagged label, None for a frame the stream
-        ended too soon after, or no live window covered by then).
+        ended too soon after, or no live window covered by then); with ``scores``,
+        ``live_scores`` (one per live window: ndarray of shape (n_classes,), None for an
+        untracked one) and ``live_tracked`` (int: its tracked frames).
     """
     T = int(positions.shape[0])
     if T == 0:
@@ -150,7 +154,7 @@ def label_stream(fast, positions: np.ndarray, skeleton: str, *, window: int, hop
                               min_tracked=min_tracked, switch=switch, live_window=live_window, live_hop=live_hop,
                               live_switch=live_switch, max_pause=max_pause, weight=weight, live_lag=live_lag,
                               clock_restart=clock_restart,
-                              live_memory=None if live_lag else StreamConfig.live_memory)
+                              live_memory=None if live_lag or scores else StreamConfig.live_memory)
     if times is None:
         online.extend(positions)
     else:
@@ -163,7 +167,9 @@ def label_stream(fast, positions: np.ndarray, skeleton: str, *, window: int, hop
     return {"frame_labels": online.frame_labels(), "windows": windows, "ms_per_window": [w["ms"] for w in every],
             "live_windows": live, "ms_per_live_window": [w["ms"] for w in online.live_windows],
             "times": online.frame_times(),
-            **({"lagged_labels": online.lagged_labels()} if live_lag else {})}
+            **({"lagged_labels": online.lagged_labels()} if live_lag else {}),
+            **({"live_scores": [online.live_window_scores(k) for k in range(online.n_live)],
+                "live_tracked": [w["tracked"] for w in online.live_windows]} if scores else {})}
 
 
 def live_labels(windows: Sequence[Mapping], n: int) -> List[Optional[str]]:

@@ -111,6 +111,22 @@ def test_stream_task_end_to_end(trained, tmp_path):
     assert [r[0] for r in rows[1:]] == [str(i) for i in range(len(pos))]
     assert [r[1] or None for r in rows[1:]] == shown and [r[2] or None for r in rows[1:]] == lagged
     assert _png_size(run / "timeline.png")[1] == 100 + 80 * 4  # rows: frame labels, live, live 0.5 s late, truth
+    assert not (run / "live_windows.jsonl").exists()
+    # stream.format=jsonl: the live windows as input=- prints them, with their scores, in live_windows.jsonl
+    jrun = tmp_path / "jrun"
+    haul("task=stream", "+dataset=csv", f"model={tmp_path / 'model.pt'}", f"input={inp}", "stream.window=30",
+         "stream.hop=10", "stream.format=jsonl", f"hydra.run.dir={jrun}", cwd=tmp_path)
+    objs = [json.loads(ln) for ln in (jrun / "live_windows.jsonl").read_text().splitlines()]
+    sref = label_stream(FastRecognizer.from_recognizer(rec), pos.astype(np.float64), test[0].skeleton, window=30, hop=10,
+                        scores=True)
+    assert [(o["start"], o["end"], o["label"]) for o in objs] == [(w["start"], w["end"], w["label"]) for w in ref["live_windows"]]
+    assert all(set(o["scores"]) == set(rec.classes_) and max(o["scores"], key=o["scores"].get) == o["label"]
+               and o["tracked"] == 20 and o["ms"] > 0 for o in objs)
+    np.testing.assert_allclose([[o["scores"][c] for c in FastRecognizer.from_recognizer(rec).classes] for o in objs],
+                               np.array(sref["live_scores"]), atol=1e-4)  # the file holds 5 decimals
+    bad = haul("task=stream", "+dataset=csv", f"model={tmp_path / 'model.pt'}", f"input={inp}", "stream.format=json",
+               f"hydra.run.dir={tmp_path / 'badf'}", cwd=tmp_path, check=False)
+    assert bad.returncode == 2 and "stream.format" in bad.stderr and not (tmp_path / "badf" / "metrics.json").exists()
 
 
 def test_stream_task_puts_a_files_tracked_frames_on_their_times_grid(trained, tmp_path):

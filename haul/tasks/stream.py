@@ -5,7 +5,9 @@ Writes ``frame_labels.csv`` (frame, label: the best path of the covering windows
 change of class costing ``stream.switch`` seconds of the median lead), ``live_labels.csv`` (frame,
 live_label: the label on screen as the frame came; with ``stream.live_lag``, lagged_label: the
 frame's label that long after it), ``stream.json`` (windows and timings) and ``timeline.png``
-(those labels a row each, and a labelled file's truth); the window and hop are ``stream.window`` / ``stream.hop`` (frames at the model's
+(those labels a row each, and a labelled file's truth); with ``stream.format=jsonl``, also
+``live_windows.jsonl`` (each live window as ``input=-`` prints it then, with its class scores:
+:func:`_window_json`); the window and hop are ``stream.window`` / ``stream.hop`` (frames at the model's
 rate: the same time at any input rate; ``window_input_frames`` in ``metrics.json``).
 
 ``input=-`` reads a live stream from standard input instead, one frame per line: the ``x y z``
@@ -710,14 +712,18 @@ def run(ctx: RunContext) -> None:
     if not records:
         raise ConfigError("input", f"no usable recording in {inp} for source '{cfg.dataset.source}'")
     s = cfg.stream
-    windows, ms, labels, live, shown, lagged = [], [], [], [], [], []
+    if s.format not in ("text", "jsonl"):
+        raise ConfigError("stream.format", f"{s.format!r}; expected text or jsonl (a file input: also live_windows.jsonl, "
+                                           "the live windows with their class scores)")
+    jsonl = s.format == "jsonl"
+    windows, ms, labels, live, shown, lagged, objs = [], [], [], [], [], [], []
     from threadpoolctl import threadpool_limits
 
     with ctx.timer("stream"), threadpool_limits(max(1, int(cfg.threads))):  # NumPy's BLAS as torch: cfg.threads
         for r in records:  # a file with several segments is streamed segment after segment
             # a record with times (UTKinect's tracked frames by id, resample_fps=null): on an even grid at its
             # rate first, as the recordings are classified; the frames counted are then the grid's
-            out = label_stream(fast, r.uniform_positions(), r.skeleton, **_options(s, float(r.fps)))
+            out = label_stream(fast, r.uniform_positions(), r.skeleton, **_options(s, float(r.fps)), scores=jsonl)
             base = len(labels)
             labels += out["frame_labels"]
             windows += [dict(w, start=w["start"] + base, end=w["end"] + base) for w in out["windows"]]
@@ -726,6 +732,13 @@ def run(ctx: RunContext) -> None:
                      for w, t in zip(out["live_windows"], out["ms_per_live_window"])]
             shown += live_labels(out["live_windows"], len(out["frame_labels"]))
             lagged += out.get("lagged_labels", [])
+            if jsonl:  # what input=- prints with stream.format=jsonl, the segment's frames after the ones before
+                objs += [json.dumps(_window_json(dict(w, start=w["start"] + base, end=w["end"] + base, tracked=k, ms=t),
+                                                 sc, fast.classes, None)) + "\n"
+                         for w, sc, k, t in zip(out["live_windows"], out["live_scores"], out["live_tracked"],
+                                                out["ms_per_live_window"])]
+    if jsonl:
+        ctx.outputs.write_text("live_windows.jsonl", "".join(objs))
     truth = [r.label for r in records for _ in range(len(r.uniform_positions()))]
     labelled = all(t in fast.classes for t in truth)
     _write(ctx, fast, str(inp), labels, windows, ms, float(s.fps or records[0].fps), live=live, shown=shown,

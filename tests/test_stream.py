@@ -114,8 +114,14 @@ def test_stream_task_end_to_end(trained, tmp_path):
     assert not (run / "live_windows.jsonl").exists()
     # stream.format=jsonl: the live windows as input=- prints them, with their scores, in live_windows.jsonl
     jrun = tmp_path / "jrun"
-    haul("task=stream", "+dataset=csv", f"model={tmp_path / 'model.pt'}", f"input={inp}", "stream.window=30",
-         "stream.hop=10", "stream.format=jsonl", f"hydra.run.dir={jrun}", cwd=tmp_path)
+    p = haul("task=stream", "+dataset=csv", f"model={tmp_path / 'model.pt'}", f"input={inp}", "stream.window=30",
+             "stream.hop=10", "stream.format=jsonl", "stream.bodies=true", "stream.up=z", f"hydra.run.dir={jrun}",
+             cwd=tmp_path)
+    # options of a live session alone: said once, and the run goes on without them
+    said = [ln for ln in p.stderr.splitlines() if "warning" in ln]
+    assert len(said) == 1 and "stream.up, stream.bodies only apply to input=-" in said[0] and str(inp) in said[0]
+    assert json.loads((jrun / "metrics.json").read_text())["ignored_options"] == ["stream.up", "stream.bodies"]
+    assert "ignored_options" not in m
     objs = [json.loads(ln) for ln in (jrun / "live_windows.jsonl").read_text().splitlines()]
     sref = label_stream(FastRecognizer.from_recognizer(rec), pos.astype(np.float64), test[0].skeleton, window=30, hop=10,
                         scores=True)

@@ -251,6 +251,10 @@ def stdin_frames(lines: Iterable[str], n_joints: int, name: str = "<stdin>", up:
         yield item
 
 
+#: The ``stream`` options of a live session (``input=-``) alone: a file input warns when one is set.
+STDIN_ONLY = ("skeleton", "up", "units", "columns", "min_state", "timestamps", "bodies", "body_timeout", "bad_lines",
+              "max_bad_lines", "clock_restart", "max_pause", "journal", "journal_sync", "live_memory", "snapshot")
+
 #: Bad lines of a live session shown on standard error one by one; the later ones are only counted.
 SHOWN_BAD_LINES = 10
 
@@ -712,6 +716,11 @@ def run(ctx: RunContext) -> None:
     if not records:
         raise ConfigError("input", f"no usable recording in {inp} for source '{cfg.dataset.source}'")
     s = cfg.stream
+    ignored = [k for k in STDIN_ONLY if s[k] != getattr(StreamConfig, k)]
+    if ignored:  # set for a live session, not a file: said, not silently dropped
+        ctx.metrics["ignored_options"] = [f"stream.{k}" for k in ignored]
+        print(f"haul: warning: {', '.join(f'stream.{k}' for k in ignored)} only apply to input=- (a live session); "
+              f"ignored for the file {inp}", file=sys.stderr, flush=True)
     if s.format not in ("text", "jsonl"):
         raise ConfigError("stream.format", f"{s.format!r}; expected text or jsonl (a file input: also live_windows.jsonl, "
                                            "the live windows with their class scores)")

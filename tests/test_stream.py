@@ -112,6 +112,9 @@ def test_stream_task_end_to_end(trained, tmp_path):
     assert [r[1] or None for r in rows[1:]] == shown and [r[2] or None for r in rows[1:]] == lagged
     assert _png_size(run / "timeline.png")[1] == 100 + 80 * 4  # rows: frame labels, live, live 0.5 s late, truth
     assert not (run / "live_windows.jsonl").exists()
+    page = (run / "report.html").read_text()  # the run's page: its accuracies, speed and timeline
+    assert 'id="stream"' in page and 'src="timeline.png"' in page and f"{100 * m['frame_accuracy']:.2f}%" in page
+    assert f"{100 * m['lagged_frame_accuracy']:.2f}%" in page and "encoder" not in page.split("Full config")[0]
     # stream.format=jsonl: the live windows as input=- prints them, with their scores, in live_windows.jsonl
     jrun = tmp_path / "jrun"
     p = haul("task=stream", "+dataset=csv", f"model={tmp_path / 'model.pt'}", f"input={inp}", "stream.window=30",

@@ -38,6 +38,12 @@ def _summary(m: Dict, cfg: Dict, overrides: Sequence[str]) -> str:
         kpis.append((str(len(m["classes"])), "classes"))
     if (m.get("counts") or {}).get("total") is not None:
         kpis.append((str(m["counts"]["total"]), "instances"))
+    if m.get("task") == "stream":
+        for key, what in (("frame_accuracy", "frames labelled right"), ("live_frame_accuracy", "right as seen live")):
+            if m.get(key) is not None:
+                kpis.append((f"{100 * m[key]:.1f}%", what))
+        if m.get("ms_per_live_window_median") is not None:
+            kpis.append((f"{m['ms_per_live_window_median']:.2f} ms", "per live window (median)"))
     if m.get("classify_ms_per_activity") is not None:
         kpis.append((f"{m['classify_ms_per_activity']:.1f} ms", "per activity, raw sequence → label"))
     rob = m.get("robot") or {}
@@ -48,6 +54,17 @@ def _summary(m: Dict, cfg: Dict, overrides: Sequence[str]) -> str:
         kpis.append((f"{(m.get('timings') or {}).get('total', tot):.1f} s", "wall time"))
     kp = "".join(f'<div class="kpi"><div class="v">{esc(v)}</div><div class="l">{esc(l)}</div></div>' for v, l in kpis)
     g = lambda *ks: _get(cfg, *ks)  # noqa: E731
+    if m.get("task") == "stream":  # the model's own training options are in its run; this run's are the stream's
+        rows = [("task", "stream"), ("model", m.get("model")), ("input", m.get("input")),
+                ("source", g("dataset", "source")),
+                ("windows", f"{m.get('window')} frames every {m.get('hop')} (the model's rate: {m.get('fps')} fps)"),
+                ("live windows", f"{m.get('live_window')} frames every {m.get('live_hop')}"
+                 if m.get("live_window") is not None else "the windows"),
+                ("switch / weight", f"{m.get('switch')} s / {m.get('weight')}"),
+                ("live lag", f"{m.get('live_lag')} s" if m.get("live_lag") else None),
+                ("haul version", m.get("haul_version")), ("overrides", " ".join(overrides) if overrides else "none")]
+        dl = "".join(f"<dt>{esc(k)}</dt><dd>{esc(fmt(v))}</dd>" for k, v in rows if v is not None)
+        return f'<div class="kpis">{kp}</div><h3>Configuration</h3><dl class="cfg">{dl}</dl>'
     rows = [("task", g("task", "name")), ("dataset", g("dataset", "name") if g("dataset", "name") == g("dataset", "source")
              else f"{g('dataset', 'name')} (source {g('dataset', 'source')})"),
             ("protocol", g("dataset", "protocol")), ("mode", g("mode", "name")),
@@ -173,6 +190,30 @@ def _cell_class(col: str, v: Any) -> str:
     return ""
 
 
+def _stream(m: Dict, root: Path) -> str:
+    """``task=stream``: what was labelled, how well and how fast, and the timeline."""
+    if m.get("task") != "stream":
+        return ""
+    out = [f"<p>{esc(m.get('input', '?'))}: {esc(m.get('frames', '?'))} frames, {esc(m.get('windows', '?'))} windows "
+           f"and {esc(m.get('live_windows', '?'))} live windows; {esc(m.get('untracked_frames', 0))} frames "
+           "untracked.</p>"]
+    rows = [[what, f"{100 * m[key]:.2f}%"] for key, what in (
+        ("frame_accuracy", "frame labels (frame_labels.csv: every window over the frame, at the end)"),
+        ("live_frame_accuracy", "as seen live (live_labels.csv: the label on screen as the frame came)"),
+        ("lagged_frame_accuracy", f"{m.get('live_lag')} s late (live_labels.csv: lagged_label)"))
+        if m.get(key) is not None]
+    if rows:
+        out.append("<h3>Frames labelled right (a labelled file)</h3>" + table(["labels", "right"], rows))
+    speed = [[what, f"{m[key]:.3f}"] for key, what in (("ms_per_window_median", "per window"),
+                                                        ("ms_per_live_window_median", "per live window"))
+             if m.get(key) is not None]
+    if speed:
+        out.append("<h3>Milliseconds (median wall)</h3>" + table(["", "ms"], speed))
+    if (root / "timeline.png").is_file():
+        out.append(figure("timeline.png", "per-frame labels: a row each, white where none was given yet"))
+    return "".join(out)
+
+
 def _robot(m: Dict) -> str:
     rob = m.get("robot") or {}
     classes = rob.get("classes") or {}
@@ -239,6 +280,7 @@ def render(root: Path, metrics: Dict, cfg: Optional[Dict] = None, overrides: Seq
     sections: List[Tuple[str, str, str]] = [
         ("summary", "Summary", _summary(m, cfg, overrides) + cfg_block),
         ("accuracy", "Action labels", _accuracy(m, root)),
+        ("stream", "Stream", _stream(m, root)),
         ("trajectories", "Motion trajectories", _trajectories(m, root)),
         ("animations", "Skeleton and robot", _animations(m, root)),
         ("robot", "Robot feasibility", _robot(m)),

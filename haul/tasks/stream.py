@@ -5,7 +5,8 @@ Writes ``frame_labels.csv`` (frame, label: the best path of the covering windows
 change of class costing ``stream.switch`` seconds of the median lead), ``live_labels.csv`` (frame,
 live_label: the label on screen as the frame came; with ``stream.live_lag``, lagged_label: the
 frame's label that long after it), ``stream.json`` (windows and timings) and ``timeline.png``
-(those labels a row each, and a labelled file's truth); with ``stream.format=jsonl``, also
+(those labels a row each, and a labelled file's truth), ``report.html`` (the run's page:
+:func:`haul.report.run_page.render`); with ``stream.format=jsonl``, also
 ``live_windows.jsonl`` (each live window as ``input=-`` prints it then, with its class scores:
 :func:`_window_json`); the window and hop are ``stream.window`` / ``stream.hop`` (frames at the model's
 rate: the same time at any input rate; ``window_input_frames`` in ``metrics.json``).
@@ -687,6 +688,14 @@ def _write(ctx: RunContext, fast: FastRecognizer, name: str, labels, windows: Li
 
 
 def run(ctx: RunContext) -> None:
+    """The task: a file, a live session or a recovered one labelled, then the run's ``report.html``."""
+    from haul.report.run_page import write_run_page
+
+    _label(ctx)
+    write_run_page(ctx)
+
+
+def _label(ctx: RunContext) -> None:
     cfg = ctx.cfg
     if cfg.stream.recover:
         _recover(ctx)

@@ -445,9 +445,33 @@ def abandon_prepared() -> None:
 _SWEEP_CACHE: Dict[str, str] = {}
 
 
+#: The longest job folder name a sweep gives (file systems allow 255 bytes).
+MAX_JOB_NAME = 200
+
+
+def job_folder_name(subdir: str) -> str:
+    """A sweep job's folder name from ``NUM_OVERRIDES`` (``hydra.job.override_dirname``): one
+    folder, however the overrides' values look.  A path in a value (``input=/data/a.txt``,
+    ``dataset.root=../shared/...``) would make folders inside folders, and the jobs' results
+    would not be where the sweep's report looks, so its ``/`` become ``_``; a name longer than
+    :data:`MAX_JOB_NAME` bytes is cut there and ends with a hash of the whole (the job's
+    ``.hydra/overrides.yaml`` holds them all)."""
+    import hashlib
+
+    name = str(subdir).replace(os.sep, "_").replace("\0", "")
+    if name in ("", ".", ".."):
+        name = f"_{name}"
+    raw = name.encode()
+    if len(raw) > MAX_JOB_NAME:
+        tag = hashlib.sha256(raw).hexdigest()[:12]
+        name = raw[:MAX_JOB_NAME - 13].decode("utf-8", "ignore") + "~" + tag
+    return name
+
+
 def stage_sweep_job(sweep_dir: str, subdir: str) -> str:
-    """OmegaConf resolver ``haul_stage`` for ``hydra.sweep.subdir``: the job's staging folder."""
-    target = os.path.join(str(sweep_dir), str(subdir))
+    """OmegaConf resolver ``haul_stage`` for ``hydra.sweep.subdir``: the job's staging folder
+    (in a folder of :func:`job_folder_name`)."""
+    target = os.path.join(str(sweep_dir), job_folder_name(subdir))
     if target not in _SWEEP_CACHE:
         _SWEEP_CACHE[target] = prepare_run_folder(target)
     return _SWEEP_CACHE[target]

@@ -117,6 +117,46 @@ def test_sweep_page_table_plot_and_links(tmp_path):
     assert [i["src"] for i in res["images"]] == ["accuracy.png"]
 
 
+def test_a_sweep_of_streams_is_scored_by_the_frames_labelled_right(tmp_path):
+    """``python -m haul -m task=stream ... stream.switch=0,0.75``: the jobs have no test accuracy,
+    but a labelled file's frame_accuracy, which the sweep's page, plot and console table use."""
+    for n, (switch, acc) in enumerate((("0", 0.5), ("0.75", 0.625), ("1.5", None))):
+        d = tmp_path / f"{n}_stream.switch={switch}"
+        (d / ".hydra").mkdir(parents=True)
+        (d / ".hydra" / "overrides.yaml").write_text(f"- task=stream\n- stream.switch={switch}\n")
+        m = {"task": "stream", "dataset": "csv", "timings": {"total": 1.0}}
+        if acc is not None:  # the last job streamed an unlabelled file
+            m["frame_accuracy"] = acc
+        (d / "metrics.json").write_text(json.dumps(m))
+    js = jobs(tmp_path)
+    summary = write_sweep_report(tmp_path)
+    rows = console_table(js, swept(js)).splitlines()
+    assert [r.split()[-2] for r in rows[2:]] == ["50.00%", "62.50%", "—"]
+    html = (tmp_path / "report.html").read_text()
+    assert "3 jobs, 2 with a frame-wise accuracy" in html and "62.50%</b>" in html and "job 1</a>" in html
+    assert (tmp_path / "accuracy.png").is_file() and not (tmp_path / "accuracy_table.md").exists()
+    assert summary.splitlines()[-1] == f"sweep report: {tmp_path / 'report.html'}"
+
+
+def test_a_sweep_jobs_folder_is_one_folder_whatever_its_overrides_hold(tmp_path):
+    """An override with a path (``input=/data/a.txt``) gave folders inside folders, out of the
+    sweep report's sight; a long one would pass the file system's 255 bytes."""
+    from haul.io import MAX_JOB_NAME, job_folder_name, stage_sweep_job
+
+    assert job_folder_name("0_input=/data/a.txt,model=../m.pt") == "0_input=_data_a.txt,model=.._m.pt"
+    long_a, long_b = (job_folder_name("1_input=" + "x" * 300 + tail) for tail in ("a", "b"))
+    assert len(long_a.encode()) == MAX_JOB_NAME and long_a != long_b and long_a.startswith("1_input=xxx")
+    staging = Path(stage_sweep_job(str(tmp_path), "2_input=/data/a b#1.txt"))
+    # the job's staging folder (published as tmp_path / NAME): right under the sweep's folder
+    assert staging.parent.parent == tmp_path and staging.parent.name == ".2_input=_data_a b#1.txt.haul"
+    d = tmp_path / "2_input=_data_a b#1.txt"
+    (d / ".hydra").mkdir(parents=True, exist_ok=True)
+    (d / "metrics.json").write_text(json.dumps({"accuracy": 0.5, "dataset": "x", "timings": {"total": 1.0}}))
+    (d / "report.html").write_text("<html></html>")
+    write_sweep_report(tmp_path)
+    assert 'href="2_input=_data_a%20b%231.txt/report.html"' in (tmp_path / "report.html").read_text()
+
+
 @pytest.mark.slow
 def test_sweep_end_to_end_pages_and_console(tmp_path):
     """A real two-job sweep: [job N] lines, the summary table last, both kinds of page in a browser."""

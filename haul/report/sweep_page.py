@@ -12,6 +12,7 @@ import json
 import logging
 from pathlib import Path
 from typing import Dict, List, Optional, Tuple
+from urllib.parse import quote
 
 from hydra.experimental.callback import Callback
 
@@ -20,6 +21,10 @@ from haul.report.html import esc, figure, fmt, page, table
 from haul.tables import MODE_ORDER, collect, grids, tables
 
 log = logging.getLogger("haul")
+
+#: Characters a job folder's name keeps as they are in a link (RFC 3986 allows them in a path);
+#: the others (``%``, ``#``, ``?``, spaces, ...) are percent-encoded.
+URL_SAFE = "=,+:@;"
 
 
 def _overrides(job_dir: Path) -> Dict[str, str]:
@@ -52,6 +57,23 @@ def swept(js: List[Dict]) -> List[str]:
     return [k for k in keys if len({j["overrides"].get(k) for j in js}) > 1]
 
 
+def score(m: Dict) -> Optional[float]:
+    """A job's accuracy: its test ``accuracy``, or for ``task=stream`` on a labelled file its
+    ``frame_accuracy`` (the frames labelled right); None when it has neither."""
+    if "accuracy" in m:
+        return float(m["accuracy"])
+    if m.get("task") == "stream" and m.get("frame_accuracy") is not None:
+        return float(m["frame_accuracy"])
+    return None
+
+
+def _what(js: List[Dict]) -> str:
+    """What :func:`score` is for these jobs: frames labelled right when every scored job streamed."""
+    scored = [j for j in js if score(j["metrics"]) is not None]
+    return "frame-wise accuracy" if scored and all(j["metrics"].get("task") == "stream" for j in scored) \
+        else "test accuracy"
+
+
 def _number(v: Optional[str]) -> Optional[float]:
     try:
         return float(v)
@@ -66,9 +88,10 @@ def accuracy_plot(js: List[Dict], keys: List[str], path: Path) -> Optional[Path]
     matplotlib.use("Agg")
     import matplotlib.pyplot as plt
 
-    js = [j for j in js if "accuracy" in j["metrics"]]
+    js = [j for j in js if score(j["metrics"]) is not None]
     if not js:
         return None
+    what = _what(js)
     numeric = [k for k in keys if all(_number(j["overrides"].get(k)) is not None for j in js)]
     fig, ax = plt.subplots(figsize=(7, 4.2), dpi=110)
     if numeric:
@@ -77,7 +100,7 @@ def accuracy_plot(js: List[Dict], keys: List[str], path: Path) -> Optional[Path]
         series: Dict[Tuple, List[Tuple[float, float]]] = {}
         for j in js:
             lab = tuple(j["overrides"].get(k) for k in rest)
-            series.setdefault(lab, []).append((_number(j["overrides"][x]), 100 * j["metrics"]["accuracy"]))
+            series.setdefault(lab, []).append((_number(j["overrides"][x]), 100 * score(j["metrics"])))
         order = sorted(series, key=lambda lab: tuple((MODE_ORDER.get(v, 9), str(v)) for v in lab))
         for lab in order:
             pts = sorted(series[lab])
@@ -90,13 +113,13 @@ def accuracy_plot(js: List[Dict], keys: List[str], path: Path) -> Optional[Path]
             ax.legend(frameon=False)
     else:
         names = [", ".join(f"{k}={j['overrides'].get(k)}" for k in keys) or j["dir"].name for j in js]
-        ax.bar(range(len(js)), [100 * j["metrics"]["accuracy"] for j in js], color="#2f6fde")
+        ax.bar(range(len(js)), [100 * score(j["metrics"]) for j in js], color="#2f6fde")
         ax.set_xticks(range(len(js)), names, rotation=30, ha="right", fontsize=8)
-    accs = [100 * j["metrics"]["accuracy"] for j in js]
+    accs = [100 * score(j["metrics"]) for j in js]
     ax.set_ylim(max(0.0, min(accs) - 5), min(100.0, max(accs)) + 1)
-    ax.set_ylabel("test accuracy (%)")
+    ax.set_ylabel(f"{what} (%)")
     ds = sorted({str(j["metrics"].get("dataset")) for j in js})
-    ax.set_title(f"{', '.join(ds)}: test accuracy per job")
+    ax.set_title(f"{', '.join(ds)}: {what} per job")
     ax.grid(alpha=0.3)
     fig.tight_layout()
     fig.savefig(path)
@@ -117,7 +140,8 @@ def _page(sweep_dir: Path, js: List[Dict], keys: List[str], rows: List[Dict], pl
                     cells.append("—")
                     continue
                 rel = link.get(r["run"], Path(r["run"]).name)
-                cells.append(f'<a href="{esc(rel)}/report.html">{100 * r["accuracy"]:.2f}%</a>')
+                href = esc(quote(str(rel), safe=URL_SAFE))
+                cells.append(f'<a href="{href}/report.html">{100 * r["accuracy"]:.2f}%</a>')
             body.append(cells)
         parts.append(f"<h3>{esc(g['title'])}</h3>" + table(["# of Gaussian components"] + [str(k) for k in g["ks"]],
                                                           [[esc(c) if i == 0 else c for i, c in enumerate(r)] for r in body],
@@ -126,21 +150,24 @@ def _page(sweep_dir: Path, js: List[Dict], keys: List[str], rows: List[Dict], pl
     job_rows = []
     for j in js:
         m = j["metrics"]
-        page_link = (f'<a href="{esc(j["dir"].name)}/report.html" title="{esc(j["dir"].name)}">report</a>'
+        href = esc(quote(j["dir"].name, safe=URL_SAFE))
+        page_link = (f'<a href="{href}/report.html" title="{esc(j["dir"].name)}">report</a>'
                      if (j["dir"] / "report.html").is_file() else "—")
-        acc = f"{100 * m['accuracy']:.2f}%" if "accuracy" in m else "—"
+        acc = f"{100 * score(m):.2f}%" if score(m) is not None else "—"
         job_rows.append([esc(fmt(j["num"])), page_link] + [esc(j["overrides"].get(k, "—")) for k in keys]
                         + [acc, esc(fmt((m.get("timings") or {}).get("total")))])
     jobs_html = table(["job", "page"] + keys + ["accuracy", "seconds"], job_rows,
                       numeric=[True, False] + [False] * len(keys) + [True, True], raw=True)
-    plot_html = figure(plot.name, "test accuracy against the swept parameters") if plot else ""
-    n_acc = sum("accuracy" in j["metrics"] for j in js)
-    best = max((j for j in js if "accuracy" in j["metrics"]), key=lambda j: j["metrics"]["accuracy"], default=None)
-    summary = (f"<p>{len(js)} jobs, {n_acc} with a test accuracy; swept: "
+    what = _what(js)
+    plot_html = figure(plot.name, f"{what} against the swept parameters") if plot else ""
+    n_acc = sum(score(j["metrics"]) is not None for j in js)
+    best = max((j for j in js if score(j["metrics"]) is not None), key=lambda j: score(j["metrics"]), default=None)
+    summary = (f"<p>{len(js)} jobs, {n_acc} with a {what}; swept: "
                f"{esc(', '.join(keys) or 'nothing')}.</p>")
     if best is not None:
-        summary += (f'<p>Best: <b class="acc">{100 * best["metrics"]["accuracy"]:.2f}%</b> '
-                    f'(<a href="{esc(best["dir"].name)}/report.html">job {esc(fmt(best["num"]))}</a>: '
+        summary += (f'<p>Best: <b class="acc">{100 * score(best["metrics"]):.2f}%</b> '
+                    f'(<a href="{esc(quote(best["dir"].name, safe=URL_SAFE))}/report.html">'
+                    f'job {esc(fmt(best["num"]))}</a>: '
                     + esc(", ".join(f"{k}={best['overrides'].get(k)}" for k in keys)) + ").</p>")
     summary += ('<p class="muted">Also here: accuracy_table.md and accuracy_table.csv (python -m haul.tables), '
                 "multirun.yaml (the sweep's config).</p>")
@@ -153,7 +180,7 @@ def console_table(js: List[Dict], keys: List[str]) -> str:
     """The per-job table the sweep prints at its end."""
     head = ["job"] + keys + ["accuracy", "seconds"]
     rows = [[fmt(j["num"])] + [j["overrides"].get(k, "—") for k in keys]
-            + [f"{100 * j['metrics']['accuracy']:.2f}%" if "accuracy" in j["metrics"] else "—",
+            + [f"{100 * score(j['metrics']):.2f}%" if score(j["metrics"]) is not None else "—",
                f"{(j['metrics'].get('timings') or {}).get('total', float('nan')):.1f}"] for j in js]
     w = [max(len(str(x)) for x in col) for col in zip(head, *rows)]
     line = lambda r: "  ".join(str(x).ljust(n) if i and i <= len(keys) else str(x).rjust(n)  # noqa: E731
@@ -169,7 +196,7 @@ def write_sweep_report(sweep_dir: Path) -> str:
         return f"sweep {sweep_dir}: no job wrote a metrics.json"
     keys = swept(js)
     rows = collect(sweep_dir)
-    plot = accuracy_plot(js, keys, sweep_dir / "accuracy.png") if rows else None
+    plot = accuracy_plot(js, keys, sweep_dir / "accuracy.png")  # None when no job has an accuracy
     text = [f"sweep summary ({len(js)} jobs):", console_table(js, keys)]
     if rows:
         md, csv_text = tables(rows)

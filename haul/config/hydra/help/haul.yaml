@@ -10,7 +10,8 @@ header: |-
   Usage: python -m haul [--help [GROUP]] [-m] [group=option ...] [key=value ...]
 footer: |-
   Results: each run writes outputs/<date>/<time>_<dataset>/ under the current folder (metrics.json,
-  report.html, confusion.png, model.pt, trajectories/, robot/, haul.log); a sweep (-m) writes
+  report.html, confusion.png, model.pt, trajectories/, robot/, haul.log; task=stream:
+  frame_labels.csv, live_labels.csv, timeline.png, report.html); a sweep (-m) writes
   multirun/<date>/<time>/<job>/ plus report.html and accuracy_table.md at its root.
   More: python -m haul --help GROUP (options with descriptions), --cfg job (the full config),
   --hydra-help (Hydra's flags), README.md.
@@ -29,5 +30,6 @@ template: |-
     python -m haul +dataset=hdm05 dataset.root=../shared/data/hdm05 dataset.protocol=loso
     python -m haul -m encoder.K=5,10,15,20 mode=individual,batch   # a sweep, one report page
     python -m haul task=classify model=outputs/DAY/TIME_synthetic/model.pt input=FILE_OR_DIR
+    kinect_bridge | python -m haul task=stream model=outputs/DAY/TIME_synthetic/model.pt input=-  # live
 
   ${hydra.help.footer}

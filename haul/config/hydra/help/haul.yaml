@@ -30,6 +30,6 @@ template: |-
     python -m haul +dataset=hdm05 dataset.root=../shared/data/hdm05 dataset.protocol=loso
     python -m haul -m encoder.K=5,10,15,20 mode=individual,batch   # a sweep, one report page
     python -m haul task=classify model=outputs/DAY/TIME_synthetic/model.pt input=FILE_OR_DIR
-    kinect_bridge | python -m haul task=stream model=outputs/DAY/TIME_synthetic/model.pt input=-  # live
+    kinect_bridge | python -m haul task=stream model=outputs/DAY/TIME_synthetic/model.pt input=-
 
   ${hydra.help.footer}

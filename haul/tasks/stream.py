@@ -717,6 +717,10 @@ def _label(ctx: RunContext) -> None:
     inp = Path(cfg.input)
     if not inp.is_file():
         raise ConfigError("input", f"{inp} is not a file")
+    s = cfg.stream
+    if s.format not in ("text", "jsonl"):
+        raise ConfigError("stream.format", f"{s.format!r}; expected text or jsonl (a file input: also live_windows.jsonl, "
+                                           "the live windows with their class scores)")
     with ctx.timer("load_model"):
         fast, _ = load_fast(Path(cfg.model), ctx.registries)
     dcfg = OmegaConf.merge(cfg.dataset, {"root": str(inp.parent)})
@@ -724,15 +728,6 @@ def _label(ctx: RunContext) -> None:
         records = make_source(dcfg, ctx.registries, progress=False).read_file(inp)
     if not records:
         raise ConfigError("input", f"no usable recording in {inp} for source '{cfg.dataset.source}'")
-    s = cfg.stream
-    ignored = [k for k in STDIN_ONLY if s[k] != getattr(StreamConfig, k)]
-    if ignored:  # set for a live session, not a file: said, not silently dropped
-        ctx.metrics["ignored_options"] = [f"stream.{k}" for k in ignored]
-        print(f"haul: warning: {', '.join(f'stream.{k}' for k in ignored)} only apply to input=- (a live session); "
-              f"ignored for the file {inp}", file=sys.stderr, flush=True)
-    if s.format not in ("text", "jsonl"):
-        raise ConfigError("stream.format", f"{s.format!r}; expected text or jsonl (a file input: also live_windows.jsonl, "
-                                           "the live windows with their class scores)")
     jsonl = s.format == "jsonl"
     windows, ms, labels, live, shown, lagged, objs = [], [], [], [], [], [], []
     from threadpoolctl import threadpool_limits
@@ -769,5 +764,10 @@ def _label(ctx: RunContext) -> None:
         if lagged:  # stream.live_lag: each frame by its label that long after it (frames never given one left out)
             seen = [(p, t) for p, t in zip(lagged, truth) if p is not None]
             ctx.metrics["lagged_frame_accuracy"] = frame_accuracy([p for p, _ in seen], [t for _, t in seen]) if seen else None
+    ignored = [k for k in STDIN_ONLY if s[k] != getattr(StreamConfig, k)]
+    if ignored:  # set for a live session, not a file: said (once the run has done, so an error stays one line)
+        ctx.metrics["ignored_options"] = [f"stream.{k}" for k in ignored]
+        print(f"haul: warning: {', '.join(f'stream.{k}' for k in ignored)} only apply to input=- (a live session); "
+              f"ignored for the file {inp}", file=sys.stderr, flush=True)
     ctx.echo(f"{inp}: {len(labels)} frames, {len(windows)} windows, {np.median(ms):.2f} ms per window (median); "
              f"labels in {ctx.outputs.path('frame_labels.csv').name} (as seen live: live_labels.csv), timeline in timeline.png")

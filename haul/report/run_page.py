@@ -57,7 +57,8 @@ def _summary(m: Dict, cfg: Dict, overrides: Sequence[str]) -> str:
     if m.get("task") == "stream":  # the model's own training options are in its run; this run's are the stream's
         rows = [("task", "stream"), ("model", m.get("model")), ("input", m.get("input")),
                 ("source", g("dataset", "source")),
-                ("windows", f"{m.get('window')} frames every {m.get('hop')} (the model's rate: {m.get('fps')} fps)"),
+                ("windows", f"{m.get('window')} frames every {m.get('hop')} (at the model's rate"
+                 + (f", {m['fps']:g} fps)" if m.get("fps") else ")")),
                 ("live windows", f"{m.get('live_window')} frames every {m.get('live_hop')}"
                  if m.get("live_window") is not None else "the windows"),
                 ("switch / weight", f"{m.get('switch')} s / {m.get('weight')}"),

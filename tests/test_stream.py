@@ -81,8 +81,10 @@ def test_stream_task_end_to_end(trained, tmp_path):
     inp = tmp_path / "squat__4__1.csv"  # labelled (as squat throughout): the accuracies are in the metrics
     np.savetxt(inp, pos.reshape(len(pos), -1), delimiter=",", header=header, comments="", fmt="%.5f")
     run = tmp_path / "run"
-    haul("task=stream", "+dataset=csv", f"model={tmp_path / 'model.pt'}", f"input={inp}", "stream.window=30",
-         "stream.hop=10", "stream.weight=tail", "stream.live_lag=0.5", f"hydra.run.dir={run}", cwd=tmp_path)
+    # with stream.format=jsonl (live_windows.jsonl) and two options of a live session alone (named in a warning)
+    p = haul("task=stream", "+dataset=csv", f"model={tmp_path / 'model.pt'}", f"input={inp}", "stream.window=30",
+             "stream.hop=10", "stream.weight=tail", "stream.live_lag=0.5", "stream.format=jsonl", "stream.bodies=true",
+             "stream.up=z", f"hydra.run.dir={run}", cwd=tmp_path)
     lines = (run / "frame_labels.csv").read_text().splitlines()
     assert lines[0] == "frame,label" and len(lines) == len(pos) + 1
     m = json.loads((run / "metrics.json").read_text())
@@ -111,21 +113,15 @@ def test_stream_task_end_to_end(trained, tmp_path):
     assert [r[0] for r in rows[1:]] == [str(i) for i in range(len(pos))]
     assert [r[1] or None for r in rows[1:]] == shown and [r[2] or None for r in rows[1:]] == lagged
     assert _png_size(run / "timeline.png")[1] == 100 + 80 * 4  # rows: frame labels, live, live 0.5 s late, truth
-    assert not (run / "live_windows.jsonl").exists()
     page = (run / "report.html").read_text()  # the run's page: its accuracies, speed and timeline
     assert 'id="stream"' in page and 'src="timeline.png"' in page and f"{100 * m['frame_accuracy']:.2f}%" in page
     assert f"{100 * m['lagged_frame_accuracy']:.2f}%" in page and "encoder" not in page.split("Full config")[0]
-    # stream.format=jsonl: the live windows as input=- prints them, with their scores, in live_windows.jsonl
-    jrun = tmp_path / "jrun"
-    p = haul("task=stream", "+dataset=csv", f"model={tmp_path / 'model.pt'}", f"input={inp}", "stream.window=30",
-             "stream.hop=10", "stream.format=jsonl", "stream.bodies=true", "stream.up=z", f"hydra.run.dir={jrun}",
-             cwd=tmp_path)
     # options of a live session alone: said once, and the run goes on without them
     said = [ln for ln in p.stderr.splitlines() if "warning" in ln]
     assert len(said) == 1 and "stream.up, stream.bodies only apply to input=-" in said[0] and str(inp) in said[0]
-    assert json.loads((jrun / "metrics.json").read_text())["ignored_options"] == ["stream.up", "stream.bodies"]
-    assert "ignored_options" not in m
-    objs = [json.loads(ln) for ln in (jrun / "live_windows.jsonl").read_text().splitlines()]
+    assert m["ignored_options"] == ["stream.up", "stream.bodies"]
+    # stream.format=jsonl: the live windows as input=- prints them, with their scores, in live_windows.jsonl
+    objs = [json.loads(ln) for ln in (run / "live_windows.jsonl").read_text().splitlines()]
     sref = label_stream(FastRecognizer.from_recognizer(rec), pos.astype(np.float64), test[0].skeleton, window=30, hop=10,
                         scores=True)
     assert [(o["start"], o["end"], o["label"]) for o in objs] == [(w["start"], w["end"], w["label"]) for w in ref["live_windows"]]
@@ -169,6 +165,7 @@ def test_stream_task_puts_a_files_tracked_frames_on_their_times_grid(trained, tm
     fast = FastRecognizer.from_recognizer(rec)
     assert fast.predict_records([r]) == [fast.predict(grid, "kinect20")]
     ref = label_stream(FastRecognizer.from_recognizer(rec), grid, "kinect20", window=30, hop=10)
+    assert not (run / "live_windows.jsonl").exists()  # stream.format=text
     rows = (run / "frame_labels.csv").read_text().splitlines()
     assert [ln.split(",")[1] for ln in rows[1:]] == ref["frame_labels"]
     m = json.loads((run / "metrics.json").read_text())

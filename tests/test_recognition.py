@@ -118,6 +118,7 @@ def test_default_sweep_launcher_is_joblib_with_two_jobs(tmp_path):
     assert "n_jobs: 2" in p.stdout
 
 
+@pytest.mark.slow  # a sweep through submitit's local launcher, about 15 s: in CI's slow run (the joblib sweep runs by default)
 def test_cluster_launcher_runs_locally_through_submitit(tmp_path):
     pytest.importorskip("hydra_plugins.hydra_submitit_launcher", reason="hydra-submitit-launcher not installed")
     p = haul("hydra/launcher=slurm", "--cfg", "hydra", cwd=tmp_path)

@@ -1378,6 +1378,7 @@ def test_a_kept_sessions_config_gets_every_stream_key_and_an_unknown_one_is_refu
         session_config(version)
 
 
+@pytest.mark.slow  # six app processes, about 20 s: in CI's slow run (recovery in-process runs by default)
 def test_a_live_session_recovered_into_its_own_folder_and_without_a_journal_nothing_is_kept(trained, tmp_path):
     import signal
     import subprocess
@@ -1857,6 +1858,7 @@ def test_emit_writes_frames_as_stdin_frames_reads_them(up, units):
     assert np.isnan(back[3]).all()
 
 
+@pytest.mark.slow  # haul.emit piped into the app, about 12 s: in CI's slow run
 def test_emit_plays_recordings_into_a_live_session_with_their_truth(trained, tmp_path):
     """``python -m haul.emit | python -m haul task=stream input=-``: the frames the live session
     gets are the recordings' frames (the labels of label_stream on them), the truth theirs."""
@@ -1888,6 +1890,7 @@ def test_emit_plays_recordings_into_a_live_session_with_their_truth(trained, tmp
     assert "emit: error" not in emit.stderr.read().decode()
 
 
+@pytest.mark.slow  # haul.emit piped into the app, about 13 s: in CI's slow run
 def test_emit_plays_people_seen_at_once_into_a_multi_body_session(trained, tmp_path):
     """``--bodies 2 --timestamps``: two people in every sensor frame; each body's labels are those
     of its own recordings alone, and the truth has a row for every frame of each body."""

@@ -161,15 +161,15 @@ def label_stream(fast, positions: np.ndarray, skeleton: str, *, window: int, hop
         for f, t in zip(positions, times):
             online.push(f, float(t))
     online.finish()
-    every = online.windows
+    every, lives = online.windows, online.live_windows  # each made once from the packed numbers
     windows = [{"start": w["start"], "end": w["end"], "label": w["label"]} for w in every]
-    live = [{"start": w["start"], "end": w["end"], "label": w["label"]} for w in online.live_windows]
+    live = [{"start": w["start"], "end": w["end"], "label": w["label"]} for w in lives]
     return {"frame_labels": online.frame_labels(), "windows": windows, "ms_per_window": [w["ms"] for w in every],
-            "live_windows": live, "ms_per_live_window": [w["ms"] for w in online.live_windows],
+            "live_windows": live, "ms_per_live_window": [w["ms"] for w in lives],
             "times": online.frame_times(),
             **({"lagged_labels": online.lagged_labels()} if live_lag else {}),
             **({"live_scores": [online.live_window_scores(k) for k in range(online.n_live)],
-                "live_tracked": [w["tracked"] for w in online.live_windows]} if scores else {})}
+                "live_tracked": [w["tracked"] for w in lives]} if scores else {})}
 
 
 def live_labels(windows: Sequence[Mapping], n: int) -> List[Optional[str]]:
@@ -1022,7 +1022,6 @@ class MultiBodyRecognizer:
     def __init__(self, fast, skeleton: str, *, expire: Optional[float] = StreamConfig.body_timeout, **options) -> None:
         #: the options' checks, before any body is seen; and the clock of all bodies
         self.follower = OnlineRecognizer(fast, skeleton, **options).follower
-        self._last_t: Dict[str, float] = {}  # every body's last time (on the followed clock)
         if expire is not None and not (math.isfinite(float(expire)) and float(expire) > 0):
             raise ConfigError("stream.body_timeout", f"must be a positive number of seconds (or null), got {expire}")
         self.fast, self.skeleton, self.options = fast, skeleton, options
@@ -1053,9 +1052,8 @@ class MultiBodyRecognizer:
         raw = str(body)
         key = self._key.get(raw, raw)
         pause = self.follower.max_pause
-        if key in self.bodies and not self.bodies[key].finished and placed is not None and pause is not None \
-                and placed - self._last_t[key] > pause:  # not seen for longer than a pause: it left
-            self._seen.pop(key, None)
+        if placed is not None and pause is not None and key in self._seen and placed - self._seen[key] > pause:
+            del self._seen[key]  # not seen for longer than a pause: it left
             out += self._end(key)
         if key in self.bodies and self.bodies[key].finished:  # it left, and is back: a new body
             key = f"{raw}#{sum(k == raw or k.startswith(raw + '#') for k in self.bodies) + 1}"
@@ -1068,7 +1066,7 @@ class MultiBodyRecognizer:
         online.push(frame, placed)
         if placed is not None:
             self.follower.commit(t, placed, jumped)
-            self._seen[key] = self._last_t[key] = placed
+            self._seen[key] = placed
         return out + self._new(key, online, n)
 
     @property

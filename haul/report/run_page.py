@@ -64,19 +64,18 @@ def _summary(m: Dict, cfg: Dict, overrides: Sequence[str]) -> str:
                 ("switch / weight", f"{m.get('switch')} s / {m.get('weight')}"),
                 ("live lag", f"{m.get('live_lag')} s" if m.get("live_lag") else None),
                 ("haul version", m.get("haul_version")), ("overrides", " ".join(overrides) if overrides else "none")]
-        dl = "".join(f"<dt>{esc(k)}</dt><dd>{esc(fmt(v))}</dd>" for k, v in rows if v is not None)
-        return f'<div class="kpis">{kp}</div><h3>Configuration</h3><dl class="cfg">{dl}</dl>'
-    rows = [("task", g("task", "name")), ("dataset", g("dataset", "name") if g("dataset", "name") == g("dataset", "source")
-             else f"{g('dataset', 'name')} (source {g('dataset', 'source')})"),
-            ("protocol", g("dataset", "protocol")), ("mode", g("mode", "name")),
-            ("features", g("features", "name")), ("aligner", f"{g('aligner', 'name')}, length {g('aligner', 'length')}"),
-            ("encoder", f"{g('encoder', 'name')}, K={g('encoder', 'K')}"), ("classifier", g("classifier", "name")),
-            ("trajectory", f"K={g('trajectory', 'K')}, covariance {g('trajectory', 'covariance')}"
-             if g("trajectory", "enabled") else ("off" if g("trajectory") else None)),
-            ("robot", g("robot", "name")), ("playback", g("playback", "name")),
-            ("seed / device", f"{m.get('seed', g('seed'))} / {m.get('device', g('device'))}"),
-            ("haul version", m.get("haul_version")),
-            ("overrides", " ".join(overrides) if overrides else "none")]
+    else:
+        rows = [("task", g("task", "name")), ("dataset", g("dataset", "name") if g("dataset", "name") == g("dataset", "source")
+                 else f"{g('dataset', 'name')} (source {g('dataset', 'source')})"),
+                ("protocol", g("dataset", "protocol")), ("mode", g("mode", "name")),
+                ("features", g("features", "name")), ("aligner", f"{g('aligner', 'name')}, length {g('aligner', 'length')}"),
+                ("encoder", f"{g('encoder', 'name')}, K={g('encoder', 'K')}"), ("classifier", g("classifier", "name")),
+                ("trajectory", f"K={g('trajectory', 'K')}, covariance {g('trajectory', 'covariance')}"
+                 if g("trajectory", "enabled") else ("off" if g("trajectory") else None)),
+                ("robot", g("robot", "name")), ("playback", g("playback", "name")),
+                ("seed / device", f"{m.get('seed', g('seed'))} / {m.get('device', g('device'))}"),
+                ("haul version", m.get("haul_version")),
+                ("overrides", " ".join(overrides) if overrides else "none")]
     dl = "".join(f"<dt>{esc(k)}</dt><dd>{esc(fmt(v))}</dd>" for k, v in rows
                  if v is not None and "None" not in str(v))
     return f'<div class="kpis">{kp}</div><h3>Configuration</h3><dl class="cfg">{dl}</dl>'

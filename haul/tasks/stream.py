@@ -729,7 +729,7 @@ def _label(ctx: RunContext) -> None:
     if not records:
         raise ConfigError("input", f"no usable recording in {inp} for source '{cfg.dataset.source}'")
     jsonl = s.format == "jsonl"
-    windows, ms, labels, live, shown, lagged, objs = [], [], [], [], [], [], []
+    windows, ms, labels, live, shown, lagged, objs, truth = [], [], [], [], [], [], [], []
     from threadpoolctl import threadpool_limits
 
     with ctx.timer("stream"), threadpool_limits(max(1, int(cfg.threads))):  # NumPy's BLAS as torch: cfg.threads
@@ -739,6 +739,7 @@ def _label(ctx: RunContext) -> None:
             out = label_stream(fast, r.uniform_positions(), r.skeleton, **_options(s, float(r.fps)), scores=jsonl)
             base = len(labels)
             labels += out["frame_labels"]
+            truth += [r.label] * len(out["frame_labels"])  # the file's label of every frame counted
             windows += [dict(w, start=w["start"] + base, end=w["end"] + base) for w in out["windows"]]
             ms += out["ms_per_window"]
             live += [dict(w, start=w["start"] + base, end=w["end"] + base, ms=t)
@@ -752,7 +753,6 @@ def _label(ctx: RunContext) -> None:
                                                 out["ms_per_live_window"])]
     if jsonl:
         ctx.outputs.write_text("live_windows.jsonl", "".join(objs))
-    truth = [r.label for r in records for _ in range(len(r.uniform_positions()))]
     labelled = all(t in fast.classes for t in truth)
     _write(ctx, fast, str(inp), labels, windows, ms, float(s.fps or records[0].fps), live=live, shown=shown,
            lagged=lagged if float(s.live_lag) else None, truth=truth if labelled else None)

@@ -20,4 +20,7 @@ def test_readme_starts_with_the_two_setup_commands():
 
 def test_ci_runs_the_readme_test_command():
     ci = (REPO / ".ci" / "run").read_text().splitlines()
-    assert readme_commands()[1] in ci
+    # `set -e` does not stop inside an && chain: a failed install must end the run, not pass
+    assert readme_commands()[1] + " || exit $?" in ci
+    chains = [line for line in ci if "&&" in line and not line.lstrip().startswith(("#", "("))]
+    assert chains and all(line.endswith("|| exit $?") for line in chains), chains

@@ -459,12 +459,16 @@ def error_problem(exc: HaulError, files: Sequence[Path]) -> Optional[str]:
 
 
 def judge(source: str, root: Path, files: Sequence[Path], timeout: float = 10.0) -> Outcome:
-    """Load ``root`` with ``source`` and classify the outcome (see the module docstring)."""
+    """Load ``root`` with ``source`` and classify the outcome (see the module docstring); a
+    source whose files can hold several people (``multi_body``) reads each file's people too
+    (``read_bodies``, as ``task=stream stream.bodies=true`` does), judged alike."""
     src = make_source(source, root)
     logging.disable(logging.WARNING)
     try:
         with time_limit(timeout):
             recs = src.load()
+            if getattr(src, "multi_body", False):
+                recs = recs + [r for f in src.list_files() for r in src.read_bodies(f)]
     except _Hang:
         return Outcome("hang", f"no answer in {timeout} s")
     except HaulError as exc:

@@ -92,3 +92,25 @@ def test_interp_frames_is_np_interp_of_every_coordinate():
             grid = xp[0] + 0.1 * np.arange(len(even))
             assert np.array_equal(even, np.stack([np.interp(grid, xp, fp.reshape(T, -1)[:, c]) for c in range(12)],
                                                  1).reshape(even.shape))
+
+
+def test_span_sequence_keeps_a_persons_frames_from_first_to_last_and_leaves_long_gaps_without_a_skeleton():
+    from haul.data.gaps import longest_run, span_sequence
+
+    T = 40
+    x = np.tile(np.arange(T, dtype=float)[:, None, None] + 1.0, (1, 2, 3))
+    valid = np.ones(T, dtype=bool)
+    valid[:4] = valid[36:] = False  # not there yet, gone
+    valid[10:13] = False  # a short gap (3 frames): filled
+    valid[20:30] = False  # a long one (10 frames): left without a skeleton
+    seg, first, n = span_sequence(x, valid, max_gap=5)
+    assert (len(seg), first, n) == (32, 4, 3)
+    np.testing.assert_allclose(seg[10 - 4 : 13 - 4], x[10:13], atol=1e-5)  # linear, so exactly the ramp
+    assert not seg[20 - 4 : 30 - 4].any() and seg[30 - 4].all() and seg.dtype == np.float32
+    # a gap of exactly max_gap is filled, one more is not
+    v = np.ones(12, dtype=bool)
+    v[3:8] = False
+    assert span_sequence(x[:12], v, 5)[2] == 5 and span_sequence(x[:12], v, 4)[2] == 0
+    assert span_sequence(x, np.zeros(T, dtype=bool), 5)[0].shape == (0, 2, 3)
+    # the longest run of fill_gaps: the first of two as long, None without a valid frame
+    assert longest_run(valid, 5) == (4, 19) and longest_run(~np.ones(3, dtype=bool), 5) is None

@@ -83,7 +83,7 @@ def test_stream_task_end_to_end(trained, tmp_path):
     run = tmp_path / "run"
     # with stream.format=jsonl (live_windows.jsonl) and two options of a live session alone (named in a warning)
     p = haul("task=stream", "+dataset=csv", f"model={tmp_path / 'model.pt'}", f"input={inp}", "stream.window=30",
-             "stream.hop=10", "stream.weight=tail", "stream.live_lag=0.5", "stream.format=jsonl", "stream.bodies=true",
+             "stream.hop=10", "stream.weight=tail", "stream.live_lag=0.5", "stream.format=jsonl", "stream.body_timeout=2",
              "stream.up=z", f"hydra.run.dir={run}", cwd=tmp_path)
     lines = (run / "frame_labels.csv").read_text().splitlines()
     assert lines[0] == "frame,label" and len(lines) == len(pos) + 1
@@ -118,8 +118,8 @@ def test_stream_task_end_to_end(trained, tmp_path):
     assert f"{100 * m['lagged_frame_accuracy']:.2f}%" in page and "encoder" not in page.split("Full config")[0]
     # options of a live session alone: said once, and the run goes on without them
     said = [ln for ln in p.stderr.splitlines() if "warning" in ln]
-    assert len(said) == 1 and "stream.up, stream.bodies only apply to input=-" in said[0] and str(inp) in said[0]
-    assert m["ignored_options"] == ["stream.up", "stream.bodies"]
+    assert len(said) == 1 and "stream.up, stream.body_timeout only apply to input=-" in said[0] and str(inp) in said[0]
+    assert m["ignored_options"] == ["stream.up", "stream.body_timeout"]
     # stream.format=jsonl: the live windows as input=- prints them, with their scores, in live_windows.jsonl
     objs = [json.loads(ln) for ln in (run / "live_windows.jsonl").read_text().splitlines()]
     sref = label_stream(FastRecognizer.from_recognizer(rec), pos.astype(np.float64), test[0].skeleton, window=30, hop=10,
@@ -132,6 +132,88 @@ def test_stream_task_end_to_end(trained, tmp_path):
     bad = haul("task=stream", "+dataset=csv", f"model={tmp_path / 'model.pt'}", f"input={inp}", "stream.format=json",
                f"hydra.run.dir={tmp_path / 'badf'}", cwd=tmp_path, check=False)
     assert bad.returncode == 2 and "stream.format" in bad.stderr and not (tmp_path / "badf" / "metrics.json").exists()
+
+
+def test_stream_task_labels_every_person_of_a_file_apart(trained, tmp_path, monkeypatch, capsys):
+    """``stream.bodies=true`` for a file whose frames hold two people (MSR Daily Activity 3D's
+    two-skeleton frames, in no fixed order): each person is labelled as if alone, from the frame
+    it is first seen in, with the accuracies of each against the file's label."""
+    import haul.data.sources.kinect as kinect
+    from haul.model_io import save_model
+    from tests.test_source_kinect import msr_daily_text
+
+    rec, test = trained
+    save_model(tmp_path / "model.pt", rec.payload())
+    def walk_on(recs, at):  # the recordings one after another, each from where the one before ended, 5 frames between
+        out = []
+        for r in recs:
+            p = r.positions.astype(np.float64)
+            p = p - p[0].mean(axis=0) + (out[-1][-1].mean(axis=0) if out else np.asarray(at))
+            if out:
+                out.append(out[-1][-1] + (p[0] - out[-1][-1]) * np.linspace(0, 1, 7)[1:-1, None, None])
+            out.append(p)
+        return np.concatenate(out)
+
+    a, b = walk_on(test[:4], [0.0, 3.0, 0.0]), walk_on(test[4:8], [1.5, 3.0, 0.0])  # b beside a
+    enter = 25
+    for p in (a, b):  # each one's frames follow on, and the two stand apart: one person each to the tracker
+        assert np.linalg.norm(np.diff(p, axis=0), axis=-1).mean(axis=-1).max() < 0.3
+    frames = [([_y_up(a[t])] if t < len(a) else []) + ([_y_up(b[t - enter])] if 0 <= t - enter < len(b) else [])
+              for t in range(max(len(a), enter + len(b)))]
+    frames = [f if t % 2 else f[::-1] for t, f in enumerate(frames)]
+    inp = tmp_path / "data" / "a02_s04_e01_skeleton.txt"
+    inp.parent.mkdir()
+    inp.write_text(msr_daily_text(frames))
+    monkeypatch.setattr(kinect, "MSR_DAILY_ACTIONS", ["wave_right"] * 16)  # the file's label, one the model knows
+    run = tmp_path / "run"
+    args = ["task=stream", "+dataset=msr", f"model={tmp_path / 'model.pt'}", f"input={inp}", "stream.bodies=true",
+            "stream.window=30", "stream.hop=10", "stream.live_lag=0.5", "stream.format=jsonl", f"hydra.run.dir={run}"]
+    p = _stdin_run(args, "", tmp_path, monkeypatch, capsys)
+    assert p.returncode == 0, p.stderr
+    fast = FastRecognizer.from_recognizer(rec)
+    m = json.loads((run / "metrics.json").read_text())
+    rows = [r.split(",") for r in (run / "frame_labels.csv").read_text().splitlines()]
+    live = [r.split(",") for r in (run / "live_labels.csv").read_text().splitlines()]
+    assert rows[0] == ["body", "frame", "label"] and live[0] == ["body", "frame", "live_label", "lagged_label"]
+    objs = [json.loads(ln) for ln in (run / "live_windows.jsonl").read_text().splitlines()]
+    pooled = {"frames": [], "shown": [], "lagged": []}
+    for body, pos, first in (("1", a, 0), ("2", b, enter)):
+        ref = label_stream(fast, pos, test[0].skeleton, window=30, hop=10, live_lag=0.5)
+        mine = [r for r in rows[1:] if r[0] == body]
+        assert [int(r[1]) for r in mine] == list(range(first, first + len(pos)))  # the file's frames
+        assert [r[2] for r in mine] == ref["frame_labels"]
+        shown = live_labels(ref["live_windows"], len(pos))
+        assert [r[2] or None for r in live[1:] if r[0] == body] == shown
+        assert [r[3] or None for r in live[1:] if r[0] == body] == ref["lagged_labels"]
+        assert [(o["start"], o["end"], o["label"]) for o in objs if o["body"] == body] == \
+            [(w["start"], w["end"], w["label"]) for w in ref["live_windows"]]
+        got = m["bodies"][body]
+        assert got["frames"] == len(pos) and got["first_frame"] == first and got["windows"] == len(ref["windows"])
+        assert got["frame_accuracy"] == pytest.approx(np.mean([l == "wave_right" for l in ref["frame_labels"]]))
+        assert got["live_frame_accuracy"] == pytest.approx(np.mean([l == "wave_right" for l in shown if l is not None]))
+        pooled["frames"] += ref["frame_labels"]
+        pooled["shown"] += [l for l in shown if l is not None]
+        pooled["lagged"] += [l for l in ref["lagged_labels"] if l is not None]
+    assert m["frames"] == len(a) + len(b) and "ignored_options" not in m
+    assert f"{inp}: {len(a) + len(b)} frames of 2 people, {m['windows']} windows" in p.stdout + p.stderr
+    for key, name in (("frames", "frame_accuracy"), ("shown", "live_frame_accuracy"), ("lagged", "lagged_frame_accuracy")):
+        assert m[name] == pytest.approx(np.mean([l == "wave_right" for l in pooled[key]]))
+    assert _png_size(run / "timeline.png")[1] == 100 + 80 * 6  # per body: frame labels, live, live 0.5 s late
+    # a source whose files hold one person: refused, naming the option, before anything is written
+    csv = tmp_path / "squat__4__1.csv"
+    np.savetxt(csv, a.reshape(len(a), -1), delimiter=",", comments="", fmt="%.5f",
+               header=",".join(f"{j}_{x}" for j in MODELS_JOINTS(test[0].skeleton) for x in "xyz"))
+    bad = _stdin_run(["task=stream", "+dataset=csv", f"model={tmp_path / 'model.pt'}", f"input={csv}", "stream.bodies=true",
+                      f"hydra.run.dir={tmp_path / 'bad'}"], "", tmp_path, monkeypatch, capsys)
+    err = [l for l in bad.stderr.splitlines() if l.strip()]
+    assert bad.returncode == 2 and len(err) == 1 and "stream.bodies" in err[0] and "one person per file" in err[0], bad.stderr
+    assert "msr" in err[0] and "ntu_rgbd" in err[0] and not (tmp_path / "bad" / "metrics.json").exists()
+
+
+def MODELS_JOINTS(name):
+    from haul.skeleton.models import MODELS
+
+    return MODELS[name].joints
 
 
 def test_stream_task_puts_a_files_tracked_frames_on_their_times_grid(trained, tmp_path):

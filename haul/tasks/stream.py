@@ -54,7 +54,10 @@ uneven rate); each window's line then ends with the times of its first and last 
 person the sensor tracks is labelled apart (:class:`haul.stream.MultiBodyRecognizer`), each
 window's line starts with the body's id, and ``frame_labels.csv`` has a ``body`` column; with
 times, a body not seen for ``stream.body_timeout`` seconds has left (its last window labelled
-then; its id again is a new body, ``ID#2``).  A
+then; its id again is a new body, ``ID#2``).  For a file, ``stream.bodies=true`` labels every
+person in it instead (a source whose files can hold several, ``multi_body``: each person a
+record of its ``read_bodies``, from the file's frame first seen in; ``frame_labels.csv`` counts
+its frames from there and ``metrics.json`` has its accuracies of a labelled file).  A
 frame whose numbers are all zero, or hold a ``nan``, has no skeleton (the sensor lost the
 person): short gaps are interpolated, and windows without enough tracked frames are labelled
 ``untracked`` (``stream.max_gap``, ``stream.min_tracked``).  ``stream.fps`` is the
@@ -253,7 +256,7 @@ def stdin_frames(lines: Iterable[str], n_joints: int, name: str = "<stdin>", up:
 
 
 #: The ``stream`` options of a live session (``input=-``) alone: a file input warns when one is set.
-STDIN_ONLY = ("skeleton", "up", "units", "columns", "min_state", "timestamps", "bodies", "body_timeout", "bad_lines",
+STDIN_ONLY = ("skeleton", "up", "units", "columns", "min_state", "timestamps", "body_timeout", "bad_lines",
               "max_bad_lines", "clock_restart", "max_pause", "journal", "journal_sync", "live_memory", "snapshot")
 
 #: Bad lines of a live session shown on standard error one by one; the later ones are only counted.
@@ -578,6 +581,22 @@ def _window_json(w: Dict, scores: Optional[np.ndarray], classes: Sequence[str], 
     return obj
 
 
+def _accuracies(labels: Sequence[str], shown: Sequence, lagged: Sequence, truth: Sequence[str]) -> Dict:
+    """The frame-wise accuracies of a labelled file's frames against their ``truth``:
+    ``frame_accuracy`` of the frame labels, ``live_frame_accuracy`` of the labels as seen live
+    (frames before the first live window left out) and, with ``lagged`` (``stream.live_lag``),
+    ``lagged_frame_accuracy`` (frames never given one left out); None where no frame counts."""
+
+    def acc(got: Sequence) -> Optional[float]:
+        seen = [(p, t) for p, t in zip(got, truth) if p is not None]
+        return frame_accuracy([p for p, _ in seen], [t for _, t in seen]) if seen else None
+
+    out = {"frame_accuracy": frame_accuracy(list(labels), list(truth)), "live_frame_accuracy": acc(shown)}
+    if len(lagged):
+        out["lagged_frame_accuracy"] = acc(lagged)
+    return out
+
+
 def _options(s, file_fps: Optional[float]) -> Dict:
     """The :class:`haul.stream.OnlineRecognizer` keywords of ``cfg.stream`` (``fps``: the input's
     rate, ``stream.fps`` or else ``file_fps``)."""
@@ -590,27 +609,30 @@ def _options(s, file_fps: Optional[float]) -> Dict:
             "clock_restart": None if s.clock_restart is None else float(s.clock_restart)}
 
 
-def _frames_csv(per: Dict, when: Optional[Dict], columns: Dict[str, Dict], sensor: Optional[Dict] = None) -> str:
-    """A CSV of one row per frame: ``body`` (when ``per`` has bodies), ``frame``, ``time`` and
-    ``sensor_time`` (with ``when``: the frames' times, and ``sensor``, those on the sensor's own
-    clock, by default the same; dicts as ``per``) and ``columns`` (name to a dict as ``per`` of
-    one value per frame; None an empty cell)."""
+def _frames_csv(per: Dict, when: Optional[Dict], columns: Dict[str, Dict], sensor: Optional[Dict] = None,
+                first: Optional[Dict] = None) -> str:
+    """A CSV of one row per frame: ``body`` (when ``per`` has bodies), ``frame`` (counted from
+    ``first``, a dict as ``per``, by default 0: a file's body from the file's frame it is first
+    seen in), ``time`` and ``sensor_time`` (with ``when``: the frames' times, and ``sensor``, those
+    on the sensor's own clock, by default the same; dicts as ``per``) and ``columns`` (name to a
+    dict as ``per`` of one value per frame; None an empty cell)."""
     multi = list(per) != [None]
     head = ["body"] * multi + ["frame"] + ["time", "sensor_time"] * (when is not None) + list(columns)
     sensor = when if sensor is None else sensor
     rows = [",".join(head) + "\n"]
     for b, labs in per.items():
-        lead = f"{b}," if multi else ""
+        lead, at = f"{b}," if multi else "", 0 if first is None else first[b]
         cols = [columns[c][b] for c in columns]
         for i in range(len(labs)):
             t = "" if when is None else f"{when[b][i]:.4f},{sensor[b][i]:.4f},"
-            rows.append(f"{lead}{i},{t}" + ",".join("" if c[i] is None else str(c[i]) for c in cols) + "\n")
+            rows.append(f"{lead}{at + i},{t}" + ",".join("" if c[i] is None else str(c[i]) for c in cols) + "\n")
     return "".join(rows)
 
 
 def _write(ctx: RunContext, fast: FastRecognizer, name: str, labels, windows: List, ms: List[float],
            fps: float, times=None, live: Optional[List] = None, s=None, shown=None, lagged=None,
-           truth: Optional[Sequence[str]] = None, sensor_time: Optional[Callable] = None) -> None:
+           truth: Optional[Sequence[str]] = None, sensor_time: Optional[Callable] = None,
+           first: Optional[Dict] = None) -> None:
     """frame_labels.csv, live_labels.csv, timeline.png, stream.json and the metrics of a labelled stream.
 
     ``labels`` is the label of every frame (list of str), or a dict of body id to those of
@@ -625,7 +647,9 @@ def _write(ctx: RunContext, fast: FastRecognizer, name: str, labels, windows: Li
     as it came (:func:`haul.stream.live_labels`; None before the first live window; default:
     none); ``lagged`` (the same) each frame's label ``stream.live_lag`` after it
     (:meth:`haul.stream.OnlineRecognizer.lagged_labels`); ``truth`` a labelled file's label of
-    every frame (a row of the timeline).
+    every frame (a row of the timeline); ``first`` (a dict as ``labels``) the input frame each
+    body's first is (``stream.bodies`` for a file: its ``frame`` column and timeline rows count
+    from it; default 0).
 
     ``live_labels.csv`` has, per frame, ``shown`` (``live_label``; an empty cell for None) and with
     ``lagged`` its ``lagged_label``."""
@@ -634,13 +658,13 @@ def _write(ctx: RunContext, fast: FastRecognizer, name: str, labels, windows: Li
     when = times if isinstance(times, dict) or times is None else {None: times}
     multi = list(per) != [None]
     sensor = None if when is None or sensor_time is None else {b: sensor_time(t) for b, t in when.items()}
-    ctx.outputs.write_text("frame_labels.csv", _frames_csv(per, when, {"label": per}, sensor))
+    ctx.outputs.write_text("frame_labels.csv", _frames_csv(per, when, {"label": per}, sensor, first))
     # as seen live: the label on screen at each frame (stream.live_lag: and the one that long after it)
     shown = shown if isinstance(shown, dict) else {None: shown} if shown is not None else \
         {b: [None] * len(labs) for b, labs in per.items()}
     late = None if lagged is None else lagged if isinstance(lagged, dict) else {None: lagged}
     ctx.outputs.write_text("live_labels.csv", _frames_csv(per, when, {"live_label": shown, **(
-        {"lagged_label": late} if late is not None else {})}, sensor))
+        {"lagged_label": late} if late is not None else {})}, sensor, first))
     lw = None if s.live_window is None else int(s.live_window)
     if when is None:
         frame_fps = fps
@@ -660,8 +684,10 @@ def _write(ctx: RunContext, fast: FastRecognizer, name: str, labels, windows: Li
             rows.update(mine)
             if when is not None and len(labs):
                 starts.update({name: float(when[b][0] - t0) for name in mine})
+            elif first is not None and frame_fps:  # a file's bodies: from the frame each is first seen in
+                starts.update({name: first[b] / frame_fps for name in mine})
         timeline_png(ctx.outputs.path("timeline.png"), rows, fast.classes, fps=frame_fps, title=title,
-                     starts=starts if when is not None else None)
+                     starts=starts or None)
     else:  # the frame labels, those seen live (and stream.live_lag's) and a labelled file's truth
         rows = {"frame labels": all_labels, "live": shown[None], **({lag_row: late[None]} if late is not None else {})}
         timeline_png(ctx.outputs.path("timeline.png"), rows, fast.classes, fps=frame_fps, title=title, truth=truth)
@@ -683,7 +709,8 @@ def _write(ctx: RunContext, fast: FastRecognizer, name: str, labels, windows: Li
     if multi:
         ctx.metrics["bodies"] = {b: {"frames": len(labs), "windows": sum(w["body"] == b for w in windows),
                                      "untracked_windows": sum(w["body"] == b and w["label"] == UNTRACKED for w in windows),
-                                     **({"first_time": float(when[b][0])} if when is not None and len(labs) else {})}
+                                     **({"first_time": float(when[b][0])} if when is not None and len(labs) else {}),
+                                     **({"first_frame": first[b]} if first is not None else {})}
                                  for b, labs in per.items()}
 
 
@@ -724,12 +751,20 @@ def _label(ctx: RunContext) -> None:
     with ctx.timer("load_model"):
         fast, _ = load_fast(Path(cfg.model), ctx.registries)
     dcfg = OmegaConf.merge(cfg.dataset, {"root": str(inp.parent)})
+    source = make_source(dcfg, ctx.registries, progress=False)
+    multi = bool(s.bodies)
+    if multi and not source.multi_body:
+        several = [n for n in ctx.registries.sources.names() if getattr(ctx.registries.sources.get(n), "multi_body", False)]
+        raise ConfigError("stream.bodies", f"the '{cfg.dataset.source}' source holds one person per file; a file's every "
+                                           f"person is labelled for a source whose files hold several ({', '.join(several)})")
     with ctx.timer("load"):
-        records = make_source(dcfg, ctx.registries, progress=False).read_file(inp)
+        records = source.read_bodies(inp) if multi else source.read_file(inp)
     if not records:
         raise ConfigError("input", f"no usable recording in {inp} for source '{cfg.dataset.source}'")
     jsonl = s.format == "jsonl"
-    windows, ms, labels, live, shown, lagged, objs, truth = [], [], [], [], [], [], [], []
+    windows, ms, live, objs = [], [], [], []
+    # per body (stream.bodies: each person of the file; else None, the file's segments one after another)
+    labels, shown, lagged, truth, first = {}, {}, {}, {}, {}
     from threadpoolctl import threadpool_limits
 
     with ctx.timer("stream"), threadpool_limits(max(1, int(cfg.threads))):  # NumPy's BLAS as torch: cfg.threads
@@ -737,37 +772,40 @@ def _label(ctx: RunContext) -> None:
             # a record with times (UTKinect's tracked frames by id, resample_fps=null): on an even grid at its
             # rate first, as the recordings are classified; the frames counted are then the grid's
             out = label_stream(fast, r.uniform_positions(), r.skeleton, **_options(s, float(r.fps)), scores=jsonl)
-            base = len(labels)
-            labels += out["frame_labels"]
-            truth += [r.label] * len(out["frame_labels"])  # the file's label of every frame counted
-            windows += [dict(w, start=w["start"] + base, end=w["end"] + base) for w in out["windows"]]
+            b = r.meta["body"] if multi else None
+            mine = labels.setdefault(b, [])
+            base, tag = len(mine), ({"body": b} if multi else {})
+            first.setdefault(b, int(r.meta.get("first_frame", 0)) if multi else 0)
+            mine += out["frame_labels"]
+            truth.setdefault(b, []).extend([r.label] * len(out["frame_labels"]))  # the file's label of every frame counted
+            windows += [{**tag, **w, "start": w["start"] + base, "end": w["end"] + base} for w in out["windows"]]
             ms += out["ms_per_window"]
-            live += [dict(w, start=w["start"] + base, end=w["end"] + base, ms=t)
-                     for w, t in zip(out["live_windows"], out["ms_per_live_window"])]
-            shown += live_labels(out["live_windows"], len(out["frame_labels"]))
-            lagged += out.get("lagged_labels", [])
+            mine_live = [{**tag, **w, "start": w["start"] + base, "end": w["end"] + base, "ms": t}
+                         for w, t in zip(out["live_windows"], out["ms_per_live_window"])]
+            live += mine_live
+            shown.setdefault(b, []).extend(live_labels(out["live_windows"], len(out["frame_labels"])))
+            lagged.setdefault(b, []).extend(out.get("lagged_labels", []))
             if jsonl:  # what input=- prints with stream.format=jsonl, the segment's frames after the ones before
-                objs += [json.dumps(_window_json(dict(w, start=w["start"] + base, end=w["end"] + base, tracked=k, ms=t),
-                                                 sc, fast.classes, None)) + "\n"
-                         for w, sc, k, t in zip(out["live_windows"], out["live_scores"], out["live_tracked"],
-                                                out["ms_per_live_window"])]
+                objs += [json.dumps(_window_json(dict(w, tracked=k), sc, fast.classes, None)) + "\n"
+                         for w, sc, k in zip(mine_live, out["live_scores"], out["live_tracked"])]
     if jsonl:
         ctx.outputs.write_text("live_windows.jsonl", "".join(objs))
-    labelled = all(t in fast.classes for t in truth)
-    _write(ctx, fast, str(inp), labels, windows, ms, float(s.fps or records[0].fps), live=live, shown=shown,
-           lagged=lagged if float(s.live_lag) else None, truth=truth if labelled else None)
-    if labelled:  # a labelled file: frame-wise accuracy against its label
-        ctx.metrics["frame_accuracy"] = frame_accuracy(labels, truth)
-        # as seen live: each frame by the label on screen when it came (frames before the first live window left out)
-        seen = [(p, t) for p, t in zip(shown, truth) if p is not None]
-        ctx.metrics["live_frame_accuracy"] = frame_accuracy([p for p, _ in seen], [t for _, t in seen]) if seen else None
-        if lagged:  # stream.live_lag: each frame by its label that long after it (frames never given one left out)
-            seen = [(p, t) for p, t in zip(lagged, truth) if p is not None]
-            ctx.metrics["lagged_frame_accuracy"] = frame_accuracy([p for p, _ in seen], [t for _, t in seen]) if seen else None
+    labelled = all(t in fast.classes for labs in truth.values() for t in labs)
+    one = (lambda d: d) if multi else (lambda d: d[None])
+    _write(ctx, fast, str(inp), one(labels), windows, ms, float(s.fps or records[0].fps), live=live, shown=one(shown),
+           lagged=one(lagged) if float(s.live_lag) else None, truth=one(truth) if labelled and not multi else None,
+           first=first if multi else None)
+    if labelled:  # a labelled file: frame-wise accuracy against its label (stream.bodies: every body's, and each's)
+        pool = lambda d: [x for b in labels for x in d[b]]  # noqa: E731
+        ctx.metrics.update(_accuracies(pool(labels), pool(shown), pool(lagged), pool(truth)))
+        if multi:
+            for b in labels:
+                ctx.metrics["bodies"][b].update(_accuracies(labels[b], shown[b], lagged[b], truth[b]))
     ignored = [k for k in STDIN_ONLY if s[k] != getattr(StreamConfig, k)]
     if ignored:  # set for a live session, not a file: said (once the run has done, so an error stays one line)
         ctx.metrics["ignored_options"] = [f"stream.{k}" for k in ignored]
         print(f"haul: warning: {', '.join(f'stream.{k}' for k in ignored)} only apply to input=- (a live session); "
               f"ignored for the file {inp}", file=sys.stderr, flush=True)
-    ctx.echo(f"{inp}: {len(labels)} frames, {len(windows)} windows, {np.median(ms):.2f} ms per window (median); "
+    people = f" of {len(labels)} {'person' if len(labels) == 1 else 'people'}" if multi else ""
+    ctx.echo(f"{inp}: {ctx.metrics['frames']} frames{people}, {len(windows)} windows, {np.median(ms):.2f} ms per window (median); "
              f"labels in {ctx.outputs.path('frame_labels.csv').name} (as seen live: live_labels.csv), timeline in timeline.png")

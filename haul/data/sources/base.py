@@ -9,8 +9,9 @@ from typing import Iterable, List, Optional, Sequence
 import numpy as np
 from tqdm.auto import tqdm
 
-from haul.data.gaps import clean_sequence
+from haul.data.gaps import clean_sequence, span_sequence
 from haul.data.record import SkeletonRecord
+from haul.data.gaps import frame_validity
 from haul.data.sanity import MAX_COORD, check_bound
 from haul.errors import ConfigError, DataFormatError, DatasetRootError
 
@@ -45,6 +46,8 @@ class SkeletonSource(abc.ABC):
     description: str = ""
     #: Whether the source needs ``dataset.root``.
     needs_root: bool = True
+    #: Whether a file may hold several people, each a record of :meth:`read_bodies`.
+    multi_body: bool = False
 
     def __init__(
         self,
@@ -78,6 +81,17 @@ class SkeletonSource(abc.ABC):
 
         Raises :class:`haul.errors.DataFormatError` naming file and line for malformed input.
         """
+
+    def read_bodies(self, path: Path) -> List[SkeletonRecord]:
+        """Every person of one file, a record each (``task=stream stream.bodies=true`` for a file).
+
+        Only for a source with :attr:`multi_body`.  Each record is one person's whole part of the
+        file, from the first frame it is seen in to its last (:meth:`clean_span`: short gaps
+        filled, long ones frames without a skeleton; too short ones dropped), its ``meta`` with
+        ``body`` (``"1"``, ``"2"``, ... in the order the people are first seen; a person dropped
+        keeps its number from the others) and ``first_frame`` (the file's frame its frame 0 is).
+        """
+        raise NotImplementedError(f"the '{self.name}' source holds one person per file")
 
     # -- shared ----------------------------------------------------------------------------
     def check_root(self) -> Path:
@@ -115,6 +129,31 @@ class SkeletonSource(abc.ABC):
         seg, info = clean_sequence(positions, path=str(path), max_gap=self.max_gap, min_frames=self.min_frames, valid=valid)
         if seg is None:
             self.dropped.append(str(path))
+        return seg, info
+
+    def clean_span(self, positions, *, path: Path, valid, line_of=None, file=None):
+        """:meth:`clean` for one person of a stream (:meth:`read_bodies`): the frames from its
+        first usable one to its last (:func:`haul.data.gaps.span_sequence`: gaps longer than
+        ``max_gap`` stay frames without a skeleton, labelled ``untracked``), dropped with a warning
+        below ``min_frames`` usable frames.
+
+        Returns
+        -------
+        positions : ndarray, shape (T', J, 3), float32, or None when dropped
+        info : dict
+            ``frames_raw``, ``missing_frames`` (within the span), ``filled_frames``,
+            ``untracked_frames`` (left without a skeleton) and ``first_frame``.
+        """
+        check_bound(positions, path=file if file is not None else path, max_coord=self.max_coord, line_of=line_of)
+        seg, first, n_filled = span_sequence(positions, valid, self.max_gap)
+        usable = int((np.asarray(valid, dtype=bool) & frame_validity(positions)).sum())
+        info = {"frames_raw": int(len(positions)), "missing_frames": int(len(seg) - usable), "filled_frames": n_filled,
+                "untracked_frames": int(len(seg) - usable - n_filled), "first_frame": first}
+        if usable < self.min_frames:
+            log.warning("%s: dropped, %d usable frames of %d; at least %d needed", path, usable, len(positions),
+                        self.min_frames)
+            self.dropped.append(str(path))
+            return None, info
         return seg, info
 
     def load(self, files: Optional[Sequence[Path]] = None) -> List[SkeletonRecord]:

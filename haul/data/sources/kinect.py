@@ -23,6 +23,7 @@ from typing import Dict, List, Optional, Sequence, Tuple
 
 import numpy as np
 
+from haul.data.bodies import track_bodies
 from haul.data.gaps import frame_validity
 from haul.data.sanity import check_bound
 from haul.data.record import SkeletonRecord
@@ -127,6 +128,22 @@ def _activity_from_name(stem: str) -> Optional[str]:
     return None
 
 
+def _candidates(skeletons: np.ndarray) -> np.ndarray:
+    """The skeletons of one frame that can be a person: joints finite and not all zero.
+
+    Parameters
+    ----------
+    skeletons : ndarray, shape (K, J, 4)
+
+    Returns
+    -------
+    ndarray of int, their indices
+    """
+    xyz = skeletons[..., :3]
+    ok = np.isfinite(xyz).all(axis=(1, 2)) & (np.abs(np.nan_to_num(xyz)).sum(axis=(1, 2)) > 1e-9)
+    return np.flatnonzero(ok)
+
+
 def _pick_skeletons(world: List[np.ndarray]) -> Tuple[np.ndarray, np.ndarray, int]:
     """Follow one subject through frames that hold 0, 1 or several skeletons.
 
@@ -152,11 +169,7 @@ def _pick_skeletons(world: List[np.ndarray]) -> Tuple[np.ndarray, np.ndarray, in
     T = len(world)
     positions = np.zeros((T, N_JOINTS, 3))
     valid = np.zeros(T, dtype=bool)
-    cands: List[np.ndarray] = []
-    for w in world:
-        xyz = w[..., :3]
-        ok = np.isfinite(xyz).all(axis=(1, 2)) & (np.abs(np.nan_to_num(xyz)).sum(axis=(1, 2)) > 1e-9)
-        cands.append(np.flatnonzero(ok))
+    cands = [_candidates(w) for w in world]
     single = [t for t in range(T) if len(cands[t]) == 1]
     n_multi = 0
     ref: Optional[np.ndarray] = None
@@ -205,6 +218,9 @@ class MsrDailySource(SkeletonSource):
     Records: ``positions`` (T, 20, 3) canonical frame, skeleton ``kinect20``, label e.g.
     ``"drink"``, subject ``str(int(YY))``, take ``str(int(ZZ))``; ``meta`` holds the gap info of
     :func:`haul.data.gaps.clean_sequence` plus ``multi_skeleton_frames`` and ``empty_frames``.
+
+    :meth:`read_bodies` gives every person of a file instead, told apart by where they are
+    (:func:`haul.data.bodies.track_bodies`).
     """
 
     name = "msr"
@@ -215,6 +231,7 @@ class MsrDailySource(SkeletonSource):
     )
     fps = 30.0
     skeleton = "kinect20"
+    multi_body = True
 
     def list_files(self) -> List[Path]:
         """``*_skeleton.txt`` files, plus other ``*.txt`` files named after a known activity, sorted."""
@@ -265,6 +282,34 @@ class MsrDailySource(SkeletonSource):
             return []
         info.update(multi_skeleton_frames=n_multi, empty_frames=int(sum(len(w) == 0 for w in world)))
         return [SkeletonRecord(seg, self.fps, self.skeleton, label, subject, take, str(path), info)]
+
+    def read_bodies(self, path: Path) -> List[SkeletonRecord]:
+        """Every person of one file, a record each (see :meth:`SkeletonSource.read_bodies`),
+        followed through the frames by :func:`haul.data.bodies.track_bodies`; ``meta`` that of
+        :meth:`SkeletonSource.clean_span` plus ``multi_skeleton_frames`` and ``empty_frames`` (of
+        the file), ``body`` and ``bodies`` (the people seen in the file)."""
+        path = Path(path)
+        label, subject, take = self.parse_name(path)
+        world, first_lines = self.parse(path, with_lines=True)
+        cands = [_candidates(w) for w in world]
+        ids = track_bodies([w[c, :, :3] for w, c in zip(world, cands)], self.fps)
+        n_bodies = int(ids.max()) + 1 if ids.size else 0
+        out: List[SkeletonRecord] = []
+        for b in range(n_bodies):
+            pos = np.zeros((len(world), N_JOINTS, 3))
+            row = np.zeros(len(world), dtype=int)  # the skeleton of the frame that is the person's
+            valid = np.zeros(len(world), dtype=bool)
+            for t, k in zip(*np.nonzero(ids == b)):
+                pos[t], row[t], valid[t] = world[t][cands[t][k], :, :3], cands[t][k], True
+            pos = _to_canonical(pos)
+            seg, info = self.clean_span(pos, path=f"{path} (body {b + 1})", file=path, valid=valid,
+                                   line_of=lambda t, j: first_lines[t] + 2 * (N_JOINTS * row[t] + j))
+            if seg is None:
+                continue
+            info.update(multi_skeleton_frames=int(sum(len(c) > 1 for c in cands)),
+                        empty_frames=int(sum(len(c) == 0 for c in cands)), body=str(b + 1), bodies=n_bodies)
+            out.append(SkeletonRecord(seg, self.fps, self.skeleton, label, subject, take, str(path), info))
+        return out
 
     @staticmethod
     def parse(path: Path, *, with_lines: bool = False):

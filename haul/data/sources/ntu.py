@@ -256,7 +256,8 @@ class NtuRgbdSource(SkeletonSource):
     plus ``setup``, ``camera``, ``replication``, ``action`` (numbers), ``body_id`` (the chosen
     one), ``bodies`` (tracking ids seen), ``multi_body_frames``, ``empty_frames``,
     ``untracked_frames`` (chosen body present but a used joint below ``min_state``) and
-    ``mutual`` (a two-person action).
+    ``mutual`` (a two-person action).  :meth:`read_bodies` gives every body of a file instead
+    (``task=stream stream.bodies=true``: both people of a two-person action labelled).
 
     haul splits the data by the records' ``subject`` (``dataset.train_subjects``,
     ``dataset.test_subjects``, ``protocol=loso``); ``split_by`` says what that is, so each of
@@ -286,6 +287,7 @@ class NtuRgbdSource(SkeletonSource):
     )
     fps = 30.0
     skeleton = "kinect25"
+    multi_body = True
 
     #: ``split_by`` values and the file-name field each one reads
     SPLIT_BY = {"performer": "subject", "camera": "camera", "setup": "setup"}
@@ -345,6 +347,36 @@ class NtuRgbdSource(SkeletonSource):
                         path, len(frames))
             self.dropped.append(str(path))
             return []
+        seg, info = self._body(path, frames, body_id, str(path))
+        if seg is None:
+            return []
+        info.update(body_id=body_id, bodies=list(present), **self._name_info(name, frames))
+        return [self._record(path, name, seg, info)]
+
+    def read_bodies(self, path: Path) -> List[SkeletonRecord]:
+        """Every body of one file, a record each (see :meth:`SkeletonSource.read_bodies`): each
+        tracking id with a usable frame, numbered in the order first seen, a body too short after
+        gap filling dropped with a warning; ``meta`` that of :meth:`SkeletonSource.clean_span` plus
+        :meth:`read_file`'s file info, ``body`` and ``body_id`` its tracking id."""
+        path = Path(path)
+        name = self.parse_name(path)
+        frames = parse_ntu(path)
+        _, present = pick_main_body(frames)
+        out: List[SkeletonRecord] = []
+        for b, body_id in enumerate(present):  # in the order first seen
+            if not present[body_id]:
+                continue
+            seg, info = self._body(path, frames, body_id, f"{path} (body {b + 1})", span=True)
+            if seg is not None:
+                info.update(bodies=list(present), body=str(b + 1), body_id=body_id, **self._name_info(name, frames))
+                out.append(self._record(path, name, seg, info))
+        return out
+
+    def _body(self, path: Path, frames: List[List[NtuBody]], body_id: str, where: str, span: bool = False):
+        """One body's frames of a file, gaps filled (:meth:`clean`, or with ``span``
+        :meth:`clean_span`; warnings naming ``where``): ``(positions or None, info)``; ``info`` with
+        ``untracked_frames`` (present, but a used joint below ``min_state``; with ``span``, also
+        the frames left without a skeleton)."""
         T = len(frames)
         raw = np.zeros((T, N_JOINTS, 3))
         found = np.zeros(T, dtype=bool)
@@ -359,22 +391,26 @@ class NtuRgbdSource(SkeletonSource):
                     first_line[t] = body.line
                     break
         pos = _to_canonical(raw)
-        seg, info = self.clean(pos, path=path, valid=found & tracked & frame_validity(pos),
-                               line_of=lambda t, j: int(first_line[t]) + j)
-        if seg is None:
-            return []
-        info.update(
-            setup=name["setup"], camera=name["camera"], replication=name["replication"], action=name["action"],
-            performer=name["subject"],
-            body_id=body_id, bodies=list(present), multi_body_frames=int(sum(len(f) > 1 for f in frames)),
-            empty_frames=int(sum(len(f) == 0 for f in frames)), untracked_frames=int((found & ~tracked).sum()),
-            mutual=name["action"] in MUTUAL_ACTIONS,
-        )
+        clean = self.clean_span if span else self.clean
+        seg, info = clean(pos, path=where, file=path, valid=found & tracked & frame_validity(pos),
+                          line_of=lambda t, j: int(first_line[t]) + j)
+        if not span:
+            info.update(untracked_frames=int((found & ~tracked).sum()))
+        return seg, info
+
+    @staticmethod
+    def _name_info(name: Dict[str, int], frames: List[List[NtuBody]]) -> Dict:
+        """The ``meta`` of a record from its file's name and frames."""
+        return dict(setup=name["setup"], camera=name["camera"], replication=name["replication"], action=name["action"],
+                    performer=name["subject"], multi_body_frames=int(sum(len(f) > 1 for f in frames)),
+                    empty_frames=int(sum(len(f) == 0 for f in frames)), mutual=name["action"] in MUTUAL_ACTIONS)
+
+    def _record(self, path: Path, name: Dict[str, int], seg: np.ndarray, info: Dict) -> SkeletonRecord:
         # the take: the file name's numbers but the action and the one that is the subject
         take = "".join(f"{k}{name[f]:03d}" for k, f in (("S", "setup"), ("C", "camera"), ("P", "subject"), ("R", "replication"))
                        if f != self.SPLIT_BY[self.split_by])
-        return [SkeletonRecord(seg, self.fps, self.skeleton, action_label(name["action"]), str(name[self.SPLIT_BY[self.split_by]]),
-                               take, str(path), info)]
+        return SkeletonRecord(seg, self.fps, self.skeleton, action_label(name["action"]), str(name[self.SPLIT_BY[self.split_by]]),
+                              take, str(path), info)
 
 
 def register(reg) -> None:

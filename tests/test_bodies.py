@@ -3,6 +3,8 @@ from __future__ import annotations
 
 import numpy as np
 import pytest
+from hypothesis import given, settings
+from hypothesis import strategies as st
 
 from haul.data.bodies import track_bodies
 from haul.data.sources.kinect import MsrDailySource, kinect_to_canonical
@@ -81,3 +83,23 @@ def test_ntu_read_bodies_gives_every_tracking_id(tmp_path):
         [("1", "11", 0, 30), ("2", "22", 8, 22)]
     assert one.label == two.label == "A055" and two.meta["mutual"] and two.meta["bodies"] == ["11", "22"]
     assert src.read_file(path)[0].meta["body_id"] == "22"  # read_file keeps the one who moves most
+
+
+@settings(max_examples=40, deadline=None, derandomize=True, database=None)
+@given(seed=st.integers(0, 2**31 - 1), n=st.integers(1, 4), T=st.integers(1, 40))
+def test_well_apart_people_are_told_apart_whatever_the_order_and_the_frames_they_miss(seed, n, T):
+    """People standing 1 m or more apart, each missing from some frames, listed in any order:
+    every skeleton gets its own person's track, the tracks numbered by first appearance."""
+    rng = np.random.default_rng(seed)
+    people = [_person(T, 1.2 * i, rng) for i in range(n)]
+    seen = rng.random((T, n)) < 0.7
+    frames, who = [], []
+    for t in range(T):
+        here = [int(i) for i in rng.permutation(np.flatnonzero(seen[t]))]
+        frames.append(np.array([people[i][t] for i in here]).reshape(-1, 20, 3))
+        who.append(here)
+    ids = track_bodies(frames, 30.0)
+    order = list(dict.fromkeys(i for here in who for i in here))  # people by first appearance
+    for t, here in enumerate(who):
+        assert [ids[t, k] for k in range(len(here))] == [order.index(i) for i in here]
+        assert (ids[t, len(here):] == -1).all()

@@ -96,6 +96,7 @@ def test_scores_rows_are_truth():
     assert confusion([], [], ["a"]).shape == (1, 1)
 
 
+@pytest.mark.slow  # four runs in two processes (about 20 s); CI runs it, the default run keeps the launcher's test
 def test_joblib_sweep_and_tables(tmp_path):
     sweep = tmp_path / "sweep"
     haul("-m", f"hydra.sweep.dir={sweep}", "hydra/launcher=joblib", "hydra.launcher.n_jobs=2",

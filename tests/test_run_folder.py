@@ -172,6 +172,7 @@ def _limit_file_size():
     resource.setrlimit(resource.RLIMIT_FSIZE, (3000, 3000))
 
 
+@pytest.mark.slow  # four app processes (about 20 s); CI runs it, the default run keeps the kill-at-every-step test
 def test_failed_killed_and_full_disk_runs_leave_the_earlier_run_untouched(tmp_path):
     folder = tmp_path / "run"
     small = ["task=summary", "dataset.options.n_subjects=2", "dataset.options.n_reps=1"]

@@ -275,12 +275,19 @@ class ClockFollower:
         return t - np.r_[0.0, shift][np.searchsorted(at, t, side="right")]
 
 
+#: Seconds by which a frame's time may fall short of a grid time and still reach it (a
+#: microsecond clock's rounding, e.g. a grid started at a time rounded up; 10 µs is a three
+#: thousandth of a 30 fps frame): such a grid frame is the received one.
+TIME_TOLERANCE = 1e-5
+
+
 class FrameClock:
     """Timestamped frames in, frames on an even grid of ``fps`` out: a live sensor's uneven rate
     and dropped frames put on the model's clock.
 
     The grid starts at the first frame's time, ``t0 + n / fps``.  A grid time between two
-    received frames gets their linear interpolation (exactly a received frame at its own time),
+    received frames gets their linear interpolation (exactly a received frame at its own time,
+    or up to :data:`TIME_TOLERANCE` before it),
     when both are tracked and they are at most ``max_gap + 1`` grid steps apart, the gaps
     :class:`OnlineRecognizer` fills; otherwise a frame of ``nan`` (untracked).
 
@@ -340,10 +347,11 @@ class FrameClock:
                              "(OnlineRecognizer follows such a jump on: ClockFollower)")
         self.received += 1  # a frame refused above is not counted
         t0, fps = self.t0, self.fps
-        hi = int(math.floor((t - t0) * fps))  # the last grid time <= t, as time() computes it
-        while t0 + (hi + 1) / fps <= t:
+        reach = t + TIME_TOLERANCE  # a grid time a clock's rounding after t is t's
+        hi = int(math.floor((reach - t0) * fps))  # the last grid time <= reach, as time() computes it
+        while t0 + (hi + 1) / fps <= reach:
             hi += 1
-        while hi >= self.n and t0 + hi / fps > t:
+        while hi >= self.n and t0 + hi / fps > reach:
             hi -= 1
         self._last = (t, frame, tracked)
         if hi < self.n:
@@ -353,7 +361,7 @@ class FrameClock:
         if kp and tracked and (t - tp) * fps <= self.max_gap + 1 + 1e-9:
             return interp_frames(grid, np.array([tp, t]), np.stack([fp, frame]))  # the frame itself at its own time
         out = np.full((len(grid),) + frame.shape, np.nan)
-        if tracked and grid[-1] == t:
+        if tracked and abs(grid[-1] - t) <= TIME_TOLERANCE:
             out[-1] = frame
         return out
 

@@ -199,6 +199,33 @@ def test_stream_task_labels_every_person_of_a_file_apart(trained, tmp_path, monk
     for key, name in (("frames", "frame_accuracy"), ("shown", "live_frame_accuracy"), ("lagged", "lagged_frame_accuracy")):
         assert m[name] == pytest.approx(np.mean([l == "wave_right" for l in pooled[key]]))
     assert _png_size(run / "timeline.png")[1] == 100 + 80 * 6  # per body: frame labels, live, live 0.5 s late
+    # the file played live by haul.emit --people, with times: each person as the file's, from its time first seen
+    import contextlib
+    import io
+
+    import haul.emit
+
+    monkeypatch.setattr(haul.emit.signal, "signal", lambda *a: None)  # this process's SIGPIPE stays pytest's
+    sent = io.StringIO()
+    with contextlib.redirect_stdout(sent):
+        assert haul.emit.main(["--source", "msr", "--people", "--timestamps", str(inp),
+                               "--truth", str(tmp_path / "truth.csv")]) == 0
+    q = _stdin_run(["task=stream", f"model={tmp_path / 'model.pt'}", "input=-", "stream.bodies=true",
+                    "stream.timestamps=true", "stream.skeleton=kinect20", "stream.window=30", "stream.hop=10",
+                    f"hydra.run.dir={tmp_path / 'live'}"],
+                   sent.getvalue(), tmp_path, monkeypatch, capsys)
+    assert q.returncode == 0, q.stderr
+    got = [r.split(",") for r in (tmp_path / "live" / "frame_labels.csv").read_text().splitlines()]
+    assert got[0] == ["body", "frame", "time", "sensor_time", "label"]
+    for body, first in (("1", 0), ("2", enter)):
+        mine = [r for r in got[1:] if r[0] == body]
+        assert [r[4] for r in mine] == [r[2] for r in rows[1:] if r[0] == body]
+        assert float(mine[0][2]) == pytest.approx(first / 30.0, abs=1e-4)
+    truth = (tmp_path / "truth.csv").read_text().splitlines()
+    assert truth[0] == "body,frame,label" and len(truth) == 1 + len(a) + len(b)
+    assert haul.emit.main(["--source", "msr", "--people", str(inp), str(inp)]) == 2
+    assert haul.emit.main(["--source", "msr", "--people", "--bodies", "2", str(inp)]) == 2
+    assert "--people" in capsys.readouterr().err
     # a source whose files hold one person: refused, naming the option, before anything is written
     csv = tmp_path / "squat__4__1.csv"
     np.savetxt(csv, a.reshape(len(a), -1), delimiter=",", comments="", fmt="%.5f",
@@ -1840,6 +1867,25 @@ def test_a_kinect_v2_or_azure_kinect_stream_gets_the_labels_of_the_same_kinect_v
     np.testing.assert_allclose([w["scores"] for w in got], [w["scores"] for w in ref], rtol=1e-4, atol=1e-4)
     assert len({w["label"] for w in ref}) > 1
     assert [bool(b) for b in online._tracked] == [not 40 <= t < 45 for t in range(len(pos))]
+
+
+def test_frame_clock_takes_a_frame_a_clock_rounding_early_as_its_grid_frame():
+    """Times to the microsecond, rounded up, from a first time that was rounded too (a body first
+    seen mid-stream): the frame a fraction of a microsecond before its grid time is that grid
+    frame, not one the clock waits for; more than :data:`haul.stream.TIME_TOLERANCE` early, it is not."""
+    import math
+
+    from haul.stream import TIME_TOLERANCE, FrameClock
+
+    clock = FrameClock(30.0)
+    frames = np.random.default_rng(0).normal(size=(400, 20, 3))
+    times = [math.ceil((25 + k) / 30.0 * 1e6 - 1e-3) / 1e6 for k in range(400)]
+    got = np.concatenate([clock.push(t, f) for t, f in zip(times, frames)])
+    assert len(got) == 400 and clock.n == 400  # every frame on its grid time, the last one too
+    np.testing.assert_allclose(got, frames, atol=1e-3)  # each itself, to its rounding's interpolation
+    late = FrameClock(30.0)
+    late.push(0.0, frames[0])
+    assert len(late.push(1 / 30.0 - 2 * TIME_TOLERANCE, frames[1])) == 0 and late.n == 1
 
 
 def test_frame_clock_puts_timestamped_frames_on_the_models_grid():

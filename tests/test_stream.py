@@ -199,6 +199,10 @@ def test_stream_task_labels_every_person_of_a_file_apart(trained, tmp_path, monk
     for key, name in (("frames", "frame_accuracy"), ("shown", "live_frame_accuracy"), ("lagged", "lagged_frame_accuracy")):
         assert m[name] == pytest.approx(np.mean([l == "wave_right" for l in pooled[key]]))
     assert _png_size(run / "timeline.png")[1] == 100 + 80 * 6  # per body: frame labels, live, live 0.5 s late
+    page = (run / "report.html").read_text()  # the run's page: a row per person, with its accuracies
+    people = page.split("People (stream.bodies)")[1].split("</table>")[0]
+    assert people.count("<tr>") == 3 and "first frame" in people and "0.5 s late" in people
+    assert f"{100 * m['bodies']['2']['frame_accuracy']:.2f}%" in people and f">{enter}<" in people
     # the file played live by haul.emit --people, with times: each person as the file's, from its time first seen
     import contextlib
     import io

@@ -190,6 +190,10 @@ def _cell_class(col: str, v: Any) -> str:
     return ""
 
 
+def _pct(v: float) -> str:
+    return f"{100 * v:.2f}%"
+
+
 def _stream(m: Dict, root: Path) -> str:
     """``task=stream``: what was labelled, how well and how fast, and the timeline."""
     if m.get("task") != "stream":
@@ -204,6 +208,16 @@ def _stream(m: Dict, root: Path) -> str:
         if m.get(key) is not None]
     if rows:
         out.append("<h3>Frames labelled right (a labelled file)</h3>" + table(["labels", "right"], rows))
+    bodies = m.get("bodies") or {}
+    if bodies:  # stream.bodies: each person's frames, and a labelled file's accuracies of each
+        cols = [("frames", "frames", str), ("windows", "windows", str), ("untracked_windows", "untracked windows", str),
+                ("first_frame", "first frame", str), ("first_time", "first time (s)", lambda v: f"{v:.3f}"),
+                ("frame_accuracy", "frame labels right", _pct), ("live_frame_accuracy", "right as seen live", _pct),
+                ("lagged_frame_accuracy", f"{m.get('live_lag')} s late", _pct)]
+        cols = [c for c in cols if any(b.get(c[0]) is not None for b in bodies.values())]
+        out.append("<h3>People (stream.bodies)</h3>" + table(
+            ["body"] + [c[1] for c in cols],
+            [[b] + ["" if e.get(k) is None else show(e[k]) for k, _, show in cols] for b, e in bodies.items()]))
     speed = [[what, f"{m[key]:.3f}"] for key, what in (("ms_per_window_median", "per window"),
                                                         ("ms_per_live_window_median", "per live window"))
              if m.get(key) is not None]

@@ -186,7 +186,10 @@ def test_stream_task_labels_every_person_of_a_file_apart(trained, tmp_path, monk
         assert [r[2] or None for r in live[1:] if r[0] == body] == shown
         assert [r[3] or None for r in live[1:] if r[0] == body] == ref["lagged_labels"]
         assert [(o["start"], o["end"], o["label"]) for o in objs if o["body"] == body] == \
-            [(w["start"], w["end"], w["label"]) for w in ref["live_windows"]]
+            [(w["start"] + first, w["end"] + first, w["label"]) for w in ref["live_windows"]]  # the file's frames
+        sj = json.loads((run / "stream.json").read_text())
+        assert [(w["start"], w["end"], w["label"]) for w in sj["windows"] if w["body"] == body] == \
+            [(w["start"] + first, w["end"] + first, w["label"]) for w in ref["windows"]]
         got = m["bodies"][body]
         assert got["frames"] == len(pos) and got["first_frame"] == first and got["windows"] == len(ref["windows"])
         assert got["frame_accuracy"] == pytest.approx(np.mean([l == "wave_right" for l in ref["frame_labels"]]))

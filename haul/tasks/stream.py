@@ -56,8 +56,9 @@ window's line starts with the body's id, and ``frame_labels.csv`` has a ``body``
 times, a body not seen for ``stream.body_timeout`` seconds has left (its last window labelled
 then; its id again is a new body, ``ID#2``).  For a file, ``stream.bodies=true`` labels every
 person in it instead (a source whose files can hold several, ``multi_body``: each person a
-record of its ``read_bodies``, from the file's frame first seen in; ``frame_labels.csv`` counts
-its frames from there and ``metrics.json`` has its accuracies of a labelled file).  A
+record of its ``read_bodies``, from the file's frame first seen in; ``frame_labels.csv``, its
+windows and live windows count the file's frames, and ``metrics.json`` has its accuracies of a
+labelled file).  A
 frame whose numbers are all zero, or hold a ``nan``, has no skeleton (the sensor lost the
 person): short gaps are interpolated, and windows without enough tracked frames are labelled
 ``untracked`` (``stream.max_gap``, ``stream.min_tracked``).  ``stream.fps`` is the
@@ -753,7 +754,7 @@ def _label(ctx: RunContext) -> None:
     dcfg = OmegaConf.merge(cfg.dataset, {"root": str(inp.parent)})
     source = make_source(dcfg, ctx.registries, progress=False)
     multi = bool(s.bodies)
-    if multi and not source.multi_body:
+    if multi and not getattr(source, "multi_body", False):
         several = [n for n in ctx.registries.sources.names() if getattr(ctx.registries.sources.get(n), "multi_body", False)]
         raise ConfigError("stream.bodies", f"the '{cfg.dataset.source}' source holds one person per file; a file's every "
                                            f"person is labelled for a source whose files hold several ({', '.join(several)})")
@@ -774,8 +775,9 @@ def _label(ctx: RunContext) -> None:
             out = label_stream(fast, r.uniform_positions(), r.skeleton, **_options(s, float(r.fps)), scores=jsonl)
             b = r.meta["body"] if multi else None
             mine = labels.setdefault(b, [])
-            base, tag = len(mine), ({"body": b} if multi else {})
             first.setdefault(b, int(r.meta.get("first_frame", 0)) if multi else 0)
+            # the windows in the file's frames: after the segments before, or from the body's first frame
+            base, tag = len(mine) + first[b], ({"body": b} if multi else {})
             mine += out["frame_labels"]
             truth.setdefault(b, []).extend([r.label] * len(out["frame_labels"]))  # the file's label of every frame counted
             windows += [{**tag, **w, "start": w["start"] + base, "end": w["end"] + base} for w in out["windows"]]

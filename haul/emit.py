@@ -18,7 +18,8 @@ and 6: the default run's test subjects, which its model was not trained on) in a
 once (body ids 1 to N, for ``stream.bodies=true``): each sensor frame holds a line of every
 person who still has frames, as a Kinect tracking several people sends them.  With files, ``--source`` (a registered skeleton source, as ``dataset.source``)
 reads them, and they are played in the order given.  ``--people`` plays instead every person of
-one file that holds several (a source with ``read_bodies``: MSR Daily Activity 3D, NTU RGB+D) as
+one file that holds several (a source with ``read_bodies``: MSR Daily Activity 3D, NTU RGB+D, a
+CSV with a ``body`` column) as
 the body of the same id, each from the file's frame it is first seen in: the session sees the
 file as the sensor did, and labels each person as ``task=stream input=FILE stream.bodies=true``
 does.  A bad option or file is one line on

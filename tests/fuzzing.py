@@ -256,14 +256,27 @@ def write_utkinect(shared_data: Path, root: Path, rng: Optional[np.random.Genera
     (root / "actionLabel.txt").write_text("\r\n".join(labels) + "\r\n")
 
 
-def write_csv(shared_data: Path, root: Path) -> None:
-    """A CSV for the plugin written from a real MSR Action3D file, canonical frame, ``msr_action3d20`` joints."""
+def write_csv(shared_data: Path, root: Path, rng: Optional[np.random.Generator] = None) -> None:
+    """A CSV for the plugin written from a real MSR Action3D file, canonical frame, ``msr_action3d20``
+    joints; with ``rng``, one of three layouts: rows alone, after a ``frame`` column (some frame
+    numbers skipped), or ``frame,body`` (the take and a copy of it 1.5 m aside, entering later)."""
     from haul.data.sources.kinect import kinect_to_canonical
 
     pos = kinect_to_canonical(_real_action3d(shared_data, "a02_s03_e01_skeleton3D.txt")[:, :, :3])
     model = MODELS["msr_action3d20"]
-    header = ",".join(f"{j}_{a}" for j in model.joints for a in "xyz")
-    rows = [",".join(f"{v:.5f}" for v in p.ravel()) for p in pos]
+    layout = 0 if rng is None else int(rng.integers(3))
+    lead = [[], ["frame"], ["frame", "body"]][layout]
+    header = ",".join(lead + [f"{j}_{a}" for j in model.joints for a in "xyz"])
+    cells = lambda p: ",".join(f"{v:.5f}" for v in p.ravel())  # noqa: E731
+    if layout == 0:
+        rows = [cells(p) for p in pos]
+    elif layout == 1:
+        rows = [f"{t},{cells(p)}" for t, p in enumerate(pos) if t % 7 != 3]
+    else:
+        rows = []
+        for t in range(len(pos) + 5):
+            rows += [f"{t},12,{cells(pos[t])}"] if t < len(pos) else []
+            rows += [f"{t},4,{cells(pos[t - 5] + [1.5, 0.0, 0.0])}"] if t >= 5 else []
     (root / "wave__3__1.csv").write_text(header + "\n" + "\n".join(rows) + "\n")
 
 
@@ -373,7 +386,7 @@ def build(source: str, shared_data: Path, root: Path, rng: np.random.Generator) 
             shutil.copy(shared_data / "cmu-mocap" / n, root / n)
         return [root / "backflip.amc", root / "backflip.amc", root / "backflip.amc", root / "backflip.asf"]
     if source == "csv":
-        write_csv(shared_data, root)
+        write_csv(shared_data, root, rng)
         return [root / "wave__3__1.csv"]
     if source == "ntu_rgbd":
         main, empty = write_ntu(root, rng)

@@ -233,21 +233,15 @@ def test_stream_task_labels_every_person_of_a_file_apart(trained, tmp_path, monk
     assert haul.emit.main(["--source", "msr", "--people", str(inp), str(inp)]) == 2
     assert haul.emit.main(["--source", "msr", "--people", "--bodies", "2", str(inp)]) == 2
     assert "--people" in capsys.readouterr().err
-    # a source whose files hold one person: refused, naming the option, before anything is written
-    csv = tmp_path / "squat__4__1.csv"
-    np.savetxt(csv, a.reshape(len(a), -1), delimiter=",", comments="", fmt="%.5f",
-               header=",".join(f"{j}_{x}" for j in MODELS_JOINTS(test[0].skeleton) for x in "xyz"))
-    bad = _stdin_run(["task=stream", "+dataset=csv", f"model={tmp_path / 'model.pt'}", f"input={csv}", "stream.bodies=true",
-                      f"hydra.run.dir={tmp_path / 'bad'}"], "", tmp_path, monkeypatch, capsys)
+    # a source whose files hold one person: refused, naming the option, before anything is read or written
+    one = tmp_path / "one" / "a01_s02_e01_skeleton3D.txt"
+    one.parent.mkdir()
+    one.write_text("not read\n")
+    bad = _stdin_run(["task=stream", "+dataset=msr_action3d", f"model={tmp_path / 'model.pt'}", f"input={one}",
+                      "stream.bodies=true", f"hydra.run.dir={tmp_path / 'bad'}"], "", tmp_path, monkeypatch, capsys)
     err = [l for l in bad.stderr.splitlines() if l.strip()]
     assert bad.returncode == 2 and len(err) == 1 and "stream.bodies" in err[0] and "one person per file" in err[0], bad.stderr
-    assert "msr" in err[0] and "ntu_rgbd" in err[0] and not (tmp_path / "bad" / "metrics.json").exists()
-
-
-def MODELS_JOINTS(name):
-    from haul.skeleton.models import MODELS
-
-    return MODELS[name].joints
+    assert all(n in err[0] for n in ("csv", "msr,", "ntu_rgbd")) and not (tmp_path / "bad" / "metrics.json").exists()
 
 
 def test_stream_task_puts_a_files_tracked_frames_on_their_times_grid(trained, tmp_path):

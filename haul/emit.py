@@ -19,12 +19,11 @@ once (body ids 1 to N, for ``stream.bodies=true``): each sensor frame holds a li
 person who still has frames, as a Kinect tracking several people sends them.  With files, ``--source`` (a registered skeleton source, as ``dataset.source``)
 reads them, and they are played in the order given.  ``--people`` plays instead every person of
 one file that holds several (a source with ``read_bodies``: MSR Daily Activity 3D, NTU RGB+D, a
-CSV with a ``body`` column) as
-the body of the same id, each from the file's frame it is first seen in: the session sees the
-file as the sensor did, and labels each person as ``task=stream input=FILE stream.bodies=true``
-does.  A bad option or file is one line on
-standard error and exit status 2, before any frame is written; a consumer that stops reading
-ends it quietly, as a closed pipe ends any Unix tool.
+CSV with a ``body`` column) as the body of the same id, each from the file's frame it is first
+seen in: the session sees the file as the sensor did, and labels each person as ``task=stream
+input=FILE stream.bodies=true`` does.  A bad option or file is one line on standard error and
+exit status 2, before any frame is written; a consumer that stops reading ends it quietly, as a
+closed pipe ends any Unix tool.
 """
 from __future__ import annotations
 

@@ -9,9 +9,8 @@ from typing import Iterable, List, Optional, Sequence
 import numpy as np
 from tqdm.auto import tqdm
 
-from haul.data.gaps import clean_sequence, span_sequence
+from haul.data.gaps import clean_sequence, frame_validity, span_sequence
 from haul.data.record import SkeletonRecord
-from haul.data.gaps import frame_validity
 from haul.data.sanity import MAX_COORD, check_bound
 from haul.errors import ConfigError, DataFormatError, DatasetRootError
 

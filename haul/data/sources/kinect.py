@@ -303,7 +303,7 @@ class MsrDailySource(SkeletonSource):
                 pos[t], row[t], valid[t] = world[t][cands[t][k], :, :3], cands[t][k], True
             pos = _to_canonical(pos)
             seg, info = self.clean_span(pos, path=f"{path} (body {b + 1})", file=path, valid=valid,
-                                   line_of=lambda t, j: first_lines[t] + 2 * (N_JOINTS * row[t] + j))
+                                        line_of=lambda t, j: first_lines[t] + 2 * (N_JOINTS * row[t] + j))
             if seg is None:
                 continue
             info.update(multi_skeleton_frames=int(sum(len(c) > 1 for c in cands)),

@@ -103,3 +103,16 @@ def test_well_apart_people_are_told_apart_whatever_the_order_and_the_frames_they
     for t, here in enumerate(who):
         assert [ids[t, k] for k in range(len(here))] == [order.index(i) for i in here]
         assert (ids[t, len(here):] == -1).all()
+
+
+@pytest.mark.shared
+def test_the_real_msr_daily_files_hold_one_person_each_as_read_file_reads_them(shared_data):
+    """On the two real MSR Daily Activity 3D files (one skeleton a frame), ``read_bodies`` gives
+    one person: the record ``read_file`` gives, from frame 0."""
+    src = MsrDailySource(shared_data / "msr-daily", progress=False)
+    for path in src.list_files():
+        (rec,) = src.read_file(path)
+        (body,) = src.read_bodies(path)
+        assert (body.meta["body"], body.meta["first_frame"], body.meta["bodies"]) == ("1", 0, 1)
+        np.testing.assert_array_equal(body.positions, rec.positions)
+        assert (body.label, body.subject, body.take) == (rec.label, rec.subject, rec.take)

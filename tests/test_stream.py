@@ -143,7 +143,8 @@ def test_stream_task_labels_every_person_of_a_file_apart(trained, tmp_path, monk
     from tests.test_source_kinect import msr_daily_text
 
     rec, test = trained
-    save_model(tmp_path / "model.pt", rec.payload())
+    # a model of MSR Daily Activity 3D data: its files are read by that source without +dataset
+    save_model(tmp_path / "model.pt", rec.payload(), dataset={"name": "msr", "source": "msr", "options": {}})
     def walk_on(recs, at):  # the recordings one after another, each from where the one before ended, 5 frames between
         out = []
         for r in recs:
@@ -166,7 +167,7 @@ def test_stream_task_labels_every_person_of_a_file_apart(trained, tmp_path, monk
     inp.write_text(msr_daily_text(frames))
     monkeypatch.setattr(kinect, "MSR_DAILY_ACTIONS", ["wave_right"] * 16)  # the file's label, one the model knows
     run = tmp_path / "run"
-    args = ["task=stream", "+dataset=msr", f"model={tmp_path / 'model.pt'}", f"input={inp}", "stream.bodies=true",
+    args = ["task=stream", f"model={tmp_path / 'model.pt'}", f"input={inp}", "stream.bodies=true",
             "stream.window=30", "stream.hop=10", "stream.live_lag=0.5", "stream.format=jsonl", f"hydra.run.dir={run}"]
     p = _stdin_run(args, "", tmp_path, monkeypatch, capsys)
     assert p.returncode == 0, p.stderr

@@ -30,9 +30,12 @@ def input_dataset(cfg, payload, inp: Path):
     return OmegaConf.merge(base, {"root": str(inp if inp.is_dir() else inp.parent)})
 
 
-def read_input(source, inp: Path, name: str):
-    """Records of a file or folder; a file the source cannot parse is one clean error."""
+def read_input(source, inp: Path, name: str, bodies: bool = False):
+    """Records of a file or folder (with ``bodies``, of a file: every person of it, the source's
+    ``read_bodies``); a file the source cannot parse is one clean error."""
     try:
+        if bodies:
+            return source.read_bodies(inp)
         return source.load() if inp.is_dir() else source.read_file(inp)
     except HaulError:
         raise

@@ -1,5 +1,8 @@
 """``task=stream model=PATH input=FILE``: label a long, unsegmented recording window by window.
 
+The file is read by the source of the model's training data (its dataset config in the model
+file, as ``task=classify`` reads its inputs), or by ``+dataset=NAME``'s when given.
+
 Needs a model.pt from a run with ``encoder=fisher classifier=linear_svm`` or ``classifier=fv_nbnn`` (its fast path).
 Writes ``frame_labels.csv`` (frame, label: the best path of the covering windows' scores, a
 change of class costing ``stream.switch`` seconds of the median lead), ``live_labels.csv`` (frame,
@@ -87,6 +90,7 @@ from haul.errors import ConfigError, DataFormatError, HaulError
 from haul.fast import FastRecognizer
 from haul.io import JOURNAL, RunFolder
 from haul.model_io import load_model
+from haul.pipeline.inputs import input_dataset, read_input
 from haul.registry import RegistryError
 from haul.schema import StreamConfig
 from haul.skeleton.shared import shared_sources
@@ -97,10 +101,11 @@ from haul.tasks.live_journal import (KEPT_INPUT, Journal, find_kept, journal_hea
                                      session_config)
 
 
-def load_fast(path: Path, registries) -> Tuple[FastRecognizer, object]:
-    """The fast recognizer stored in a model file (``fast`` entry of the payload), and the
-    skeleton model its training records had (None when the file does not say)."""
-    payload = load_model(path)
+def load_fast(path: Path, registries, payload: Optional[Dict] = None) -> Tuple[FastRecognizer, object]:
+    """The fast recognizer stored in a model file (``fast`` entry of the payload; ``payload``: the
+    file's, already loaded), and the skeleton model its training records had (None when the file
+    does not say)."""
+    payload = load_model(path) if payload is None else payload
     if not payload.get("fast"):
         raise ConfigError("model", f"{path} has no fast path; train it with encoder=fisher classifier=linear_svm (or fv_nbnn)")
     try:
@@ -731,7 +736,8 @@ def _label(ctx: RunContext) -> None:
     if not cfg.model:
         raise ConfigError("model", "task=stream needs model=PATH (a model.pt of an encoder=fisher run)")
     if not cfg.input:
-        raise ConfigError("input", "task=stream needs input=FILE (one long recording in the format of dataset.source) "
+        raise ConfigError("input", "task=stream needs input=FILE (one long recording in the format of the model's dataset, "
+                                   "or of +dataset=NAME's source) "
                                    "or input=- (frames on standard input)")
     if str(cfg.input) == "-":
         with ctx.timer("load_model"):
@@ -750,18 +756,20 @@ def _label(ctx: RunContext) -> None:
         raise ConfigError("stream.format", f"{s.format!r}; expected text or jsonl (a file input: also live_windows.jsonl, "
                                            "the live windows with their class scores)")
     with ctx.timer("load_model"):
-        fast, _ = load_fast(Path(cfg.model), ctx.registries)
-    dcfg = OmegaConf.merge(cfg.dataset, {"root": str(inp.parent)})
+        payload = load_model(Path(cfg.model))
+        fast, _ = load_fast(Path(cfg.model), ctx.registries, payload)
+    # the file is read as the model's training data was (its dataset config), unless +dataset names another
+    dcfg = input_dataset(cfg, payload, inp)
     source = make_source(dcfg, ctx.registries, progress=False)
     multi = bool(s.bodies)
     if multi and not getattr(source, "multi_body", False):
         several = [n for n in ctx.registries.sources.names() if getattr(ctx.registries.sources.get(n), "multi_body", False)]
-        raise ConfigError("stream.bodies", f"the '{cfg.dataset.source}' source holds one person per file; a file's every "
+        raise ConfigError("stream.bodies", f"the '{dcfg.source}' source holds one person per file; a file's every "
                                            f"person is labelled for a source whose files hold several ({', '.join(several)})")
     with ctx.timer("load"):
-        records = source.read_bodies(inp) if multi else source.read_file(inp)
+        records = read_input(source, inp, dcfg.source, bodies=multi)
     if not records:
-        raise ConfigError("input", f"no usable recording in {inp} for source '{cfg.dataset.source}'")
+        raise ConfigError("input", f"no usable recording in {inp} for source '{dcfg.source}'")
     jsonl = s.format == "jsonl"
     windows, ms, live, objs = [], [], [], []
     # per body (stream.bodies: each person of the file; else None, the file's segments one after another)

@@ -243,6 +243,11 @@ def test_stream_task_labels_every_person_of_a_file_apart(trained, tmp_path, monk
     err = [l for l in bad.stderr.splitlines() if l.strip()]
     assert bad.returncode == 2 and len(err) == 1 and "stream.bodies" in err[0] and "one person per file" in err[0], bad.stderr
     assert all(n in err[0] for n in ("csv", "msr,", "ntu_rgbd")) and not (tmp_path / "bad" / "metrics.json").exists()
+    # a source that cannot read the file: one line naming it, not a traceback
+    bad = _stdin_run(["task=stream", "+dataset=synthetic", f"model={tmp_path / 'model.pt'}", f"input={inp}",
+                      f"hydra.run.dir={tmp_path / 'bad2'}"], "", tmp_path, monkeypatch, capsys)
+    err = [l for l in bad.stderr.splitlines() if l.strip()]
+    assert bad.returncode == 2 and len(err) == 1 and "source 'synthetic' cannot read it" in err[0], bad.stderr
 
 
 def test_stream_task_puts_a_files_tracked_frames_on_their_times_grid(trained, tmp_path):

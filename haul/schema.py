@@ -169,7 +169,7 @@ class StreamConfig:
     min_state: float = 1.0  # columns=4: a frame with a used joint's state below this has no skeleton (Kinect: 0 not tracked, 1 inferred, 2 tracked)
     fps: Optional[float] = None  # frame rate of the input (null: input=- at the model's rate, a file at its source's)
     timestamps: bool = False  # input=-: each line starts with the frame's time in seconds (frames put on the model's rate by it)
-    format: str = "text"  # input=-: each window on stdout as text (start end label ms) or jsonl (a JSON object with its scores); a file input: jsonl also writes them to live_windows.jsonl
+    format: str = "text"  # input=-: each window on stdout as text (start end label ms) or jsonl (a JSON object with its scores), or status: one line drawn again in place, each body's label on screen and for how long, for a person to read; a file input: jsonl also writes them to live_windows.jsonl
     bodies: bool = False  # input=-: each line is one body's frame, its id (an integer) after the time: every person tracked labelled apart; a file: every person in it (a source whose files hold several: msr, ntu_rgbd, csv with a body column)
     body_timeout: Optional[float] = 5.0  # bodies with timestamps: a body not seen for this many seconds has left (its last window labelled then; its id seen again is a new body, ID#2); null: never
     bad_lines: str = "skip"  # input=-: a bad line after the first frame: skip (a warning, counted in metrics.json), stop (the session ends there, its frames kept) or error (exit 2; the session's input kept for stream.recover); a bad first frame is always an error

@@ -1126,6 +1126,59 @@ def _stdin_run(args, data, tmp_path, monkeypatch, capsys):
     return SimpleNamespace(returncode=code, stdout=out.out, stderr=out.err if isinstance(data, str) else out.err.encode())
 
 
+def test_status_format_draws_each_bodys_label_on_screen_and_for_how_long_in_one_line(trained, tmp_path, monkeypatch,
+                                                                                     capsys):
+    """``stream.format=status``: one line, drawn again in place when it changes, of each body's
+    label on screen and how long it has been on screen; a file input refuses it in one line."""
+    import io
+
+    from haul.model_io import save_model
+    from haul.skeleton.models import MODELS
+    from haul.tasks.stream import StatusLine
+
+    rec, test = trained
+    save_model(tmp_path / "model.pt", rec.payload(), skeleton=test[0].skeleton)
+    a = np.concatenate([r.positions for r in test[:3]]).astype(np.float64)
+    b = np.concatenate([r.positions for r in test[3:5]]).astype(np.float64)
+    text = "".join(f"{who} " + " ".join(f"{v:.5f}" for v in f.reshape(-1)) + "\n"
+                   for k in range(max(len(a), len(b))) for who, p in ((1, a), (2, b)) if k < len(p) for f in [_y_up(p[k])])
+    run = tmp_path / "run"
+    p = _stdin_run(["task=stream", f"model={tmp_path / 'model.pt'}", "input=-", "stream.bodies=true", "stream.format=status",
+                    f"hydra.run.dir={run}"], text, tmp_path, monkeypatch, capsys)
+    assert p.returncode == 0, p.stderr
+    out = p.stdout.split("results in")[0] if "results in" in p.stdout else p.stdout
+    drawn = [d.rstrip() for d in out.split("\r") if d.strip()]
+    assert out.count("\n") >= 1 and out.rstrip("\n").count("\n") <= 1 and len(drawn) > 10  # one line, drawn again
+    assert len(set(drawn)) == len(drawn)  # only when it changes
+    live = json.loads((run / "stream.json").read_text())["live_windows"]
+
+    def now(body):  # the last label of the body and the span since the first live window of its last run
+        mine = [w for w in live if w["body"] == body]
+        k = len(mine) - 1
+        while k and mine[k - 1]["label"] == mine[-1]["label"]:
+            k -= 1
+        return f"{body}: {mine[-1]['label']} {(mine[-1]['end'] - mine[k]['end']) / 30.0:.1f} s"
+
+    assert drawn[-1].split("\n")[0] == f"{now('1')} | {now('2')}"
+    screen = io.StringIO()
+    line = StatusLine(screen, fps=10.0)
+    line.update(None, "squat", 20)
+    line.draw()
+    line.update(None, "squat", 25)
+    line.draw()
+    line.update(None, "kick_front", 26)
+    line.draw()
+    line.close()
+    assert screen.getvalue() == "\rsquat 0.0 s\rsquat 0.5 s\rkick_front 0.0 s\n"
+    inp = tmp_path / "squat__4__1.csv"
+    joints = MODELS[test[0].skeleton].joints
+    np.savetxt(inp, a.reshape(len(a), -1), delimiter=",", comments="", fmt="%.5f",
+               header=",".join(f"{j}_{x}" for j in joints for x in "xyz"))
+    bad = _stdin_run(["task=stream", "+dataset=csv", f"model={tmp_path / 'model.pt'}", f"input={inp}",
+                      "stream.format=status", f"hydra.run.dir={tmp_path / 'bad'}"], "", tmp_path, monkeypatch, capsys)
+    assert bad.returncode == 2 and "status is the line of a live session" in bad.stderr
+
+
 def test_stream_task_labels_frames_from_standard_input(trained, tmp_path, monkeypatch, capsys):
     import subprocess
     import sys

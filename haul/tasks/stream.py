@@ -290,9 +290,9 @@ def _live(ctx: RunContext, fast: FastRecognizer, trained_skeleton, s=None, lines
     except RegistryError as exc:  # not a registered skeleton model
         raise ConfigError("stream.skeleton", str(exc)) from None
     timed, multi = bool(s.timestamps), bool(s.bodies)
-    if s.format not in ("text", "jsonl"):
-        raise ConfigError("stream.format", f"{s.format!r}; expected text (start end label ms per line) or jsonl "
-                                           "(a JSON object per window)")
+    if s.format not in ("text", "jsonl", "status"):
+        raise ConfigError("stream.format", f"{s.format!r}; expected text (start end label ms per line), jsonl "
+                                           "(a JSON object per window) or status (one line for a person to read)")
     if timed and s.fps is not None:
         raise ConfigError("stream.fps", "with stream.timestamps=true the frames' times give their rate; leave stream.fps null")
     policy, max_bad = str(s.bad_lines), int(s.max_bad_lines)
@@ -307,6 +307,7 @@ def _live(ctx: RunContext, fast: FastRecognizer, trained_skeleton, s=None, lines
                                                                   live_memory=s.live_memory)
     out = sys.stdout
     shown = 0
+    status = StatusLine(out, fps=float(s.fps or fast.fps or 30.0)) if s.format == "status" and not replay else None
 
     def show() -> None:  # the live windows completed since the last call, one line each
         nonlocal shown
@@ -315,6 +316,9 @@ def _live(ctx: RunContext, fast: FastRecognizer, trained_skeleton, s=None, lines
             w = online.live_window_at(i)
             own = online.bodies[w["body"]] if multi else online
             clock = own.clock
+            if status is not None:
+                status.update(w.get("body"), w["label"], w["end"])
+                continue
             lagged = None
             if own.live_lag:  # stream.live_lag: the frame that long before the window's last, and its label then
                 back = w["end"] - 1 - own.lag_frames(own.live_lag)
@@ -330,6 +334,8 @@ def _live(ctx: RunContext, fast: FastRecognizer, trained_skeleton, s=None, lines
             tail = "" if lagged is None else f" {'-' if lagged[0] is None else lagged[0]} {lagged[1] or '-'}"
             out.write(f"{body}{w['start']} {w['end']} {w['label']} {w['ms']:.2f}{times}{tail}\n")
         if n > shown and not replay:
+            if status is not None:
+                status.draw()
             out.flush()
         shown = n
 
@@ -407,6 +413,8 @@ def _live(ctx: RunContext, fast: FastRecognizer, trained_skeleton, s=None, lines
                 warn(f"haul: warning: the session ends at {exc}; the frames before are kept")
             online.finish()
             show()
+            if status is not None:
+                status.close()
     except HaulError as exc:
         if journal is not None and journal.started:  # kept in the staging folder: haul.io leaves it
             journal.close()
@@ -569,6 +577,47 @@ class StopSignals:
                 yield item
         except _Stop:
             return
+
+
+class StatusLine:
+    """``stream.format=status``: one line on ``out`` for a person watching a live session, drawn
+    again in place (a carriage return, then the line, padded over the one before) when what it
+    says changes: the label on screen of each body and for how long it has been, e.g.
+    ``wave_right 2.4 s`` or ``1: wave_right 2.4 s | 2: kick_front 0.3 s``.  The seconds count the
+    live windows' frames at ``fps``; a body that has left keeps its last label.  :meth:`close`
+    ends the line."""
+
+    def __init__(self, out, fps: float) -> None:
+        self.out, self.fps = out, float(fps)
+        self._now: Dict = {}  # body (None without bodies) -> [label, first frame it was shown at, last end]
+        self._width = 0
+        self._drawn = ""
+
+    def update(self, body, label: str, end: int) -> None:
+        """A live window of ``body`` ending at frame ``end`` shows ``label``."""
+        cur = self._now.get(body)
+        if cur is None or cur[0] != label:
+            self._now[body] = [label, end, end]
+        else:
+            cur[2] = end
+
+    def text(self) -> str:
+        """The line as it stands (tenths of a second, so it changes ten times a second at most)."""
+        def one(body, label, since, end):
+            return f"{'' if body is None else f'{body}: '}{label} {(end - since) / self.fps:.1f} s"
+
+        return " | ".join(one(b, *v) for b, v in self._now.items())
+
+    def draw(self) -> None:
+        line = self.text()
+        if line != self._drawn:
+            self.out.write("\r" + line.ljust(self._width))
+            self._width, self._drawn = max(self._width, len(line)), line
+
+    def close(self) -> None:
+        if self._drawn:
+            self.out.write("\n")
+            self.out.flush()
 
 
 def _window_json(w: Dict, scores: Optional[np.ndarray], classes: Sequence[str], clock) -> Dict:
@@ -754,7 +803,8 @@ def _label(ctx: RunContext) -> None:
     s = cfg.stream
     if s.format not in ("text", "jsonl"):
         raise ConfigError("stream.format", f"{s.format!r}; expected text or jsonl (a file input: also live_windows.jsonl, "
-                                           "the live windows with their class scores)")
+                                           "the live windows with their class scores)"
+                          + ("; status is the line of a live session, input=-" if s.format == "status" else ""))
     with ctx.timer("load_model"):
         payload = load_model(Path(cfg.model))
         fast, _ = load_fast(Path(cfg.model), ctx.registries, payload)

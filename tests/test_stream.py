@@ -1168,8 +1168,12 @@ def test_status_format_draws_each_bodys_label_on_screen_and_for_how_long_in_one_
     line.draw()
     line.update(None, "kick_front", 26)
     line.draw()
+    line.close()  # a warning's line comes next, and the status goes on below it
+    line.update(None, "kick_front", 36)
+    line.draw()
     line.close()
-    assert screen.getvalue() == "\rsquat 0.0 s\rsquat 0.5 s\rkick_front 0.0 s\n"
+    line.close()
+    assert screen.getvalue() == "\rsquat 0.0 s\rsquat 0.5 s\rkick_front 0.0 s\n\rkick_front 1.0 s\n"
     inp = tmp_path / "squat__4__1.csv"
     joints = MODELS[test[0].skeleton].joints
     np.savetxt(inp, a.reshape(len(a), -1), delimiter=",", comments="", fmt="%.5f",

@@ -340,6 +340,8 @@ def _live(ctx: RunContext, fast: FastRecognizer, trained_skeleton, s=None, lines
         shown = n
 
     def warn(text: str) -> None:
+        if status is not None:  # on a line of its own, the status drawn again below it
+            status.close()
         print(text, file=sys.stderr, flush=True)
 
     bad = {"count": 0, "row": 0, "first": None}
@@ -413,8 +415,6 @@ def _live(ctx: RunContext, fast: FastRecognizer, trained_skeleton, s=None, lines
                 warn(f"haul: warning: the session ends at {exc}; the frames before are kept")
             online.finish()
             show()
-            if status is not None:
-                status.close()
     except HaulError as exc:
         if journal is not None and journal.started:  # kept in the staging folder: haul.io leaves it
             journal.close()
@@ -427,6 +427,9 @@ def _live(ctx: RunContext, fast: FastRecognizer, trained_skeleton, s=None, lines
             warn(f"haul: the session's {pushed} frames read are kept: python -m haul task=stream "
                  f"stream.recover={ctx.run_dir} labels them")
         raise
+    finally:
+        if status is not None:  # the line ends before what comes after it (an error, the summary)
+            status.close()
     ctx.metrics["ended_by"] = (stop.stopped or ("bad input: " + bad_end if bad_end else "end of input"))
     ctx.metrics["bad_lines"] = bad["count"]
     if timed:
@@ -615,9 +618,12 @@ class StatusLine:
             self._width, self._drawn = max(self._width, len(line)), line
 
     def close(self) -> None:
+        """End the line (a warning or the end of the session comes next); a change after it is
+        drawn on a new line."""
         if self._drawn:
             self.out.write("\n")
             self.out.flush()
+        self._drawn, self._width = "", 0
 
 
 def _window_json(w: Dict, scores: Optional[np.ndarray], classes: Sequence[str], clock) -> Dict:

@@ -243,6 +243,12 @@ def test_stream_task_labels_every_person_of_a_file_apart(trained, tmp_path, monk
     err = [l for l in bad.stderr.splitlines() if l.strip()]
     assert bad.returncode == 2 and len(err) == 1 and "stream.bodies" in err[0] and "one person per file" in err[0], bad.stderr
     assert all(n in err[0] for n in ("csv", "msr,", "ntu_rgbd")) and not (tmp_path / "bad" / "metrics.json").exists()
+    # read by the model's own source, a file it cannot read says how to read it with another
+    bad = _stdin_run(["task=stream", f"model={tmp_path / 'model.pt'}", f"input={one}", f"hydra.run.dir={tmp_path / 'bad1'}"],
+                     "", tmp_path, monkeypatch, capsys)
+    err = [l for l in bad.stderr.splitlines() if l.strip()]
+    assert bad.returncode == 2 and len(err) == 1 and str(one) in err[0], bad.stderr
+    assert "(read as the model's training data, by source 'msr'; +dataset=NAME reads it with another)" in err[0]
     # a source that cannot read the file: one line naming it, not a traceback
     bad = _stdin_run(["task=stream", "+dataset=synthetic", f"model={tmp_path / 'model.pt'}", f"input={inp}",
                       f"hydra.run.dir={tmp_path / 'bad2'}"], "", tmp_path, monkeypatch, capsys)

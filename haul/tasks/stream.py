@@ -90,7 +90,7 @@ from haul.errors import ConfigError, DataFormatError, HaulError
 from haul.fast import FastRecognizer
 from haul.io import JOURNAL, RunFolder
 from haul.model_io import load_model
-from haul.pipeline.inputs import input_dataset, read_input
+from haul.pipeline.inputs import by_model, input_dataset, read_input
 from haul.registry import RegistryError
 from haul.schema import StreamConfig
 from haul.skeleton.shared import shared_sources
@@ -823,7 +823,7 @@ def _label(ctx: RunContext) -> None:
         raise ConfigError("stream.bodies", f"the '{dcfg.source}' source holds one person per file; a file's every "
                                            f"person is labelled for a source whose files hold several ({', '.join(several)})")
     with ctx.timer("load"):
-        records = read_input(source, inp, dcfg.source, bodies=multi)
+        records = read_input(source, inp, dcfg.source, bodies=multi, model_source=by_model(payload))
     if not records:
         raise ConfigError("input", f"no usable recording in {inp} for source '{dcfg.source}'")
     jsonl = s.format == "jsonl"

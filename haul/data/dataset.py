@@ -47,7 +47,7 @@ class Dataset:
 
 
 def _natural(s: str):
-    return (0, int(s), "") if s.isdigit() else (1, 0, s)
+    return (0, int(s), "") if s.isascii() and s.isdigit() else (1, 0, s)
 
 
 def make_source(dcfg: DictConfig, registries: Registries, *, progress: bool = True):

@@ -43,6 +43,7 @@ class CsvSource(SkeletonSource):
         "CSV files <label>__<subject>__<take>.csv with a header of <joint>_x,<joint>_y,<joint>_z "
         "columns for the joints of a haul skeleton model (e.g. shared, kinect20)"
     )
+    multi_body = True  # with a body column
 
     def __init__(self, root=None, *, fps: float = 30.0, **kw) -> None:
         super().__init__(root, **kw)
@@ -52,8 +53,6 @@ class CsvSource(SkeletonSource):
             self.fps = float("nan")
         if not (np.isfinite(self.fps) and self.fps > 0):
             raise ConfigError("dataset.options.fps", f"{fps!r}; expected a positive frame rate in Hz")
-
-    multi_body = True  # with a body column
 
     def list_files(self) -> List[Path]:
         return sorted_glob(self.check_root(), ["*.csv"])
@@ -177,7 +176,7 @@ class CsvSource(SkeletonSource):
         """The ``frame`` cell: an integer >= 0 after ``before`` (or equal to it, for the bodies of
         one frame when ``shared``)."""
         cell = cell.strip()
-        if not cell.isdigit() or len(cell) > 12:
+        if not (cell.isascii() and cell.isdigit()) or len(cell) > 12:  # "²" is a digit to str.isdigit
             raise DataFormatError(path, line, f"frame {quote(cell)}; expected a frame number (an integer >= 0)")
         f = int(cell)
         if before is not None and (f < before or (f == before and not shared)):

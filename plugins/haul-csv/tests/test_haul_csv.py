@@ -95,7 +95,7 @@ def test_frame_numbers_put_rows_on_their_frames_and_a_skipped_one_is_missing(tmp
     np.testing.assert_allclose(rec.positions[keep], pos[keep], atol=1e-5)
     np.testing.assert_allclose(rec.positions[11], (pos[9] + pos[13]) / 2, atol=1e-5)  # linear between 9 and 13
     for frames, words in (([0, 2, 1], "frame 1 after frame 2"), ([0, 0, 1], "frame 0 after frame 0"),
-                          ([0, "x", 2], "frame 'x'"), ([0, -1, 2], "frame '-1'"),
+                          ([0, "x", 2], "frame 'x'"), ([0, -1, 2], "frame '-1'"), ([0, "\u00b2", 2], "frame '\u00b2'"),
                           ([0, 1, 10**9], "at most 18000 frames without a row")):
         (tmp_path / "wave__1__1.csv").write_text(_rows(pos[:3], frames=frames))
         with pytest.raises(DataFormatError, match=r"wave__1__1\.csv:[34]: .*" + words):

@@ -1101,6 +1101,11 @@ class MultiBodyRecognizer:
         """Every live window so far, of all bodies, with its ``body`` (class docstring)."""
         return [self.live_window_at(i) for i in range(self.n_live)]
 
+    @property
+    def finished(self) -> bool:
+        """Whether :meth:`finish` was called (a body that has left is finished before)."""
+        return self._finished
+
     def finish(self) -> List[Dict]:
         """End of the stream: :meth:`OnlineRecognizer.finish` of every body; the last windows it
         adds."""

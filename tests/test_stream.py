@@ -1180,6 +1180,16 @@ def test_status_format_draws_each_bodys_label_on_screen_and_for_how_long_in_one_
     line.close()
     line.close()
     assert screen.getvalue() == "\rsquat 0.0 s\rsquat 0.5 s\rkick_front 0.0 s\n\rkick_front 1.0 s\n"
+    screen = io.StringIO()  # two bodies; one leaves (stream.body_timeout): off the line
+    line = StatusLine(screen, fps=10.0)
+    line.update("1", "squat", 20)
+    line.update("2", "kick_front", 20)
+    line.draw()
+    line.update("1", "squat", 30, left=True)
+    line.update("2", "kick_front", 30)
+    line.draw()
+    line.close()
+    assert screen.getvalue() == "\r1: squat 0.0 s | 2: kick_front 0.0 s\r2: kick_front 1.0 s" + " " * 17 + "\n"
     inp = tmp_path / "squat__4__1.csv"
     joints = MODELS[test[0].skeleton].joints
     np.savetxt(inp, a.reshape(len(a), -1), delimiter=",", comments="", fmt="%.5f",

@@ -316,8 +316,8 @@ def _live(ctx: RunContext, fast: FastRecognizer, trained_skeleton, s=None, lines
             w = online.live_window_at(i)
             own = online.bodies[w["body"]] if multi else online
             clock = own.clock
-            if status is not None:
-                status.update(w.get("body"), w["label"], w["end"])
+            if status is not None:  # a body that has left (stream.body_timeout) leaves the line
+                status.update(w.get("body"), w["label"], w["end"], left=multi and own.finished and not online.finished)
                 continue
             lagged = None
             if own.live_lag:  # stream.live_lag: the frame that long before the window's last, and its label then
@@ -587,8 +587,8 @@ class StatusLine:
     again in place (a carriage return, then the line, padded over the one before) when what it
     says changes: the label on screen of each body and for how long it has been, e.g.
     ``wave_right 2.4 s`` or ``1: wave_right 2.4 s | 2: kick_front 0.3 s``.  The seconds count the
-    live windows' frames at ``fps``; a body that has left keeps its last label.  :meth:`close`
-    ends the line."""
+    live windows' frames at ``fps``; a body that has left (``stream.body_timeout``) is taken off
+    the line.  :meth:`close` ends the line."""
 
     def __init__(self, out, fps: float) -> None:
         self.out, self.fps = out, float(fps)
@@ -596,8 +596,12 @@ class StatusLine:
         self._width = 0
         self._drawn = ""
 
-    def update(self, body, label: str, end: int) -> None:
-        """A live window of ``body`` ending at frame ``end`` shows ``label``."""
+    def update(self, body, label: str, end: int, left: bool = False) -> None:
+        """A live window of ``body`` ending at frame ``end`` shows ``label`` (``left``: the body's
+        last, it has left)."""
+        if left:
+            self._now.pop(body, None)
+            return
         cur = self._now.get(body)
         if cur is None or cur[0] != label:
             self._now[body] = [label, end, end]
@@ -615,12 +619,12 @@ class StatusLine:
         line = self.text()
         if line != self._drawn:
             self.out.write("\r" + line.ljust(self._width))
-            self._width, self._drawn = max(self._width, len(line)), line
+            self._width, self._drawn = max(self._width, len(line), 1), line
 
     def close(self) -> None:
         """End the line (a warning or the end of the session comes next); a change after it is
         drawn on a new line."""
-        if self._drawn:
+        if self._width:  # something was drawn (a line all bodies left is blank, and ended too)
             self.out.write("\n")
             self.out.flush()
         self._drawn, self._width = "", 0

@@ -125,7 +125,7 @@ def main(argv: Optional[Sequence[str]] = None) -> int:
     ap.add_argument("--people", action="store_true", help="play every person of the one file as a body of its own, "
                                                           "from the frame each is first seen in (for stream.bodies=true)")
     ap.add_argument("--truth", default=None, help="write the true label of every frame sent here (frame,label CSV; "
-                                                  "with --bodies body,frame,label)")
+                                                  "with --bodies or --people body,frame,label)")
     args = ap.parse_args(argv)
     try:
         if args.bodies < 0:  # before the recordings are read

@@ -9,6 +9,8 @@ entry point names.  :func:`build_registries` builds a fresh, fully populated set
 """
 from __future__ import annotations
 
+import re
+
 import importlib.metadata
 import logging
 from dataclasses import dataclass, field
@@ -31,6 +33,22 @@ KINDS: Dict[str, str] = {
     "robots": "robot",
     "playback": "playback",
 }
+
+
+#: reStructuredText roles and literals in a docstring's first sentence (``task=list`` shows it plain)
+_ROLE = re.compile(r":[a-z]+:`~?(?:[\w.]*\.)?([^`]+)`")
+_LITERAL = re.compile(r"``([^`]+)``|`([^`]+)`")
+
+
+def doc_line(doc: str, limit: int = 120) -> str:
+    """The first sentence of a docstring's first paragraph, plain (roles and literals unmarked),
+    cut before an aside past ``limit`` characters: a component's one-line description."""
+    from haul.help import short
+
+    para = " ".join(doc.strip().split("\n\n")[0].split())
+    para = _LITERAL.sub(lambda m: m.group(1) or m.group(2), _ROLE.sub(r"\1", para))
+    m = re.search(r"(?<!\bal)(?<!\be\.g)(?<!\bi\.e)\.\s+(?=[A-Z(])", para)
+    return short((para[:m.start()] if m else para).rstrip(" .;:"), limit)
 
 
 class RegistryError(KeyError):
@@ -77,7 +95,7 @@ class Registry:
                 f"({_qualname(prev.obj)}); {origin} tried to register {_qualname(obj)} under the same name"
             )
         if doc is None:
-            doc = ((getattr(obj, "__doc__", None) or "").strip().splitlines() or [""])[0]
+            doc = doc_line(getattr(obj, "__doc__", None) or "")
         self._entries[name] = Entry(name, obj, origin, doc)
         return obj
 

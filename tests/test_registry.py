@@ -85,3 +85,17 @@ def test_a_plugin_that_fails_to_import_is_skipped_with_a_warning(monkeypatch, ca
     assert reg.plugins == [] and reg.failed_plugins[0][0] == "broken"
     assert "plugin 'broken' (no_such_module_xyz:register) failed to import" in caplog.text
     assert "msr" in reg.sources
+
+
+def test_a_components_one_line_doc_is_its_docstrings_first_sentence_plain():
+    from haul.registry import doc_line
+
+    doc = """:class:`~haul.features.CombinedFeatures` over ``(t, xi)`` of the
+    `shared` joints, e.g. the arms. More after it.
+
+    A second paragraph."""
+    assert doc_line(doc) == "CombinedFeatures over (t, xi) of the shared joints, e.g. the arms"
+    assert doc_line("") == "" and doc_line("One line.") == "One line"
+    reg = Registries()
+    reg.sources.add("x", type("X", (), {"__doc__": "Files named ``<a>__<b>.csv``.\n\n    Details."}), origin="test")
+    assert next(iter(reg.sources)).doc == "Files named <a>__<b>.csv"

@@ -15,11 +15,11 @@ import numpy as np
 import torch
 
 from haul.errors import ConfigError, HaulError
+from haul.model_io import TRAJECTORY_FORMAT  # its format tag, beside every file kind's
 from haul.schema import AlignerConfig, TrajectoryConfig
 from haul.trajectory.incremental import IncrementalGMM, align_demos
 from haul.trajectory.reconstruct import mean_anchor_trajectory, mean_bone_lengths, reconstruct
 
-TRAJECTORY_FORMAT = "haul-trajectories"
 TRAJECTORY_VERSION = 2  # 1 held numpy arrays (a pickle); 2 tensors and plain data only
 
 

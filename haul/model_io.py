@@ -36,6 +36,13 @@ from haul.errors import HaulError
 from haul.io import atomic_write_bytes
 
 MODEL_FORMAT = "haul-model"
+#: The format tag of a trajectory models file (:class:`haul.imitation.TrajectoryLearner`)
+TRAJECTORY_FORMAT = "haul-trajectories"
+#: haul's file kinds by their format tag: what a file given for another kind is instead
+KNOWN_FORMATS = {
+    MODEL_FORMAT: "a haul recognizer model (a run's model.pt, for task=classify and task=stream)",
+    TRAJECTORY_FORMAT: "haul trajectory models (a run's trajectories.pt, for task=imitate)",
+}
 #: 1: classifier pickled (unsafe, refused); 2: classifier as arrays, dataset recorded.
 MODEL_VERSION = 2
 MODEL_KEYS = ("config", "classifier", "classes", "encoder")
@@ -218,7 +225,8 @@ def load_tensors(path: Path, *, what: str, fmt: str, version: int, required: Ite
         first = (str(exc).strip().splitlines() or [""])[0][:200]
         raise HaulError(f"{path}: not a {what} ({type(exc).__name__}: {first})") from None
     if not isinstance(raw, dict) or raw.get("format") != fmt:
-        raise HaulError(f"{path}: not a {what} (no '{fmt}' format tag)")
+        other = KNOWN_FORMATS.get(raw.get("format")) if isinstance(raw, dict) else None
+        raise HaulError(f"{path}: not a {what} " + (f"but {other}" if other else f"(no '{fmt}' format tag)"))
     got = raw.get("version")
     if got != version:
         why = (older or {}).get(got) if isinstance(got, int) else None

@@ -185,3 +185,22 @@ def test_plain_files_round_trip_every_kind_of_value(tmp_path):
     np.testing.assert_array_equal(back["nd"], data["nd"])
     assert list(back["s"]) == ["a", "bc"] and back["t"] == (1, "x", None) and back["raw"] == b"\x00\xff"
     assert back["nan"] != back["nan"] and back["nested"] == [{"k": [1.5, True]}]
+
+
+def test_a_file_of_another_haul_kind_is_named_for_what_it_is(tmp_path):
+    """A run's trajectories.pt given as a recognizer model, or its model.pt as trajectories: the
+    one line says what the file is and which task takes it."""
+    from haul.model_io import TRAJECTORY_FORMAT, load_model, save_tensors
+
+    traj, model = tmp_path / "trajectories.pt", tmp_path / "model.pt"
+    save_tensors(traj, {"format": TRAJECTORY_FORMAT, "version": 2})
+    save_tensors(model, {"format": MODEL_FORMAT, "version": MODEL_VERSION})
+    with pytest.raises(HaulError, match=r"trajectories\.pt: not a haul model file but haul trajectory models "
+                                        r"\(a run's trajectories\.pt, for task=imitate\)"):
+        load_model(traj)
+    with pytest.raises(HaulError, match=r"model\.pt: not a haul trajectory file but a haul recognizer model "
+                                        r"\(a run's model\.pt, for task=classify and task=stream\)"):
+        TrajectoryLearner.load(model)
+    save_tensors(traj, {"format": "something-else", "version": 2})
+    with pytest.raises(HaulError, match="not a haul model file \\(no 'haul-model' format tag\\)"):
+        load_model(traj)

@@ -150,3 +150,15 @@ def test_sim_server_cli_prints_its_endpoint():
     finally:
         p.terminate()
         p.wait(timeout=20)
+
+
+def test_a_run_folder_without_robot_files_says_why(tmp_path):
+    from haul.errors import ConfigError
+
+    (tmp_path / "metrics.json").write_text("{}")  # a run of trajectory.enabled=false
+    with pytest.raises(ConfigError, match=r"no \*_naoqi\.json in .*; this run has no robot/ folder: .*trajectory\.enabled"):
+        find_motions(tmp_path)
+    (tmp_path / "metrics.json").unlink()
+    with pytest.raises(ConfigError) as ei:  # a plain folder: no word of a run
+        find_motions(tmp_path)
+    assert "robot/ folder" not in str(ei.value)

@@ -51,7 +51,11 @@ def find_motions(inp: PathLike, action: Optional[str] = None) -> List[Path]:
     if action:
         files = [f for f in files if f.name == f"{action}_naoqi.json"]
     if not files:
-        raise ConfigError("input", f"no {action + '_' if action else '*_'}naoqi.json in {folder}")
+        why = ""
+        if folder == p and (p / "metrics.json").is_file():  # a run folder without robot files
+            why = ("; this run has no robot/ folder: a run writes it with trajectory.enabled=true and a robot "
+                   "(the defaults), or task=imitate does")
+        raise ConfigError("input", f"no {action + '_' if action else '*_'}naoqi.json in {folder}{why}")
     return files
 
 

@@ -9,10 +9,10 @@ entry point names.  :func:`build_registries` builds a fresh, fully populated set
 """
 from __future__ import annotations
 
-import re
-
 import importlib.metadata
+import inspect
 import logging
+import re
 from dataclasses import dataclass, field
 from functools import lru_cache
 from typing import Any, Callable, Dict, Iterator, List, Optional, Tuple
@@ -45,7 +45,7 @@ def doc_line(doc: str, limit: int = 120) -> str:
     cut before an aside past ``limit`` characters: a component's one-line description."""
     from haul.help import short
 
-    para = " ".join(doc.strip().split("\n\n")[0].split())
+    para = " ".join(inspect.cleandoc(doc).split("\n\n")[0].split())  # cleandoc: blank lines of spaces too
     para = _LITERAL.sub(lambda m: m.group(1) or m.group(2), _ROLE.sub(r"\1", para))
     m = re.search(r"(?<!\bal)(?<!\be\.g)(?<!\bi\.e)\.\s+(?=[A-Z(])", para)
     return short((para[:m.start()] if m else para).rstrip(" .;:"), limit)

@@ -96,6 +96,7 @@ def test_a_components_one_line_doc_is_its_docstrings_first_sentence_plain():
     A second paragraph."""
     assert doc_line(doc) == "CombinedFeatures over (t, xi) of the shared joints, e.g. the arms"
     assert doc_line("") == "" and doc_line("One line.") == "One line"
+    assert doc_line("First part\n    of it\n    \n    Next paragraph.") == "First part of it"  # a blank line of spaces
     reg = Registries()
     reg.sources.add("x", type("X", (), {"__doc__": "Files named ``<a>__<b>.csv``.\n\n    Details."}), origin="test")
     assert next(iter(reg.sources)).doc == "Files named <a>__<b>.csv"

@@ -53,7 +53,7 @@ def track_bodies(frames: Sequence[np.ndarray], fps: float, *, max_step: float = 
             continue
         taken = np.zeros(len(skel), dtype=bool)
         if last:
-            cost = np.array([[np.linalg.norm(s - ref, axis=-1).mean() for s in skel] for ref in last])  # (tracks, K_t)
+            cost = np.linalg.norm(np.stack(last)[:, None] - skel[None], axis=-1).mean(axis=-1)  # (tracks, K_t)
             reach = max_step + speed * (t - np.array(when)) / float(fps)
             rows, cols = linear_sum_assignment(np.where(cost <= reach[:, None], cost, 1e9))
             for i, k in zip(rows, cols):

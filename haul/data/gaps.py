@@ -71,11 +71,17 @@ def fill_gaps(positions: np.ndarray, valid: np.ndarray, max_gap: int) -> Tuple[n
     n_filled : int
         Number of frames that were interpolated.
     """
+    seg, n_filled, _ = _fill_longest(positions, valid, max_gap)
+    return seg, n_filled
+
+
+def _fill_longest(positions: np.ndarray, valid: np.ndarray, max_gap: int) -> Tuple[np.ndarray, int, int]:
+    """:func:`fill_gaps`, and the frame of ``positions`` the kept run starts at (0 when none)."""
     valid = np.asarray(valid, dtype=bool) & frame_validity(positions)  # never cast an invalid value
     positions = np.where(valid[:, None, None], positions, 0.0).astype(np.float32)
     run = longest_run(valid, max_gap) if positions.shape[0] else None
     if run is None:
-        return positions[:0], 0
+        return positions[:0], 0, 0
     lo, hi = run
     seg = positions[lo : hi + 1].copy()
     seg_valid = valid[lo : hi + 1]
@@ -83,7 +89,7 @@ def fill_gaps(positions: np.ndarray, valid: np.ndarray, max_gap: int) -> Tuple[n
     if n_filled:
         t = np.arange(seg.shape[0])
         seg[~seg_valid] = interp_frames(t[~seg_valid], t[seg_valid], seg[seg_valid])
-    return seg, n_filled
+    return seg, n_filled, lo
 
 
 def span_sequence(positions: np.ndarray, valid: np.ndarray, max_gap: int) -> Tuple[np.ndarray, int, int]:
@@ -142,14 +148,13 @@ def clean_sequence(
     """
     if valid is None:
         valid = frame_validity(positions)
-    seg, n_filled = fill_gaps(positions, valid, max_gap)
-    run = longest_run(np.asarray(valid, dtype=bool) & frame_validity(positions), max_gap) if len(positions) else None
+    seg, n_filled, first = _fill_longest(positions, valid, max_gap)
     info = {
         "frames_raw": int(positions.shape[0]),
         "missing_frames": int((~valid).sum()),
         "filled_frames": n_filled,
         "trimmed_frames": int(positions.shape[0] - seg.shape[0]),
-        "first_frame": 0 if run is None else run[0],
+        "first_frame": first,
     }
     if seg.shape[0] < min_frames:
         log.warning(
